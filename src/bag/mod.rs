@@ -1,0 +1,28 @@
+//! MCAP bags with rosbag2's conventions: profile `ros2`, schemas `ros2msg` named
+//! `pkg/msg/Name`, message encoding `cdr`, `offered_qos_profiles` channel metadata,
+//! zstd chunks with indexes.
+
+mod reader;
+mod writer;
+
+pub use reader::{BagMessage, BagReader, ChannelInfo, ReadOrder};
+pub use writer::{BagWriter, QosKind};
+
+/// Errors of reading or writing a bag.
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: not a readable MCAP file: {source}")]
+    Open { path: String, source: mcap::McapError },
+    #[error("{path}: corrupted or truncated after {messages_read} message(s) (last log time {last_log_time_ns} ns): {source}")]
+    Corrupt { path: String, messages_read: u64, last_log_time_ns: u64, source: mcap::McapError },
+    #[error("{path}: message {index} on {topic}: channel {channel_id} is not defined in the file")]
+    UnknownChannel { path: String, index: u64, topic: String, channel_id: u16 },
+    #[error("writing {path}: {source}")]
+    Write { path: String, source: mcap::McapError },
+    #[error("decoding message on {topic} at {log_time_ns} ns: {source}")]
+    Decode { topic: String, log_time_ns: u64, source: crate::msgs::CdrError },
+    #[error("message on {topic} has type {actual}, expected {expected}")]
+    WrongType { topic: String, actual: String, expected: String },
+}

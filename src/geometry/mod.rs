@@ -1,0 +1,70 @@
+//! Poses and frames: conversions between geometry_msgs and nalgebra, and a static
+//! transform tree (what `/tf_static` carries).
+
+mod tf;
+pub use tf::{StaticTfTree, TfError};
+
+use nalgebra::{Isometry3, Quaternion as NQuat, Translation3, UnitQuaternion, Vector3 as NVec3};
+
+use crate::msgs::{Point, Pose, Quaternion, Transform, Vector3};
+
+/// A rigid transform; `T_a_b` maps coordinates in frame b to frame a.
+pub type Iso = Isometry3<f64>;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PoseError {
+    #[error("pose has a non-finite value")]
+    NonFinite,
+    #[error("quaternion ({x}, {y}, {z}, {w}) has norm {norm:.6}, too far from 1 to be a rotation")]
+    NotUnit { x: f64, y: f64, z: f64, w: f64, norm: f64 },
+}
+
+/// Quaternions whose norm is within this of 1 are normalised silently; others are rejected
+/// (a zero or garbage quaternion is a bug upstream, not a rotation).
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+pub fn quaternion_to_nalgebra(q: &Quaternion) -> Result<UnitQuaternion<f64>, PoseError> {
+    let v = [q.x, q.y, q.z, q.w];
+    if !v.iter().all(|c| c.is_finite()) {
+        return Err(PoseError::NonFinite);
+    }
+    let norm = v.iter().map(|c| c * c).sum::<f64>().sqrt();
+    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err(PoseError::NotUnit { x: q.x, y: q.y, z: q.z, w: q.w, norm });
+    }
+    Ok(UnitQuaternion::from_quaternion(NQuat::new(q.w, q.x, q.y, q.z)))
+}
+
+pub fn quaternion_from_nalgebra(q: &UnitQuaternion<f64>) -> Quaternion {
+    Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+}
+
+fn check_finite(v: [f64; 3]) -> Result<NVec3<f64>, PoseError> {
+    if v.iter().all(|c| c.is_finite()) { Ok(NVec3::from(v)) } else { Err(PoseError::NonFinite) }
+}
+
+pub fn pose_to_iso(p: &Pose) -> Result<Iso, PoseError> {
+    let t = check_finite([p.position.x, p.position.y, p.position.z])?;
+    Ok(Iso::from_parts(Translation3::from(t), quaternion_to_nalgebra(&p.orientation)?))
+}
+
+pub fn iso_to_pose(t: &Iso) -> Pose {
+    let v = t.translation.vector;
+    Pose { position: Point { x: v.x, y: v.y, z: v.z }, orientation: quaternion_from_nalgebra(&t.rotation) }
+}
+
+pub fn transform_to_iso(t: &Transform) -> Result<Iso, PoseError> {
+    let v = check_finite([t.translation.x, t.translation.y, t.translation.z])?;
+    Ok(Iso::from_parts(Translation3::from(v), quaternion_to_nalgebra(&t.rotation)?))
+}
+
+pub fn iso_to_transform(t: &Iso) -> Transform {
+    let v = t.translation.vector;
+    Transform { translation: Vector3 { x: v.x, y: v.y, z: v.z }, rotation: quaternion_from_nalgebra(&t.rotation) }
+}
+
+/// An isometry from a translation `[x, y, z]` and a quaternion `[x, y, z, w]`.
+pub fn iso_from_parts(translation: [f64; 3], quaternion_xyzw: [f64; 4]) -> Result<Iso, PoseError> {
+    let [x, y, z, w] = quaternion_xyzw;
+    Ok(Iso::from_parts(Translation3::from(check_finite(translation)?), quaternion_to_nalgebra(&Quaternion { x, y, z, w })?))
+}

@@ -1,0 +1,73 @@
+use std::collections::HashMap;
+
+use super::{transform_to_iso, Iso, PoseError};
+use crate::msgs::TFMessage;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TfError {
+    #[error("no transform chain connects '{target}' and '{from}' (known frames: {known})")]
+    NotConnected { target: String, from: String, known: String },
+    #[error("transform {parent} -> {child}: {error}")]
+    BadTransform { parent: String, child: String, error: PoseError },
+    #[error("transform chain from '{0}' loops")]
+    Loop(String),
+}
+
+/// A tree of static transforms: each child frame has one parent and `T_parent_child`.
+#[derive(Debug, Clone, Default)]
+pub struct StaticTfTree {
+    parent_of: HashMap<String, (String, Iso)>,
+}
+
+impl StaticTfTree {
+    /// Adds every transform of a TFMessage; a later transform of the same child replaces
+    /// the earlier one (as tf2 does for static transforms).
+    pub fn add_message(&mut self, msg: &TFMessage) -> Result<(), TfError> {
+        for t in &msg.transforms {
+            let parent = t.header.frame_id.trim_start_matches('/').to_string();
+            let child = t.child_frame_id.trim_start_matches('/').to_string();
+            let iso = transform_to_iso(&t.transform)
+                .map_err(|error| TfError::BadTransform { parent: parent.clone(), child: child.clone(), error })?;
+            self.parent_of.insert(child, (parent, iso));
+        }
+        Ok(())
+    }
+
+    pub fn insert(&mut self, parent: &str, child: &str, t_parent_child: Iso) {
+        self.parent_of.insert(child.to_string(), (parent.to_string(), t_parent_child));
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.parent_of.is_empty()
+    }
+
+    /// `T_root_frame` and the root's name.
+    fn to_root(&self, frame: &str) -> Result<(String, Iso), TfError> {
+        let mut t = Iso::identity();
+        let mut current = frame.to_string();
+        for _ in 0..=self.parent_of.len() {
+            match self.parent_of.get(&current) {
+                Some((parent, t_parent_child)) => {
+                    t = t_parent_child * t;
+                    current = parent.clone();
+                }
+                None => return Ok((current, t)),
+            }
+        }
+        Err(TfError::Loop(frame.to_string()))
+    }
+
+    /// `T_target_source`: maps coordinates in `source` to `target`.
+    pub fn lookup(&self, target: &str, source: &str) -> Result<Iso, TfError> {
+        let (root_t, t_root_target) = self.to_root(target.trim_start_matches('/'))?;
+        let (root_s, t_root_source) = self.to_root(source.trim_start_matches('/'))?;
+        if root_t != root_s {
+            let mut known: Vec<&str> = self.parent_of.keys().map(String::as_str).collect();
+            known.extend(self.parent_of.values().map(|(p, _)| p.as_str()));
+            known.sort();
+            known.dedup();
+            return Err(TfError::NotConnected { target: target.into(), from: source.into(), known: known.join(", ") });
+        }
+        Ok(t_root_target.inverse() * t_root_source)
+    }
+}

@@ -1,0 +1,12 @@
+//! ff3d: FF3D fruit detection and next-best-view planning for robotic harvesting.
+//!
+//! Every stage is a plain function over plain data; ROS messages and bags are converted at
+//! the edges ([`msgs`], [`bag`], [`sensor`]).
+
+pub mod bag;
+pub mod geometry;
+pub mod msgs;
+pub mod params;
+pub mod pipeline;
+pub mod sensor;
+pub mod sim;

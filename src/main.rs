@@ -1,0 +1,400 @@
+//! The `ff3d` command line.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+
+use ff3d::bag::{BagReader, BagWriter, QosKind};
+use ff3d::geometry::{iso_to_pose, iso_to_transform};
+use ff3d::msgs::{self, Header, PoseStamped, TFMessage, Time, TransformStamped};
+use ff3d::params::Params;
+use ff3d::sensor::colorize::{colorize, ColorizeParams};
+use ff3d::sensor::pointcloud::build_cloud;
+use ff3d::sim::board::BoardScene;
+
+#[derive(Parser)]
+#[command(name = "ff3d", version, about = "FF3D fruit detection and next-best-view planning (ROS 2)")]
+struct Cli {
+    #[command(flatten)]
+    global: GlobalArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args)]
+struct GlobalArgs {
+    /// ROS 2 params file (default: launch_params/ff3d.yaml when it exists).
+    #[arg(long, global = true)]
+    params_file: Option<PathBuf>,
+    /// Override one parameter, `key:=value` (repeatable).
+    #[arg(long = "param", short = 'p', global = true, value_name = "KEY:=VALUE")]
+    params: Vec<String>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Topics, types, message counts, time range and rates of a bag.
+    Info {
+        bag: PathBuf,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Write every message, decoded, as JSON lines to this file (`-` for stdout); byte
+        /// arrays named `data` are given as their length and CRC-32.
+        #[arg(long, value_name = "FILE")]
+        dump: Option<PathBuf>,
+    },
+    /// Copy a bag and add the coloured cloud of every synchronized scan.
+    Colorize {
+        bag: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write the analytic two-plane colorization scene as a bag.
+    Synth {
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of scans (the board moves 2 cm between them).
+        #[arg(long, default_value_t = 3)]
+        scans: u32,
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        #[arg(long, default_value_t = 360)]
+        height: u32,
+    },
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(Bench),
+    /// List every parameter with its value and meaning.
+    Params {
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// Colorization of one scan, against a plain projection-only baseline.
+    Colorize {
+        #[arg(long, default_value_t = 100_000)]
+        points: usize,
+        #[arg(long, default_value_t = 1280)]
+        width: u32,
+        #[arg(long, default_value_t = 720)]
+        height: u32,
+        #[arg(long, default_value_t = 50)]
+        iterations: u32,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn load_params(global: &GlobalArgs) -> Result<Params> {
+    let default = Path::new("launch_params/ff3d.yaml");
+    let file = match &global.params_file {
+        Some(p) => Some(p.as_path()),
+        None if default.exists() => Some(default),
+        None => {
+            eprintln!("note: {} not found; using built-in parameter defaults", default.display());
+            None
+        }
+    };
+    Params::load(file, &global.params).context("loading parameters")
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let params = load_params(&cli.global)?;
+    match cli.command {
+        Command::Info { bag, json, dump } => info(&bag, json, dump.as_deref()),
+        Command::Colorize { bag, out, json } => colorize_cmd(&bag, &out, &params, json),
+        Command::Synth { out, scans, width, height } => synth(&out, &params, scans, width, height),
+        Command::Bench(Bench::Colorize { points, width, height, iterations, json }) => {
+            bench_colorize(points, width, height, iterations, &params, json)
+        }
+        Command::Params { json } => {
+            let entries = params.entries();
+            if json {
+                let map: serde_json::Map<String, serde_json::Value> =
+                    entries.iter().map(|e| (e.name.clone(), serde_json::to_value(&e.value).unwrap_or_default())).collect();
+                println!("{}", serde_json::Value::Object(map));
+            } else {
+                for e in entries {
+                    println!("{:<32} {:<28} {}", e.name, serde_json::to_string(&e.value)?, e.description);
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn progress_bar(label: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg} {pos} messages ({per_sec})").expect("valid template"));
+    bar.set_message(label.to_string());
+    bar
+}
+
+/// Replaces every byte array named `data` by its length and CRC-32, keeping dumps small
+/// and comparable with any decoder.
+fn summarize_bytes(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(map) => {
+            for (k, child) in map.iter_mut() {
+                if k == "data" {
+                    if let serde_json::Value::Array(items) = child {
+                        let bytes: Vec<u8> = items.iter().map(|x| x.as_u64().unwrap_or(0) as u8).collect();
+                        *child = serde_json::json!({ "len": bytes.len(), "crc32": crc32fast::hash(&bytes) });
+                        continue;
+                    }
+                }
+                summarize_bytes(child);
+            }
+        }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(summarize_bytes),
+        _ => {}
+    }
+}
+
+#[derive(Default, serde::Serialize)]
+struct TopicSummary {
+    topic: String,
+    type_name: String,
+    count: u64,
+    first_ns: u64,
+    last_ns: u64,
+    rate_hz: f64,
+    undecodable: u64,
+}
+
+fn info(path: &Path, json: bool, dump: Option<&Path>) -> Result<()> {
+    use std::io::Write;
+    let reader = BagReader::open(path)?;
+    let (order, why) = reader.order();
+    let mut topics: std::collections::BTreeMap<String, TopicSummary> = std::collections::BTreeMap::new();
+    for c in reader.channels() {
+        topics.insert(c.topic.clone(), TopicSummary { topic: c.topic.clone(), type_name: c.type_name.clone(), ..Default::default() });
+    }
+    let mut out: Option<Box<dyn Write>> = match dump {
+        Some(p) if p == Path::new("-") => Some(Box::new(std::io::stdout().lock())),
+        Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?))),
+        None => None,
+    };
+    let mut read_error = None;
+    let mut total = 0u64;
+    for item in reader.messages(&[])? {
+        let m = match item {
+            Ok(m) => m,
+            Err(e) => {
+                read_error = Some(e.to_string());
+                break;
+            }
+        };
+        total += 1;
+        let t = topics.entry(m.topic().to_string()).or_insert_with(|| TopicSummary {
+            topic: m.topic().to_string(),
+            type_name: m.channel.type_name.clone(),
+            ..Default::default()
+        });
+        if t.count == 0 || m.log_time_ns < t.first_ns {
+            t.first_ns = m.log_time_ns;
+        }
+        t.last_ns = t.last_ns.max(m.log_time_ns);
+        t.count += 1;
+        let decoded = msgs::decode_to_json(&m.channel.type_name, &m.data);
+        if !matches!(decoded, Ok(Some(_))) {
+            t.undecodable += 1;
+        }
+        if let Some(w) = out.as_mut() {
+            let (msg, error) = match decoded {
+                Ok(Some(mut v)) => {
+                    summarize_bytes(&mut v);
+                    (v, None)
+                }
+                Ok(None) => (serde_json::Value::Null, Some(format!("type {} not known to ff3d", m.channel.type_name))),
+                Err(e) => (serde_json::Value::Null, Some(e.to_string())),
+            };
+            let line = serde_json::json!({
+                "topic": m.topic(), "type": m.channel.type_name, "log_time": m.log_time_ns,
+                "publish_time": m.publish_time_ns, "msg": msg, "error": error,
+            });
+            writeln!(w, "{line}")?;
+        }
+    }
+    if let Some(mut w) = out {
+        w.flush()?;
+    }
+    for t in topics.values_mut() {
+        let span = (t.last_ns - t.first_ns) as f64 * 1e-9;
+        t.rate_hz = if t.count > 1 && span > 0.0 { (t.count - 1) as f64 / span } else { 0.0 };
+    }
+    let first = topics.values().filter(|t| t.count > 0).map(|t| t.first_ns).min().unwrap_or(0);
+    let last = topics.values().map(|t| t.last_ns).max().unwrap_or(0);
+    if json {
+        let v = serde_json::json!({
+            "path": path.display().to_string(), "messages": total, "start_ns": first, "end_ns": last,
+            "duration_s": (last.saturating_sub(first)) as f64 * 1e-9,
+            "order": format!("{order:?}"), "order_note": why, "read_error": read_error,
+            "topics": topics.values().collect::<Vec<_>>(),
+        });
+        if dump != Some(Path::new("-")) {
+            println!("{v}");
+        }
+    } else if dump != Some(Path::new("-")) {
+        println!("bag:      {}", path.display());
+        println!("messages: {total}");
+        println!("time:     {:.6} .. {:.6} s ({:.3} s)", first as f64 * 1e-9, last as f64 * 1e-9, (last.saturating_sub(first)) as f64 * 1e-9);
+        if let Some(why) = why {
+            println!("order:    file order ({why})");
+        }
+        println!("{:<34} {:<36} {:>8} {:>10}", "topic", "type", "count", "rate (Hz)");
+        for t in topics.values() {
+            println!("{:<34} {:<36} {:>8} {:>10.2}", t.topic, t.type_name, t.count, t.rate_hz);
+            if t.undecodable > 0 {
+                println!("    {} message(s) ff3d cannot decode", t.undecodable);
+            }
+        }
+    }
+    if let Some(e) = read_error {
+        bail!("bag is damaged; {total} message(s) read before: {e}");
+    }
+    Ok(())
+}
+
+fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Result<()> {
+    let bar = progress_bar("colorizing");
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = Instant::now();
+    let report = ff3d::pipeline::colorize_bag(input, output, params, |n| bar.set_position(n))?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    if json {
+        let mut v = serde_json::to_value(&report)?;
+        v["seconds"] = serde_json::json!(seconds);
+        v["output"] = serde_json::json!(output.display().to_string());
+        println!("{v}");
+    } else {
+        let p = &report.points;
+        println!("wrote {} ({} messages, {} coloured clouds) in {seconds:.2} s", output.display(), report.messages_out, report.clouds_colored);
+        println!("points: {} in, {} coloured, {} behind the camera, {} outside the image, {} hidden (parallax), {} non-finite",
+            p.input, p.colored, p.behind, p.outside, p.occluded, report.non_finite_points);
+        let s = &report.sync;
+        println!("sync:   {} matched, {} without image, {} without pose, {} late, {} over queue", s.matched, s.no_image, s.no_pose, s.late, s.queue_full);
+        if report.extrinsic_from_params > 0 {
+            println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform)", report.extrinsic_from_params, params.topics.tf_static);
+        }
+        for (what, n) in &report.rejected {
+            println!("rejected {n}x {what}");
+        }
+    }
+    if let Some(e) = &report.read_error {
+        bail!("input bag is damaged; everything before the damage was processed: {e}");
+    }
+    Ok(())
+}
+
+fn synth(out: &Path, params: &Params, scans: u32, width: u32, height: u32) -> Result<()> {
+    let mut writer = BagWriter::create(out)?;
+    let mut scene = BoardScene::new(width, height);
+    let start_ns = 1_700_000_000_000_000_000u64;
+    let t_camera_lidar = scene.t_camera_lidar();
+    let tf = TFMessage {
+        transforms: vec![TransformStamped {
+            header: Header::new(Time::from_nanos(start_ns), &params.frames.camera),
+            child_frame_id: params.frames.lidar.clone(),
+            transform: iso_to_transform(&t_camera_lidar),
+        }],
+    };
+    writer.write(&params.topics.tf_static, QosKind::Latched, start_ns, &tf)?;
+    // The camera looks along base +x from 0.5 m up: optical z = base x, x = -y, y = -z.
+    let t_base_camera = ff3d::geometry::iso_from_parts([0.0, 0.0, 0.5], [-0.5, 0.5, -0.5, 0.5])?;
+    for i in 0..scans {
+        scene.board_x = -0.05 + 0.02 * i as f64;
+        let t = start_ns + 10_000_000 + i as u64 * 100_000_000;
+        let stamp = Time::from_nanos(t);
+        let image = scene.render();
+        let (points, _) = scene.lidar_scan(240, 135, 0.62, 0.36);
+        let info = scene.camera.to_camera_info(Header::new(stamp, &params.frames.camera));
+        writer.write(&params.topics.camera_info, QosKind::Reliable, t, &info)?;
+        writer.write(&params.topics.image, QosKind::SensorData, t + 1_000_000, &image.to_msg(Header::new(stamp, &params.frames.camera)))?;
+        writer.write(&params.topics.camera_pose, QosKind::Reliable, t + 1_000_000, &PoseStamped { header: Header::new(stamp, &params.frames.base), pose: iso_to_pose(&t_base_camera) })?;
+        let cloud = build_cloud(Header::new(stamp, &params.frames.lidar), &points, Some(&vec![1.0; points.len()]), None);
+        writer.write(&params.topics.lidar, QosKind::SensorData, t + 2_000_000, &cloud)?;
+    }
+    let n = writer.message_count();
+    writer.finish()?;
+    println!("wrote {} ({n} messages, {scans} scans)", out.display());
+    Ok(())
+}
+
+/// The baseline: transform and project each point with nalgebra f64 and take its pixel,
+/// with no occlusion test — the least any colorizer does.
+fn colorize_baseline(points: &[[f32; 3]], t: &ff3d::geometry::Iso, cam: &ff3d::sensor::camera::CameraModel, img: &ff3d::sensor::image::RgbImage) -> usize {
+    let mut n = 0;
+    for p in points {
+        let c = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        if let Some((u, v)) = cam.project([c.x, c.y, c.z], 0.05) {
+            if let Some((x, y)) = cam.pixel_of(u, v) {
+                n += img.pixel(x, y)[0] as usize & 1;
+            }
+        }
+    }
+    n
+}
+
+fn bench_colorize(points: usize, width: u32, height: u32, iterations: u32, params: &Params, json: bool) -> Result<()> {
+    if points == 0 || iterations == 0 {
+        bail!("--points and --iterations must be at least 1");
+    }
+    let scene = BoardScene::new(width, height);
+    let image = scene.render();
+    let aspect = height as f64 / width as f64;
+    let cols = ((points as f64 / aspect).sqrt()).ceil() as usize;
+    let rows = points.div_ceil(cols);
+    let (mut cloud, _) = scene.lidar_scan(cols, rows, 0.62, 0.62 * aspect);
+    cloud.truncate(points);
+    let t = scene.t_camera_lidar();
+    let cparams: ColorizeParams = params.colorize.to_colorize();
+    let time = |f: &mut dyn FnMut()| {
+        f();
+        let start = Instant::now();
+        for _ in 0..iterations {
+            f();
+        }
+        start.elapsed().as_secs_f64() * 1e3 / iterations as f64
+    };
+    let mut stats = None;
+    let ms = time(&mut || stats = Some(colorize(&cloud, &t, &scene.camera, &image, &cparams).expect("bench scene is consistent").1));
+    let mut sink = 0;
+    let baseline_ms = time(&mut || sink += colorize_baseline(&cloud, &t, &scene.camera, &image));
+    std::hint::black_box(sink);
+    let stats = stats.expect("ran");
+    let points_per_s = cloud.len() as f64 / (ms * 1e-3);
+    if json {
+        println!("{}", serde_json::json!({
+            "bench": "colorize", "points": cloud.len(), "width": width, "height": height, "iterations": iterations,
+            "ms_per_frame": ms, "points_per_s": points_per_s, "baseline": "project-only (nalgebra f64, no occlusion test)",
+            "baseline_ms_per_frame": baseline_ms, "ratio_vs_baseline": ms / baseline_ms, "stats": stats, "threads": 1,
+        }));
+    } else {
+        println!("colorize: {} points, {width}x{height} rgb8, {iterations} iterations, one thread", cloud.len());
+        println!("  ff3d colorize (with occlusion test): {ms:8.3} ms/frame  {:.1} M points/s", points_per_s / 1e6);
+        println!("  baseline (project only, no test):   {baseline_ms:8.3} ms/frame");
+        println!("  ratio ff3d / baseline:               {:8.2}", ms / baseline_ms);
+        println!("  points: {} coloured, {} hidden, {} outside", stats.colored, stats.occluded, stats.outside);
+    }
+    Ok(())
+}

@@ -1,0 +1,394 @@
+//! Parameters: one table below declares every parameter (name, type, default, meaning).
+//! `launch_params/ff3d.yaml` holds them in ROS 2 form (`ff3d: ros__parameters: ...`, nested
+//! maps giving dotted names); every subcommand reads it, and `--param key:=value` overrides.
+//! Unknown keys and wrong types are errors naming the key.
+
+use std::path::Path;
+
+use yaml_rust2::{Yaml, YamlLoader};
+
+/// A parameter value, as ROS 2's rcl_interfaces/ParameterValue has them.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(untagged)]
+pub enum ParamValue {
+    Bool(bool),
+    Integer(i64),
+    Double(f64),
+    String(String),
+    DoubleArray(Vec<f64>),
+    IntegerArray(Vec<i64>),
+    StringArray(Vec<String>),
+    BoolArray(Vec<bool>),
+}
+
+impl ParamValue {
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            ParamValue::Bool(_) => "bool",
+            ParamValue::Integer(_) => "integer",
+            ParamValue::Double(_) => "double",
+            ParamValue::String(_) => "string",
+            ParamValue::DoubleArray(_) => "double array",
+            ParamValue::IntegerArray(_) => "integer array",
+            ParamValue::StringArray(_) => "string array",
+            ParamValue::BoolArray(_) => "bool array",
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ParamError {
+    #[error("unknown parameter '{0}'")]
+    Unknown(String),
+    #[error("parameter '{key}' must be {expected}, got {got}")]
+    WrongType { key: String, expected: &'static str, got: String },
+    #[error("parameter '{key}': {reason}")]
+    Invalid { key: String, reason: String },
+    #[error("{path}: {reason}")]
+    File { path: String, reason: String },
+    #[error("override '{0}' is not of the form key:=value")]
+    BadOverride(String),
+}
+
+/// A Rust type a parameter can have.
+pub trait ParamType: Sized {
+    const EXPECTED: &'static str;
+    fn from_value(v: &ParamValue) -> Option<Self>;
+    fn to_value(&self) -> ParamValue;
+}
+
+impl ParamType for bool {
+    const EXPECTED: &'static str = "a bool";
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        if let ParamValue::Bool(b) = v { Some(*b) } else { None }
+    }
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Bool(*self)
+    }
+}
+impl ParamType for i64 {
+    const EXPECTED: &'static str = "an integer";
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        if let ParamValue::Integer(i) = v { Some(*i) } else { None }
+    }
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Integer(*self)
+    }
+}
+impl ParamType for u32 {
+    const EXPECTED: &'static str = "a non-negative integer (32-bit)";
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        if let ParamValue::Integer(i) = v { u32::try_from(*i).ok() } else { None }
+    }
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Integer(*self as i64)
+    }
+}
+impl ParamType for u64 {
+    const EXPECTED: &'static str = "a non-negative integer";
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        if let ParamValue::Integer(i) = v { u64::try_from(*i).ok() } else { None }
+    }
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Integer(*self as i64)
+    }
+}
+impl ParamType for f64 {
+    const EXPECTED: &'static str = "a number";
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        match v {
+            ParamValue::Double(d) => Some(*d),
+            ParamValue::Integer(i) => Some(*i as f64),
+            _ => None,
+        }
+    }
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Double(*self)
+    }
+}
+impl ParamType for String {
+    const EXPECTED: &'static str = "a string";
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        if let ParamValue::String(s) = v { Some(s.clone()) } else { None }
+    }
+    fn to_value(&self) -> ParamValue {
+        ParamValue::String(self.clone())
+    }
+}
+impl ParamType for Vec<f64> {
+    const EXPECTED: &'static str = "a list of numbers";
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        match v {
+            ParamValue::DoubleArray(d) => Some(d.clone()),
+            ParamValue::IntegerArray(i) => Some(i.iter().map(|x| *x as f64).collect()),
+            _ => None,
+        }
+    }
+    fn to_value(&self) -> ParamValue {
+        ParamValue::DoubleArray(self.clone())
+    }
+}
+
+/// One parameter as listed for `ros2 param list`, the docs and the YAML check.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamEntry {
+    pub name: String,
+    pub value: ParamValue,
+    pub description: &'static str,
+}
+
+macro_rules! params {
+    ($( $section:ident => $Section:ident { $( $field:ident : $ty:ty = $default:expr, $doc:literal; )* } )*) => {
+        $(
+            #[derive(Debug, Clone, PartialEq)]
+            pub struct $Section { $( #[doc = $doc] pub $field: $ty, )* }
+            impl Default for $Section {
+                fn default() -> Self { $Section { $( $field: $default, )* } }
+            }
+        )*
+
+        /// Every ff3d parameter, grouped by the first part of its dotted name.
+        #[derive(Debug, Clone, PartialEq, Default)]
+        pub struct Params { $( pub $section: $Section, )* }
+
+        impl Params {
+            /// Sets one parameter by its dotted name.
+            pub fn set(&mut self, key: &str, value: &ParamValue) -> Result<(), ParamError> {
+                $( $(
+                    if key == concat!(stringify!($section), ".", stringify!($field)) {
+                        self.$section.$field = <$ty as ParamType>::from_value(value).ok_or_else(|| ParamError::WrongType {
+                            key: key.to_string(),
+                            expected: <$ty as ParamType>::EXPECTED,
+                            got: format!("{} {}", value.type_name(), describe(value)),
+                        })?;
+                        return Ok(());
+                    }
+                )* )*
+                Err(ParamError::Unknown(key.to_string()))
+            }
+
+            /// All parameters with their current values.
+            pub fn entries(&self) -> Vec<ParamEntry> {
+                vec![ $( $(
+                    ParamEntry {
+                        name: concat!(stringify!($section), ".", stringify!($field)).to_string(),
+                        value: ParamType::to_value(&self.$section.$field),
+                        description: $doc,
+                    },
+                )* )* ]
+            }
+        }
+    };
+}
+
+fn describe(v: &ParamValue) -> String {
+    serde_json::to_string(v).unwrap_or_default()
+}
+
+fn s(v: &str) -> String {
+    v.to_string()
+}
+
+params! {
+    topics => TopicParams {
+        lidar: String = s("/livox/lidar"), "Lidar point cloud (sensor_msgs/PointCloud2) in the Lidar frame.";
+        image: String = s("/camera/color/image_raw"), "Camera image (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8 or mono8).";
+        camera_info: String = s("/camera/color/camera_info"), "Camera intrinsics (sensor_msgs/CameraInfo) of the image topic.";
+        camera_pose: String = s("/camera_pose"), "Camera optical frame pose in the base frame (geometry_msgs/PoseStamped).";
+        tf_static: String = s("/tf_static"), "Static transforms (tf2_msgs/TFMessage), source of the Lidar-camera extrinsic.";
+        colored_points: String = s("/ff3d/colored_points"), "Output: coloured cloud (sensor_msgs/PointCloud2 with packed rgb).";
+    }
+    frames => FrameParams {
+        base: String = s("base_link"), "Robot base frame (UR5 base); the fruit map lives here.";
+        camera: String = s("camera_color_optical_frame"), "Camera optical frame (z forward, x right, y down).";
+        lidar: String = s("lidar_link"), "Lidar frame, used to look the extrinsic up on /tf_static.";
+    }
+    extrinsic => ExtrinsicParams {
+        source: String = s("tf_static"), "Where T_camera_lidar comes from: 'tf_static' (the topic, falling back to the values below until it arrives) or 'param' (the values below only).";
+        translation: Vec<f64> = vec![0.0, 0.0, 0.0], "T_camera_lidar translation [x, y, z] in m: the Lidar origin in the camera optical frame.";
+        rotation: Vec<f64> = vec![0.0, 0.0, 0.0, 1.0], "T_camera_lidar rotation as a unit quaternion [x, y, z, w].";
+    }
+    sync => SyncParams {
+        slop_s: f64 = 0.05, "Approximate-time sync: largest stamp difference between a cloud and its image or pose (s).";
+        max_pending: u32 = 8, "Clouds waiting for their image or pose at most; older ones are dropped and counted.";
+        require_pose: bool = false, "Drop clouds with no camera pose within the slop (true), or colour them in the camera frame only (false).";
+    }
+    colorize => ColorizeParamsYaml {
+        min_depth_m: f64 = 0.05, "Points nearer than this along the optical axis count as behind the camera (m).";
+        depth_tolerance_m: f64 = 0.03, "Occlusion test: a point deeper than the nearest surface around its pixel by more than this is hidden (m).";
+        depth_tolerance_ratio: f64 = 0.02, "Occlusion test: extra tolerance per metre of depth (fraction of the nearer depth).";
+        zbuffer_cell_px: u32 = 6, "Occlusion test z-buffer cell (pixels); about the spacing of projected Lidar points.";
+        occlusion_test: bool = true, "Run the Lidar-camera parallax occlusion test (disable only to measure its effect).";
+        output_frame: String = s("base"), "Frame of the coloured cloud: 'base' (when a camera pose is matched; else camera) or 'camera'.";
+    }
+}
+
+impl ColorizeParamsYaml {
+    pub fn to_colorize(&self) -> crate::sensor::colorize::ColorizeParams {
+        crate::sensor::colorize::ColorizeParams {
+            min_depth_m: self.min_depth_m,
+            depth_tolerance_m: self.depth_tolerance_m,
+            depth_tolerance_ratio: self.depth_tolerance_ratio,
+            zbuffer_cell_px: self.zbuffer_cell_px,
+            occlusion_test: self.occlusion_test,
+        }
+    }
+}
+
+impl Params {
+    /// Checks values that a type alone does not pin down.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let invalid = |key: &str, reason: String| Err(ParamError::Invalid { key: key.into(), reason });
+        if !["tf_static", "param"].contains(&self.extrinsic.source.as_str()) {
+            return invalid("extrinsic.source", format!("must be 'tf_static' or 'param', got '{}'", self.extrinsic.source));
+        }
+        if self.extrinsic.translation.len() != 3 {
+            return invalid("extrinsic.translation", format!("needs 3 values, got {}", self.extrinsic.translation.len()));
+        }
+        if self.extrinsic.rotation.len() != 4 {
+            return invalid("extrinsic.rotation", format!("needs 4 values [x, y, z, w], got {}", self.extrinsic.rotation.len()));
+        }
+        if let Err(e) = self.extrinsic_iso() {
+            return invalid("extrinsic.rotation", e.to_string());
+        }
+        if !(self.sync.slop_s >= 0.0) {
+            return invalid("sync.slop_s", format!("must be >= 0, got {}", self.sync.slop_s));
+        }
+        if self.sync.max_pending == 0 {
+            return invalid("sync.max_pending", "must be at least 1".into());
+        }
+        if self.colorize.zbuffer_cell_px == 0 {
+            return invalid("colorize.zbuffer_cell_px", "must be at least 1".into());
+        }
+        for (key, v) in [
+            ("colorize.min_depth_m", self.colorize.min_depth_m),
+            ("colorize.depth_tolerance_m", self.colorize.depth_tolerance_m),
+            ("colorize.depth_tolerance_ratio", self.colorize.depth_tolerance_ratio),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return invalid(key, format!("must be a finite number >= 0, got {v}"));
+            }
+        }
+        if !["base", "camera"].contains(&self.colorize.output_frame.as_str()) {
+            return invalid("colorize.output_frame", format!("must be 'base' or 'camera', got '{}'", self.colorize.output_frame));
+        }
+        Ok(())
+    }
+
+    /// The extrinsic given as parameters, `T_camera_lidar`.
+    pub fn extrinsic_iso(&self) -> Result<crate::geometry::Iso, crate::geometry::PoseError> {
+        let t = &self.extrinsic.translation;
+        let q = &self.extrinsic.rotation;
+        let get = |v: &Vec<f64>, i: usize| v.get(i).copied().unwrap_or(f64::NAN);
+        crate::geometry::iso_from_parts([get(t, 0), get(t, 1), get(t, 2)], [get(q, 0), get(q, 1), get(q, 2), get(q, 3)])
+    }
+
+    /// Applies the parameters of a ROS 2 params file for node `node_name`: entries under the
+    /// node's name (optionally namespaced, `/ns/name` or nested `/ns: name:`) and `/**`.
+    pub fn apply_file(&mut self, path: &Path, node_name: &str) -> Result<(), ParamError> {
+        let file_err = |reason: String| ParamError::File { path: path.display().to_string(), reason };
+        let text = std::fs::read_to_string(path).map_err(|e| file_err(e.to_string()))?;
+        let docs = YamlLoader::load_from_str(&text).map_err(|e| file_err(format!("not valid YAML: {e}")))?;
+        let Some(root) = docs.first() else { return Ok(()) };
+        let mut blocks = Vec::new();
+        collect_parameter_blocks(root, node_name, &mut Vec::new(), &mut blocks).map_err(file_err)?;
+        if blocks.is_empty() {
+            return Err(file_err(format!("no 'ros__parameters' block for node '{node_name}' or '/**'")));
+        }
+        for block in blocks {
+            let mut flat = Vec::new();
+            flatten(block, "", &mut flat).map_err(file_err)?;
+            for (key, value) in flat {
+                self.set(&key, &value)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies `key:=value` overrides (values are YAML scalars or lists).
+    pub fn apply_overrides<S: AsRef<str>>(&mut self, overrides: &[S]) -> Result<(), ParamError> {
+        for o in overrides {
+            let o = o.as_ref();
+            let (key, value) = o.split_once(":=").ok_or_else(|| ParamError::BadOverride(o.to_string()))?;
+            let yaml = YamlLoader::load_from_str(value)
+                .ok()
+                .and_then(|d| d.into_iter().next())
+                .unwrap_or(Yaml::String(value.to_string()));
+            let value = yaml_to_value(&yaml).map_err(|reason| ParamError::Invalid { key: key.to_string(), reason })?;
+            self.set(key.trim(), &value)?;
+        }
+        Ok(())
+    }
+
+    /// Defaults, then the file (when given or when the default file exists), then overrides,
+    /// then validation.
+    pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Self, ParamError> {
+        let mut params = Params::default();
+        if let Some(path) = file {
+            params.apply_file(path, "ff3d")?;
+        }
+        params.apply_overrides(overrides)?;
+        params.validate()?;
+        Ok(params)
+    }
+}
+
+fn collect_parameter_blocks<'a>(node: &'a Yaml, node_name: &str, path: &mut Vec<String>, out: &mut Vec<&'a Yaml>) -> Result<(), String> {
+    let Yaml::Hash(map) = node else { return Ok(()) };
+    for (k, v) in map {
+        let key = k.as_str().ok_or_else(|| format!("top-level key {k:?} is not a string"))?;
+        if key == "ros__parameters" {
+            let full = path.join("/");
+            let name = full.trim_start_matches('/').rsplit('/').next().unwrap_or("");
+            if full == "/**" || full == "**" || name == node_name {
+                if !matches!(v, Yaml::Hash(_)) {
+                    return Err(format!("'{full}: ros__parameters' is not a map"));
+                }
+                out.push(v);
+            }
+        } else if path.len() < 4 {
+            path.push(key.trim_end_matches('/').to_string());
+            collect_parameter_blocks(v, node_name, path, out)?;
+            path.pop();
+        }
+    }
+    Ok(())
+}
+
+fn flatten(node: &Yaml, prefix: &str, out: &mut Vec<(String, ParamValue)>) -> Result<(), String> {
+    let Yaml::Hash(map) = node else { return Err(format!("'{prefix}' is not a map")) };
+    for (k, v) in map {
+        let key = k.as_str().ok_or_else(|| format!("key {k:?} under '{prefix}' is not a string"))?;
+        let name = if prefix.is_empty() { key.to_string() } else { format!("{prefix}.{key}") };
+        match v {
+            Yaml::Hash(_) => flatten(v, &name, out)?,
+            _ => out.push((name.clone(), yaml_to_value(v).map_err(|e| format!("parameter '{name}': {e}"))?)),
+        }
+    }
+    Ok(())
+}
+
+fn yaml_to_value(v: &Yaml) -> Result<ParamValue, String> {
+    Ok(match v {
+        Yaml::Boolean(b) => ParamValue::Bool(*b),
+        Yaml::Integer(i) => ParamValue::Integer(*i),
+        Yaml::Real(r) => ParamValue::Double(r.parse().map_err(|_| format!("'{r}' is not a number"))?),
+        Yaml::String(s) => ParamValue::String(s.clone()),
+        Yaml::Array(items) => {
+            let values: Vec<ParamValue> = items.iter().map(yaml_to_value).collect::<Result<_, _>>()?;
+            if values.iter().all(|v| matches!(v, ParamValue::Integer(_))) && !values.is_empty() {
+                ParamValue::IntegerArray(values.iter().map(|v| if let ParamValue::Integer(i) = v { *i } else { 0 }).collect())
+            } else if values.iter().all(|v| matches!(v, ParamValue::Integer(_) | ParamValue::Double(_))) {
+                ParamValue::DoubleArray(values.iter().map(|v| f64::from_value(v).unwrap_or(f64::NAN)).collect())
+            } else if values.iter().all(|v| matches!(v, ParamValue::String(_))) {
+                ParamValue::StringArray(values.iter().map(|v| String::from_value(v).unwrap_or_default()).collect())
+            } else if values.iter().all(|v| matches!(v, ParamValue::Bool(_))) {
+                ParamValue::BoolArray(values.iter().map(|v| bool::from_value(v).unwrap_or_default()).collect())
+            } else {
+                return Err("lists must hold values of one type".into());
+            }
+        }
+        Yaml::Null => return Err("has no value (null)".into()),
+        other => return Err(format!("unsupported YAML value {other:?}")),
+    })
+}

@@ -1,0 +1,160 @@
+//! Approximate-time matching of a Lidar cloud with the camera image and pose nearest to its
+//! stamp (within `slop`). A cloud is matched as soon as it can be matched for certain: once
+//! an image (and pose) stamped at or after it has arrived, no later message can be nearer.
+
+use std::collections::VecDeque;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stamped<T> {
+    pub stamp_ns: u64,
+    pub value: T,
+}
+
+/// One synchronized set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Matched<C, I, P> {
+    pub cloud: Stamped<C>,
+    pub image: Stamped<I>,
+    pub pose: Option<Stamped<P>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DropReason {
+    NoImageWithinSlop,
+    NoPoseWithinSlop,
+    /// More clouds waited than `max_pending`; the oldest went.
+    QueueFull,
+    /// The cloud's stamp is older than one already matched (time went backwards).
+    Late,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum SyncEvent<C, I, P> {
+    Matched(Matched<C, I, P>),
+    Dropped { stamp_ns: u64, reason: DropReason },
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SyncStats {
+    pub matched: u64,
+    pub no_image: u64,
+    pub no_pose: u64,
+    pub queue_full: u64,
+    pub late: u64,
+}
+
+pub struct ApproxSync<C, I, P> {
+    slop_ns: u64,
+    require_pose: bool,
+    max_pending: usize,
+    clouds: VecDeque<Stamped<C>>,
+    images: VecDeque<Stamped<I>>,
+    poses: VecDeque<Stamped<P>>,
+    last_matched_ns: Option<u64>,
+    pub stats: SyncStats,
+}
+
+fn insert_sorted<T>(q: &mut VecDeque<Stamped<T>>, item: Stamped<T>, cap: usize) {
+    let at = q.partition_point(|x| x.stamp_ns <= item.stamp_ns);
+    q.insert(at, item);
+    while q.len() > cap {
+        q.pop_front();
+    }
+}
+
+/// The entry nearest `t` within `slop`.
+fn nearest<T: Clone>(q: &VecDeque<Stamped<T>>, t: u64, slop: u64) -> Option<Stamped<T>> {
+    q.iter().filter(|x| x.stamp_ns.abs_diff(t) <= slop).min_by_key(|x| x.stamp_ns.abs_diff(t)).cloned()
+}
+
+impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
+    /// Buffers keep at most `max_pending` clouds and `4 * max_pending` images and poses.
+    pub fn new(slop_s: f64, require_pose: bool, max_pending: usize) -> Self {
+        ApproxSync {
+            slop_ns: (slop_s.max(0.0) * 1e9) as u64,
+            require_pose,
+            max_pending: max_pending.max(1),
+            clouds: VecDeque::new(),
+            images: VecDeque::new(),
+            poses: VecDeque::new(),
+            last_matched_ns: None,
+            stats: SyncStats::default(),
+        }
+    }
+
+    pub fn push_cloud(&mut self, stamp_ns: u64, value: C) -> Vec<SyncEvent<C, I, P>> {
+        let mut events = Vec::new();
+        if self.last_matched_ns.is_some_and(|t| stamp_ns < t) {
+            self.stats.late += 1;
+            events.push(SyncEvent::Dropped { stamp_ns, reason: DropReason::Late });
+            return events;
+        }
+        insert_sorted(&mut self.clouds, Stamped { stamp_ns, value }, usize::MAX);
+        while self.clouds.len() > self.max_pending {
+            let old = self.clouds.pop_front().expect("non-empty");
+            self.stats.queue_full += 1;
+            events.push(SyncEvent::Dropped { stamp_ns: old.stamp_ns, reason: DropReason::QueueFull });
+        }
+        events.extend(self.drain(false));
+        events
+    }
+
+    pub fn push_image(&mut self, stamp_ns: u64, value: I) -> Vec<SyncEvent<C, I, P>> {
+        insert_sorted(&mut self.images, Stamped { stamp_ns, value }, 4 * self.max_pending);
+        self.drain(false)
+    }
+
+    pub fn push_pose(&mut self, stamp_ns: u64, value: P) -> Vec<SyncEvent<C, I, P>> {
+        insert_sorted(&mut self.poses, Stamped { stamp_ns, value }, 4 * self.max_pending);
+        self.drain(false)
+    }
+
+    /// Matches what is still pending with what has arrived (end of a bag).
+    pub fn flush(&mut self) -> Vec<SyncEvent<C, I, P>> {
+        self.drain(true)
+    }
+
+    pub fn pending(&self) -> usize {
+        self.clouds.len()
+    }
+
+    fn drain(&mut self, flush: bool) -> Vec<SyncEvent<C, I, P>> {
+        let mut events = Vec::new();
+        while let Some(cloud) = self.clouds.front() {
+            let t = cloud.stamp_ns;
+            let image_decided = flush || self.images.back().is_some_and(|i| i.stamp_ns >= t)
+                || self.images.back().is_some_and(|i| i.stamp_ns > t.saturating_add(self.slop_ns));
+            let pose_decided = !self.require_pose || flush || self.poses.back().is_some_and(|p| p.stamp_ns >= t);
+            if !(image_decided && pose_decided) {
+                break;
+            }
+            let cloud = self.clouds.pop_front().expect("non-empty");
+            let image = nearest(&self.images, t, self.slop_ns);
+            let pose = nearest(&self.poses, t, self.slop_ns);
+            match (image, pose) {
+                (None, _) => {
+                    self.stats.no_image += 1;
+                    events.push(SyncEvent::Dropped { stamp_ns: t, reason: DropReason::NoImageWithinSlop });
+                }
+                (Some(_), None) if self.require_pose => {
+                    self.stats.no_pose += 1;
+                    events.push(SyncEvent::Dropped { stamp_ns: t, reason: DropReason::NoPoseWithinSlop });
+                }
+                (Some(image), pose) => {
+                    self.stats.matched += 1;
+                    self.last_matched_ns = Some(t);
+                    events.push(SyncEvent::Matched(Matched { cloud, image, pose }));
+                }
+            }
+            // Messages far older than the next pending cloud can no longer match anything.
+            let horizon = self.clouds.front().map_or(t, |c| c.stamp_ns).saturating_sub(self.slop_ns);
+            while self.images.len() > 1 && self.images[1].stamp_ns < horizon {
+                self.images.pop_front();
+            }
+            while self.poses.len() > 1 && self.poses[1].stamp_ns < horizon {
+                self.poses.pop_front();
+            }
+        }
+        events
+    }
+}

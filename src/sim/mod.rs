@@ -1,0 +1,3 @@
+//! Simulated sensor data with exact ground truth.
+
+pub mod board;
