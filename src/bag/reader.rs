@@ -4,6 +4,8 @@ use std::path::Path;
 use std::sync::Arc;
 
 use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
+use mcap::sans_io::message_reader::{MessageReadEvent, MessageReader};
+use mcap::sans_io::LinearReaderOptions;
 
 use super::BagError;
 use crate::msgs::{decode, RosMessage};
@@ -119,11 +121,7 @@ impl BagReader {
                 let channels = summary.channels.iter().map(|(id, c)| (*id, Arc::new(channel_info(c)))).collect();
                 Ok(Box::new(IndexedIter { bag: self, reader, channels, count: 0, last_time: 0, done: false }))
             }
-            None => {
-                let stream = mcap::MessageStream::new_with_options(&self.map, mcap::read::Options::IgnoreEndMagic.into())
-                    .map_err(|source| BagError::Open { path: self.path.clone(), source })?;
-                Ok(Box::new(LinearIter { bag: self, stream, filter, channels: HashMap::new(), count: 0, last_time: 0, done: false }))
-            }
+            None => Ok(Box::new(self.linear(filter))),
         }
     }
 
@@ -132,17 +130,33 @@ impl BagReader {
         let mut out: Vec<ChannelInfo> = match &self.summary {
             Some(s) => s.channels.values().map(|c| channel_info(c)).collect(),
             None => {
-                let mut seen = HashMap::new();
-                if let Ok(stream) = mcap::MessageStream::new_with_options(&self.map, mcap::read::Options::IgnoreEndMagic.into()) {
-                    for m in stream.map_while(Result::ok) {
-                        seen.entry(m.channel.id).or_insert_with(|| channel_info(&m.channel));
-                    }
+                let mut seen: HashMap<u16, ChannelInfo> = HashMap::new();
+                for m in self.linear(BTreeSet::new()).map_while(Result::ok) {
+                    seen.entry(m.channel.id).or_insert_with(|| (*m.channel).clone());
                 }
                 seen.into_values().collect()
             }
         };
         out.sort_by(|a, b| a.topic.cmp(&b.topic));
         out
+    }
+}
+
+impl BagReader {
+    /// Scans the data section record by record (no index needed). Record lengths are capped,
+    /// so a damaged length field is an error rather than a giant allocation.
+    fn linear(&self, filter: BTreeSet<String>) -> LinearIter<'_> {
+        let options = LinearReaderOptions::default().with_skip_end_magic(true).with_record_length_limit(RECORD_LIMIT);
+        LinearIter {
+            bag: self,
+            reader: MessageReader::new_with_options(options),
+            offset: 0,
+            filter,
+            channels: HashMap::new(),
+            count: 0,
+            last_time: 0,
+            done: false,
+        }
     }
 }
 
@@ -232,7 +246,8 @@ impl Iterator for IndexedIter<'_> {
 
 struct LinearIter<'a> {
     bag: &'a BagReader,
-    stream: mcap::MessageStream<'a>,
+    reader: MessageReader,
+    offset: usize,
     filter: BTreeSet<String>,
     channels: HashMap<u16, Arc<ChannelInfo>>,
     count: u64,
@@ -248,18 +263,33 @@ impl Iterator for LinearIter<'_> {
             return None;
         }
         loop {
-            match self.stream.next()? {
-                Ok(m) => {
+            let event = match self.reader.next_event() {
+                None => {
+                    self.done = true;
+                    return None;
+                }
+                Some(e) => e,
+            };
+            match event {
+                Ok(MessageReadEvent::ReadRequest(need)) => {
+                    let map = &self.bag.map[..];
+                    let n = need.min(map.len() - self.offset);
+                    if n == 0 {
+                        // The file ended inside a record: a truncated recording.
+                        self.done = true;
+                        return Some(Err(self.corrupt(mcap::McapError::UnexpectedEof)));
+                    }
+                    self.reader.insert(n).copy_from_slice(&map[self.offset..self.offset + n]);
+                    self.reader.notify_read(n);
+                    self.offset += n;
+                }
+                Ok(MessageReadEvent::Message(m)) => {
                     self.count += 1;
                     self.last_time = m.log_time;
                     if !self.filter.is_empty() && !self.filter.contains(&m.channel.topic) {
                         continue;
                     }
-                    let channel = self
-                        .channels
-                        .entry(m.channel.id)
-                        .or_insert_with(|| Arc::new(channel_info(&m.channel)))
-                        .clone();
+                    let channel = self.channels.entry(m.channel.id).or_insert_with(|| Arc::new(channel_info(&m.channel))).clone();
                     return Some(Ok(BagMessage {
                         channel,
                         log_time_ns: m.log_time,
@@ -269,14 +299,15 @@ impl Iterator for LinearIter<'_> {
                 }
                 Err(source) => {
                     self.done = true;
-                    return Some(Err(BagError::Corrupt {
-                        path: self.bag.path.clone(),
-                        messages_read: self.count,
-                        last_log_time_ns: self.last_time,
-                        source,
-                    }));
+                    return Some(Err(self.corrupt(source)));
                 }
             }
         }
+    }
+}
+
+impl LinearIter<'_> {
+    fn corrupt(&self, source: mcap::McapError) -> BagError {
+        BagError::Corrupt { path: self.bag.path.clone(), messages_read: self.count, last_log_time_ns: self.last_time, source }
     }
 }

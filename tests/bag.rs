@@ -1,0 +1,137 @@
+//! MCAP bags: rosbag2 conventions, log-time order, topic filters, damaged files.
+
+mod common;
+
+use ff3d::bag::{BagReader, BagWriter, QosKind, ReadOrder};
+use ff3d::msgs::*;
+
+fn write_sample(path: &std::path::Path, n: u32) {
+    let mut w = BagWriter::create(path).unwrap();
+    // Deliberately out of log-time order: the reader must sort by log time.
+    for i in (0..n).rev() {
+        let t = 1_000_000_000 + i as u64 * 10_000_000;
+        w.write("/a", QosKind::Reliable, t, &PoseStamped { header: Header::new(Time::from_nanos(t), "base_link"), ..Default::default() }).unwrap();
+        w.write("/b", QosKind::SensorData, t + 1, &Image { width: 4, height: 1, step: 12, encoding: "rgb8".into(), data: vec![i as u8; 12], ..Default::default() }).unwrap();
+    }
+    w.write("/tf_static", QosKind::Latched, 500, &TFMessage::default()).unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn writes_rosbag2_conventions_and_reads_in_log_time_order() {
+    let path = common::test_bag_dir().join("sample_poses_images.mcap");
+    write_sample(&path, 50);
+    let reader = BagReader::open(&path).unwrap();
+    assert_eq!(reader.order().0, ReadOrder::LogTime);
+    let channels = reader.channels();
+    assert_eq!(channels.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>(), ["/a", "/b", "/tf_static"]);
+    for c in &channels {
+        assert_eq!(c.schema_encoding, "ros2msg");
+        assert_eq!(c.message_encoding, "cdr");
+        assert!(c.type_name.contains("/msg/"));
+        assert!(c.metadata["offered_qos_profiles"].starts_with("- history: 1\n"));
+    }
+    let tf = channels.iter().find(|c| c.topic == "/tf_static").unwrap();
+    assert!(tf.metadata["offered_qos_profiles"].contains("durability: 1"), "tf_static is transient local");
+    assert!(tf.definition.contains("MSG: geometry_msgs/TransformStamped"));
+
+    let msgs: Vec<_> = reader.messages(&[]).unwrap().map(Result::unwrap).collect();
+    assert_eq!(msgs.len(), 101);
+    assert!(msgs.windows(2).all(|w| w[0].log_time_ns <= w[1].log_time_ns));
+    assert_eq!(msgs[0].topic(), "/tf_static");
+    let img: Image = msgs[2].decode().unwrap();
+    assert_eq!(img.data, vec![0u8; 12]);
+    assert!(msgs[1].decode::<Image>().is_err(), "wrong type is an error");
+
+    let only_b: Vec<_> = reader.messages(&["/b"]).unwrap().map(Result::unwrap).collect();
+    assert_eq!(only_b.len(), 50);
+    assert!(only_b.iter().all(|m| m.topic() == "/b"));
+}
+
+#[test]
+fn bytes_on_disk_are_the_encoded_message() {
+    let path = common::test_bag_dir().join("sample_marker.mcap");
+    let marker = Marker { ns: "n".into(), id: 3, r#type: Marker::SPHERE, text: "hi".into(), ..Default::default() };
+    let mut w = BagWriter::create(&path).unwrap();
+    w.write("/ff3d/markers", QosKind::Reliable, 1, &MarkerArray { markers: vec![marker.clone()] }).unwrap();
+    w.finish().unwrap();
+    let reader = BagReader::open(&path).unwrap();
+    let m = reader.messages(&[]).unwrap().next().unwrap().unwrap();
+    assert_eq!(m.data, encode(&MarkerArray { markers: vec![marker] }));
+}
+
+#[test]
+fn truncated_bag_yields_the_messages_before_the_damage_then_an_error() {
+    let dir = common::scratch_dir("bag-truncated");
+    let path = dir.join("full.mcap");
+    // Many small chunks: one large message per chunk-sized write.
+    let mut w = BagWriter::create(&path).unwrap();
+    for i in 0..20u64 {
+        let img = Image { width: 1024, height: 512, step: 3072, encoding: "rgb8".into(), data: (0..3072 * 512).map(|j| (j as u64 * 7 + i) as u8).collect(), ..Default::default() };
+        w.write("/img", QosKind::SensorData, 1000 + i, &img).unwrap();
+    }
+    w.finish().unwrap();
+    let full = std::fs::read(&path).unwrap();
+    for fraction in [0.3, 0.55, 0.8, 0.97] {
+        let cut = (full.len() as f64 * fraction) as usize;
+        let p = dir.join(format!("cut_{cut}.mcap"));
+        std::fs::write(&p, &full[..cut]).unwrap();
+        let reader = BagReader::open(&p).unwrap();
+        assert_eq!(reader.order().0, ReadOrder::FileRecovery);
+        let mut ok = 0;
+        let mut err = None;
+        for m in reader.messages(&[]).unwrap() {
+            match m {
+                Ok(m) => {
+                    let img: Image = m.decode().unwrap();
+                    assert_eq!(m.log_time_ns, 1000 + ok, "messages in order, none skipped");
+                    assert_eq!(img.data[1], (7 + ok) as u8);
+                    ok += 1;
+                }
+                Err(e) => err = Some(e.to_string()),
+            }
+        }
+        match err {
+            Some(err) => assert!(err.contains(&format!("after {ok} message(s)")), "{err}"),
+            // Cut inside the summary section: every message is intact, only the index is lost.
+            None => assert_eq!(ok, 20, "cut at {fraction} lost messages without an error"),
+        }
+        assert!(ok >= (20.0 * fraction) as u64 - 2, "only {ok} messages recovered at {fraction}");
+    }
+}
+
+#[test]
+fn random_corruption_never_panics() {
+    let dir = common::scratch_dir("bag-fuzz");
+    let path = dir.join("base.mcap");
+    write_sample(&path, 8);
+    let valid = std::fs::read(&path).unwrap();
+    let mut rng = common::rng(7);
+    let mut opened = 0;
+    for i in 0..300 {
+        let bytes = if i % 10 == 0 { common::random_bytes(&mut rng, 400) } else { common::mutate(&mut rng, &valid) };
+        let p = dir.join("mutated.mcap");
+        std::fs::write(&p, &bytes).unwrap();
+        let Ok(reader) = BagReader::open(&p) else { continue };
+        opened += 1;
+        let _ = reader.channels();
+        let messages: Vec<_> = match reader.messages(&[]) {
+            Ok(it) => it.take(1000).collect(),
+            Err(_) => continue,
+        };
+        for m in messages.into_iter().flatten() {
+            let _ = decode_to_json(&m.channel.type_name, &m.data);
+        }
+    }
+    assert!(opened > 100);
+}
+
+#[test]
+fn not_an_mcap_is_a_clear_error() {
+    let dir = common::scratch_dir("bag-bad");
+    let p = dir.join("x.mcap");
+    std::fs::write(&p, b"this is not a bag").unwrap();
+    let err = BagReader::open(&p).err().unwrap().to_string();
+    assert!(err.contains("x.mcap") && err.contains("not a readable MCAP"), "{err}");
+    assert!(BagReader::open(dir.join("missing.mcap")).is_err());
+}

@@ -1,0 +1,111 @@
+//! Image decoding and the camera model.
+
+use ff3d::msgs::{CameraInfo, Header, Image};
+use ff3d::sensor::camera::{CameraError, CameraModel, Distortion};
+use ff3d::sensor::image::{decode_image, ImageError};
+
+fn image(encoding: &str, channels: usize, width: u32, height: u32, pad: usize) -> Image {
+    let step = width as usize * channels + pad;
+    let mut data = vec![0xEEu8; step * height as usize];
+    for y in 0..height as usize {
+        for x in 0..width as usize {
+            for c in 0..channels {
+                data[y * step + x * channels + c] = (10 * c + x + 3 * y) as u8;
+            }
+        }
+    }
+    Image { header: Header::default(), height, width, encoding: encoding.into(), is_bigendian: 0, step: step as u32, data }
+}
+
+#[test]
+fn decodes_each_encoding_honouring_step() {
+    let (w, h) = (5, 3);
+    for (enc, ch, order) in [("rgb8", 3, [0, 1, 2]), ("bgr8", 3, [2, 1, 0]), ("rgba8", 4, [0, 1, 2]), ("bgra8", 4, [2, 1, 0]), ("mono8", 1, [0, 0, 0])] {
+        for pad in [0, 3] {
+            let img = decode_image(&image(enc, ch, w, h, pad)).unwrap();
+            for y in 0..h {
+                for x in 0..w {
+                    let expect = order.map(|c| (10 * c + x as usize + 3 * y as usize) as u8);
+                    assert_eq!(img.pixel(x, y), expect, "{enc} pad {pad} at {x},{y}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn image_errors_name_the_problem() {
+    let e = decode_image(&image("16UC1", 2, 4, 4, 0)).unwrap_err();
+    assert_eq!(e, ImageError::UnsupportedEncoding("16UC1".into()));
+    assert!(e.to_string().contains("16UC1"));
+    let mut short = image("rgb8", 3, 4, 4, 0);
+    short.data.truncate(40);
+    assert!(matches!(decode_image(&short), Err(ImageError::Truncated { actual: 40, needed: 48, .. })));
+    let mut step = image("rgb8", 3, 4, 4, 0);
+    step.step = 11;
+    assert!(matches!(decode_image(&step), Err(ImageError::StepTooSmall { .. })));
+}
+
+fn info(model: &str, d: Vec<f64>) -> CameraInfo {
+    let mut i = CameraModel::pinhole(1280, 720, 910.0, 905.0, 641.5, 358.25).to_camera_info(Header::default());
+    i.distortion_model = model.into();
+    i.d = d;
+    i
+}
+
+#[test]
+fn pinhole_projection_and_pixel_centres() {
+    let cam = CameraModel::from_camera_info(&info("plumb_bob", vec![0.0; 5])).unwrap();
+    assert_eq!(cam.distortion, Distortion::None);
+    let (u, v) = cam.project([0.1, -0.2, 2.0], 0.01).unwrap();
+    assert!((u - (910.0 * 0.05 + 641.5)).abs() < 1e-12 && (v - (905.0 * -0.1 + 358.25)).abs() < 1e-12);
+    assert_eq!(cam.project([0.0, 0.0, -1.0], 0.01), None);
+    assert_eq!(cam.pixel_of(0.49, -0.5), Some((0, 0)));
+    assert_eq!(cam.pixel_of(-0.51, 3.0), None);
+    assert_eq!(cam.pixel_of(1279.49, 719.49), Some((1279, 719)));
+    assert_eq!(cam.pixel_of(1279.5, 10.0), None);
+}
+
+#[test]
+fn plumb_bob_matches_opencv_formula() {
+    let d = vec![-0.28, 0.07, 0.0012, -0.0005, 0.01];
+    let cam = CameraModel::from_camera_info(&info("plumb_bob", d.clone())).unwrap();
+    for &(x, y, z) in &[(0.3, -0.2, 1.0), (-0.5, 0.4, 2.0), (0.0, 0.0, 1.0)] {
+        let (a, b) = (x / z, y / z);
+        let r2: f64 = a * a + b * b;
+        let radial = 1.0 + d[0] * r2 + d[1] * r2 * r2 + d[4] * r2 * r2 * r2;
+        let xd = a * radial + 2.0 * d[2] * a * b + d[3] * (r2 + 2.0 * a * a);
+        let yd = b * radial + d[2] * (r2 + 2.0 * b * b) + 2.0 * d[3] * a * b;
+        let (u, v) = cam.project([x, y, z], 0.0).unwrap();
+        assert!((u - (910.0 * xd + 641.5)).abs() < 1e-9);
+        assert!((v - (905.0 * yd + 358.25)).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn equidistant_matches_kannala_brandt() {
+    let d = vec![0.05, -0.01, 0.002, -0.0003];
+    let cam = CameraModel::from_camera_info(&info("equidistant", d.clone())).unwrap();
+    let (x, y, z) = (0.6f64, -0.3, 1.0);
+    let r = (x * x + y * y).sqrt() / z;
+    let th = r.atan();
+    let thd = th + d[0] * th.powi(3) + d[1] * th.powi(5) + d[2] * th.powi(7) + d[3] * th.powi(9);
+    let (u, v) = cam.project([x, y, z], 0.0).unwrap();
+    assert!((u - (910.0 * thd / r * x / z + 641.5)).abs() < 1e-9);
+    assert!((v - (905.0 * thd / r * y / z + 358.25)).abs() < 1e-9);
+}
+
+#[test]
+fn camera_info_errors() {
+    assert!(matches!(CameraModel::from_camera_info(&info("weird", vec![0.1; 5])), Err(CameraError::UnsupportedModel(_))));
+    assert!(matches!(CameraModel::from_camera_info(&info("equidistant", vec![0.1; 5])), Err(CameraError::WrongCoefficientCount { .. })));
+    let mut zero = info("plumb_bob", vec![0.0; 5]);
+    zero.width = 0;
+    assert!(matches!(CameraModel::from_camera_info(&zero), Err(CameraError::ZeroSize { .. })));
+    let mut nan = info("plumb_bob", vec![0.0; 5]);
+    nan.k[0] = f64::NAN;
+    assert_eq!(CameraModel::from_camera_info(&nan), Err(CameraError::NonFinite));
+    let mut neg = info("plumb_bob", vec![0.0; 5]);
+    neg.k[4] = -1.0;
+    assert!(matches!(CameraModel::from_camera_info(&neg), Err(CameraError::BadFocal { .. })));
+}

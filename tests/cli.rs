@@ -1,0 +1,88 @@
+//! The `ff3d` binary end to end: synth -> info -> colorize -> info, and damaged input.
+
+mod common;
+
+use std::process::Command;
+
+fn ff3d() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ff3d"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn run_json(args: &[&str]) -> serde_json::Value {
+    let out = ff3d().args(args).output().unwrap();
+    assert!(out.status.success(), "ff3d {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("ff3d {args:?} printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+#[test]
+fn synth_info_colorize_round() {
+    let dir = common::test_bag_dir();
+    let input = dir.join("cli_synth.mcap");
+    let output = dir.join("cli_synth_colored.mcap");
+    let st = ff3d().args(["synth", "--out", input.to_str().unwrap(), "--scans", "2", "--width", "320", "--height", "180"]).status().unwrap();
+    assert!(st.success());
+    let info = run_json(&["info", input.to_str().unwrap(), "--json"]);
+    assert_eq!(info["messages"], 9);
+    let report = run_json(&["colorize", input.to_str().unwrap(), "--out", output.to_str().unwrap(), "--json"]);
+    assert_eq!(report["clouds_colored"], 2);
+    assert_eq!(report["extrinsic_from_params"], 0, "the extrinsic comes from /tf_static");
+    assert!(report["points"]["occluded"].as_u64().unwrap() > 0);
+    let info = run_json(&["info", output.to_str().unwrap(), "--json"]);
+    assert_eq!(info["messages"], 11);
+    let colored = info["topics"].as_array().unwrap().iter().find(|t| t["topic"] == "/ff3d/colored_points").unwrap();
+    assert_eq!(colored["count"], 2);
+    assert_eq!(colored["type_name"], "sensor_msgs/msg/PointCloud2");
+
+    // The dump decodes every message.
+    let dump = dir.join("cli_synth_colored.jsonl");
+    let st = ff3d().args(["info", output.to_str().unwrap(), "--dump", dump.to_str().unwrap()]).output().unwrap();
+    assert!(st.status.success());
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&dump).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 11);
+    assert!(lines.iter().all(|l| l["error"].is_null() && l["msg"].is_object()));
+    let cloud = lines.iter().find(|l| l["topic"] == "/ff3d/colored_points").unwrap();
+    assert_eq!(cloud["msg"]["header"]["frame_id"], "base_link");
+    assert!(cloud["msg"]["data"]["len"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn damaged_bag_reports_and_keeps_what_it_could_read() {
+    let dir = common::scratch_dir("cli-damaged");
+    let input = dir.join("in.mcap");
+    assert!(ff3d().args(["synth", "--out", input.to_str().unwrap(), "--scans", "3"]).status().unwrap().success());
+    let bytes = std::fs::read(&input).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let out = ff3d().args(["info", cut.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("damaged") && stderr.contains("message(s) read before"), "{stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("file order"), "{stdout}");
+    let out = ff3d().args(["colorize", cut.to_str().unwrap(), "--out", dir.join("o.mcap").to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(!out.status.success());
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(report["clouds_colored"].as_u64().unwrap() >= 1, "scans before the damage are coloured");
+    assert!(report["read_error"].is_string());
+}
+
+#[test]
+fn bad_parameters_and_files_are_clear_errors() {
+    let out = ff3d().args(["-p", "colorize.nope:=1", "params"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown parameter 'colorize.nope'"));
+    let out = ff3d().args(["info", "/nonexistent/x.mcap"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.mcap"));
+    let params = run_json(&["params", "--json"]);
+    assert_eq!(params["sync.slop_s"], 0.05);
+}
+
+#[test]
+fn bench_colorize_reports_json() {
+    let v = run_json(&["bench", "colorize", "--points", "20000", "--width", "640", "--height", "360", "--iterations", "3", "--json"]);
+    assert_eq!(v["points"], 20000);
+    assert!(v["ms_per_frame"].as_f64().unwrap() > 0.0 && v["ratio_vs_baseline"].as_f64().unwrap() > 0.0);
+}

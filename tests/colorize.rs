@@ -1,0 +1,72 @@
+//! Colorization on an analytic scene whose right colour for every point is known exactly.
+
+use ff3d::geometry::Iso;
+use ff3d::sensor::colorize::{colorize, ColorizeParams};
+use ff3d::sim::board::{BoardScene, Surface};
+
+fn surface_of_colour(c: [u8; 3]) -> Surface {
+    match c {
+        [220, 30, 30] => Surface::Board,
+        [20, 40, 200] | [60, 90, 160] => Surface::Wall,
+        other => panic!("colour {other:?} belongs to no surface"),
+    }
+}
+
+#[test]
+fn parallax_hidden_points_never_take_the_foreground_colour() {
+    let scene = BoardScene::new(640, 360);
+    let image = scene.render();
+    let (points, surfaces) = scene.lidar_scan(320, 180, 0.62, 0.36);
+    let t = scene.t_camera_lidar();
+    let (colored, stats) = colorize(&points, &t, &scene.camera, &image, &ColorizeParams::default()).unwrap();
+    assert_eq!(stats.input, points.len());
+    assert_eq!(stats.colored + stats.behind + stats.outside + stats.occluded, stats.input);
+
+    let mut hidden_truth = 0;
+    let mut visible_dropped = 0;
+    let mut wrong = 0;
+    for (i, p) in points.iter().enumerate() {
+        let pc = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let in_image = scene.camera.project([pc.x, pc.y, pc.z], 0.05).and_then(|(u, v)| scene.camera.pixel_of(u, v)).is_some();
+        if in_image && !scene.camera_sees([pc.x, pc.y, pc.z], surfaces[i]) {
+            hidden_truth += 1;
+        }
+        if in_image && scene.camera_sees([pc.x, pc.y, pc.z], surfaces[i]) && !colored.source_index.contains(&(i as u32)) {
+            visible_dropped += 1;
+        }
+    }
+    for (k, &i) in colored.source_index.iter().enumerate() {
+        if surface_of_colour(colored.rgb[k]) != surfaces[i as usize] {
+            wrong += 1;
+        }
+    }
+    assert!(hidden_truth > 500, "the scene must have parallax-hidden points ({hidden_truth})");
+    assert_eq!(wrong, 0, "points coloured with another surface's colour");
+    assert!(stats.occluded >= hidden_truth, "every hidden point is dropped");
+    // Conservative at the board's silhouette only: few visible points are lost.
+    assert!((visible_dropped as f64) < 0.02 * stats.colored as f64, "{visible_dropped} visible points dropped");
+
+    // Without the test, hidden wall points take the board's red: the test is what saves them.
+    let off = ColorizeParams { occlusion_test: false, ..Default::default() };
+    let (naive, _) = colorize(&points, &t, &scene.camera, &image, &off).unwrap();
+    let naive_wrong = naive.source_index.iter().enumerate().filter(|(k, i)| surface_of_colour(naive.rgb[*k]) != surfaces[**i as usize]).count();
+    assert!(naive_wrong > 500, "naive colorization would be wrong for {naive_wrong} points");
+}
+
+#[test]
+fn behind_and_outside_points_are_counted() {
+    let scene = BoardScene::new(320, 180);
+    let image = scene.render();
+    let points = [[0.0f32, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.0, 0.01], [50.0, 0.0, 1.0], [0.0, -40.0, 1.0]];
+    let (c, stats) = colorize(&points, &Iso::identity(), &scene.camera, &image, &ColorizeParams::default()).unwrap();
+    assert_eq!((stats.colored, stats.behind, stats.outside, stats.occluded), (1, 2, 2, 0));
+    assert_eq!(c.source_index, [0]);
+    assert_eq!(c.xyz[0], [0.0, 0.0, 1.0]);
+}
+
+#[test]
+fn image_size_must_match_camera_info() {
+    let scene = BoardScene::new(320, 180);
+    let other = BoardScene::new(160, 90).render();
+    assert!(colorize(&[[0.0, 0.0, 1.0]], &Iso::identity(), &scene.camera, &other, &ColorizeParams::default()).is_err());
+}

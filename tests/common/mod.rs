@@ -1,0 +1,54 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+pub fn rng(seed: u64) -> StdRng {
+    StdRng::seed_from_u64(seed)
+}
+
+/// Where tests leave the bags they write, for the interop check in `.ci/run`.
+pub fn test_bag_dir() -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("test-bags");
+    std::fs::create_dir_all(&dir).expect("create test-bags dir");
+    dir
+}
+
+pub fn scratch_dir(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create scratch dir");
+    dir
+}
+
+pub fn random_bytes(rng: &mut StdRng, max_len: usize) -> Vec<u8> {
+    let len = rng.random_range(0..=max_len);
+    (0..len).map(|_| rng.random()).collect()
+}
+
+/// Byte-level mutations of a valid input: flips, overwrites with extreme values, truncation,
+/// insertion.
+pub fn mutate(rng: &mut StdRng, input: &[u8]) -> Vec<u8> {
+    let mut v = input.to_vec();
+    for _ in 0..rng.random_range(1..=4) {
+        if v.is_empty() {
+            v.push(rng.random());
+            continue;
+        }
+        let i = rng.random_range(0..v.len());
+        match rng.random_range(0..5) {
+            0 => v[i] ^= 1 << rng.random_range(0..8),
+            1 => v[i] = 0xff,
+            2 => {
+                let end = (i + 4).min(v.len());
+                v[i..end].fill(0xff);
+            }
+            3 => v.truncate(i),
+            _ => v.insert(i, rng.random()),
+        }
+    }
+    v
+}

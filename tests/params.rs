@@ -1,0 +1,75 @@
+//! Parameters: the shipped YAML, overrides and errors.
+
+use std::path::Path;
+
+use ff3d::params::{ParamError, ParamValue, Params};
+
+const YAML: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/launch_params/ff3d.yaml");
+
+#[test]
+fn shipped_yaml_documents_every_parameter_with_the_code_defaults() {
+    let mut from_file = Params::default();
+    from_file.apply_file(Path::new(YAML), "ff3d").unwrap();
+    assert_eq!(from_file, Params::default(), "launch_params/ff3d.yaml and the code defaults differ");
+    let text = std::fs::read_to_string(YAML).unwrap();
+    for e in Params::default().entries() {
+        let leaf = e.name.rsplit('.').next().unwrap();
+        let line = text.lines().find(|l| l.trim_start().starts_with(&format!("{leaf}:"))).unwrap_or_else(|| panic!("{} missing", e.name));
+        assert!(line.contains('#'), "{} has no comment in the YAML", e.name);
+    }
+}
+
+#[test]
+fn overrides_and_type_errors_name_the_key() {
+    let mut p = Params::default();
+    p.apply_overrides(&["sync.slop_s:=0.1", "colorize.zbuffer_cell_px:=4", "extrinsic.translation:=[0.1, 0, -0.05]", "topics.lidar:=/points"]).unwrap();
+    assert_eq!(p.sync.slop_s, 0.1);
+    assert_eq!(p.colorize.zbuffer_cell_px, 4);
+    assert_eq!(p.extrinsic.translation, vec![0.1, 0.0, -0.05]);
+    assert_eq!(p.topics.lidar, "/points");
+    assert_eq!(p.apply_overrides(&["nope.key:=1"]), Err(ParamError::Unknown("nope.key".into())));
+    let e = p.apply_overrides(&["sync.slop_s:=fast"]).unwrap_err();
+    assert!(matches!(&e, ParamError::WrongType { key, .. } if key == "sync.slop_s"), "{e}");
+    assert!(e.to_string().contains("sync.slop_s"));
+    assert!(matches!(p.apply_overrides(&["colorize.zbuffer_cell_px:=-3"]), Err(ParamError::WrongType { .. })));
+    assert!(matches!(p.apply_overrides(&["sync.slop_s=1"]), Err(ParamError::BadOverride(_))));
+    assert_eq!(p.set("sync.require_pose", &ParamValue::Bool(true)), Ok(()));
+}
+
+#[test]
+fn validation_catches_values_a_type_allows() {
+    let bad = |o: &str| {
+        let mut p = Params::default();
+        p.apply_overrides(&[o]).unwrap();
+        p.validate().unwrap_err().to_string()
+    };
+    assert!(bad("extrinsic.rotation:=[0, 0, 0, 0]").contains("extrinsic.rotation"));
+    assert!(bad("extrinsic.translation:=[1, 2]").contains("extrinsic.translation"));
+    assert!(bad("extrinsic.source:=guess").contains("extrinsic.source"));
+    assert!(bad("colorize.zbuffer_cell_px:=0").contains("zbuffer_cell_px"));
+    assert!(bad("sync.slop_s:=-1").contains("sync.slop_s"));
+}
+
+#[test]
+fn ros2_params_file_forms() {
+    let dir = std::env::temp_dir().join(format!("ff3d-params-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let mut p = Params::default();
+    let ns = write("ns.yaml", "/robot:\n  ff3d:\n    ros__parameters:\n      sync:\n        slop_s: 0.2\n/**:\n  ros__parameters:\n    frames:\n      base: world\n");
+    p.apply_file(&ns, "ff3d").unwrap();
+    assert_eq!((p.sync.slop_s, p.frames.base.as_str()), (0.2, "world"));
+    let other = write("other.yaml", "other_node:\n  ros__parameters:\n    x: 1\n");
+    assert!(p.apply_file(&other, "ff3d").unwrap_err().to_string().contains("no 'ros__parameters' block"));
+    let unknown = write("unknown.yaml", "ff3d:\n  ros__parameters:\n    colorize:\n      zbuffer_px: 3\n");
+    assert_eq!(p.apply_file(&unknown, "ff3d"), Err(ParamError::Unknown("colorize.zbuffer_px".into())));
+    let broken = write("broken.yaml", "ff3d: [unclosed\n");
+    assert!(p.apply_file(&broken, "ff3d").unwrap_err().to_string().contains("not valid YAML"));
+    let mixed = write("mixed.yaml", "ff3d:\n  ros__parameters:\n    extrinsic:\n      translation: [1, a, 2]\n");
+    assert!(p.apply_file(&mixed, "ff3d").unwrap_err().to_string().contains("extrinsic.translation"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
