@@ -122,8 +122,8 @@ def compare(expected, actual, path: str, diffs: list) -> None:
         if set(expected) != set(fields):
             missing = sorted(set(fields) - set(expected))
             extra = sorted(set(expected) - set(fields))
-            diffs.append((path or "<msg>", f"ff3d fields, missing {missing} extra {extra}",
-                          f"decoder fields {sorted(fields)}"))
+            diffs.append((path or "<msg>", f"lacks fields {missing} and has extra fields {extra}",
+                          f"has fields {sorted(fields)}"))
         for name in sorted(set(expected) & set(fields)):
             compare(expected[name], fields[name], f"{path}.{name}" if path else name, diffs)
         return
@@ -254,11 +254,20 @@ def check_conventions(bag: Path, problems: Problems) -> None:
 def check_reference_definitions(typestore, problems: Problems) -> None:
     """Standard types defined in the bag must match rosbags' built-in ROS 2 store."""
     reference = get_typestore(REFERENCE_STORE)
-    for name, definition in sorted(typestore.fielddefs.items()):
-        ref = reference.fielddefs.get(name)
-        if ref is not None and tuple(map(list, ref)) != tuple(map(list, definition)):
-            problems.add(f"definition {name}",
-                         f"differs from {REFERENCE_STORE.name}: bag {definition} vs ROS {ref}")
+    for name, (consts, fields) in sorted(typestore.fielddefs.items()):
+        if name not in reference.fielddefs:
+            continue  # vision_msgs, ff3d_msgs: nothing to compare with
+        ref_consts, ref_fields = reference.fielddefs[name]
+        where = f"definition {name}"
+        if list(consts) != list(ref_consts):
+            problems.add(where, f"constants {consts} vs {REFERENCE_STORE.name} {ref_consts}")
+        if [f[0] for f in fields] != [f[0] for f in ref_fields]:
+            problems.add(where, f"fields {[f[0] for f in fields]} vs "
+                                f"{REFERENCE_STORE.name} {[f[0] for f in ref_fields]}")
+            continue
+        for (field, typ), (_, ref_typ) in zip(fields, ref_fields):
+            if typ != ref_typ:
+                problems.add(where, f"field {field}: {typ} vs {REFERENCE_STORE.name} {ref_typ}")
 
 
 # ---------------------------------------------------------------- decoders
@@ -369,8 +378,11 @@ def check_bag(ff3d: str, bag: Path) -> bool:
                     problems.add(f"{where} field {path}", f"ff3d {exp} vs {decoder_name} {act}")
         except Exception as err:  # noqa: BLE001 - a reader that gives up is a finding
             problems.add(decoder_name, f"reading stopped: {type(err).__name__}: {err}")
-        for full_key in sorted(expected.keys() - matched, key=lambda k: expected[k][0]):
-            n, rec = expected[full_key]
+        unread = sorted(expected[k][0] for k in expected.keys() - matched)
+        if len(unread) > 5:
+            problems.add(decoder_name, f"did not read {len(unread)} of ff3d's messages: #{unread[:5]}...")
+        for n in unread if len(unread) <= 5 else []:
+            rec = records[n]
             problems.add(f"{rec['topic']} msg #{n}", f"{decoder_name} did not read it (log_time {rec['log_time']})")
         if counts != ff3d_counts:
             for topic in sorted(set(counts) | set(ff3d_counts)):
