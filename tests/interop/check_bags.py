@@ -31,7 +31,7 @@ import subprocess
 import sys
 import tempfile
 import zlib
-from collections import Counter, defaultdict
+from collections import Counter
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -159,7 +159,7 @@ def compare(expected, actual, path: str, diffs: list) -> None:
     elif isinstance(actual, int):
         if isinstance(expected, bool) or not isinstance(expected, int) or expected != actual:
             diffs.append((path, expected, actual))
-    elif isinstance(actual, float):
+    elif isinstance(actual, float):  # ff3d may print an integral float64 as an int
         if math.isnan(actual):
             if not (expected is None or (isinstance(expected, float) and math.isnan(expected))):
                 diffs.append((path, expected, actual))
@@ -180,8 +180,12 @@ def compare(expected, actual, path: str, diffs: list) -> None:
 def ff3d_dump(ff3d: str, bag: Path, problems: Problems) -> list[dict] | None:
     with tempfile.TemporaryDirectory() as tmp:
         dump = Path(tmp) / "dump.jsonl"
-        proc = subprocess.run([ff3d, "info", "--dump", str(dump), str(bag)],
-                              capture_output=True, text=True)
+        try:
+            proc = subprocess.run([ff3d, "info", "--dump", str(dump), str(bag)],
+                                  capture_output=True, text=True)
+        except OSError as err:
+            problems.add("ff3d info --dump", f"cannot run {ff3d}: {err}")
+            return None
         if proc.returncode != 0:
             problems.add("ff3d info --dump", f"exit {proc.returncode}: {proc.stderr.strip()[-500:]}")
             return None
@@ -422,6 +426,8 @@ def main() -> int:
     args = parser.parse_args()
 
     bags, failed = find_bags(args.bags)
+    if not args.bags:
+        print("no bag given")
     passed = 0
     for bag in bags:
         if check_bag(args.ff3d, bag):
