@@ -10,6 +10,7 @@ ff3d:
       camera_pose: /camera_pose             # camera optical frame pose in the base frame (geometry_msgs/PoseStamped)
       tf_static: /tf_static                 # static transforms (tf2_msgs/TFMessage): source of the Lidar-camera extrinsic
       colored_points: /ff3d/colored_points  # output: coloured cloud (sensor_msgs/PointCloud2, packed float32 rgb)
+      ground_truth: /ff3d/ground_truth      # simulator ground truth per scan (ff3d_msgs/FruitArray, base frame)
     frames:
       base: base_link                       # robot base frame (UR5 base); the fruit map lives here
       camera: camera_color_optical_frame    # camera optical frame (z forward, x right, y down)

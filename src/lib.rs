@@ -6,6 +6,7 @@
 pub mod bag;
 pub mod geometry;
 pub mod msgs;
+pub mod nbv;
 pub mod params;
 pub mod pipeline;
 pub mod sensor;

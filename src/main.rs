@@ -66,6 +66,38 @@ enum Command {
         #[arg(long, default_value_t = 360)]
         height: u32,
     },
+    /// Simulate an orchard scan session on the UR5 and write it as a bag with ground truth.
+    Sim {
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Views along the scan path.
+        #[arg(long, default_value_t = 3)]
+        views: usize,
+        #[arg(long)]
+        out: PathBuf,
+        /// Simulation config (JSON; any subset of `ff3d sim-config` output).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Also write the camera image and a view of the coloured cloud per view.
+        #[arg(long, value_name = "DIR")]
+        png: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a training set: coloured points and box labels per simulated scan.
+    Dataset {
+        /// Seed range, `A..B` (B excluded).
+        #[arg(long)]
+        seeds: String,
+        #[arg(long, default_value_t = 3)]
+        views: usize,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        scene: Option<PathBuf>,
+    },
+    /// Print the default simulation config (JSON) to edit and pass with --scene.
+    SimConfig,
     /// Benchmarks.
     #[command(subcommand)]
     Bench(Bench),
@@ -78,6 +110,13 @@ enum Command {
 
 #[derive(Subcommand)]
 enum Bench {
+    /// One simulated scan (Lidar points + 1280x720 image), BVH against brute force.
+    Sim {
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Colorization of one scan, against a plain projection-only baseline.
     Colorize {
         #[arg(long, default_value_t = 100_000)]
@@ -120,6 +159,13 @@ fn run() -> Result<()> {
         Command::Info { bag, json, dump } => info(&bag, json, dump.as_deref()),
         Command::Colorize { bag, out, json } => colorize_cmd(&bag, &out, &params, json),
         Command::Synth { out, scans, width, height } => synth(&out, &params, scans, width, height),
+        Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
+        Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
+        Command::SimConfig => {
+            println!("{}", serde_json::to_string_pretty(&ff3d::sim::scenario::SimConfig::default())?);
+            Ok(())
+        }
+        Command::Bench(Bench::Sim { seed, json }) => bench_sim(seed, json),
         Command::Bench(Bench::Colorize { points, width, height, iterations, json }) => {
             bench_colorize(points, width, height, iterations, &params, json)
         }
@@ -395,6 +441,150 @@ fn bench_colorize(points: usize, width: u32, height: u32, iterations: u32, param
         println!("  baseline (project only, no test):   {baseline_ms:8.3} ms/frame");
         println!("  ratio ff3d / baseline:               {:8.2}", ms / baseline_ms);
         println!("  points: {} coloured, {} hidden, {} outside", stats.colored, stats.occluded, stats.outside);
+    }
+    Ok(())
+}
+
+fn count_bar(len: u64, label: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} ({elapsed})").expect("valid template").progress_chars("=> "));
+    bar.set_message(label.to_string());
+    bar
+}
+
+fn sim_cmd(seed: u64, views: usize, out: &Path, scene: Option<&Path>, png: Option<&Path>, params: &Params, json: bool) -> Result<()> {
+    use ff3d::sim::scenario::{load_config, Session};
+    if views == 0 {
+        bail!("--views must be at least 1");
+    }
+    let config = load_config(scene).map_err(anyhow::Error::msg)?;
+    let started = Instant::now();
+    let session = Session::new(&config, seed).map_err(anyhow::Error::msg)?;
+    let bar = count_bar(views as u64, "simulating views");
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let views_out = session.run_scan_path(views, |n| bar.set_position(n as u64)).map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    let messages = ff3d::sim::output::write_bag(&session, &views_out, params, out)?;
+    if let Some(dir) = png {
+        for v in &views_out {
+            ff3d::sim::output::write_pictures(dir, &session, v, params).map_err(anyhow::Error::msg)?;
+        }
+    }
+    let summary: Vec<_> = views_out
+        .iter()
+        .map(|v| {
+            let visible = v.truth.iter().filter(|t| t.visible).count();
+            let heavy = v.truth.iter().filter(|t| t.occlusion > 0.5).count();
+            serde_json::json!({ "view": v.index, "lidar_points": v.lidar.points.len(), "apples_visible": visible,
+                "apples_over_half_occluded": heavy, "joints": v.joints, "exposure": v.exposure,
+                "apples": v.truth })
+        })
+        .collect();
+    let seconds = started.elapsed().as_secs_f64();
+    if json {
+        println!("{}", serde_json::json!({ "out": out.display().to_string(), "seed": seed, "messages": messages, "seconds": seconds,
+            "apples": session.scene.apples.len(), "views": summary }));
+    } else {
+        println!("wrote {} ({messages} messages; seed {seed}, {} apples, {views} views) in {seconds:.1} s", out.display(), session.scene.apples.len());
+        println!("{:>4} {:>8} {:>8} {:>10}  joints (rad)", "view", "points", "visible", "occl>0.5");
+        for (v, s) in views_out.iter().zip(&summary) {
+            println!("{:>4} {:>8} {:>8} {:>10}  {:?}", v.index, v.lidar.points.len(), s["apples_visible"], s["apples_over_half_occluded"],
+                v.joints.iter().map(|q| (q * 1000.0).round() / 1000.0).collect::<Vec<_>>());
+        }
+        if let Some(dir) = png {
+            println!("pictures in {}", dir.display());
+        }
+    }
+    Ok(())
+}
+
+fn parse_seed_range(s: &str) -> Result<std::ops::Range<u64>> {
+    let (a, b) = s.split_once("..").with_context(|| format!("--seeds '{s}' is not of the form A..B"))?;
+    let (a, b): (u64, u64) = (a.trim().parse().context("--seeds start")?, b.trim().parse().context("--seeds end")?);
+    if b <= a {
+        bail!("--seeds {a}..{b} is empty");
+    }
+    Ok(a..b)
+}
+
+fn dataset_cmd(seeds: &str, views: usize, out: &Path, scene: Option<&Path>, params: &Params) -> Result<()> {
+    use ff3d::sim::scenario::{load_config, Session};
+    let range = parse_seed_range(seeds)?;
+    let config = load_config(scene).map_err(anyhow::Error::msg)?;
+    let scans_dir = out.join("scans");
+    std::fs::create_dir_all(&scans_dir).with_context(|| format!("creating {}", scans_dir.display()))?;
+    let bar = count_bar((range.end - range.start) * views as u64, "simulating scans");
+    let mut index = Vec::new();
+    for seed in range.clone() {
+        let session = Session::new(&config, seed).map_err(anyhow::Error::msg)?;
+        let vs = session.run_scan_path(views, |_| bar.inc(1)).map_err(anyhow::Error::msg)?;
+        for v in &vs {
+            let name = format!("s{seed:05}_v{}", v.index);
+            let points = ff3d::sim::output::write_training_scan(&scans_dir, &name, &session, v, params)?;
+            index.push(serde_json::json!({ "name": name, "seed": seed, "view": v.index, "points": points,
+                "apples": v.truth.iter().filter(|t| t.lidar_points > 0).count() }));
+        }
+    }
+    bar.finish_and_clear();
+    let meta = serde_json::json!({
+        "format": "ff3d-dataset-1",
+        "frame": params.frames.camera,
+        "point_layout": "float32 little-endian x, y, z, r, g, b per point; xyz in m in the camera optical frame; rgb in 0..1",
+        "label_layout": "NAME.json: boxes [{class, center [x,y,z], size [dx,dy,dz], diameter, occlusion, num_points}] in the same frame",
+        "seeds": [range.start, range.end],
+        "views_per_seed": views,
+        "sim_config": config,
+        "scans": index,
+    });
+    std::fs::write(out.join("index.json"), serde_json::to_string_pretty(&meta)?)?;
+    println!("wrote {} scans to {}", index.len(), out.display());
+    Ok(())
+}
+
+fn bench_sim(seed: u64, json: bool) -> Result<()> {
+    use ff3d::sim::scenario::{SimConfig, Session};
+    let config = SimConfig::default();
+    let t0 = Instant::now();
+    let session = Session::new(&config, seed).map_err(anyhow::Error::msg)?;
+    let build_s = t0.elapsed().as_secs_f64();
+    let pose = session.scan_path(1)[0];
+    let joints = session.reach(&pose, &ff3d::nbv::ur5::HOME).context("bench view unreachable")?;
+    let t1 = Instant::now();
+    let view = session.simulate_view(0, joints).map_err(anyhow::Error::msg)?;
+    let scan_s = t1.elapsed().as_secs_f64();
+    // Baseline: the same rays against every primitive, on a sample, scaled per ray.
+    let rays = (view.lidar.points.len() + (session.camera.width * session.camera.height) as usize) as f64;
+    let origin = nalgebra::Point3::from(view.t_base_camera.translation.vector).cast::<f32>();
+    let sample = 2000;
+    let dirs: Vec<_> = (0..sample)
+        .map(|i| {
+            let (u, v) = ((i * 37 % session.camera.width as usize) as f64, (i * 13 % session.camera.height as usize) as f64);
+            (view.t_base_camera.rotation * ff3d::sim::sensors::pixel_ray(&session.camera, u, v)).cast::<f32>()
+        })
+        .collect();
+    let t2 = Instant::now();
+    let mut agree = 0;
+    for d in &dirs {
+        let brute = session.scene.world.cast_brute_force(origin, *d, 30.0).map(|h| h.primitive);
+        agree += usize::from(brute == session.scene.world.cast(origin, *d, 30.0).map(|h| h.primitive));
+    }
+    let per_ray_brute = t2.elapsed().as_secs_f64() / sample as f64;
+    let brute_s = per_ray_brute * rays;
+    let threads = rayon::current_num_threads();
+    if json {
+        println!("{}", serde_json::json!({ "bench": "sim", "seed": seed, "primitives": session.scene.world.primitives.len(),
+            "lidar_points": view.lidar.points.len(), "image": [session.camera.width, session.camera.height], "threads": threads,
+            "scene_build_s": build_s, "scan_s": scan_s, "baseline": "brute-force ray casting (no BVH), extrapolated from 2000 rays",
+            "baseline_scan_s": brute_s, "ratio_vs_baseline": scan_s / brute_s, "bvh_agrees_with_brute_force": agree == sample }));
+    } else {
+        println!("sim: seed {seed}, {} primitives, {} Lidar points + {}x{} image, {threads} threads", session.scene.world.primitives.len(),
+            view.lidar.points.len(), session.camera.width, session.camera.height);
+        println!("  scene build:                 {build_s:8.3} s");
+        println!("  one scan (BVH, rayon):       {scan_s:8.3} s");
+        println!("  baseline (brute force, est): {brute_s:8.3} s  (one thread, from {sample} rays; {agree}/{sample} same hits)");
+        println!("  ratio scan / baseline:       {:8.4}", scan_s / brute_s);
     }
     Ok(())
 }

@@ -197,6 +197,7 @@ params! {
         camera_pose: String = s("/camera_pose"), "Camera optical frame pose in the base frame (geometry_msgs/PoseStamped).";
         tf_static: String = s("/tf_static"), "Static transforms (tf2_msgs/TFMessage), source of the Lidar-camera extrinsic.";
         colored_points: String = s("/ff3d/colored_points"), "Output: coloured cloud (sensor_msgs/PointCloud2 with packed rgb).";
+        ground_truth: String = s("/ff3d/ground_truth"), "Simulator ground truth per scan (ff3d_msgs/FruitArray, base frame).";
     }
     frames => FrameParams {
         base: String = s("base_link"), "Robot base frame (UR5 base); the fruit map lives here.";

@@ -137,7 +137,19 @@ fn sample_marker() -> Marker {
     }
 }
 
+thread_local! {
+    /// Every round-tripped sample also goes into one bag, so the interop check decodes
+    /// every message type ff3d knows.
+    static ALL_TYPES: std::cell::RefCell<Option<ff3d::bag::BagWriter>> = const { std::cell::RefCell::new(None) };
+}
+
 fn round_trip<T: RosMessage + PartialEq>(msg: T) {
+    ALL_TYPES.with(|w| {
+        if let Some(w) = w.borrow_mut().as_mut() {
+            let topic = format!("/all/{}", T::type_name().replace('/', "_"));
+            w.write(&topic, ff3d::bag::QosKind::Reliable, 1_000 + w.message_count(), &msg).unwrap();
+        }
+    });
     let bytes = encode(&msg);
     let back: T = decode(&bytes).unwrap_or_else(|e| panic!("{}: {e}", T::type_name()));
     assert_eq!(back, msg, "{}", T::type_name());
@@ -145,6 +157,8 @@ fn round_trip<T: RosMessage + PartialEq>(msg: T) {
 
 #[test]
 fn round_trips_every_type_with_non_default_values() {
+    let bag = common::test_bag_dir().join("all_types.mcap");
+    ALL_TYPES.with(|w| *w.borrow_mut() = Some(ff3d::bag::BagWriter::create(&bag).unwrap()));
     round_trip(Time { sec: -3, nanosec: 999_999_999 });
     round_trip(Duration { sec: 5, nanosec: 1 });
     round_trip(sample_header(1));
@@ -232,6 +246,9 @@ fn round_trips_every_type_with_non_default_values() {
         joint_positions: [0.1, -1.2, 1.4, -0.3, 1.57, 0.0],
         iterations: 17,
     });
+    let writer = ALL_TYPES.with(|w| w.borrow_mut().take()).unwrap();
+    assert_eq!(writer.message_count(), 31);
+    writer.finish().unwrap();
 }
 
 #[test]

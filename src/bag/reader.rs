@@ -38,7 +38,7 @@ impl BagMessage {
 
     /// Decodes the payload as `T`, checking that the channel's type is `T`.
     pub fn decode<T: RosMessage>(&self) -> Result<T, BagError> {
-        if self.channel.type_name != T::type_name() {
+        if crate::msgs::canonical_type_name(&self.channel.type_name) != T::type_name() {
             return Err(BagError::WrongType {
                 topic: self.channel.topic.clone(),
                 actual: self.channel.type_name.clone(),

@@ -99,6 +99,14 @@ macro_rules! for_each_message_type {
     };
 }
 
+/// `pkg/msg/Name` for either `pkg/msg/Name` or the ROS 1 style `pkg/Name` some tools write.
+pub fn canonical_type_name(type_name: &str) -> String {
+    match type_name.split('/').collect::<Vec<_>>()[..] {
+        [pkg, name] => format!("{pkg}/msg/{name}"),
+        _ => type_name.to_string(),
+    }
+}
+
 /// Every known ROS 2 type name (`pkg/msg/Name`).
 pub fn known_type_names() -> Vec<String> {
     let mut names = Vec::new();
@@ -114,6 +122,8 @@ pub fn known_type_names() -> Vec<String> {
 /// Decodes a payload of the named type into JSON (for `ff3d info --dump` and the interop
 /// check). `Ok(None)` for a type ff3d does not know.
 pub fn decode_to_json(type_name: &str, bytes: &[u8]) -> Result<Option<serde_json::Value>, CdrError> {
+    let type_name = canonical_type_name(type_name);
+    let type_name = type_name.as_str();
     macro_rules! try_type {
         ($t:ident) => {
             if type_name == <$t as RosMessage>::type_name() {
