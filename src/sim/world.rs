@@ -77,14 +77,27 @@ impl Shape {
                 Some((hit.time_of_impact, hit.normal))
             }
             Shape::Ellipsoid { centre, rotation, radii } => {
-                // Map into the unit-sphere space; t is unchanged because d' is not renormalized.
-                let inv_s = Vector3::new(1.0 / radii.x, 1.0 / radii.y, 1.0 / radii.z);
-                let rt = rotation.transpose();
-                let o = (rt * (ray.origin - centre)).component_mul(&inv_s);
-                let d = (rt * ray.dir).component_mul(&inv_s);
-                let hit = Ball::new(1.0).cast_local_ray_and_get_normal(&Ray::new(o.into(), d), max_t, false)?;
-                let n = rotation * hit.normal.component_mul(&inv_s);
-                Some((hit.time_of_impact, n.normalize()))
+                // Map into the unit-sphere space (t is unchanged: d' is not renormalized) and
+                // solve there in f64: leaves are ~1 mm thick, so the mapped ray is long and a
+                // f32 quadratic would lose the intersection to cancellation.
+                let r = rotation.cast::<f64>();
+                let inv_s = Vector3::new(1.0 / radii.x as f64, 1.0 / radii.y as f64, 1.0 / radii.z as f64);
+                let o = (r.transpose() * (ray.origin - centre).cast::<f64>()).component_mul(&inv_s);
+                let d = (r.transpose() * ray.dir.cast::<f64>()).component_mul(&inv_s);
+                let a = d.norm_squared();
+                let t_mid = -o.dot(&d) / a;
+                // Squared half chord from the point of closest approach (no cancellation).
+                let h2 = (1.0 - (o + d * t_mid).norm_squared()) / a;
+                if h2 < 0.0 {
+                    return None;
+                }
+                let h = h2.sqrt();
+                let t = if t_mid - h >= 0.0 { t_mid - h } else { t_mid + h };
+                if t < 0.0 || t > max_t as f64 {
+                    return None;
+                }
+                let n = r * (o + d * t).component_mul(&inv_s);
+                Some((t as f32, n.normalize().cast::<f32>()))
             }
         }
     }

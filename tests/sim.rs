@@ -1,0 +1,212 @@
+//! The simulator's ground truth checked independently of how it was computed.
+
+mod common;
+
+use ff3d::params::Params;
+use ff3d::sim::output::{colorize_view, write_bag};
+use ff3d::sim::scenario::{Session, SimConfig};
+use ff3d::sim::sensors::{pixel_ray, NO_PRIMITIVE};
+use ff3d::sim::world::Kind;
+use nalgebra::{Point3, Vector3};
+use rand::{Rng, SeedableRng};
+
+fn small_config() -> SimConfig {
+    let mut c = SimConfig::default();
+    c.camera.width = 640;
+    c.camera.height = 360;
+    c.camera.fx = 455.0;
+    c.camera.fy = 455.0;
+    c.lidar.points = 30_000;
+    c
+}
+
+#[test]
+fn same_seed_same_bag_bytes_other_seed_other_bytes() {
+    let dir = common::test_bag_dir();
+    let config = small_config();
+    let params = Params::default();
+    let write = |seed: u64, name: &str| {
+        let s = Session::new(&config, seed).unwrap();
+        let views = s.run_scan_path(2, |_| {}).unwrap();
+        let p = dir.join(name);
+        write_bag(&s, &views, &params, &p).unwrap();
+        std::fs::read(p).unwrap()
+    };
+    let a = write(3, "sim_seed3_a.mcap");
+    let b = write(3, "sim_seed3_b.mcap");
+    let c = write(4, "sim_seed4.mcap");
+    assert_eq!(a, b, "same seed must give the same bytes");
+    assert_ne!(a, c);
+}
+
+#[test]
+fn lidar_points_on_apples_lie_on_their_spheres() {
+    let mut config = small_config();
+    config.lidar.range_noise_m = 0.0;
+    let s = Session::new(&config, 11).unwrap();
+    let views = s.run_scan_path(1, |_| {}).unwrap();
+    let v = &views[0];
+    let t_base_lidar = v.t_base_camera * s.t_camera_lidar_true;
+    let mut checked = 0;
+    for (p, prim) in v.lidar.points.iter().zip(&v.lidar.primitive) {
+        let Some(prim) = prim else { continue };
+        if let Kind::Apple(i) = s.scene.world.primitives[*prim as usize].kind {
+            let a = &s.scene.apples[i as usize];
+            let q = t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let err = ((q - a.centre).norm() - a.radius).abs();
+            assert!(err < 2e-4, "apple {i}: point {err} m off its sphere");
+            checked += 1;
+        }
+    }
+    assert!(checked > 200, "only {checked} apple points");
+    // With noise, the points scatter about the sphere with about the configured sigma.
+    let s = Session::new(&small_config(), 11).unwrap();
+    let v = &s.run_scan_path(1, |_| {}).unwrap()[0];
+    let t_base_lidar = v.t_base_camera * s.t_camera_lidar_true;
+    let errs: Vec<f64> = v.lidar.points.iter().zip(&v.lidar.primitive).filter_map(|(p, prim)| {
+        let Kind::Apple(i) = s.scene.world.primitives[(*prim)? as usize].kind else { return None };
+        let a = &s.scene.apples[i as usize];
+        Some((t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64) - a.centre).norm() - a.radius)
+    }).collect();
+    let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+    assert!(rms > 0.01 && rms < 0.03, "rms {rms} for sigma 0.02 along the ray");
+}
+
+#[test]
+fn occlusion_ratio_agrees_with_rays_to_silhouette_samples() {
+    let s = Session::new(&small_config(), 5).unwrap();
+    let views = s.run_scan_path(2, |_| {}).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let mut compared = 0;
+    let mut worst: f64 = 0.0;
+    for v in &views {
+        let origin = Point3::from(v.t_base_camera.translation.vector);
+        for t in &v.truth {
+            let c = Vector3::from(t.centre_camera);
+            let r = t.diameter / 2.0;
+            // Only apples wholly inside the image and large enough to count pixels on.
+            let inside = [[-1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [1.0, -1.0]].iter().all(|[dx, dy]| {
+                s.camera.project([c.x + dx * r, c.y + dy * r, c.z], 0.05).and_then(|(u, v)| s.camera.pixel_of(u, v)).is_some()
+            });
+            if !inside || t.projected_pixels < 300 {
+                continue;
+            }
+            // Independent estimate: uniform samples over the silhouette disc (the cone of rays
+            // that hit the sphere), cast through the whole scene.
+            let axis = c.normalize();
+            let half = (r / c.norm()).asin();
+            let u = axis.cross(&Vector3::x()).normalize();
+            let w = axis.cross(&u);
+            let apple_prim = s.scene.world.primitives.iter().position(|p| p.kind == Kind::Apple(t.id)).unwrap() as u32;
+            let (mut hidden, n) = (0, 2000);
+            for _ in 0..n {
+                // Uniform in solid angle within the cone.
+                let cos_t = 1.0 - rng.random::<f64>() * (1.0 - half.cos());
+                let sin_t = (1.0 - cos_t * cos_t).sqrt();
+                let phi = rng.random::<f64>() * std::f64::consts::TAU;
+                let d_cam = axis * cos_t + (u * phi.cos() + w * phi.sin()) * sin_t;
+                let d = (v.t_base_camera.rotation * d_cam).cast::<f32>();
+                let hit = s.scene.world.cast(origin.cast(), d, 30.0);
+                if hit.and_then(|h| h.primitive) != Some(apple_prim) {
+                    hidden += 1;
+                }
+            }
+            let estimate = hidden as f64 / n as f64;
+            worst = worst.max((estimate - t.occlusion).abs());
+            assert!((estimate - t.occlusion).abs() < 0.05, "apple {}: pixels say {:.3}, rays say {estimate:.3}", t.id, t.occlusion);
+            compared += 1;
+        }
+    }
+    assert!(compared >= 5, "only {compared} apples compared");
+    eprintln!("occlusion: {compared} apples, worst |pixels - rays| = {worst:.3}");
+}
+
+#[test]
+fn bvh_hits_equal_brute_force() {
+    let s = Session::new(&small_config(), 2).unwrap();
+    let pose = s.scan_path(1)[0];
+    let origin = Point3::from(pose.translation.vector).cast::<f32>();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    for _ in 0..3000 {
+        let d = (pose.rotation * pixel_ray(&s.camera, rng.random_range(0.0..640.0), rng.random_range(0.0..360.0))).cast::<f32>();
+        let a = s.scene.world.cast(origin, d, 30.0);
+        let b = s.scene.world.cast_brute_force(origin, d, 30.0);
+        match (a, b) {
+            // Two surfaces at the same distance (touching leaves) may resolve either way.
+            (Some(a), Some(b)) => assert!(a.primitive == b.primitive || (a.t - b.t).abs() < 1e-5, "{a:?} vs {b:?}"),
+            (a, b) => assert_eq!(a.is_some(), b.is_some()),
+        }
+    }
+}
+
+#[test]
+fn camera_poses_come_from_the_arm_joints() {
+    let s = Session::new(&small_config(), 1).unwrap();
+    let planned = s.scan_path(3);
+    let views = s.run_scan_path(3, |_| {}).unwrap();
+    for (p, v) in planned.iter().zip(&views) {
+        assert!((p.translation.vector - v.t_base_camera.translation.vector).norm() < 1e-9);
+        assert!(p.rotation.angle_to(&v.t_base_camera.rotation) < 1e-9);
+        assert_eq!(v.t_base_camera, s.camera_at(&v.joints));
+    }
+}
+
+#[test]
+fn colorized_sim_points_rarely_take_another_surfaces_colour() {
+    let s = Session::new(&small_config(), 8).unwrap();
+    let v = &s.run_scan_path(1, |_| {}).unwrap()[0];
+    let (colored, stats) = colorize_view(&s, v, &Params::default());
+    let w = s.camera.width as usize;
+    let t_camera_lidar = s.t_camera_lidar_published;
+    let (mut apple_points, mut apple_wrong, mut red_on_other) = (0, 0, 0);
+    for (k, &i) in colored.source_index.iter().enumerate() {
+        let p = v.lidar.points[i as usize];
+        let q = t_camera_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let (u, vv) = s.camera.project([q.x, q.y, q.z], 0.0).unwrap();
+        let (x, y) = s.camera.pixel_of(u, vv).unwrap();
+        let shown = v.render.primitive[y as usize * w + x as usize];
+        let own = v.lidar.primitive[i as usize].unwrap_or(NO_PRIMITIVE);
+        let is_apple = |prim: u32| prim != NO_PRIMITIVE && matches!(s.scene.world.primitives[prim as usize].kind, Kind::Apple(_));
+        if is_apple(own) {
+            apple_points += 1;
+            apple_wrong += usize::from(shown != own);
+        } else if is_apple(shown) {
+            red_on_other += 1;
+        }
+        let _ = colored.rgb[k];
+    }
+    eprintln!("colorize on sim: {stats:?}; apple points {apple_points}, with another surface's colour {apple_wrong}; other points with apple colour {red_on_other}");
+    assert!(apple_points > 300);
+    assert!((apple_wrong as f64) < 0.1 * apple_points as f64, "{apple_wrong} of {apple_points} apple points took another colour");
+    assert!((red_on_other as f64) < 0.1 * apple_points as f64, "{red_on_other} non-apple points took an apple's colour");
+}
+
+#[test]
+fn dataset_scan_round_trips() {
+    let dir = common::scratch_dir("dataset");
+    let s = Session::new(&small_config(), 6).unwrap();
+    let v = &s.run_scan_path(1, |_| {}).unwrap()[0];
+    let n = ff3d::sim::output::write_training_scan(&dir, "scan", &s, v, &Params::default()).unwrap();
+    let bin = std::fs::read(dir.join("scan.bin")).unwrap();
+    assert_eq!(bin.len(), n * 24);
+    let labels: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("scan.json")).unwrap()).unwrap();
+    let boxes = labels["boxes"].as_array().unwrap();
+    assert!(!boxes.is_empty());
+    for b in boxes {
+        let d = b["diameter"].as_f64().unwrap();
+        assert!((0.06..=0.095).contains(&d));
+        assert_eq!(b["class"], "apple");
+    }
+    let f = |i: usize| f32::from_le_bytes(bin[i * 4..i * 4 + 4].try_into().unwrap());
+    assert!((0..6).all(|k| f(k).is_finite()) && (3..6).all(|k| (0.0..=1.0).contains(&f(k))));
+}
+
+#[test]
+fn unreachable_views_are_an_error_not_a_wrong_pose() {
+    let mut c = small_config();
+    c.views.positions = vec![[2.5, 0.0, 0.3]];
+    let s = Session::new(&c, 1).unwrap();
+    let err = s.run_scan_path(1, |_| {}).err().unwrap();
+    assert!(err.contains("cannot reach"), "{err}");
+}
+
