@@ -25,8 +25,8 @@ ff3d:
       require_pose: false                   # drop clouds without a pose within the slop (true), or colour them in the camera frame (false)
     colorize:
       min_depth_m: 0.05                     # points nearer than this along the optical axis count as behind the camera, m
-      depth_tolerance_m: 0.03               # occlusion test: deeper than the nearest surface around the pixel by more than this = hidden, m
+      depth_tolerance_m: 0.05               # occlusion test: deeper than the nearest surface around the pixel by more than this = hidden, m (~2.5x Lidar range noise)
       depth_tolerance_ratio: 0.02           # occlusion test: extra tolerance per metre of depth (fraction of the nearer depth)
-      zbuffer_cell_px: 6                    # occlusion test z-buffer cell, pixels: about the spacing of projected Lidar points
+      zbuffer_cell_px: 3                    # occlusion test z-buffer cell, pixels: about the spacing of projected Lidar points
       occlusion_test: true                  # run the Lidar-camera parallax occlusion test (disable only to measure its effect)
       output_frame: base                    # frame of the coloured cloud: 'base' (when a camera pose matched; else camera) or 'camera'

@@ -10,7 +10,7 @@ use ff3d::bag::{BagReader, BagWriter, QosKind};
 use ff3d::geometry::{iso_to_pose, iso_to_transform};
 use ff3d::msgs::{self, Header, PoseStamped, TFMessage, Time, TransformStamped};
 use ff3d::params::Params;
-use ff3d::sensor::colorize::{colorize, ColorizeParams};
+use ff3d::sensor::colorize::ColorizeParams;
 use ff3d::sensor::pointcloud::build_cloud;
 use ff3d::sim::board::BoardScene;
 
@@ -96,6 +96,17 @@ enum Command {
         #[arg(long)]
         scene: Option<PathBuf>,
     },
+    /// Score colorization against the simulator's truth: which surface each pixel shows.
+    ColorizeEval {
+        #[arg(long, default_value_t = 8)]
+        seed: u64,
+        #[arg(long, default_value_t = 2)]
+        views: usize,
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Print the default simulation config (JSON) to edit and pass with --scene.
     SimConfig,
     /// Benchmarks.
@@ -125,7 +136,7 @@ enum Bench {
         width: u32,
         #[arg(long, default_value_t = 720)]
         height: u32,
-        #[arg(long, default_value_t = 50)]
+        #[arg(long, default_value_t = 200)]
         iterations: u32,
         #[arg(long)]
         json: bool,
@@ -161,6 +172,7 @@ fn run() -> Result<()> {
         Command::Synth { out, scans, width, height } => synth(&out, &params, scans, width, height),
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
         Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
+        Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
         Command::SimConfig => {
             println!("{}", serde_json::to_string_pretty(&ff3d::sim::scenario::SimConfig::default())?);
             Ok(())
@@ -414,16 +426,23 @@ fn bench_colorize(points: usize, width: u32, height: u32, iterations: u32, param
     cloud.truncate(points);
     let t = scene.t_camera_lidar();
     let cparams: ColorizeParams = params.colorize.to_colorize();
+    // Median of per-iteration times: robust to the other tenants of a shared machine.
     let time = |f: &mut dyn FnMut()| {
         f();
-        let start = Instant::now();
-        for _ in 0..iterations {
-            f();
-        }
-        start.elapsed().as_secs_f64() * 1e3 / iterations as f64
+        let mut samples: Vec<f64> = (0..iterations)
+            .map(|_| {
+                let start = Instant::now();
+                f();
+                start.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        samples.sort_by(f64::total_cmp);
+        samples[samples.len() / 2]
     };
     let mut stats = None;
-    let ms = time(&mut || stats = Some(colorize(&cloud, &t, &scene.camera, &image, &cparams).expect("bench scene is consistent").1));
+    let mut colorizer = ff3d::sensor::colorize::Colorizer::default();
+    let mut colored = ff3d::sensor::colorize::ColoredPoints::default();
+    let ms = time(&mut || stats = Some(colorizer.run_into(&cloud, &t, &scene.camera, &image, &cparams, &mut colored).expect("bench scene is consistent")));
     let mut sink = 0;
     let baseline_ms = time(&mut || sink += colorize_baseline(&cloud, &t, &scene.camera, &image));
     std::hint::black_box(sink);
@@ -432,12 +451,12 @@ fn bench_colorize(points: usize, width: u32, height: u32, iterations: u32, param
     if json {
         println!("{}", serde_json::json!({
             "bench": "colorize", "points": cloud.len(), "width": width, "height": height, "iterations": iterations,
-            "ms_per_frame": ms, "points_per_s": points_per_s, "baseline": "project-only (nalgebra f64, no occlusion test)",
-            "baseline_ms_per_frame": baseline_ms, "ratio_vs_baseline": ms / baseline_ms, "stats": stats, "threads": 1,
+            "ms_per_frame_median": ms, "points_per_s": points_per_s, "baseline": "project-only (nalgebra f64, no occlusion test)",
+            "baseline_ms_per_frame_median": baseline_ms, "ratio_vs_baseline": ms / baseline_ms, "stats": stats, "threads": 1,
         }));
     } else {
         println!("colorize: {} points, {width}x{height} rgb8, {iterations} iterations, one thread", cloud.len());
-        println!("  ff3d colorize (with occlusion test): {ms:8.3} ms/frame  {:.1} M points/s", points_per_s / 1e6);
+        println!("  ff3d colorize (with occlusion test): {ms:8.3} ms/frame (median)  {:.1} M points/s", points_per_s / 1e6);
         println!("  baseline (project only, no test):   {baseline_ms:8.3} ms/frame");
         println!("  ratio ff3d / baseline:               {:8.2}", ms / baseline_ms);
         println!("  points: {} coloured, {} hidden, {} outside", stats.colored, stats.occluded, stats.outside);
@@ -585,6 +604,64 @@ fn bench_sim(seed: u64, json: bool) -> Result<()> {
         println!("  one scan (BVH, rayon):       {scan_s:8.3} s");
         println!("  baseline (brute force, est): {brute_s:8.3} s  (one thread, from {sample} rays; {agree}/{sample} same hits)");
         println!("  ratio scan / baseline:       {:8.4}", scan_s / brute_s);
+    }
+    Ok(())
+}
+
+/// Colorization scored against the render: a point is visible when the pixel it projects to
+/// shows its own surface; a kept point is wrong when the pixel shows another surface.
+fn colorize_eval(seed: u64, views: usize, scene: Option<&Path>, params: &Params, json: bool) -> Result<()> {
+    use ff3d::sim::scenario::{load_config, Session};
+    use ff3d::sim::sensors::NO_PRIMITIVE;
+    use ff3d::sim::world::Kind;
+    let config = load_config(scene).map_err(anyhow::Error::msg)?;
+    let session = Session::new(&config, seed).map_err(anyhow::Error::msg)?;
+    let vs = session.run_scan_path(views, |_| {}).map_err(anyhow::Error::msg)?;
+    let is_apple = |prim: u32| prim != NO_PRIMITIVE && matches!(session.scene.world.primitives[prim as usize].kind, Kind::Apple(_));
+    let (mut visible, mut visible_kept, mut kept, mut kept_wrong, mut apple_kept, mut apple_wrong, mut other_as_apple) = (0u64, 0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    let w = session.camera.width as usize;
+    for v in &vs {
+        let (colored, _) = ff3d::sim::output::colorize_view(&session, v, params);
+        let mut keep = vec![false; v.lidar.points.len()];
+        colored.source_index.iter().for_each(|i| keep[*i as usize] = true);
+        for (i, p) in v.lidar.points.iter().enumerate() {
+            let q = session.t_camera_lidar_published * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let Some((x, y)) = session.camera.project([q.x, q.y, q.z], params.colorize.min_depth_m).and_then(|(u, v)| session.camera.pixel_of(u, v)) else { continue };
+            let shown = v.render.primitive[y as usize * w + x as usize];
+            let own = v.lidar.primitive[i].unwrap_or(NO_PRIMITIVE);
+            if shown == own {
+                visible += 1;
+                visible_kept += u64::from(keep[i]);
+            }
+            if keep[i] {
+                kept += 1;
+                kept_wrong += u64::from(shown != own);
+                if is_apple(own) {
+                    apple_kept += 1;
+                    apple_wrong += u64::from(shown != own);
+                } else if is_apple(shown) {
+                    other_as_apple += 1;
+                }
+            }
+        }
+    }
+    let pct = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
+    let v = serde_json::json!({
+        "seed": seed, "views": views, "depth_tolerance_m": params.colorize.depth_tolerance_m, "zbuffer_cell_px": params.colorize.zbuffer_cell_px,
+        "occlusion_test": params.colorize.occlusion_test,
+        "visible_points": visible, "visible_kept_pct": pct(visible_kept, visible),
+        "kept_points": kept, "kept_wrong_surface_pct": pct(kept_wrong, kept),
+        "apple_points_kept": apple_kept, "apple_points_wrong_colour_pct": pct(apple_wrong, apple_kept),
+        "other_points_with_apple_colour": other_as_apple,
+    });
+    if json {
+        println!("{v}");
+    } else {
+        println!("colorization against simulator truth (seed {seed}, {views} views, tolerance {} m, cell {} px)", params.colorize.depth_tolerance_m, params.colorize.zbuffer_cell_px);
+        println!("  visible points kept:              {:6.1} %  of {visible}", pct(visible_kept, visible));
+        println!("  kept points showing another surface: {:6.1} %  of {kept}", pct(kept_wrong, kept));
+        println!("  apple points with a non-apple colour: {:6.1} %  of {apple_kept}", pct(apple_wrong, apple_kept));
+        println!("  other points with an apple's colour:  {other_as_apple}");
     }
     Ok(())
 }

@@ -216,9 +216,9 @@ params! {
     }
     colorize => ColorizeParamsYaml {
         min_depth_m: f64 = 0.05, "Points nearer than this along the optical axis count as behind the camera (m).";
-        depth_tolerance_m: f64 = 0.03, "Occlusion test: a point deeper than the nearest surface around its pixel by more than this is hidden (m).";
+        depth_tolerance_m: f64 = 0.05, "Occlusion test: a point deeper than the nearest surface around its pixel by more than this is hidden (m); about 2.5 x the Lidar range noise.";
         depth_tolerance_ratio: f64 = 0.02, "Occlusion test: extra tolerance per metre of depth (fraction of the nearer depth).";
-        zbuffer_cell_px: u32 = 6, "Occlusion test z-buffer cell (pixels); about the spacing of projected Lidar points.";
+        zbuffer_cell_px: u32 = 3, "Occlusion test z-buffer cell (pixels); about the spacing of projected Lidar points.";
         occlusion_test: bool = true, "Run the Lidar-camera parallax occlusion test (disable only to measure its effect).";
         output_frame: String = s("base"), "Frame of the coloured cloud: 'base' (when a camera pose is matched; else camera) or 'camera'.";
     }

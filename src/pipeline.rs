@@ -10,7 +10,7 @@ use crate::geometry::{pose_to_iso, Iso, StaticTfTree};
 use crate::msgs::{CameraInfo, Header, Image, PointCloud2, PoseStamped, TFMessage};
 use crate::params::Params;
 use crate::sensor::camera::CameraModel;
-use crate::sensor::colorize::{colorize, transform_points, ColorizeStats};
+use crate::sensor::colorize::{transform_points, ColorizeStats};
 use crate::sensor::image::decode_image;
 use crate::sensor::pointcloud::{build_cloud, read_points};
 use crate::sensor::sync::{ApproxSync, SyncEvent, SyncStats};
@@ -69,7 +69,8 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
         reason: e.to_string(),
     })?;
 
-    let handle = |events: Vec<SyncEvent<Cloud, Arc<Image>, Iso>>,
+    let mut colorizer = crate::sensor::colorize::Colorizer::default();
+    let mut handle = |events: Vec<SyncEvent<Cloud, Arc<Image>, Iso>>,
                       report: &mut ColorizeReport,
                       writer: &mut BagWriter,
                       tf: &StaticTfTree,
@@ -111,7 +112,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
                 },
                 _ => fallback_extrinsic,
             };
-            let (colored, stats) = match colorize(&points.xyz, &extrinsic, camera, &image, &colorize_params) {
+            let (colored, stats) = match colorizer.run(&points.xyz, &extrinsic, camera, &image, &colorize_params) {
                 Ok(c) => c,
                 Err(e) => {
                     report.reject(&topics.image, e);

@@ -84,5 +84,5 @@ fn bad_parameters_and_files_are_clear_errors() {
 fn bench_colorize_reports_json() {
     let v = run_json(&["bench", "colorize", "--points", "20000", "--width", "640", "--height", "360", "--iterations", "3", "--json"]);
     assert_eq!(v["points"], 20000);
-    assert!(v["ms_per_frame"].as_f64().unwrap() > 0.0 && v["ratio_vs_baseline"].as_f64().unwrap() > 0.0);
+    assert!(v["ms_per_frame_median"].as_f64().unwrap() > 0.0 && v["ratio_vs_baseline"].as_f64().unwrap() > 0.0);
 }

@@ -27,8 +27,9 @@ pub struct ColorizeParams {
 }
 
 impl Default for ColorizeParams {
+    /// The parameter table's defaults (`colorize.*`).
     fn default() -> Self {
-        ColorizeParams { min_depth_m: 0.05, depth_tolerance_m: 0.03, depth_tolerance_ratio: 0.02, zbuffer_cell_px: 6, occlusion_test: true }
+        crate::params::Params::default().colorize.to_colorize()
     }
 }
 
@@ -54,9 +55,31 @@ pub struct ColorizeStats {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ColorizeError {
     #[error("image is {image_w}x{image_h} but CameraInfo says {camera_w}x{camera_h}")]
-    SizeMismatch { image_w: u32, image_h: u32, camera_w: u32, camera_h: u32 },
+    SizeMismatch {
+        image_w: u32,
+        image_h: u32,
+        camera_w: u32,
+        camera_h: u32,
+    },
     #[error("colorize parameter zbuffer_cell_px must be at least 1")]
     ZeroCell,
+}
+
+/// A projected point: its index, z-buffer cell, pixel offset and camera-frame position.
+struct Projected {
+    index: u32,
+    cell: u32,
+    pixel: u32,
+    xyz: [f32; 3],
+}
+
+/// Colorization with its scratch buffers kept between scans (a fresh 1280x720 z-buffer per
+/// scan would cost more in page faults than the arithmetic).
+#[derive(Default)]
+pub struct Colorizer {
+    zbuf: Vec<f32>,
+    limit: Vec<f32>,
+    projected: Vec<Projected>,
 }
 
 /// Colours `points` (Lidar frame) from `image`, given `T_camera_lidar`.
@@ -67,116 +90,185 @@ pub fn colorize(
     image: &RgbImage,
     params: &ColorizeParams,
 ) -> Result<(ColoredPoints, ColorizeStats), ColorizeError> {
-    if image.width != camera.width || image.height != camera.height {
-        return Err(ColorizeError::SizeMismatch { image_w: image.width, image_h: image.height, camera_w: camera.width, camera_h: camera.height });
-    }
-    if params.zbuffer_cell_px == 0 {
-        return Err(ColorizeError::ZeroCell);
-    }
-    let mut stats = ColorizeStats { input: points.len(), ..Default::default() };
-    let r = t_camera_lidar.rotation.to_rotation_matrix().into_inner().cast::<f32>();
-    let t = t_camera_lidar.translation.vector.cast::<f32>();
+    Colorizer::default().run(points, t_camera_lidar, camera, image, params)
+}
 
-    // Pass 1: transform, project, and fill the z-buffer. Each point keeps its cell and pixel
-    // offsets so pass 2 does no division.
-    struct Projected {
-        index: u32,
-        cell: u32,
-        pixel: u32,
-        xyz: [f32; 3],
+impl Colorizer {
+    /// Same as [`colorize`], reusing this colorizer's buffers.
+    pub fn run(
+        &mut self,
+        points: &[[f32; 3]],
+        t_camera_lidar: &Iso,
+        camera: &CameraModel,
+        image: &RgbImage,
+        params: &ColorizeParams,
+    ) -> Result<(ColoredPoints, ColorizeStats), ColorizeError> {
+        let mut out = ColoredPoints::default();
+        let stats = self.run_into(points, t_camera_lidar, camera, image, params, &mut out)?;
+        Ok((out, stats))
     }
-    let cell = params.zbuffer_cell_px;
-    let inv_cell = 1.0 / cell as f64;
-    let (cells_x, cells_y) = (camera.width.div_ceil(cell) as usize, camera.height.div_ceil(cell) as usize);
-    let mut zbuf = vec![f32::INFINITY; cells_x * cells_y];
-    let mut projected = Vec::with_capacity(points.len());
-    // Pinhole cameras (the common case) project in f32 with one division per point.
-    let pinhole = matches!(camera.distortion, Distortion::None);
-    let (fx, fy, ppx, ppy) = (camera.fx as f32, camera.fy as f32, camera.cx as f32, camera.cy as f32);
-    let (w, h) = (camera.width as f32, camera.height as f32);
-    let min_depth = params.min_depth_m as f32;
-    let inv_cell = inv_cell as f32;
-    for (i, p) in points.iter().enumerate() {
-        let c = r * nalgebra::Vector3::new(p[0], p[1], p[2]) + t;
-        if !(c.z > min_depth) {
-            stats.behind += 1;
-            continue;
+
+    /// Same as [`Colorizer::run`], writing into `out` (cleared first) to reuse its memory.
+    pub fn run_into(
+        &mut self,
+        points: &[[f32; 3]],
+        t_camera_lidar: &Iso,
+        camera: &CameraModel,
+        image: &RgbImage,
+        params: &ColorizeParams,
+        out: &mut ColoredPoints,
+    ) -> Result<ColorizeStats, ColorizeError> {
+        if image.width != camera.width || image.height != camera.height {
+            return Err(ColorizeError::SizeMismatch {
+                image_w: image.width,
+                image_h: image.height,
+                camera_w: camera.width,
+                camera_h: camera.height,
+            });
         }
-        // Continuous pixel coordinates shifted by half a pixel, so truncation gives the pixel.
-        let (u, v) = if pinhole {
-            let inv_z = 1.0 / c.z;
-            (fx * c.x * inv_z + ppx + 0.5, fy * c.y * inv_z + ppy + 0.5)
-        } else {
-            let (u, v) = camera.project([c.x as f64, c.y as f64, c.z as f64], 0.0).unwrap_or((-1.0, -1.0));
-            (u as f32 + 0.5, v as f32 + 0.5)
+        if params.zbuffer_cell_px == 0 {
+            return Err(ColorizeError::ZeroCell);
+        }
+        let mut stats = ColorizeStats {
+            input: points.len(),
+            ..Default::default()
         };
-        if !(u >= 0.0 && v >= 0.0 && u < w && v < h) {
-            stats.outside += 1;
-            continue;
-        }
-        let (px, py) = ((u as u32).min(camera.width - 1), (v as u32).min(camera.height - 1));
-        let cx = ((u * inv_cell) as usize).min(cells_x - 1);
-        let cy = ((v * inv_cell) as usize).min(cells_y - 1);
-        let cell_index = cy * cells_x + cx;
-        let z = &mut zbuf[cell_index];
-        if c.z < *z {
-            *z = c.z;
-        }
-        projected.push(Projected {
-            index: i as u32,
-            cell: cell_index as u32,
-            pixel: py * camera.width + px,
-            xyz: [c.x, c.y, c.z],
-        });
-    }
+        let r = t_camera_lidar.rotation.to_rotation_matrix().into_inner().cast::<f32>();
+        let t = t_camera_lidar.translation.vector.cast::<f32>();
 
-    // The depth a point may have at most in each cell: the nearest depth over the 3x3 cell
-    // neighbourhood plus the tolerance, computed once per cell rather than per point.
-    let (tol, ratio) = (params.depth_tolerance_m as f32, params.depth_tolerance_ratio as f32);
-    let mut limit = vec![f32::INFINITY; zbuf.len()];
-    if params.occlusion_test {
-        // Separable 3x3 min filter: along rows into `limit`, then along columns back.
-        let min3 = |a: f32, b: f32, c: f32| if a < b { if a < c { a } else { c } } else if b < c { b } else { c };
-        for y in 0..cells_y {
-            let row = &zbuf[y * cells_x..(y + 1) * cells_x];
-            let out = &mut limit[y * cells_x..(y + 1) * cells_x];
-            for x in 0..cells_x {
-                let left = if x > 0 { row[x - 1] } else { f32::INFINITY };
-                let right = if x + 1 < cells_x { row[x + 1] } else { f32::INFINITY };
-                out[x] = min3(left, row[x], right);
+        // Pass 1: transform, project, and fill the z-buffer. Each point keeps its cell and pixel
+        // offsets so pass 2 does no division.
+        let cell = params.zbuffer_cell_px;
+        let inv_cell = 1.0 / cell as f64;
+        let (cells_x, cells_y) = (camera.width.div_ceil(cell) as usize, camera.height.div_ceil(cell) as usize);
+        let Colorizer { zbuf, limit, projected } = self;
+        zbuf.clear();
+        zbuf.resize(cells_x * cells_y, f32::INFINITY);
+        projected.clear();
+        projected.reserve(points.len());
+        // Pinhole cameras (the common case) project in f32 with one division per point.
+        let pinhole = matches!(camera.distortion, Distortion::None);
+        let (fx, fy, ppx, ppy) = (camera.fx as f32, camera.fy as f32, camera.cx as f32, camera.cy as f32);
+        let (w, h) = (camera.width as f32, camera.height as f32);
+        let min_depth = params.min_depth_m as f32;
+        let inv_cell = inv_cell as f32;
+        // Blocks of points: a branch-free transform-and-project loop the compiler vectorizes,
+        // then the bookkeeping per point.
+        const BLOCK: usize = 256;
+        let m = [r[(0, 0)], r[(0, 1)], r[(0, 2)], r[(1, 0)], r[(1, 1)], r[(1, 2)], r[(2, 0)], r[(2, 1)], r[(2, 2)]];
+        let (mut xs, mut ys, mut zs, mut us, mut vs) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
+        for (b, block) in points.chunks(BLOCK).enumerate() {
+            for (k, p) in block.iter().enumerate() {
+                let x = m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + t.x;
+                let y = m[3] * p[0] + m[4] * p[1] + m[5] * p[2] + t.y;
+                let z = m[6] * p[0] + m[7] * p[1] + m[8] * p[2] + t.z;
+                let inv_z = 1.0 / z;
+                // Continuous pixel coordinates shifted by half a pixel: truncation gives the pixel.
+                xs[k] = x;
+                ys[k] = y;
+                zs[k] = z;
+                us[k] = fx * x * inv_z + ppx + 0.5;
+                vs[k] = fy * y * inv_z + ppy + 0.5;
+            }
+            for k in 0..block.len() {
+                let (x, y, z) = (xs[k], ys[k], zs[k]);
+                if !(z > min_depth) {
+                    stats.behind += 1;
+                    continue;
+                }
+                let (u, v) = if pinhole {
+                    (us[k], vs[k])
+                } else {
+                    let (u, v) = camera.project([x as f64, y as f64, z as f64], 0.0).unwrap_or((-1.0, -1.0));
+                    (u as f32 + 0.5, v as f32 + 0.5)
+                };
+                if !(u >= 0.0 && v >= 0.0 && u < w && v < h) {
+                    stats.outside += 1;
+                    continue;
+                }
+                let (px, py) = ((u as u32).min(camera.width - 1), (v as u32).min(camera.height - 1));
+                let cx = ((u * inv_cell) as usize).min(cells_x - 1);
+                let cy = ((v * inv_cell) as usize).min(cells_y - 1);
+                let cell_index = cy * cells_x + cx;
+                let zc = &mut zbuf[cell_index];
+                if z < *zc {
+                    *zc = z;
+                }
+                projected.push(Projected {
+                    index: (b * BLOCK + k) as u32,
+                    cell: cell_index as u32,
+                    pixel: py * camera.width + px,
+                    xyz: [x, y, z],
+                });
             }
         }
-        for x in 0..cells_x {
-            let mut prev = f32::INFINITY;
+
+        // The depth a point may have at most in each cell: the nearest depth over the 3x3 cell
+        // neighbourhood plus the tolerance, computed once per cell rather than per point.
+        let (tol, ratio) = (params.depth_tolerance_m as f32, params.depth_tolerance_ratio as f32);
+        limit.clear();
+        limit.resize(zbuf.len(), f32::INFINITY);
+        if params.occlusion_test {
+            // Separable 3x3 min filter: along rows into `limit`, then along columns back.
+            let min3 = |a: f32, b: f32, c: f32| {
+                if a < b {
+                    if a < c {
+                        a
+                    } else {
+                        c
+                    }
+                } else if b < c {
+                    b
+                } else {
+                    c
+                }
+            };
             for y in 0..cells_y {
-                let here = limit[y * cells_x + x];
-                let next = if y + 1 < cells_y { limit[(y + 1) * cells_x + x] } else { f32::INFINITY };
-                let nearest = min3(prev, here, next);
-                zbuf[y * cells_x + x] = nearest + tol + ratio * nearest;
-                prev = here;
+                let row = &zbuf[y * cells_x..(y + 1) * cells_x];
+                let out = &mut limit[y * cells_x..(y + 1) * cells_x];
+                for x in 0..cells_x {
+                    let left = if x > 0 { row[x - 1] } else { f32::INFINITY };
+                    let right = if x + 1 < cells_x { row[x + 1] } else { f32::INFINITY };
+                    out[x] = min3(left, row[x], right);
+                }
             }
+            for x in 0..cells_x {
+                let mut prev = f32::INFINITY;
+                for y in 0..cells_y {
+                    let here = limit[y * cells_x + x];
+                    let next = if y + 1 < cells_y {
+                        limit[(y + 1) * cells_x + x]
+                    } else {
+                        f32::INFINITY
+                    };
+                    let nearest = min3(prev, here, next);
+                    zbuf[y * cells_x + x] = nearest + tol + ratio * nearest;
+                    prev = here;
+                }
+            }
+            std::mem::swap(zbuf, limit);
         }
-        std::mem::swap(&mut zbuf, &mut limit);
-    }
 
-    // Pass 2: keep the points no nearer surface hides, and colour them.
-    let mut out = ColoredPoints {
-        xyz: Vec::with_capacity(projected.len()),
-        rgb: Vec::with_capacity(projected.len()),
-        source_index: Vec::with_capacity(projected.len()),
-    };
-    for p in &projected {
-        if p.xyz[2] > limit[p.cell as usize] {
-            stats.occluded += 1;
-            continue;
+        // Pass 2: keep the points no nearer surface hides, and colour them.
+        out.xyz.clear();
+        out.rgb.clear();
+        out.source_index.clear();
+        out.xyz.reserve(projected.len());
+        out.rgb.reserve(projected.len());
+        out.source_index.reserve(projected.len());
+        for p in projected.iter() {
+            if p.xyz[2] > limit[p.cell as usize] {
+                stats.occluded += 1;
+                continue;
+            }
+            let o = p.pixel as usize * 3;
+            out.xyz.push(p.xyz);
+            out.rgb.push([image.data[o], image.data[o + 1], image.data[o + 2]]);
+            out.source_index.push(p.index);
         }
-        let o = p.pixel as usize * 3;
-        out.xyz.push(p.xyz);
-        out.rgb.push([image.data[o], image.data[o + 1], image.data[o + 2]]);
-        out.source_index.push(p.index);
+        stats.colored = out.xyz.len();
+        Ok(stats)
     }
-    stats.colored = out.xyz.len();
-    Ok((out, stats))
 }
 
 /// Transforms points by `T_target_source` (e.g. camera frame to `base_link`).
