@@ -210,3 +210,35 @@ fn unreachable_views_are_an_error_not_a_wrong_pose() {
     assert!(err.contains("cannot reach"), "{err}");
 }
 
+
+#[test]
+fn forty_apples_and_neighbour_trees_fit_and_bad_configs_are_errors() {
+    let mut c = small_config();
+    c.scene.apples = 40;
+    c.scene.neighbour_trees = true;
+    let s = Session::new(&c, 21).unwrap();
+    assert_eq!(s.scene.apples.len(), 40);
+    for (i, a) in s.scene.apples.iter().enumerate() {
+        assert!((0.06..=0.095).contains(&(2.0 * a.radius)));
+        for b in &s.scene.apples[i + 1..] {
+            assert!((a.centre - b.centre).norm() > a.radius + b.radius, "apples overlap");
+        }
+    }
+    let v = &s.run_scan_path(1, |_| {}).unwrap()[0];
+    assert!(v.truth.iter().filter(|t| t.visible).count() >= 10);
+    let bad = |f: &dyn Fn(&mut SimConfig)| {
+        let mut c = small_config();
+        f(&mut c);
+        Session::new(&c, 1).err().unwrap()
+    };
+    assert!(bad(&|c| c.camera.width = 0).contains("camera"));
+    assert!(bad(&|c| c.lidar.pattern = "spiral".into()).contains("lidar.pattern"));
+    assert!(bad(&|c| c.scene.apple_diameter_m = [0.1, 0.05]).contains("apple_diameter_m"));
+    let dir = common::scratch_dir("sim-config");
+    let p = dir.join("c.json");
+    std::fs::write(&p, r#"{"scene": {"apples": 12, "colour": 3}}"#).unwrap();
+    assert!(ff3d::sim::scenario::load_config(Some(&p)).unwrap_err().contains("unknown field"));
+    std::fs::write(&p, r#"{"scene": {"apples": 12}, "lidar": {"pattern": "raster"}}"#).unwrap();
+    let c = ff3d::sim::scenario::load_config(Some(&p)).unwrap();
+    assert_eq!((c.scene.apples, c.lidar.pattern.as_str(), c.scene.leaves), (12, "raster", 1400));
+}

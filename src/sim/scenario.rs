@@ -141,6 +141,7 @@ pub struct Session {
 
 impl Session {
     pub fn new(config: &SimConfig, seed: u64) -> Result<Session, String> {
+        config.validate()?;
         let scene = Scene::generate(&config.scene, seed)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA1B);
         let e = config.rig.calibration_error_m;
@@ -222,11 +223,39 @@ impl Session {
     }
 }
 
+impl SimConfig {
+    /// Checks the values a type alone does not pin down; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        self.scene.validate().map_err(|e| format!("scene: {e}"))?;
+        let c = &self.camera;
+        if c.width == 0 || c.height == 0 || c.width > 8192 || c.height > 8192 {
+            return Err(format!("camera: width and height must be 1..=8192, got {}x{}", c.width, c.height));
+        }
+        if !(c.fx > 0.0 && c.fy > 0.0 && c.fx.is_finite() && c.fy.is_finite()) || !c.distortion.iter().all(|d| d.is_finite()) {
+            return Err(format!("camera: fx, fy must be positive and distortion finite, got fx {} fy {}", c.fx, c.fy));
+        }
+        let l = &self.lidar;
+        if l.points > 5_000_000 {
+            return Err(format!("lidar.points must be at most 5000000, got {}", l.points));
+        }
+        if !l.fov_deg.iter().all(|f| *f > 0.0 && *f < 170.0) || !(l.max_range_m > 0.0) || !(l.range_noise_m >= 0.0) {
+            return Err("lidar: fov_deg must be within (0, 170), max_range_m > 0 and range_noise_m >= 0".into());
+        }
+        if !["rosette", "raster"].contains(&l.pattern.as_str()) {
+            return Err(format!("lidar.pattern must be 'rosette' or 'raster', got '{}'", l.pattern));
+        }
+        if !(self.views.distance_m > 0.05) {
+            return Err(format!("views.distance_m must be > 0.05, got {}", self.views.distance_m));
+        }
+        Ok(())
+    }
+}
+
 /// Loads a simulation config from JSON (any subset of fields), or the defaults.
 pub fn load_config(path: Option<&Path>) -> Result<SimConfig, String> {
     let Some(path) = path else { return Ok(SimConfig::default()) };
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let config: SimConfig = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    config.scene.validate().map_err(|e| format!("{}: scene: {e}", path.display()))?;
+    config.validate().map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(config)
 }

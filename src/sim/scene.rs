@@ -153,11 +153,18 @@ impl Scene {
         let mut attempts = 0;
         while apples.len() < c.apples && attempts < 20_000 {
             attempts += 1;
-            let br = &branches[rng.random_range(0..branches.len())];
-            let at = br.a + (br.b - br.a) * rng.random_range(0.25..1.0);
             let radius = rng.random_range(c.apple_diameter_m[0]..=c.apple_diameter_m[1]) / 2.0;
-            let jitter = Vector3::new(rng.random_range(-0.06..0.0), rng.random_range(-0.03..0.03), 0.0);
-            let p = at + jitter - Vector3::z() * (radius + 0.012);
+            // First hang apples below branch points; when a dense crop no longer fits there,
+            // anywhere in the robot-facing shell of the canopy (on a twig we do not model).
+            let p = if attempts < 5_000 {
+                let br = &branches[rng.random_range(0..branches.len())];
+                let at = br.a + (br.b - br.a) * rng.random_range(0.25..1.0);
+                let jitter = Vector3::new(rng.random_range(-0.06..0.0), rng.random_range(-0.03..0.03), 0.0);
+                at + jitter - Vector3::z() * (radius + 0.012)
+            } else {
+                let dir = unit(Vector3::new(-rng.random_range(0.1..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
+                centre + dir.component_mul(&radii) * rng.random_range(0.6..0.95)
+            };
             let q = (p - centre).component_div(&radii);
             // In the canopy's outer shell, on the robot's side (x below the trunk).
             if q.norm() > 1.05 || q.norm() < 0.45 || p.x > c.tree_x_m - 0.02 {
