@@ -10,4 +10,5 @@ pub mod nbv;
 pub mod params;
 pub mod pipeline;
 pub mod sensor;
+pub mod sparse;
 pub mod sim;
