@@ -4,11 +4,15 @@
 //! the edges ([`msgs`], [`bag`], [`sensor`]).
 
 pub mod bag;
+pub mod eval;
 pub mod geometry;
+pub mod infer;
+pub mod model;
 pub mod msgs;
 pub mod nbv;
 pub mod params;
 pub mod pipeline;
 pub mod sensor;
 pub mod sparse;
+pub mod train;
 pub mod sim;

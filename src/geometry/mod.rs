@@ -1,6 +1,7 @@
 //! Poses and frames: conversions between geometry_msgs and nalgebra, and a static
 //! transform tree (what `/tf_static` carries).
 
+pub mod boxes;
 mod tf;
 pub use tf::{StaticTfTree, TfError};
 

@@ -1,0 +1,110 @@
+//! Head outputs to detections: scores, boxes from the six face distances, occlusion, then
+//! score threshold and axis-aligned 3D NMS.
+
+use crate::geometry::boxes::{nms, Box3};
+use crate::sparse::Coord;
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Detection {
+    pub class: usize,
+    pub center: [f64; 3],
+    pub size: [f64; 3],
+    /// Fruit diameter: the mean box edge.
+    pub diameter: f64,
+    pub score: f64,
+    /// Predicted occlusion ratio, 0..1.
+    pub occlusion: f64,
+}
+
+impl Detection {
+    pub fn bbox(&self) -> Box3 {
+        Box3::from_center_size(self.center, self.size)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectParams {
+    pub score_threshold: f64,
+    pub iou_threshold: f64,
+    /// Candidates kept per level before NMS.
+    pub pre_nms: usize,
+}
+
+impl Default for DetectParams {
+    fn default() -> Self {
+        DetectParams { score_threshold: 0.1, iou_threshold: 0.25, pre_nms: 1000 }
+    }
+}
+
+/// One level's raw outputs as plain arrays (any executor produces these).
+pub struct LevelOutput<'a> {
+    pub coords: &'a [Coord],
+    pub stride: i32,
+    pub cls: &'a [f32],
+    pub classes: usize,
+    pub ctr: &'a [f32],
+    pub reg: &'a [f32],
+    pub occ: &'a [f32],
+}
+
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// The location of a voxel at a tensor stride: the centre of its cell (m).
+pub fn location(c: Coord, stride: i32, voxel_size: f32) -> [f64; 3] {
+    let half = stride as f64 / 2.0;
+    [(c[0] as f64 + half) * voxel_size as f64, (c[1] as f64 + half) * voxel_size as f64, (c[2] as f64 + half) * voxel_size as f64]
+}
+
+/// A box from a location and log face distances [x-, x+, y-, y+, z-, z+] in units of the
+/// level's location spacing `unit` (m): d = unit · exp(reg). Normalising by the spacing (as
+/// FCOS does) starts a 4 cm level's boxes at ±4 cm, not FCAF3D's ±1 m, which no fruit box
+/// overlaps, leaving DIoU without a gradient.
+pub fn box_from_distances(loc: [f64; 3], reg: &[f32], unit: f64) -> Box3 {
+    let d: Vec<f64> = reg.iter().map(|v| unit * (*v as f64).clamp(-20.0, 5.0).exp()).collect();
+    Box3 { min: [loc[0] - d[0], loc[1] - d[2], loc[2] - d[4]], max: [loc[0] + d[1], loc[1] + d[3], loc[2] + d[5]] }
+}
+
+pub fn decode(levels: &[LevelOutput<'_>], voxel_size: f32, params: &DetectParams) -> Vec<Detection> {
+    let mut cands: Vec<Detection> = Vec::new();
+    for l in levels {
+        let mut level: Vec<(f64, usize, usize)> = Vec::new();
+        for i in 0..l.coords.len() {
+            let ctr = sigmoid(l.ctr[i]) as f64;
+            for k in 0..l.classes {
+                let s = sigmoid(l.cls[i * l.classes + k]) as f64 * ctr;
+                if s > params.score_threshold {
+                    level.push((s, i, k));
+                }
+            }
+        }
+        level.sort_by(|a, b| b.0.total_cmp(&a.0));
+        level.truncate(params.pre_nms);
+        for (score, i, class) in level {
+            let unit = l.stride as f64 * voxel_size as f64;
+            let b = box_from_distances(location(l.coords[i], l.stride, voxel_size), &l.reg[i * 6..i * 6 + 6], unit);
+            let size = b.size();
+            cands.push(Detection {
+                class,
+                center: b.center(),
+                size,
+                diameter: (size[0] + size[1] + size[2]) / 3.0,
+                score,
+                occlusion: sigmoid(l.occ[i]) as f64,
+            });
+        }
+    }
+    let mut out = Vec::new();
+    let classes = cands.iter().map(|d| d.class).max().map_or(0, |m| m + 1);
+    for class in 0..classes {
+        let idx: Vec<usize> = (0..cands.len()).filter(|i| cands[*i].class == class).collect();
+        let boxes: Vec<Box3> = idx.iter().map(|i| cands[*i].bbox()).collect();
+        let scores: Vec<f64> = idx.iter().map(|i| cands[*i].score).collect();
+        for k in nms(&boxes, &scores, params.iou_threshold) {
+            out.push(cands[idx[k]].clone());
+        }
+    }
+    out.sort_by(|a, b| b.score.total_cmp(&a.score));
+    out
+}

@@ -1,0 +1,103 @@
+//! Architecture configs. `paper` is FCAF3D's MinkResNet-34 with FF3D's heads; `compact` is
+//! sized to train on a 2-core CPU and to give 6–9 cm apples enough positive locations.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub name: String,
+    /// Voxel edge (m).
+    pub voxel_size: f32,
+    /// Stem: a k3 conv to `stem_channels`, with stride 2 and a k2 max pool (tensor stride 4,
+    /// FCAF3D) when `stem_downsample`, else stride 1 (submanifold).
+    pub stem_channels: usize,
+    pub stem_downsample: bool,
+    /// Encoder stages (each starts with a stride-2 conv): channels and BasicBlocks.
+    pub stage_channels: Vec<usize>,
+    pub stage_blocks: Vec<usize>,
+    /// The decoder runs over stages `decoder_from..` (finest first); heads sit on its first
+    /// `head_levels` (finest) levels.
+    pub decoder_from: usize,
+    pub head_levels: usize,
+    /// Channels of the decoder's output blocks and of the shared head.
+    pub head_channels: usize,
+    /// Voxels kept at most per decoder level after pruning.
+    pub prune_keep: usize,
+    pub classes: Vec<String>,
+}
+
+impl ModelConfig {
+    /// FCAF3D's encoder (64/128/256/512, blocks 3-4-6-3, stem stride 4) with heads on the two
+    /// finest levels (8 and 16 cm at 1 cm voxels), as the paper.
+    pub fn paper() -> Self {
+        ModelConfig {
+            name: "paper".into(),
+            voxel_size: 0.01,
+            stem_channels: 64,
+            stem_downsample: true,
+            stage_channels: vec![64, 128, 256, 512],
+            stage_blocks: vec![3, 4, 6, 3],
+            decoder_from: 0,
+            head_levels: 2,
+            head_channels: 128,
+            prune_keep: 100_000,
+            classes: vec!["apple".into()],
+        }
+    }
+
+    /// Small enough to train on this machine's 2 cores. The stem keeps stride 1 and the
+    /// stages sit at strides 2, 4, 8, 16; the decoder runs over strides 4, 8, 16 and the heads
+    /// over 4 and 8 (4 and 8 cm). With FCAF3D's stride-4 stem the finest head would sit every
+    /// 8 cm, so an apple of 6–9 cm would own one location or none; at 4 cm it owns several
+    /// (and the generative decoder adds interior voxels), which is what the centerness-based
+    /// assignment needs.
+    pub fn compact() -> Self {
+        ModelConfig {
+            name: "compact".into(),
+            voxel_size: 0.01,
+            stem_channels: 16,
+            stem_downsample: false,
+            stage_channels: vec![24, 32, 48, 64],
+            stage_blocks: vec![1, 1, 1, 1],
+            decoder_from: 1,
+            head_levels: 2,
+            head_channels: 32,
+            prune_keep: 40_000,
+            classes: vec!["apple".into()],
+        }
+    }
+
+    pub fn by_name(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(Self::paper()),
+            "compact" => Some(Self::compact()),
+            _ => None,
+        }
+    }
+
+    /// Tensor stride of encoder stage `i`.
+    pub fn stage_stride(&self, i: usize) -> i32 {
+        let base = if self.stem_downsample { 4 } else { 1 };
+        base * (2 << i)
+    }
+
+    /// Tensor strides of the head levels, finest first.
+    pub fn head_strides(&self) -> Vec<i32> {
+        (self.decoder_from..self.decoder_from + self.head_levels).map(|i| self.stage_stride(i)).collect()
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let n = self.stage_channels.len();
+        if n == 0 || self.stage_blocks.len() != n {
+            return Err("stage_channels and stage_blocks must have the same, non-zero length".into());
+        }
+        if self.decoder_from >= n || self.head_levels == 0 || self.decoder_from + self.head_levels > n {
+            return Err(format!("decoder_from {} and head_levels {} do not fit {n} stages", self.decoder_from, self.head_levels));
+        }
+        if !(self.voxel_size > 0.0) || self.classes.is_empty() {
+            return Err("voxel_size must be positive and classes non-empty".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,98 @@
+//! Weight files: safetensors, f32, tensor names from the graph, the model config as JSON in
+//! the file's metadata (`ff3d.config`). Loading checks every tensor by name and shape.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use super::{build_graph, ModelConfig};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+/// A model's weights, independent of any executor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Weights {
+    pub config: ModelConfig,
+    pub tensors: BTreeMap<String, WeightTensor>,
+    /// Free-form provenance (training command, data, epochs), saved in the metadata.
+    pub provenance: BTreeMap<String, String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WeightError {
+    #[error("{path}: {reason}")]
+    File { path: String, reason: String },
+    #[error("{path}: tensor '{name}' is missing (the {config} config needs it)")]
+    Missing { path: String, name: String, config: String },
+    #[error("{path}: tensor '{name}' has shape {actual:?}, the {config} config needs {expected:?}")]
+    Shape { path: String, name: String, actual: Vec<usize>, expected: Vec<usize>, config: String },
+    #[error("{path}: tensor '{name}' is not part of the {config} config (wrong config in the file?)")]
+    Unexpected { path: String, name: String, config: String },
+    #[error("{path}: tensor '{name}' holds a non-finite value")]
+    NonFinite { path: String, name: String },
+}
+
+const CONFIG_KEY: &str = "ff3d.config";
+const FORMAT_KEY: &str = "ff3d.format";
+const FORMAT: &str = "ff3d-weights-1";
+
+impl Weights {
+    pub fn save(&self, path: &Path) -> Result<(), WeightError> {
+        let err = |reason: String| WeightError::File { path: path.display().to_string(), reason };
+        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
+            .tensors
+            .iter()
+            .map(|(n, t)| (n.clone(), t.shape.clone(), t.data.iter().flat_map(|v| v.to_le_bytes()).collect()))
+            .collect();
+        let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
+            .iter()
+            .map(|(n, s, b)| Ok((n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b).map_err(|e| err(e.to_string()))?)))
+            .collect::<Result<_, _>>()?;
+        let mut meta: HashMap<String, String> = self.provenance.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        meta.insert(CONFIG_KEY.into(), serde_json::to_string(&self.config).expect("config is JSON"));
+        meta.insert(FORMAT_KEY.into(), FORMAT.into());
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+        }
+        // Write then rename, so a checkpoint is never half-written.
+        let tmp = path.with_extension("safetensors.tmp");
+        safetensors::serialize_to_file(views, Some(meta), &tmp).map_err(|e| err(e.to_string()))?;
+        std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+    }
+
+    pub fn load(path: &Path) -> Result<Weights, WeightError> {
+        let p = path.display().to_string();
+        let err = |reason: String| WeightError::File { path: p.clone(), reason };
+        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let meta = meta.metadata().clone().unwrap_or_default();
+        let config_json = meta.get(CONFIG_KEY).ok_or_else(|| err(format!("no '{CONFIG_KEY}' in the metadata: not an ff3d weight file")))?;
+        let config: ModelConfig = serde_json::from_str(config_json).map_err(|e| err(format!("bad '{CONFIG_KEY}': {e}")))?;
+        let graph = build_graph(&config).map_err(|e| err(format!("config in file is invalid: {e}")))?;
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let expected: BTreeMap<String, Vec<usize>> = graph.weights().into_iter().collect();
+        let mut tensors = BTreeMap::new();
+        for (name, shape) in &expected {
+            let view = st.tensor(name).map_err(|_| WeightError::Missing { path: p.clone(), name: name.clone(), config: config.name.clone() })?;
+            if view.dtype() != safetensors::Dtype::F32 {
+                return Err(err(format!("tensor '{name}' is {:?}, expected F32", view.dtype())));
+            }
+            if view.shape() != shape.as_slice() {
+                return Err(WeightError::Shape { path: p.clone(), name: name.clone(), actual: view.shape().to_vec(), expected: shape.clone(), config: config.name.clone() });
+            }
+            let data: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            if !data.iter().all(|v| v.is_finite()) {
+                return Err(WeightError::NonFinite { path: p.clone(), name: name.clone() });
+            }
+            tensors.insert(name.clone(), WeightTensor { shape: shape.clone(), data });
+        }
+        if let Some(extra) = st.names().into_iter().find(|n| !expected.contains_key(*n)) {
+            return Err(WeightError::Unexpected { path: p.clone(), name: extra.to_string(), config: config.name.clone() });
+        }
+        let provenance = meta.into_iter().filter(|(k, _)| k != CONFIG_KEY && k != FORMAT_KEY).collect();
+        Ok(Weights { config, tensors, provenance })
+    }
+}

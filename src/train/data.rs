@@ -1,0 +1,136 @@
+//! Training data in ff3d's dataset format (see the README): per scan `NAME.bin` (f32 x y z
+//! r g b, camera optical frame) and `NAME.json` (boxes), listed in `index.json`.
+
+use std::path::{Path, PathBuf};
+
+use rand::Rng;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct GtBox {
+    pub center: [f64; 3],
+    pub size: [f64; 3],
+    pub class: usize,
+    pub occlusion: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Scan {
+    pub name: String,
+    pub xyz: Vec<[f32; 3]>,
+    pub rgb: Vec<[f32; 3]>,
+    pub boxes: Vec<GtBox>,
+}
+
+#[derive(Deserialize)]
+struct IndexEntry {
+    name: String,
+}
+
+#[derive(Deserialize)]
+struct Index {
+    scans: Vec<IndexEntry>,
+}
+
+#[derive(Deserialize)]
+struct LabelBox {
+    class: String,
+    center: [f64; 3],
+    size: [f64; 3],
+    #[serde(default)]
+    occlusion: f64,
+}
+
+#[derive(Deserialize)]
+struct Labels {
+    boxes: Vec<LabelBox>,
+}
+
+/// Scan names listed in `DIR/index.json`.
+pub fn list_scans(dir: &Path) -> Result<Vec<String>, String> {
+    let p = dir.join("index.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+    let index: Index = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    Ok(index.scans.into_iter().map(|s| s.name).collect())
+}
+
+fn scan_path(dir: &Path, name: &str, ext: &str) -> PathBuf {
+    dir.join("scans").join(format!("{name}.{ext}"))
+}
+
+/// Loads one scan; boxes of classes not in `classes` are an error naming the class.
+pub fn load_scan(dir: &Path, name: &str, classes: &[String]) -> Result<Scan, String> {
+    let bin_path = scan_path(dir, name, "bin");
+    let bin = std::fs::read(&bin_path).map_err(|e| format!("{}: {e}", bin_path.display()))?;
+    if bin.len() % 24 != 0 {
+        return Err(format!("{}: {} bytes is not a whole number of 24-byte points", bin_path.display(), bin.len()));
+    }
+    let f = |i: usize| f32::from_le_bytes([bin[i], bin[i + 1], bin[i + 2], bin[i + 3]]);
+    let n = bin.len() / 24;
+    let mut xyz = Vec::with_capacity(n);
+    let mut rgb = Vec::with_capacity(n);
+    for p in 0..n {
+        let o = p * 24;
+        let (a, b) = ([f(o), f(o + 4), f(o + 8)], [f(o + 12), f(o + 16), f(o + 20)]);
+        if a.iter().chain(&b).all(|v| v.is_finite()) {
+            xyz.push(a);
+            rgb.push(b.map(|v| v.clamp(0.0, 1.0)));
+        }
+    }
+    let json_path = scan_path(dir, name, "json");
+    let text = std::fs::read_to_string(&json_path).map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let labels: Labels = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let boxes = labels
+        .boxes
+        .into_iter()
+        .map(|b| {
+            let class = classes.iter().position(|c| *c == b.class).ok_or_else(|| format!("{}: unknown class '{}' (model classes: {classes:?})", json_path.display(), b.class))?;
+            if !b.size.iter().all(|s| *s > 0.0 && s.is_finite()) || !b.center.iter().all(|c| c.is_finite()) {
+                return Err(format!("{}: a box has a non-positive or non-finite size or centre", json_path.display()));
+            }
+            Ok(GtBox { center: b.center, size: b.size, class, occlusion: b.occlusion.clamp(0.0, 1.0) })
+        })
+        .collect::<Result<_, String>>()?;
+    Ok(Scan { name: name.to_string(), xyz, rgb, boxes })
+}
+
+/// Augmentation (paper / FCAF3D style): rotation about the camera's up axis (−y), scaling,
+/// translation, colour jitter and point dropout.
+#[derive(Debug, Clone)]
+pub struct Augment {
+    pub max_rotation_rad: f64,
+    pub scale: [f64; 2],
+    pub translation_m: f64,
+    pub colour_jitter: f64,
+    pub max_dropout: f64,
+}
+
+impl Default for Augment {
+    fn default() -> Self {
+        Augment { max_rotation_rad: 0.3, scale: [0.9, 1.1], translation_m: 0.1, colour_jitter: 0.05, max_dropout: 0.3 }
+    }
+}
+
+pub fn augment(scan: &Scan, a: &Augment, rng: &mut impl Rng) -> Scan {
+    let angle = rng.random_range(-a.max_rotation_rad..=a.max_rotation_rad);
+    let scale = rng.random_range(a.scale[0]..=a.scale[1]);
+    let t = [rng.random_range(-a.translation_m..=a.translation_m), rng.random_range(-a.translation_m..=a.translation_m), rng.random_range(-a.translation_m..=a.translation_m)];
+    let (s, c) = angle.sin_cos();
+    // Rotation about y (the optical frame's vertical): x' = c x + s z, z' = -s x + c z.
+    let tf = |p: [f64; 3]| [scale * (c * p[0] + s * p[2]) + t[0], scale * p[1] + t[1], scale * (-s * p[0] + c * p[2]) + t[2]];
+    let keep = 1.0 - rng.random_range(0.0..=a.max_dropout);
+    let gain = [rng.random_range(1.0 - a.colour_jitter..=1.0 + a.colour_jitter), rng.random_range(1.0 - a.colour_jitter..=1.0 + a.colour_jitter), rng.random_range(1.0 - a.colour_jitter..=1.0 + a.colour_jitter)];
+    let mut xyz = Vec::with_capacity(scan.xyz.len());
+    let mut rgb = Vec::with_capacity(scan.xyz.len());
+    for (p, col) in scan.xyz.iter().zip(&scan.rgb) {
+        if rng.random::<f64>() > keep {
+            continue;
+        }
+        let q = tf([p[0] as f64, p[1] as f64, p[2] as f64]);
+        xyz.push([q[0] as f32, q[1] as f32, q[2] as f32]);
+        rgb.push([(col[0] * gain[0] as f32).clamp(0.0, 1.0), (col[1] * gain[1] as f32).clamp(0.0, 1.0), (col[2] * gain[2] as f32).clamp(0.0, 1.0)]);
+    }
+    // Boxes of spheres stay cubes under a rotation about y: rotate the centre, scale the size.
+    let boxes = scan.boxes.iter().map(|b| GtBox { center: tf(b.center), size: b.size.map(|v| v * scale), ..b.clone() }).collect();
+    Scan { name: scan.name.clone(), xyz, rgb, boxes }
+}

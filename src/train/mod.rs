@@ -1,0 +1,6 @@
+//! Training the detector: data, augmentation, location assignment, losses, the loop.
+
+pub mod assign;
+pub mod data;
+pub mod loss;
+pub mod trainer;

@@ -1,0 +1,188 @@
+//! The training loop: AdamW, gradient clipping, augmentation, per-epoch validation AP,
+//! checkpoints (written atomically) and a loss curve.
+
+use std::path::Path;
+
+use candle_core::backprop::GradStore;
+use candle_nn::Optimizer;
+use rand::SeedableRng;
+
+use super::assign::{assign, AssignParams};
+use super::data::{augment, Augment, Scan};
+use super::loss::{scan_loss, LossTerms};
+use crate::eval::{evaluate, ScanResult};
+use crate::geometry::boxes::Box3;
+use crate::infer::cpu::CpuModel;
+use crate::infer::decode::location;
+use crate::infer::DetectParams;
+use crate::sparse::voxelize;
+
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    pub epochs: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    /// Scans per optimiser step.
+    pub batch: usize,
+    pub seed: u64,
+    pub clip_norm: f64,
+    pub with_occlusion: bool,
+    pub augment: Augment,
+    pub assign: AssignParams,
+    /// Learning rate ×0.1 after these fractions of the epochs (FCAF3D: 8/12 and 11/12).
+    pub lr_steps: [f64; 2],
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            epochs: 12,
+            lr: 1e-3,
+            weight_decay: 1e-4,
+            batch: 2,
+            seed: 0,
+            clip_norm: 10.0,
+            with_occlusion: true,
+            augment: Augment::default(),
+            assign: AssignParams::default(),
+            lr_steps: [8.0 / 12.0, 11.0 / 12.0],
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct EpochRecord {
+    pub epoch: usize,
+    pub loss: f64,
+    pub terms: LossTerms,
+    pub val_ap25: f64,
+    pub val_ap50: f64,
+    pub val_ar25: f64,
+    pub seconds: f64,
+}
+
+type Result<T> = std::result::Result<T, candle_core::Error>;
+
+/// One step's loss over a batch of scans (augmented when `rng` is given).
+pub fn batch_loss(model: &CpuModel, scans: &[&Scan], opts: &TrainOptions, rng: Option<&mut rand_chacha::ChaCha8Rng>) -> Result<(candle_core::Tensor, LossTerms)> {
+    let cfg = &model.graph.config;
+    let mut total: Option<candle_core::Tensor> = None;
+    let mut terms = LossTerms::default();
+    let mut rng = rng;
+    for scan in scans {
+        let s = match rng.as_deref_mut() {
+            Some(r) => augment(scan, &opts.augment, r),
+            None => (*scan).clone(),
+        };
+        let voxels = voxelize(&s.xyz, &s.rgb, cfg.voxel_size);
+        let heads = model.forward(&voxels, true)?;
+        let locations: Vec<Vec<[f64; 3]>> = heads.iter().map(|h| h.coords.iter().map(|c| location(*c, h.stride, cfg.voxel_size)).collect()).collect();
+        let targets = assign(&locations, &s.boxes, &opts.assign);
+        let (loss, t) = scan_loss(&heads, &targets, &s.boxes, cfg.voxel_size, cfg.classes.len(), opts.with_occlusion)?;
+        let n = scans.len() as f64;
+        terms.cls += t.cls / n;
+        terms.reg += t.reg / n;
+        terms.ctr += t.ctr / n;
+        terms.occ += t.occ / n;
+        terms.positives += t.positives;
+        let loss = (loss / n)?;
+        total = Some(match total {
+            Some(acc) => (acc + loss)?,
+            None => loss,
+        });
+    }
+    Ok((total.expect("a batch has at least one scan"), terms))
+}
+
+fn clip(grads: &mut GradStore, vars: &[candle_core::Var], max_norm: f64) -> Result<f64> {
+    let mut sq = 0.0f64;
+    for v in vars {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        }
+    }
+    let norm = sq.sqrt();
+    if norm > max_norm && norm.is_finite() {
+        let s = max_norm / norm;
+        for v in vars {
+            if let Some(g) = grads.get(v.as_tensor()) {
+                let scaled = (g * s)?;
+                grads.insert(v.as_tensor(), scaled);
+            }
+        }
+    }
+    Ok(norm)
+}
+
+/// Detections of every scan against its boxes, as metric input.
+pub fn evaluate_model(model: &CpuModel, scans: &[Scan], params: &DetectParams) -> Result<Vec<ScanResult>> {
+    scans
+        .iter()
+        .map(|s| {
+            let dets = model.detect(&s.xyz, &s.rgb, params)?;
+            Ok(ScanResult {
+                detections: dets.iter().map(|d| (d.bbox(), d.score, d.diameter)).collect(),
+                truth: s.boxes.iter().map(|b| (Box3::from_center_size(b.center, b.size), (b.size[0] + b.size[1] + b.size[2]) / 3.0)).collect(),
+            })
+        })
+        .collect()
+}
+
+/// Trains `model` for `opts.epochs` from `start_epoch`, saving `out` after every epoch.
+/// `on_step(epoch, step, steps, loss)` reports progress.
+pub fn train(
+    model: &CpuModel,
+    train_set: &[Scan],
+    val_set: &[Scan],
+    opts: &TrainOptions,
+    start_epoch: usize,
+    out: &Path,
+    provenance: &std::collections::BTreeMap<String, String>,
+    mut on_step: impl FnMut(usize, usize, usize, f64),
+    mut on_epoch: impl FnMut(&EpochRecord),
+) -> std::result::Result<Vec<EpochRecord>, String> {
+    let e = |x: candle_core::Error| x.to_string();
+    let vars = model.trainable();
+    let mut opt = candle_nn::AdamW::new(vars.clone(), candle_nn::ParamsAdamW { lr: opts.lr, weight_decay: opts.weight_decay, ..Default::default() }).map_err(e)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut history = Vec::new();
+    let steps = train_set.len().div_ceil(opts.batch.max(1));
+    for epoch in start_epoch..opts.epochs {
+        let started = std::time::Instant::now();
+        let frac = epoch as f64 / opts.epochs as f64;
+        let lr = opts.lr * if frac >= opts.lr_steps[1] { 0.01 } else if frac >= opts.lr_steps[0] { 0.1 } else { 1.0 };
+        opt.set_learning_rate(lr);
+        let mut order: Vec<usize> = (0..train_set.len()).collect();
+        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut rng);
+        let (mut sum, mut terms) = (0.0, LossTerms::default());
+        for (step, chunk) in order.chunks(opts.batch.max(1)).enumerate() {
+            let scans: Vec<&Scan> = chunk.iter().map(|i| &train_set[*i]).collect();
+            let (loss, t) = batch_loss(model, &scans, opts, Some(&mut rng)).map_err(e)?;
+            let value = loss.to_scalar::<f32>().map_err(e)? as f64;
+            if !value.is_finite() {
+                return Err(format!("epoch {epoch} step {step}: the loss is not finite ({value}); lower --lr"));
+            }
+            let mut grads = loss.backward().map_err(e)?;
+            clip(&mut grads, &vars, opts.clip_norm).map_err(e)?;
+            opt.step(&grads).map_err(e)?;
+            sum += value;
+            terms.cls += t.cls / steps as f64;
+            terms.reg += t.reg / steps as f64;
+            terms.ctr += t.ctr / steps as f64;
+            terms.occ += t.occ / steps as f64;
+            terms.positives += t.positives;
+            on_step(epoch, step + 1, steps, value);
+        }
+        let params = DetectParams::default();
+        let results = evaluate_model(model, val_set, &params).map_err(e)?;
+        let (m25, m50) = (evaluate(&results, 0.25), evaluate(&results, 0.5));
+        let record = EpochRecord { epoch: epoch + 1, loss: sum / steps as f64, terms, val_ap25: m25.ap, val_ap50: m50.ap, val_ar25: m25.ar, seconds: started.elapsed().as_secs_f64() };
+        let mut prov = provenance.clone();
+        prov.insert("epochs_done".into(), (epoch + 1).to_string());
+        prov.insert("history".into(), serde_json::to_string(&history.iter().chain(std::iter::once(&record)).collect::<Vec<_>>()).unwrap_or_default());
+        model.to_weights(prov).map_err(e)?.save(out).map_err(|x| x.to_string())?;
+        on_epoch(&record);
+        history.push(record);
+    }
+    Ok(history)
+}

@@ -1,0 +1,93 @@
+//! The detector on the CPU executor: weights, forward, losses, a short training run.
+
+mod common;
+
+use ff3d::infer::cpu::CpuModel;
+use ff3d::model::weights::Weights;
+use ff3d::model::{build_graph, ModelConfig};
+use ff3d::params::Params;
+use ff3d::sim::scenario::{Session, SimConfig};
+use ff3d::train::data::{GtBox, Scan};
+use ff3d::train::trainer::{batch_loss, TrainOptions};
+
+/// A small simulated scan in the training format's terms.
+fn sim_scan(seed: u64) -> Scan {
+    let mut c = SimConfig::default();
+    c.camera.width = 640;
+    c.camera.height = 360;
+    c.camera.fx = 455.0;
+    c.camera.fy = 455.0;
+    c.lidar.points = 40_000;
+    let s = Session::new(&c, seed).unwrap();
+    let v = &s.run_scan_path(1, |_| {}).unwrap()[0];
+    let (colored, _) = ff3d::sim::output::colorize_view(&s, v, &Params::default());
+    Scan {
+        name: format!("seed{seed}"),
+        xyz: colored.xyz.clone(),
+        rgb: colored.rgb.iter().map(|c| c.map(|v| v as f32 / 255.0)).collect(),
+        boxes: v.truth.iter().filter(|t| t.lidar_points > 0).map(|t| GtBox { center: t.centre_camera, size: [t.diameter; 3], class: 0, occlusion: t.occlusion }).collect(),
+    }
+}
+
+#[test]
+fn weight_files_round_trip_and_wrong_files_name_the_tensor() {
+    let dir = common::scratch_dir("weights");
+    let model = CpuModel::new(&ModelConfig::compact(), 1).unwrap();
+    let w = model.to_weights(Default::default()).unwrap();
+    let p = dir.join("m.safetensors");
+    w.save(&p).unwrap();
+    let back = Weights::load(&p).unwrap();
+    assert_eq!(back.tensors, w.tensors);
+    assert_eq!(back.config, ModelConfig::compact());
+    // A tensor missing, a wrong shape, a stranger, a non-weight file.
+    let mut missing = w.clone();
+    missing.tensors.remove("head.reg.weight");
+    missing.save(&p).unwrap();
+    let e = Weights::load(&p).unwrap_err().to_string();
+    assert!(e.contains("'head.reg.weight' is missing"), "{e}");
+    let mut shape = w.clone();
+    shape.tensors.get_mut("stem.conv.weight").unwrap().shape = vec![27, 3, 8];
+    shape.tensors.get_mut("stem.conv.weight").unwrap().data.truncate(27 * 3 * 8);
+    shape.save(&p).unwrap();
+    let e = Weights::load(&p).unwrap_err().to_string();
+    assert!(e.contains("'stem.conv.weight' has shape [27, 3, 8]"), "{e}");
+    let mut wrong_config = w.clone();
+    wrong_config.config = ModelConfig::paper();
+    wrong_config.save(&p).unwrap();
+    assert!(Weights::load(&p).is_err());
+    std::fs::write(&p, b"not a model").unwrap();
+    assert!(Weights::load(&p).unwrap_err().to_string().contains("not a safetensors file"));
+    // Every weight of the graph has a documented name.
+    for (name, _) in build_graph(&ModelConfig::paper()).unwrap().weights() {
+        assert!(name.starts_with("stem.") || name.starts_with("stages.") || name.starts_with("decoder.") || name.starts_with("head."), "{name}");
+    }
+}
+
+#[test]
+fn few_training_steps_drive_the_loss_down_tenfold() {
+    let scan = sim_scan(3);
+    assert!(scan.boxes.len() >= 3);
+    let model = CpuModel::new(&ModelConfig::compact(), 0).unwrap();
+    let opts = TrainOptions { lr: 3e-3, weight_decay: 0.0, ..Default::default() };
+    let vars = model.trainable();
+    let mut opt = candle_nn::AdamW::new(vars, candle_nn::ParamsAdamW { lr: opts.lr, weight_decay: 0.0, ..Default::default() }).unwrap();
+    use candle_nn::Optimizer;
+    let mut first = None;
+    let mut last = 0.0;
+    let started = std::time::Instant::now();
+    for step in 0..200 {
+        let (loss, terms) = batch_loss(&model, &[&scan], &opts, None).unwrap();
+        let v = loss.to_scalar::<f32>().unwrap() as f64;
+        if step % 10 == 0 {
+            eprintln!("step {step}: {v:.4} {terms:?}, {:.1} s", started.elapsed().as_secs_f64());
+        }
+        first.get_or_insert(v);
+        last = v;
+        opt.backward_step(&loss).unwrap();
+        if v < first.unwrap() / 10.0 {
+            break;
+        }
+    }
+    eprintln!("loss {:.4} -> {last:.4} in {:.1} s", first.unwrap(), started.elapsed().as_secs_f64());
+    assert!(last < first.unwrap() / 10.0, "loss {} -> {last}", first.unwrap());
+}
