@@ -23,6 +23,11 @@ ff3d:
       slop_s: 0.05                          # largest stamp difference between a cloud and its image or pose, s
       max_pending: 8                        # clouds waiting for their image or pose at most; older ones are dropped and counted
       require_pose: false                   # drop clouds without a pose within the slop (true), or colour them in the camera frame (false)
+    detect:
+      weights: models/ff3d_compact.safetensors  # detector weight file (safetensors; model config in its metadata)
+      score_threshold: 0.3                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported
+      iou_threshold: 0.25                   # axis-aligned 3D NMS: drop a detection overlapping a better one by more than this IoU
+      pre_nms: 1000                         # candidates kept per head level before NMS
     colorize:
       min_depth_m: 0.05                     # points nearer than this along the optical axis count as behind the camera, m
       depth_tolerance_m: 0.05               # occlusion test: deeper than the nearest surface around the pixel by more than this = hidden, m (~2.5x Lidar range noise)

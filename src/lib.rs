@@ -12,6 +12,7 @@ pub mod msgs;
 pub mod nbv;
 pub mod params;
 pub mod pipeline;
+pub mod plot;
 pub mod sensor;
 pub mod sparse;
 pub mod train;

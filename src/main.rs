@@ -107,6 +107,47 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Train the detector on a dataset (see README: training sets).
+    Train {
+        /// Architecture: compact or paper.
+        #[arg(long, default_value = "compact")]
+        config: String,
+        #[arg(long)]
+        data: PathBuf,
+        /// Validation set (per-epoch AP); default: none.
+        #[arg(long)]
+        val: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 12)]
+        epochs: usize,
+        #[arg(long, default_value_t = 0.001)]
+        lr: f64,
+        #[arg(long, default_value_t = 2)]
+        batch: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Train without the occlusion loss (plain FCAF3D losses).
+        #[arg(long)]
+        no_occlusion: bool,
+        /// Continue from the checkpoint at --out (its epoch count is kept).
+        #[arg(long)]
+        resume: bool,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Evaluate weights on a dataset: AP/AR at IoU 0.25 and 0.5, centre and diameter errors.
+    Eval {
+        #[arg(long)]
+        weights: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        /// Write the precision-recall chart here (default: next to the weights).
+        #[arg(long)]
+        png: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Print the default simulation config (JSON) to edit and pass with --scene.
     SimConfig,
     /// Benchmarks.
@@ -121,6 +162,20 @@ enum Command {
 
 #[derive(Subcommand)]
 enum Bench {
+    /// Detector latency on a 100 000-point simulated scan.
+    Detect {
+        #[arg(long, default_value = "cpu")]
+        executor: String,
+        /// Architecture when no --weights: compact or paper (random weights).
+        #[arg(long, default_value = "compact")]
+        config: String,
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long, default_value_t = 5)]
+        iterations: u32,
+        #[arg(long)]
+        json: bool,
+    },
     /// One simulated scan (Lidar points + 1280x720 image), BVH against brute force.
     Sim {
         #[arg(long, default_value_t = 0)]
@@ -173,6 +228,11 @@ fn run() -> Result<()> {
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
         Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
+        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, json } => {
+            train_cmd(&config, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, resume, json)
+        }
+        Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), json),
+        Command::Bench(Bench::Detect { executor, config, weights, iterations, json }) => bench_detect(&executor, &config, weights.as_deref(), iterations, json),
         Command::SimConfig => {
             println!("{}", serde_json::to_string_pretty(&ff3d::sim::scenario::SimConfig::default())?);
             Ok(())
@@ -662,6 +722,186 @@ fn colorize_eval(seed: u64, views: usize, scene: Option<&Path>, params: &Params,
         println!("  kept points showing another surface: {:6.1} %  of {kept}", pct(kept_wrong, kept));
         println!("  apple points with a non-apple colour: {:6.1} %  of {apple_kept}", pct(apple_wrong, apple_kept));
         println!("  other points with an apple's colour:  {other_as_apple}");
+    }
+    Ok(())
+}
+
+fn load_set(dir: &Path, classes: &[String]) -> Result<Vec<ff3d::train::data::Scan>> {
+    let names = ff3d::train::data::list_scans(dir).map_err(anyhow::Error::msg)?;
+    let bar = count_bar(names.len() as u64, &format!("loading {}", dir.display()));
+    let scans = names
+        .iter()
+        .map(|n| {
+            bar.inc(1);
+            ff3d::train::data::load_scan(dir, n, classes).map_err(anyhow::Error::msg)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    bar.finish_and_clear();
+    if scans.is_empty() {
+        bail!("{}: the dataset has no scans", dir.display());
+    }
+    Ok(scans)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_cmd(config: &str, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, resume: bool, json: bool) -> Result<()> {
+    use ff3d::infer::cpu::CpuModel;
+    use ff3d::model::weights::Weights;
+    use ff3d::model::ModelConfig;
+    let model_config = ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
+    let (model, start_epoch) = if resume {
+        let w = Weights::load(out)?;
+        if w.config != model_config {
+            bail!("{}: the checkpoint is a '{}' model, not '{config}'", out.display(), w.config.name);
+        }
+        let done: usize = w.provenance.get("epochs_done").and_then(|v| v.parse().ok()).unwrap_or(0);
+        (CpuModel::from_weights(&w)?, done)
+    } else {
+        (CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?, 0)
+    };
+    let train_set = load_set(data, &model_config.classes)?;
+    let val_set = match val {
+        Some(v) => load_set(v, &model_config.classes)?,
+        None => Vec::new(),
+    };
+    let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, ..Default::default() };
+    let mut provenance = std::collections::BTreeMap::new();
+    provenance.insert("command".into(), std::env::args().collect::<Vec<_>>().join(" "));
+    provenance.insert("train_scans".into(), train_set.len().to_string());
+    provenance.insert("occlusion_loss".into(), (!no_occlusion).to_string());
+    let steps = train_set.len().div_ceil(opts.batch);
+    let bar = indicatif::ProgressBar::new(((epochs.saturating_sub(start_epoch)) * steps) as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps ({elapsed}, eta {eta})").expect("valid template").progress_chars("=> "));
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = Instant::now();
+    let curve_path = out.with_extension("loss.png");
+    let points: std::cell::RefCell<Vec<(f64, f64)>> = Default::default();
+    let mut val_points: Vec<(f64, f64)> = Vec::new();
+    let history = ff3d::train::trainer::train(
+        &model,
+        &train_set,
+        &val_set,
+        &opts,
+        start_epoch,
+        out,
+        &provenance,
+        |epoch, step, steps, loss| {
+            bar.inc(1);
+            bar.set_message(format!("epoch {}/{epochs} loss {loss:.3}", epoch + 1));
+            points.borrow_mut().push((epoch as f64 + step as f64 / steps as f64, loss));
+        },
+        |r| {
+            if !val_set.is_empty() {
+                val_points.push((r.epoch as f64, r.val_ap25));
+            }
+            let line = format!("epoch {:>3}: loss {:.4} (cls {:.3} reg {:.3} ctr {:.3} occ {:.3}), val AP@0.25 {:.3} AP@0.5 {:.3} AR@0.25 {:.3}, {:.0} s",
+                r.epoch, r.loss, r.terms.cls, r.terms.reg, r.terms.ctr, r.terms.occ, r.val_ap25, r.val_ap50, r.val_ar25, r.seconds);
+            // Without a terminal (a log file) the bar is hidden: the epoch lines still go out.
+            if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+            let smooth: Vec<(f64, f64)> = points.borrow().chunks(10).map(|c| (c[c.len() - 1].0, c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64)).collect();
+            let mut series = vec![("training loss (mean of 10 steps)", smooth)];
+            if !val_points.is_empty() {
+                series.push(("validation AP@0.25", val_points.clone()));
+            }
+            if let Err(e) = ff3d::plot::line_chart(&curve_path, "ff3d training", "epoch", "loss / AP", &series) {
+                bar.println(format!("warning: {e}"));
+            }
+        },
+    )
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    if json {
+        println!("{}", serde_json::json!({ "out": out.display().to_string(), "seconds": seconds, "history": history, "loss_curve": curve_path.display().to_string() }));
+    } else {
+        println!("wrote {} after {} epochs in {:.0} s; loss curve {}", out.display(), epochs, seconds, curve_path.display());
+    }
+    Ok(())
+}
+
+fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, json: bool) -> Result<()> {
+    use ff3d::model::weights::Weights;
+    let w = Weights::load(weights)?;
+    let model = ff3d::infer::cpu::CpuModel::from_weights(&w)?;
+    let scans = load_set(data, &w.config.classes)?;
+    let params = ff3d::infer::DetectParams::for_evaluation();
+    let bar = count_bar(scans.len() as u64, "detecting");
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut results = Vec::new();
+    let mut latencies = Vec::new();
+    for s in &scans {
+        let t = Instant::now();
+        let r = ff3d::train::trainer::evaluate_model(&model, std::slice::from_ref(s), &params)?;
+        latencies.push(t.elapsed().as_secs_f64() * 1e3);
+        results.extend(r);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let m25 = ff3d::eval::evaluate(&results, 0.25);
+    let m50 = ff3d::eval::evaluate(&results, 0.5);
+    latencies.sort_by(f64::total_cmp);
+    let latency = latencies[latencies.len() / 2];
+    let png = png.map(Path::to_path_buf).unwrap_or_else(|| weights.with_extension("pr.png"));
+    ff3d::plot::line_chart(&png, "precision-recall", "recall", "precision", &[("IoU 0.25", m25.curve.clone()), ("IoU 0.5", m50.curve.clone())]).map_err(anyhow::Error::msg)?;
+    if json {
+        let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm });
+        println!("{}", serde_json::json!({ "weights": weights.display().to_string(), "data": data.display().to_string(), "scans": scans.len(),
+            "iou_0.25": strip(&m25), "iou_0.5": strip(&m50), "latency_ms_median": latency, "pr_png": png.display().to_string() }));
+    } else {
+        println!("{} on {} ({} scans, {} apples)", weights.display(), data.display(), scans.len(), m25.ground_truth);
+        println!("  AP@0.25 {:.3}  AR@0.25 {:.3}   AP@0.5 {:.3}  AR@0.5 {:.3}", m25.ap, m25.ar, m50.ap, m50.ar);
+        println!("  matched at IoU 0.25: centre error {:.1} mm, diameter error {:.1} mm", m25.centre_error_mm, m25.diameter_error_mm);
+        println!("  latency {latency:.0} ms per scan (median, CPU executor); precision-recall chart {}", png.display());
+    }
+    Ok(())
+}
+
+fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations: u32, json: bool) -> Result<()> {
+    use ff3d::sim::scenario::{Session, SimConfig};
+    if executor != "cpu" {
+        bail!("--executor '{executor}': only 'cpu' exists so far (the GPU executor is a later issue)");
+    }
+    let model = match weights {
+        Some(p) => ff3d::infer::cpu::CpuModel::from_weights(&ff3d::model::weights::Weights::load(p)?)?,
+        None => {
+            let c = ff3d::model::ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
+            ff3d::infer::cpu::CpuModel::new(&c, 0).map_err(anyhow::Error::msg)?
+        }
+    };
+    let session = Session::new(&SimConfig::default(), 0).map_err(anyhow::Error::msg)?;
+    let pose = session.scan_path(1)[0];
+    let joints = session.reach(&pose, &ff3d::nbv::ur5::HOME).context("bench view unreachable")?;
+    let view = session.simulate_view(0, joints).map_err(anyhow::Error::msg)?;
+    let mut xyz: Vec<[f32; 3]> = view.lidar.points.iter().map(|p| { let q = session.t_camera_lidar_true * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64); [q.x as f32, q.y as f32, q.z as f32] }).collect();
+    xyz.truncate(100_000);
+    let rgb = vec![[0.4f32, 0.5, 0.3]; xyz.len()];
+    let params = ff3d::infer::DetectParams::default();
+    let voxels = ff3d::sparse::voxelize(&xyz, &rgb, model.graph.config.voxel_size);
+    let mut times = Vec::new();
+    let mut vox_times = Vec::new();
+    for _ in 0..iterations.max(1) {
+        let t = Instant::now();
+        let _ = ff3d::sparse::voxelize(&xyz, &rgb, model.graph.config.voxel_size);
+        vox_times.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        let _ = model.detect(&xyz, &rgb, &params)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    vox_times.sort_by(f64::total_cmp);
+    let (ms, vox_ms) = (times[times.len() / 2], vox_times[vox_times.len() / 2]);
+    if json {
+        println!("{}", serde_json::json!({ "bench": "detect", "executor": executor, "config": model.graph.config.name, "points": xyz.len(),
+            "voxels": voxels.coords.len(), "ms_per_scan_median": ms, "baseline": "voxelization alone", "baseline_ms": vox_ms, "ratio_vs_baseline": ms / vox_ms,
+            "threads": rayon::current_num_threads() }));
+    } else {
+        println!("detect ({executor}, {}): {} points, {} voxels", model.graph.config.name, xyz.len(), voxels.coords.len());
+        println!("  points -> detections: {ms:8.1} ms per scan (median of {iterations})");
+        println!("  baseline (voxelize):  {vox_ms:8.1} ms   ratio {:.1}", ms / vox_ms);
     }
     Ok(())
 }

@@ -214,6 +214,12 @@ params! {
         max_pending: u32 = 8, "Clouds waiting for their image or pose at most; older ones are dropped and counted.";
         require_pose: bool = false, "Drop clouds with no camera pose within the slop (true), or colour them in the camera frame only (false).";
     }
+    detect => DetectParamsYaml {
+        weights: String = s("models/ff3d_compact.safetensors"), "Detector weight file (safetensors with the model config in its metadata).";
+        score_threshold: f64 = 0.3, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported.";
+        iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
+        pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
+    }
     colorize => ColorizeParamsYaml {
         min_depth_m: f64 = 0.05, "Points nearer than this along the optical axis count as behind the camera (m).";
         depth_tolerance_m: f64 = 0.05, "Occlusion test: a point deeper than the nearest surface around its pixel by more than this is hidden (m); about 2.5 x the Lidar range noise.";
@@ -221,6 +227,12 @@ params! {
         zbuffer_cell_px: u32 = 3, "Occlusion test z-buffer cell (pixels); about the spacing of projected Lidar points.";
         occlusion_test: bool = true, "Run the Lidar-camera parallax occlusion test (disable only to measure its effect).";
         output_frame: String = s("base"), "Frame of the coloured cloud: 'base' (when a camera pose is matched; else camera) or 'camera'.";
+    }
+}
+
+impl DetectParamsYaml {
+    pub fn to_detect(&self) -> crate::infer::DetectParams {
+        crate::infer::DetectParams { score_threshold: self.score_threshold, iou_threshold: self.iou_threshold, pre_nms: self.pre_nms as usize }
     }
 }
 
@@ -269,6 +281,9 @@ impl Params {
             if !(v >= 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }
+        }
+        if !(0.0..=1.0).contains(&self.detect.score_threshold) || !(0.0..=1.0).contains(&self.detect.iou_threshold) {
+            return invalid("detect.score_threshold", "detect.score_threshold and detect.iou_threshold must be within 0..1".into());
         }
         if !["base", "camera"].contains(&self.colorize.output_frame.as_str()) {
             return invalid("colorize.output_frame", format!("must be 'base' or 'camera', got '{}'", self.colorize.output_frame));

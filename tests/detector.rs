@@ -25,7 +25,7 @@ fn sim_scan(seed: u64) -> Scan {
         name: format!("seed{seed}"),
         xyz: colored.xyz.clone(),
         rgb: colored.rgb.iter().map(|c| c.map(|v| v as f32 / 255.0)).collect(),
-        boxes: v.truth.iter().filter(|t| t.lidar_points > 0).map(|t| GtBox { center: t.centre_camera, size: [t.diameter; 3], class: 0, occlusion: t.occlusion }).collect(),
+        boxes: v.truth.iter().filter(|t| t.lidar_points > 0).map(|t| GtBox { center: t.centre_camera, size: [t.diameter; 3], class: 0, occlusion: t.occlusion, num_points: t.lidar_points }).collect(),
     }
 }
 
@@ -90,4 +90,20 @@ fn few_training_steps_drive_the_loss_down_tenfold() {
     }
     eprintln!("loss {:.4} -> {last:.4} in {:.1} s", first.unwrap(), started.elapsed().as_secs_f64());
     assert!(last < first.unwrap() / 10.0, "loss {} -> {last}", first.unwrap());
+}
+
+#[test]
+fn paper_config_runs_with_heads_at_8_and_16_cm() {
+    let scan = sim_scan(4);
+    let model = CpuModel::new(&ModelConfig::paper(), 0).unwrap();
+    let n = scan.xyz.len().min(8000);
+    let voxels = ff3d::sparse::voxelize(&scan.xyz[..n], &scan.rgb[..n], 0.01);
+    let heads = model.forward(&voxels, false).unwrap();
+    assert_eq!(heads.iter().map(|h| h.stride).collect::<Vec<_>>(), vec![8, 16]);
+    assert_eq!(ModelConfig::paper().head_strides(), vec![8, 16]);
+    assert_eq!(ModelConfig::compact().head_strides(), vec![4, 8]);
+    for h in &heads {
+        assert_eq!(h.reg.dims(), &[h.coords.len(), 6]);
+        assert!(h.coords.iter().all(|c| c.iter().all(|v| v % h.stride == 0)));
+    }
 }

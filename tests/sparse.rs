@@ -282,3 +282,56 @@ fn voxelization_means_colours_per_cell() {
     assert_eq!(v.features[0], [0.5, 0.5, 0.0]);
     assert_eq!(v.dropped, 1);
 }
+
+#[test]
+fn cpu_executor_layers_equal_the_reference_arithmetic() {
+    use candle_core::{Device, Tensor};
+    use ff3d::infer::cpu::{conv, max_pool, union_add, Sparse};
+    use ff3d::model::Kernel;
+    let mut r = rng(8);
+    let (cin, cout) = (5, 7);
+    let rand_vec = |r: &mut rand::rngs::StdRng, n: usize| (0..n).map(|_| r.random_range(-1.0f32..1.0)).collect::<Vec<_>>();
+    let rows = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    for (kernel, stride) in [(Kernel::Sub3, 2), (Kernel::Down3, 2), (Kernel::Down1, 2), (Kernel::One, 1), (Kernel::Up2, 4)] {
+        let coords = random_coords(&mut r, 300, 6, stride);
+        let feats = rand_vec(&mut r, coords.len() * cin);
+        let w = rand_vec(&mut r, kernel.volume() * cin * cout);
+        let x = Sparse::new(coords.clone(), stride, &feats, cin).unwrap();
+        let wt = Tensor::from_slice(&w, (kernel.volume(), cin, cout), &Device::Cpu).unwrap();
+        let y = conv(&x, &wt, kernel, cin, cout).unwrap();
+        let hash = CoordHash::from_coords(&coords);
+        let (want_coords, map) = match kernel {
+            Kernel::Sub3 => (coords.clone(), submanifold(&coords, &hash, stride, 3)),
+            Kernel::One => (coords.clone(), submanifold(&coords, &hash, stride, 1)),
+            Kernel::Down3 | Kernel::Down1 => {
+                let (c, _, m) = strided(&coords, &hash, stride, if kernel == Kernel::Down3 { 3 } else { 1 });
+                (c, m)
+            }
+            Kernel::Up2 => {
+                let (c, _, m) = generative_transpose(&coords, stride);
+                (c, m)
+            }
+        };
+        assert_eq!(*y.coords, want_coords, "{kernel:?} coordinates");
+        let want = conv_reference(&map, &feats, cin, &w, cout);
+        assert!(max_diff(&rows(&y.feats), &want) <= 1e-5, "{kernel:?}: {}", max_diff(&rows(&y.feats), &want));
+    }
+    let coords = random_coords(&mut r, 300, 6, 1);
+    let feats = rand_vec(&mut r, coords.len() * 3);
+    let x = Sparse::new(coords.clone(), 1, &feats, 3).unwrap();
+    let y = max_pool(&x).unwrap();
+    let (_, _, m) = strided(&coords, &CoordHash::from_coords(&coords), 1, 2);
+    assert_eq!(rows(&y.feats), max_pool_reference(&m, &feats, 3));
+    let (a, b) = (random_coords(&mut r, 100, 4, 2), random_coords(&mut r, 100, 4, 2));
+    let (fa, fb) = (rand_vec(&mut r, 100 * 3), rand_vec(&mut r, 100 * 3));
+    let s = union_add(&Sparse::new(a.clone(), 2, &fa, 3).unwrap(), &Sparse::new(b.clone(), 2, &fb, 3).unwrap()).unwrap();
+    let (u, _) = union(&a, &b);
+    let mut want = vec![0.0f32; u.coords.len() * 3];
+    for (i, r) in u.a_rows.iter().enumerate() {
+        (0..3).for_each(|c| want[*r as usize * 3 + c] += fa[i * 3 + c]);
+    }
+    for (i, r) in u.b_rows.iter().enumerate() {
+        (0..3).for_each(|c| want[*r as usize * 3 + c] += fb[i * 3 + c]);
+    }
+    assert!(max_diff(&rows(&s.feats), &want) <= 1e-6);
+}

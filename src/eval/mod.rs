@@ -4,11 +4,13 @@
 
 use crate::geometry::boxes::{iou, Box3};
 
-/// One scan's detections (box, score, diameter) and ground truth (box, diameter).
+/// One scan's detections (box, score, diameter) and ground truth (box, diameter, ignore).
+/// An ignored truth box (VOC's "difficult": a fruit with too few points to be seen) counts
+/// neither as a miss nor, when a detection matches it, as a false positive.
 #[derive(Debug, Clone, Default)]
 pub struct ScanResult {
     pub detections: Vec<(Box3, f64, f64)>,
-    pub truth: Vec<(Box3, f64)>,
+    pub truth: Vec<(Box3, f64, bool)>,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -32,7 +34,7 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
     let mut all: Vec<(f64, bool, f64, f64)> = Vec::new(); // score, tp, centre err, diameter err
     let mut n_gt = 0;
     for r in results {
-        n_gt += r.truth.len();
+        n_gt += r.truth.iter().filter(|t| !t.2).count();
         let mut order: Vec<usize> = (0..r.detections.len()).collect();
         order.sort_by(|a, b| r.detections[*b].1.total_cmp(&r.detections[*a].1));
         let mut used = vec![false; r.truth.len()];
@@ -40,6 +42,7 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
             let (b, score, diam) = &r.detections[i];
             let best = (0..r.truth.len()).filter(|j| !used[*j]).map(|j| (j, iou(b, &r.truth[j].0))).max_by(|a, b| a.1.total_cmp(&b.1));
             match best {
+                Some((j, v)) if v >= iou_threshold && r.truth[j].2 => used[j] = true,
                 Some((j, v)) if v >= iou_threshold => {
                     used[j] = true;
                     let (c, g) = (b.center(), r.truth[j].0.center());

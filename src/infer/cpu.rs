@@ -179,30 +179,7 @@ impl CpuModel {
     }
 
     fn conv(&self, x: &Sparse, weight: &str, kernel: Kernel, c_in: usize, c_out: usize) -> Result<Sparse> {
-        let w = self.w(weight)?;
-        match kernel {
-            Kernel::One => Ok(Sparse { feats: x.feats.matmul(&w.squeeze(0)?)?, ..x.clone() }),
-            Kernel::Up2 => {
-                let (coords, hash, map) = kmap::generative_transpose(&x.coords, x.stride);
-                debug_assert_eq!(map.n_out, 8 * map.n_in);
-                // Children are laid out parent-major (row = parent * 8 + offset), so one
-                // matmul against [c_in, 8 * c_out] gives every child.
-                let w = w.transpose(0, 1)?.reshape((c_in, 8 * c_out))?;
-                let y = x.feats.matmul(&w)?.reshape((map.n_out, c_out))?;
-                Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride / 2, feats: y })
-            }
-            Kernel::Sub3 => {
-                let map = kmap::submanifold(&x.coords, &x.hash, x.stride, 3);
-                let feats = gather_matmul(&x.feats, &map, &w, c_in, c_out)?;
-                Ok(Sparse { feats, ..x.clone() })
-            }
-            Kernel::Down3 | Kernel::Down1 => {
-                let k = if kernel == Kernel::Down3 { 3 } else { 1 };
-                let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, k);
-                let feats = gather_matmul(&x.feats, &map, &w, c_in, c_out)?;
-                Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride * 2, feats })
-            }
-        }
+        conv(x, &self.w(weight)?, kernel, c_in, c_out)
     }
 
     fn batch_norm(&self, x: &Sparse, name: &str, training: bool) -> Result<Sparse> {
@@ -240,6 +217,42 @@ impl CpuModel {
     }
 }
 
+impl Sparse {
+    /// A tensor from plain coordinates (multiples of `stride`) and row-major features.
+    pub fn new(coords: Vec<Coord>, stride: i32, feats: &[f32], channels: usize) -> Result<Self> {
+        let hash = CoordHash::from_coords(&coords);
+        let n = coords.len();
+        Ok(Sparse { coords: coords.into(), hash: hash.into(), stride, feats: Tensor::from_slice(feats, (n, channels), &Device::Cpu)? })
+    }
+}
+
+/// One sparse convolution of any kind with weights `w` [K, c_in, c_out].
+pub fn conv(x: &Sparse, w: &Tensor, kernel: Kernel, c_in: usize, c_out: usize) -> Result<Sparse> {
+    match kernel {
+        Kernel::One => Ok(Sparse { feats: x.feats.matmul(&w.squeeze(0)?)?, ..x.clone() }),
+        Kernel::Up2 => {
+            let (coords, hash, map) = kmap::generative_transpose(&x.coords, x.stride);
+            debug_assert_eq!(map.n_out, 8 * map.n_in);
+            // Children are laid out parent-major (row = parent * 8 + offset), so one matmul
+            // against [c_in, 8 * c_out] gives every child.
+            let w = w.transpose(0, 1)?.reshape((c_in, 8 * c_out))?;
+            let y = x.feats.matmul(&w)?.reshape((map.n_out, c_out))?;
+            Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride / 2, feats: y })
+        }
+        Kernel::Sub3 => {
+            let map = kmap::submanifold(&x.coords, &x.hash, x.stride, 3);
+            let feats = gather_matmul(&x.feats, &map, w, c_in, c_out)?;
+            Ok(Sparse { feats, ..x.clone() })
+        }
+        Kernel::Down3 | Kernel::Down1 => {
+            let k = if kernel == Kernel::Down3 { 3 } else { 1 };
+            let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, k);
+            let feats = gather_matmul(&x.feats, &map, w, c_in, c_out)?;
+            Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride * 2, feats })
+        }
+    }
+}
+
 /// `y[o] = Σ_k x[table[o, k]] · W_k` with a zero row for missing neighbours.
 fn gather_matmul(x: &Tensor, map: &KernelMap, w: &Tensor, c_in: usize, c_out: usize) -> Result<Tensor> {
     let k = map.volume();
@@ -251,7 +264,7 @@ fn gather_matmul(x: &Tensor, map: &KernelMap, w: &Tensor, c_in: usize, c_out: us
     gathered.matmul(&w.reshape((k * c_in, c_out))?)
 }
 
-fn max_pool(x: &Sparse) -> Result<Sparse> {
+pub fn max_pool(x: &Sparse) -> Result<Sparse> {
     let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, 2);
     let c = x.feats.dim(1)?;
     let n_in = map.n_in as u32;
@@ -263,7 +276,7 @@ fn max_pool(x: &Sparse) -> Result<Sparse> {
     Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride * 2, feats: y })
 }
 
-fn union_add(a: &Sparse, b: &Sparse) -> Result<Sparse> {
+pub fn union_add(a: &Sparse, b: &Sparse) -> Result<Sparse> {
     let (u, hash) = kmap::union(&a.coords, &b.coords);
     let n = u.coords.len();
     let place = |rows: &[u32], feats: &Tensor| -> Result<Tensor> {

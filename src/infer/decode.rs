@@ -30,9 +30,18 @@ pub struct DetectParams {
     pub pre_nms: usize,
 }
 
+impl DetectParams {
+    /// What evaluation uses: every candidate down to 0.01 (FCAF3D's test `score_thr`), so
+    /// AP integrates the whole precision–recall curve.
+    pub fn for_evaluation() -> Self {
+        DetectParams { score_threshold: 0.01, ..Default::default() }
+    }
+}
+
 impl Default for DetectParams {
+    /// The `detect.*` parameter defaults.
     fn default() -> Self {
-        DetectParams { score_threshold: 0.1, iou_threshold: 0.25, pre_nms: 1000 }
+        crate::params::Params::default().detect.to_detect()
     }
 }
 

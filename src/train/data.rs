@@ -12,6 +12,8 @@ pub struct GtBox {
     pub size: [f64; 3],
     pub class: usize,
     pub occlusion: f64,
+    /// Points of the scan on the fruit (`u32::MAX` when the labels do not say).
+    pub num_points: u32,
 }
 
 #[derive(Debug, Clone)]
@@ -39,6 +41,12 @@ struct LabelBox {
     size: [f64; 3],
     #[serde(default)]
     occlusion: f64,
+    #[serde(default = "unknown_points")]
+    num_points: u32,
+}
+
+fn unknown_points() -> u32 {
+    u32::MAX
 }
 
 #[derive(Deserialize)]
@@ -88,7 +96,7 @@ pub fn load_scan(dir: &Path, name: &str, classes: &[String]) -> Result<Scan, Str
             if !b.size.iter().all(|s| *s > 0.0 && s.is_finite()) || !b.center.iter().all(|c| c.is_finite()) {
                 return Err(format!("{}: a box has a non-positive or non-finite size or centre", json_path.display()));
             }
-            Ok(GtBox { center: b.center, size: b.size, class, occlusion: b.occlusion.clamp(0.0, 1.0) })
+            Ok(GtBox { center: b.center, size: b.size, class, occlusion: b.occlusion.clamp(0.0, 1.0), num_points: b.num_points })
         })
         .collect::<Result<_, String>>()?;
     Ok(Scan { name: name.to_string(), xyz, rgb, boxes })

@@ -114,6 +114,9 @@ fn clip(grads: &mut GradStore, vars: &[candle_core::Var], max_norm: f64) -> Resu
     Ok(norm)
 }
 
+/// Fruits with fewer points than this are "difficult" in evaluation (see `eval`).
+pub const MIN_EVAL_POINTS: u32 = 10;
+
 /// Detections of every scan against its boxes, as metric input.
 pub fn evaluate_model(model: &CpuModel, scans: &[Scan], params: &DetectParams) -> Result<Vec<ScanResult>> {
     scans
@@ -122,7 +125,11 @@ pub fn evaluate_model(model: &CpuModel, scans: &[Scan], params: &DetectParams) -
             let dets = model.detect(&s.xyz, &s.rgb, params)?;
             Ok(ScanResult {
                 detections: dets.iter().map(|d| (d.bbox(), d.score, d.diameter)).collect(),
-                truth: s.boxes.iter().map(|b| (Box3::from_center_size(b.center, b.size), (b.size[0] + b.size[1] + b.size[2]) / 3.0)).collect(),
+                truth: s
+                    .boxes
+                    .iter()
+                    .map(|b| (Box3::from_center_size(b.center, b.size), (b.size[0] + b.size[1] + b.size[2]) / 3.0, b.num_points < MIN_EVAL_POINTS))
+                    .collect(),
             })
         })
         .collect()
@@ -173,8 +180,7 @@ pub fn train(
             terms.positives += t.positives;
             on_step(epoch, step + 1, steps, value);
         }
-        let params = DetectParams::default();
-        let results = evaluate_model(model, val_set, &params).map_err(e)?;
+        let results = evaluate_model(model, val_set, &DetectParams::for_evaluation()).map_err(e)?;
         let (m25, m50) = (evaluate(&results, 0.25), evaluate(&results, 0.5));
         let record = EpochRecord { epoch: epoch + 1, loss: sum / steps as f64, terms, val_ap25: m25.ap, val_ap50: m50.ap, val_ar25: m25.ar, seconds: started.elapsed().as_secs_f64() };
         let mut prov = provenance.clone();

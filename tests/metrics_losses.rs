@@ -1,0 +1,113 @@
+//! Metrics and losses against hand-worked values; loss gradients against finite differences.
+
+use candle_core::{Device, Tensor, Var};
+use ff3d::eval::{average_precision, evaluate, ScanResult};
+use ff3d::geometry::boxes::{diou, iou, nms, Box3};
+use ff3d::train::loss::{bce_with_logits, diou_loss, focal_loss, target_entropy};
+
+fn unit_box(x: f64) -> Box3 {
+    Box3 { min: [x, 0.0, 0.0], max: [x + 1.0, 1.0, 1.0] }
+}
+
+#[test]
+fn iou_diou_nms_by_hand() {
+    let (a, b) = (unit_box(0.0), unit_box(0.5));
+    assert!((iou(&a, &b) - 1.0 / 3.0).abs() < 1e-12);
+    assert!((diou(&a, &b) - (1.0 / 3.0 - 0.25 / 4.25)).abs() < 1e-12);
+    assert_eq!(iou(&a, &unit_box(2.0)), 0.0);
+    assert_eq!(nms(&[a, b, unit_box(2.0)], &[0.9, 0.8, 0.7], 0.3), vec![0, 2]);
+    assert_eq!(nms(&[a, b, unit_box(2.0)], &[0.9, 0.8, 0.7], 0.4), vec![0, 1, 2]);
+}
+
+#[test]
+fn average_precision_and_recall_by_hand() {
+    // Two fruits; detections in score order: hit, miss, hit.
+    let r = ScanResult {
+        detections: vec![(unit_box(0.0), 0.9, 1.0), (unit_box(5.0), 0.8, 1.0), (unit_box(10.05), 0.7, 1.1)],
+        truth: vec![(unit_box(0.0), 1.0, false), (unit_box(10.0), 1.0, false)],
+    };
+    let m = evaluate(&[r.clone()], 0.5);
+    // Envelope: precision 1 up to recall 0.5, 2/3 up to recall 1.
+    assert!((m.ap - (0.5 + 0.5 * 2.0 / 3.0)).abs() < 1e-12, "{}", m.ap);
+    assert_eq!((m.ar, m.true_positives, m.ground_truth), (1.0, 2, 2));
+    assert!((m.centre_error_mm - 25.0).abs() < 1e-9, "{}", m.centre_error_mm);
+    assert!((m.diameter_error_mm - 50.0).abs() < 1e-9);
+    // A duplicate of a matched fruit is a false positive; an ignored fruit is neither.
+    let mut r2 = r.clone();
+    r2.detections.push((unit_box(0.0), 0.95, 1.0));
+    r2.truth[1].2 = true;
+    let m2 = evaluate(&[r2], 0.5);
+    assert_eq!((m2.ground_truth, m2.true_positives), (1, 1));
+    // Scores 0.95 (hit), 0.9 (duplicate: FP), 0.8 (FP); the 0.7 one matches the ignored fruit.
+    assert!((m2.ap - 1.0).abs() < 1e-12);
+    assert_eq!(m2.curve.len(), 3);
+    assert_eq!(average_precision(&[]), 0.0);
+}
+
+fn scalar(t: &Tensor) -> f64 {
+    t.to_scalar::<f32>().unwrap() as f64
+}
+
+#[test]
+fn losses_by_hand() {
+    let d = Device::Cpu;
+    let zero = Tensor::zeros((1, 1), candle_core::DType::F32, &d).unwrap();
+    let one = Tensor::ones((1, 1), candle_core::DType::F32, &d).unwrap();
+    assert!((scalar(&focal_loss(&zero, &one).unwrap()) - 0.25 * 0.25 * 2f64.ln()).abs() < 1e-6);
+    assert!((scalar(&focal_loss(&zero, &zero).unwrap()) - 0.75 * 0.25 * 2f64.ln()).abs() < 1e-6);
+    let t = Tensor::new(&[0.3f32], &d).unwrap();
+    let x = Tensor::new(&[0.0f32], &d).unwrap();
+    assert!((scalar(&bce_with_logits(&x, &t).unwrap()) - 2f64.ln()).abs() < 1e-6);
+    // BCE − entropy is zero at the optimum logit ln(t / (1 − t)).
+    let opt = Tensor::new(&[(0.3f32 / 0.7).ln()], &d).unwrap();
+    assert!((scalar(&bce_with_logits(&opt, &t).unwrap()) - target_entropy(&[0.3])).abs() < 1e-6);
+    // DIoU loss against the f64 box code on random boxes.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    for _ in 0..50 {
+        let loc: [f32; 3] = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.5..2.0)];
+        let reg: Vec<f32> = (0..6).map(|_| rng.random_range(-1.0..0.5)).collect();
+        let unit = 0.04f32;
+        let gmin: Vec<f32> = (0..3).map(|k| loc[k] - rng.random_range(0.0..0.06)).collect();
+        let gmax: Vec<f32> = (0..3).map(|k| gmin[k] + rng.random_range(0.02..0.09)).collect();
+        let t3 = |v: &[f32]| Tensor::from_slice(v, (1, 3), &d).unwrap();
+        let got = scalar(&diou_loss(&t3(&loc), &Tensor::from_slice(&reg, (1, 6), &d).unwrap(), &Tensor::new(&[[unit]], &d).unwrap(), &t3(&gmin), &t3(&gmax)).unwrap());
+        let e = |i: usize| unit as f64 * (reg[i] as f64).exp();
+        let pred = Box3 { min: [loc[0] as f64 - e(0), loc[1] as f64 - e(2), loc[2] as f64 - e(4)], max: [loc[0] as f64 + e(1), loc[1] as f64 + e(3), loc[2] as f64 + e(5)] };
+        let gt = Box3 { min: [gmin[0] as f64, gmin[1] as f64, gmin[2] as f64], max: [gmax[0] as f64, gmax[1] as f64, gmax[2] as f64] };
+        assert!((got - (1.0 - diou(&pred, &gt))).abs() < 1e-4, "{got} vs {}", 1.0 - diou(&pred, &gt));
+    }
+}
+
+/// Central finite differences of `f` at `x` against candle's gradient.
+fn check_gradient(f: &dyn Fn(&Tensor) -> Tensor, x0: &[f32], shape: (usize, usize)) {
+    let d = Device::Cpu;
+    let v = Var::from_tensor(&Tensor::from_slice(x0, shape, &d).unwrap()).unwrap();
+    let grads = f(v.as_tensor()).backward().unwrap();
+    let g: Vec<f32> = grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+    let h = 1e-2f32;
+    for i in 0..x0.len() {
+        let mut plus = x0.to_vec();
+        let mut minus = x0.to_vec();
+        plus[i] += h;
+        minus[i] -= h;
+        let fp = scalar(&f(&Tensor::from_slice(&plus, shape, &d).unwrap()));
+        let fm = scalar(&f(&Tensor::from_slice(&minus, shape, &d).unwrap()));
+        let fd = (fp - fm) / (2.0 * h as f64);
+        assert!((fd - g[i] as f64).abs() < 2e-3 + 2e-2 * fd.abs(), "component {i}: finite difference {fd}, autograd {}", g[i]);
+    }
+}
+
+#[test]
+fn loss_gradients_match_finite_differences() {
+    let d = Device::Cpu;
+    let targets = Tensor::from_slice(&[1.0f32, 0.0, 0.0, 1.0], (4, 1), &d).unwrap();
+    check_gradient(&|x| focal_loss(x, &targets).unwrap(), &[0.3, -1.2, 2.0, -0.4], (4, 1));
+    let soft = Tensor::from_slice(&[0.2f32, 0.9, 0.5], (3, 1), &d).unwrap();
+    check_gradient(&|x| bce_with_logits(x, &soft).unwrap(), &[0.1, 1.5, -0.7], (3, 1));
+    let loc = Tensor::from_slice(&[0.0f32, 0.0, 1.0], (1, 3), &d).unwrap();
+    let unit = Tensor::new(&[[0.04f32]], &d).unwrap();
+    let gmin = Tensor::from_slice(&[-0.03f32, -0.05, 0.97], (1, 3), &d).unwrap();
+    let gmax = Tensor::from_slice(&[0.05f32, 0.03, 1.05], (1, 3), &d).unwrap();
+    check_gradient(&|r| diou_loss(&loc, r, &unit, &gmin, &gmax).unwrap(), &[0.1, -0.2, 0.3, 0.0, -0.1, 0.2], (1, 6));
+}
