@@ -83,6 +83,10 @@ pub fn colorize_view(session: &Session, view: &View, params: &Params) -> (Colore
         .expect("the simulated image matches its camera")
 }
 
+/// Points this near a fruit's sphere count as the fruit's own in the occlusion estimate
+/// (about 2.5σ of the simulated range noise).
+pub const OCCLUSION_MARGIN_M: f64 = 0.05;
+
 /// One labelled box of the training format.
 #[derive(Debug, Serialize)]
 pub struct LabelBox {
@@ -91,6 +95,9 @@ pub struct LabelBox {
     pub size: [f64; 3],
     pub diameter: f64,
     pub occlusion: f64,
+    /// The paper's estimate of the same ratio from the voxelized scan (what a real labelled
+    /// scan gets), for comparison with the render's exact value.
+    pub occlusion_voxel_estimate: Option<f64>,
     /// Coloured points inside the fruit (radius + 1 cm).
     pub num_points: u32,
 }
@@ -117,7 +124,8 @@ pub fn write_training_scan(dir: &Path, name: &str, session: &Session, view: &Vie
             let c = t.centre_camera;
             let r2 = (t.diameter / 2.0 + 0.01).powi(2);
             let inside = colored.xyz.iter().filter(|p| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>() <= r2).count();
-            LabelBox { class: "apple".into(), center: c, size: [t.diameter; 3], diameter: t.diameter, occlusion: t.occlusion, num_points: inside as u32 }
+            let estimate = crate::train::occlusion::estimate_occlusion(&colored.xyz, c, t.diameter / 2.0, &session.camera, 0.01, OCCLUSION_MARGIN_M);
+            LabelBox { class: "apple".into(), center: c, size: [t.diameter; 3], diameter: t.diameter, occlusion: t.occlusion, occlusion_voxel_estimate: estimate, num_points: inside as u32 }
         })
         .collect();
     let m = &session.camera;

@@ -3,4 +3,5 @@
 pub mod assign;
 pub mod data;
 pub mod loss;
+pub mod occlusion;
 pub mod trainer;
