@@ -6,19 +6,13 @@ use ff3d::infer::cpu::CpuModel;
 use ff3d::model::weights::Weights;
 use ff3d::model::{build_graph, ModelConfig};
 use ff3d::params::Params;
-use ff3d::sim::scenario::{Session, SimConfig};
+use ff3d::sim::scenario::Session;
 use ff3d::train::data::{GtBox, Scan};
 use ff3d::train::trainer::{batch_loss, TrainOptions};
 
 /// A small simulated scan in the training format's terms.
 fn sim_scan(seed: u64) -> Scan {
-    let mut c = SimConfig::default();
-    c.camera.width = 640;
-    c.camera.height = 360;
-    c.camera.fx = 455.0;
-    c.camera.fy = 455.0;
-    c.lidar.points = 40_000;
-    let s = Session::new(&c, seed).unwrap();
+    let s = Session::new(&common::small_sim_config(40_000), seed).unwrap();
     let v = &s.run_scan_path(1, |_| {}).unwrap()[0];
     let (colored, _) = ff3d::sim::output::colorize_view(&s, v, &Params::default());
     Scan {

@@ -11,13 +11,7 @@ use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 
 fn small_config() -> SimConfig {
-    let mut c = SimConfig::default();
-    c.camera.width = 640;
-    c.camera.height = 360;
-    c.camera.fx = 455.0;
-    c.camera.fy = 455.0;
-    c.lidar.points = 30_000;
-    c
+    common::small_sim_config(30_000)
 }
 
 #[test]

@@ -52,3 +52,15 @@ pub fn mutate(rng: &mut StdRng, input: &[u8]) -> Vec<u8> {
     }
     v
 }
+
+/// The simulator at half resolution (640x360, same field of view) with `lidar_points` rays:
+/// fast enough for tests.
+pub fn small_sim_config(lidar_points: usize) -> ff3d::sim::scenario::SimConfig {
+    let mut c = ff3d::sim::scenario::SimConfig::default();
+    c.camera.width = 640;
+    c.camera.height = 360;
+    c.camera.fx = 455.0;
+    c.camera.fy = 455.0;
+    c.lidar.points = lidar_points;
+    c
+}
