@@ -848,13 +848,15 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, json: bool) -> Resu
     let png = png.map(Path::to_path_buf).unwrap_or_else(|| weights.with_extension("pr.png"));
     ff3d::plot::line_chart(&png, "precision-recall", "recall", "precision", &[("IoU 0.25", m25.curve.clone()), ("IoU 0.5", m50.curve.clone())]).map_err(anyhow::Error::msg)?;
     if json {
-        let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm });
+        let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm });
         println!("{}", serde_json::json!({ "weights": weights.display().to_string(), "data": data.display().to_string(), "scans": scans.len(),
             "iou_0.25": strip(&m25), "iou_0.5": strip(&m50), "latency_ms_median": latency, "pr_png": png.display().to_string() }));
     } else {
         println!("{} on {} ({} scans, {} apples)", weights.display(), data.display(), scans.len(), m25.ground_truth);
         println!("  AP@0.25 {:.3}  AR@0.25 {:.3}   AP@0.5 {:.3}  AR@0.5 {:.3}", m25.ap, m25.ar, m50.ap, m50.ar);
         println!("  matched at IoU 0.25: centre error {:.1} mm, diameter error {:.1} mm", m25.centre_error_mm, m25.diameter_error_mm);
+        let b = m25.centre_bias_mm;
+        println!("  mean centre offset (detection - truth, frame of the scan) x {:+.1}  y {:+.1}  z {:+.1} mm", b[0], b[1], b[2]);
         println!("  latency {latency:.0} ms per scan (median, CPU executor); precision-recall chart {}", png.display());
     }
     Ok(())

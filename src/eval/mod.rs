@@ -26,12 +26,16 @@ pub struct Metrics {
     /// Mean centre and diameter errors (mm) of the matched detections.
     pub centre_error_mm: f64,
     pub diameter_error_mm: f64,
+    /// Mean signed centre offset (detection − truth, mm) per axis: a systematic bias shows
+    /// here, where the mean error alone cannot tell bias from scatter.
+    pub centre_bias_mm: [f64; 3],
 }
 
 /// Greedy matching per scan in score order (a truth box matches once), then AP as the area
 /// under the precision envelope.
 pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
     let mut all: Vec<(f64, bool, f64, f64)> = Vec::new(); // score, tp, centre err, diameter err
+    let mut bias = [0.0f64; 3];
     let mut n_gt = 0;
     for r in results {
         n_gt += r.truth.iter().filter(|t| !t.2).count();
@@ -47,6 +51,9 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
                     used[j] = true;
                     let (c, g) = (b.center(), r.truth[j].0.center());
                     let ce = (0..3).map(|k| (c[k] - g[k]).powi(2)).sum::<f64>().sqrt() * 1000.0;
+                    for k in 0..3 {
+                        bias[k] += (c[k] - g[k]) * 1000.0;
+                    }
                     all.push((*score, true, ce, (diam - r.truth[j].1).abs() * 1000.0));
                 }
                 _ => all.push((*score, false, 0.0, 0.0)),
@@ -72,6 +79,7 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
         curve,
         centre_error_mm: mean(&|d| d.2),
         diameter_error_mm: mean(&|d| d.3),
+        centre_bias_mm: bias.map(|b| if matched.is_empty() { f64::NAN } else { b / matched.len() as f64 }),
     }
 }
 
