@@ -28,6 +28,29 @@ ff3d:
       score_threshold: 0.3                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported
       iou_threshold: 0.25                   # axis-aligned 3D NMS: drop a detection overlapping a better one by more than this IoU
       pre_nms: 1000                         # candidates kept per head level before NMS
+    map:
+      merge: nms                            # how a detection joins its map fruit: nms keeps the more confident (the paper); fusion averages, weighted by score x visibility
+      merge_iou: 0.2                        # a detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU
+    obstacles:
+      voxel_size_m: 0.04                    # obstacle voxel edge: one Gaussian per voxel of non-fruit points, m
+      min_points: 6                         # voxels with fewer points give no Gaussian
+      min_scale_m: 0.004                    # Gaussian standard deviations floored at this so flat leaf patches stay non-degenerate, m
+      fruit_margin_m: 0.01                  # points within a detected fruit's radius plus this belong to the fruit, not the obstacles, m
+    nbv:
+      model: paper                          # information gain: paper (sum of 1 - I, I normalised by the Gaussian count) or beer_lambert (sum of exp(-k * un-normalised I))
+      extinction_per_m: 100.0               # Beer-Lambert k: extinction per metre at a Gaussian's centre, 1/m
+      occlusion_threshold_m: 0.01           # a fruit stays under-observed until a view saw it with un-normalised occlusion (sum of integrals) below this, m
+      iterations: 12                        # gradient-ascent iterations per start (Algorithm 1's iteration threshold)
+      starts: 5                             # starts sampled on the view sphere, besides the current camera position
+      view_distance_m: 0.5                  # radius of the start sphere around the under-observed fruits, m
+      trust_region_m: 0.05                  # initial trust-region radius of a step, m
+      min_step_m: 0.002                     # a start stops when its trust region shrinks below this, m
+      reach_min_m: 0.3                      # camera at least this far from the UR5 shoulder joint, m
+      reach_max_m: 0.8                      # camera at most this far from the UR5 shoulder joint, m
+      standoff_m: 0.12                      # camera at least this far from every obstacle Gaussian and fruit, m
+      height_min_m: 0.0                     # lowest camera height in base_link, m
+      height_max_m: 0.9                     # highest camera height in base_link, m
+      cull_sigma: 5.0                       # Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each)
     colorize:
       min_depth_m: 0.05                     # points nearer than this along the optical axis count as behind the camera, m
       depth_tolerance_m: 0.05               # occlusion test: deeper than the nearest surface around the pixel by more than this = hidden, m (~2.5x Lidar range noise)

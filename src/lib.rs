@@ -7,6 +7,7 @@ pub mod bag;
 pub mod eval;
 pub mod geometry;
 pub mod infer;
+pub mod mapping;
 pub mod model;
 pub mod msgs;
 pub mod nbv;

@@ -220,6 +220,32 @@ params! {
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
     }
+    map => MapParamsYaml {
+        merge: String = s("nms"), "How a detection joins the fruit it matches: 'nms' keeps the more confident (the paper), 'fusion' averages weighted by score x visibility.";
+        merge_iou: f64 = 0.2, "A detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU.";
+    }
+    obstacles => ObstacleParamsYaml {
+        voxel_size_m: f64 = 0.04, "Obstacle voxel edge: one Gaussian per voxel of non-fruit points (m).";
+        min_points: u32 = 6, "Voxels with fewer points give no Gaussian.";
+        min_scale_m: f64 = 0.004, "Gaussian standard deviations are floored at this, so flat leaf patches stay non-degenerate (m).";
+        fruit_margin_m: f64 = 0.01, "Points within a detected fruit's radius plus this belong to the fruit, not the obstacles (m).";
+    }
+    nbv => NbvParamsYaml {
+        model: String = s("paper"), "Information gain: 'paper' (IG = sum of 1 - I, I normalised by the Gaussian count) or 'beer_lambert' (IG = sum of exp(-k * un-normalised I)).";
+        extinction_per_m: f64 = 100.0, "Beer-Lambert k: extinction per metre at a Gaussian's centre (1/m).";
+        occlusion_threshold_m: f64 = 0.01, "A fruit stays under-observed until a view saw it with an un-normalised occlusion (sum of integrals, m) below this.";
+        iterations: u32 = 12, "Gradient-ascent iterations per start (Algorithm 1's iteration threshold).";
+        starts: u32 = 5, "Starts sampled on the view sphere, besides the current camera position.";
+        view_distance_m: f64 = 0.5, "Radius of the start sphere around the under-observed fruits (m).";
+        trust_region_m: f64 = 0.05, "Initial trust-region radius of a step (m).";
+        min_step_m: f64 = 0.002, "A start stops when its trust region shrinks below this (m).";
+        reach_min_m: f64 = 0.3, "Camera at least this far from the UR5 shoulder joint (m).";
+        reach_max_m: f64 = 0.8, "Camera at most this far from the UR5 shoulder joint (m).";
+        standoff_m: f64 = 0.12, "Camera at least this far from every obstacle Gaussian and fruit (m).";
+        height_min_m: f64 = 0.0, "Lowest camera height in base_link (m).";
+        height_max_m: f64 = 0.9, "Highest camera height in base_link (m).";
+        cull_sigma: f64 = 5.0, "Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each).";
+    }
     colorize => ColorizeParamsYaml {
         min_depth_m: f64 = 0.05, "Points nearer than this along the optical axis count as behind the camera (m).";
         depth_tolerance_m: f64 = 0.05, "Occlusion test: a point deeper than the nearest surface around its pixel by more than this is hidden (m); about 2.5 x the Lidar range noise.";
@@ -233,6 +259,49 @@ params! {
 impl DetectParamsYaml {
     pub fn to_detect(&self) -> crate::infer::DetectParams {
         crate::infer::DetectParams { score_threshold: self.score_threshold, iou_threshold: self.iou_threshold, pre_nms: self.pre_nms as usize }
+    }
+}
+
+impl ObstacleParamsYaml {
+    pub fn to_obstacles(&self) -> crate::nbv::gaussian::ObstacleParams {
+        crate::nbv::gaussian::ObstacleParams { voxel_size: self.voxel_size_m, min_points: self.min_points, min_scale: self.min_scale_m }
+    }
+}
+
+impl MapParamsYaml {
+    pub fn to_map(&self) -> Result<crate::mapping::MapParams, ParamError> {
+        let merge = match self.merge.as_str() {
+            "nms" => crate::mapping::MergeMode::Nms,
+            "fusion" => crate::mapping::MergeMode::Fusion,
+            other => return Err(ParamError::Invalid { key: "map.merge".into(), reason: format!("must be 'nms' or 'fusion', got '{other}'") }),
+        };
+        Ok(crate::mapping::MapParams { merge, merge_iou: self.merge_iou })
+    }
+}
+
+impl NbvParamsYaml {
+    pub fn to_nbv(&self) -> Result<crate::nbv::planner::NbvParams, ParamError> {
+        use crate::nbv::occlusion::VisibilityModel;
+        let model = match self.model.as_str() {
+            "paper" => VisibilityModel::Paper,
+            "beer_lambert" => VisibilityModel::BeerLambert { extinction_per_m: self.extinction_per_m },
+            other => return Err(ParamError::Invalid { key: "nbv.model".into(), reason: format!("must be 'paper' or 'beer_lambert', got '{other}'") }),
+        };
+        Ok(crate::nbv::planner::NbvParams {
+            model,
+            occlusion_threshold_m: self.occlusion_threshold_m,
+            iterations: self.iterations,
+            starts: self.starts,
+            view_distance_m: self.view_distance_m,
+            trust_region_m: self.trust_region_m,
+            min_step_m: self.min_step_m,
+            reach_min_m: self.reach_min_m,
+            reach_max_m: self.reach_max_m,
+            standoff_m: self.standoff_m,
+            height_min_m: self.height_min_m,
+            height_max_m: self.height_max_m,
+            cull_sigma: self.cull_sigma,
+        })
     }
 }
 
@@ -284,6 +353,36 @@ impl Params {
         }
         if !(0.0..=1.0).contains(&self.detect.score_threshold) || !(0.0..=1.0).contains(&self.detect.iou_threshold) {
             return invalid("detect.score_threshold", "detect.score_threshold and detect.iou_threshold must be within 0..1".into());
+        }
+        self.map.to_map()?;
+        self.nbv.to_nbv()?;
+        if !(self.map.merge_iou > 0.0 && self.map.merge_iou < 1.0) {
+            return invalid("map.merge_iou", format!("must be within (0, 1), got {}", self.map.merge_iou));
+        }
+        for (key, v) in [
+            ("obstacles.voxel_size_m", self.obstacles.voxel_size_m),
+            ("obstacles.min_scale_m", self.obstacles.min_scale_m),
+            ("nbv.extinction_per_m", self.nbv.extinction_per_m),
+            ("nbv.view_distance_m", self.nbv.view_distance_m),
+            ("nbv.trust_region_m", self.nbv.trust_region_m),
+            ("nbv.min_step_m", self.nbv.min_step_m),
+            ("nbv.reach_max_m", self.nbv.reach_max_m),
+            ("nbv.cull_sigma", self.nbv.cull_sigma),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return invalid(key, format!("must be a finite number > 0, got {v}"));
+            }
+        }
+        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return invalid(key, format!("must be a finite number >= 0, got {v}"));
+            }
+        }
+        if self.nbv.reach_min_m >= self.nbv.reach_max_m {
+            return invalid("nbv.reach_min_m", format!("must be below nbv.reach_max_m ({}), got {}", self.nbv.reach_max_m, self.nbv.reach_min_m));
+        }
+        if !(self.nbv.height_min_m < self.nbv.height_max_m) {
+            return invalid("nbv.height_min_m", format!("must be below nbv.height_max_m ({}), got {}", self.nbv.height_max_m, self.nbv.height_min_m));
         }
         if !["base", "camera"].contains(&self.colorize.output_frame.as_str()) {
             return invalid("colorize.output_frame", format!("must be 'base' or 'camera', got '{}'", self.colorize.output_frame));

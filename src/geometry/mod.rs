@@ -69,3 +69,14 @@ pub fn iso_from_parts(translation: [f64; 3], quaternion_xyzw: [f64; 4]) -> Resul
     let [x, y, z, w] = quaternion_xyzw;
     Ok(Iso::from_parts(Translation3::from(check_finite(translation)?), quaternion_to_nalgebra(&Quaternion { x, y, z, w })?))
 }
+
+/// The camera pose at `eye` looking at `target` (optical frame: z forward, x right, y down;
+/// the image's horizon stays level).
+pub fn look_at(eye: nalgebra::Point3<f64>, target: nalgebra::Point3<f64>) -> Isometry3<f64> {
+    let z = (target - eye).normalize();
+    let x = z.cross(&NVec3::z()).try_normalize(1e-9).unwrap_or(NVec3::x());
+    let y = z.cross(&x);
+    let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&r))
+}
+

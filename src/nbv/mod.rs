@@ -1,3 +1,7 @@
-//! Next-best view: UR5 kinematics (the planner only publishes goals the arm can reach).
+//! Next-best view: obstacle Gaussians, closed-form occlusion integrals, the planner and UR5
+//! kinematics (the planner only publishes goals the arm can reach).
 
+pub mod gaussian;
+pub mod occlusion;
+pub mod planner;
 pub mod ur5;

@@ -107,15 +107,7 @@ pub fn t_camera_lidar(rig: &RigConfig) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)))
 }
 
-/// The camera pose at `eye` looking at `target` (optical frame: z forward, x right, y down;
-/// the image's horizon stays level).
-pub fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Isometry3<f64> {
-    let z = (target - eye).normalize();
-    let x = z.cross(&Vector3::z()).try_normalize(1e-9).unwrap_or(Vector3::x());
-    let y = z.cross(&x);
-    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
-    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&r))
-}
+pub use crate::geometry::look_at;
 
 /// One simulated view.
 pub struct View {

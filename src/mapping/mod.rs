@@ -1,0 +1,184 @@
+//! The global fruit map (paper section 3, Algorithm 1 lines 1–2): each view's detections go
+//! to `base_link` by the camera pose and merge with the map by global 3D NMS. Map fruits
+//! keep their ids across views and are never removed, so a fruit once seen is not lost
+//! because a later view missed it (a leaf moved, the detector scored it low).
+
+use crate::geometry::boxes::{iou, Box3};
+use crate::infer::Detection;
+use nalgebra::{Isometry3, Point3, Vector3};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum MergeMode {
+    /// Keep the more confident estimate (the paper's global NMS).
+    Nms,
+    /// Average matched estimates, weighted by score × (1 − predicted occlusion).
+    Fusion,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapParams {
+    pub merge: MergeMode,
+    pub merge_iou: f64,
+}
+
+impl Default for MapParams {
+    fn default() -> Self {
+        crate::params::Params::default().map.to_map().expect("default map parameters are valid")
+    }
+}
+
+/// A detection in `base_link`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseDetection {
+    pub class: usize,
+    pub center: Vector3<f64>,
+    pub diameter: f64,
+    /// Axis-aligned size in base_link (the camera-frame box rotated, then boxed again).
+    pub size: Vector3<f64>,
+    pub score: f64,
+    pub occlusion: f64,
+}
+
+/// A camera-frame detection in `base_link`.
+pub fn to_base(d: &Detection, t_base_camera: &Isometry3<f64>) -> BaseDetection {
+    let c = t_base_camera * Point3::from(d.center);
+    let r = t_base_camera.rotation.to_rotation_matrix().into_inner().abs();
+    BaseDetection { class: d.class, center: c.coords, diameter: d.diameter, size: r * Vector3::from(d.size), score: d.score, occlusion: d.occlusion }
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MapFruit {
+    pub id: u32,
+    pub class: usize,
+    pub center: [f64; 3],
+    pub diameter: f64,
+    pub size: [f64; 3],
+    /// The best score any view gave it.
+    pub score: f64,
+    /// Predicted occlusion of the estimate kept (NMS) or of the latest view (fusion).
+    pub occlusion: f64,
+    /// Views that detected it.
+    pub observations: u32,
+    /// Stamp (s) of the first and latest views that detected it.
+    pub first_seen: f64,
+    pub last_seen: f64,
+    /// Fusion weight accumulated so far (Σ score × visibility).
+    pub weight: f64,
+}
+
+impl MapFruit {
+    /// The cube of its diameter, which global NMS compares (fruits are near-spherical; the
+    /// base-frame box of a rotated camera box would be inflated).
+    pub fn cube(&self) -> Box3 {
+        Box3::from_center_size(self.center, [self.diameter; 3])
+    }
+}
+
+/// What one update did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct MapUpdate {
+    pub matched: usize,
+    pub added: usize,
+    /// Detections with a non-finite centre, diameter or score, skipped.
+    pub rejected: usize,
+}
+
+#[derive(Debug, Clone)]
+pub struct FruitMap {
+    pub params: MapParams,
+    pub fruits: Vec<MapFruit>,
+    next_id: u32,
+}
+
+impl FruitMap {
+    pub fn new(params: MapParams) -> Self {
+        FruitMap { params, fruits: Vec::new(), next_id: 1 }
+    }
+
+    /// Merges one view's detections (base_link). Detections are taken in score order; each
+    /// matches the free map fruit of the same class it overlaps most (IoU above
+    /// `merge_iou`), else starts a new fruit. A map fruit takes at most one detection per view,
+    /// so two touching apples seen in one view stay two.
+    pub fn update(&mut self, detections: &[BaseDetection], stamp: f64) -> MapUpdate {
+        let mut out = MapUpdate::default();
+        let mut order: Vec<usize> = (0..detections.len()).collect();
+        order.sort_by(|a, b| detections[*b].score.total_cmp(&detections[*a].score));
+        let mut taken = vec![false; self.fruits.len()];
+        for i in order {
+            let d = &detections[i];
+            let finite = d.center.iter().chain(d.size.iter()).all(|v| v.is_finite()) && d.diameter.is_finite() && d.diameter > 0.0 && d.score.is_finite();
+            if !finite {
+                out.rejected += 1;
+                continue;
+            }
+            let cube = Box3::from_center_size(d.center.into(), [d.diameter; 3]);
+            let best = (0..taken.len())
+                .filter(|j| !taken[*j] && self.fruits[*j].class == d.class)
+                .map(|j| (j, iou(&cube, &self.fruits[j].cube())))
+                .filter(|(_, v)| *v > self.params.merge_iou)
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let w = d.score * (1.0 - d.occlusion.clamp(0.0, 1.0)).max(1e-3);
+            match best {
+                Some((j, _)) => {
+                    taken[j] = true;
+                    out.matched += 1;
+                    let f = &mut self.fruits[j];
+                    match self.params.merge {
+                        MergeMode::Nms => {
+                            if d.score > f.score {
+                                f.center = d.center.into();
+                                f.diameter = d.diameter;
+                                f.size = d.size.into();
+                                f.occlusion = d.occlusion;
+                            }
+                        }
+                        MergeMode::Fusion => {
+                            let total = f.weight + w;
+                            let mix = |a: f64, b: f64| (a * f.weight + b * w) / total;
+                            f.center = [mix(f.center[0], d.center.x), mix(f.center[1], d.center.y), mix(f.center[2], d.center.z)];
+                            f.diameter = mix(f.diameter, d.diameter);
+                            f.size = [mix(f.size[0], d.size.x), mix(f.size[1], d.size.y), mix(f.size[2], d.size.z)];
+                            f.occlusion = d.occlusion;
+                        }
+                    }
+                    f.score = f.score.max(d.score);
+                    f.weight += w;
+                    f.observations += 1;
+                    f.last_seen = stamp;
+                }
+                None => {
+                    out.added += 1;
+                    self.fruits.push(MapFruit {
+                        id: self.next_id,
+                        class: d.class,
+                        center: d.center.into(),
+                        diameter: d.diameter,
+                        size: d.size.into(),
+                        score: d.score,
+                        occlusion: d.occlusion,
+                        observations: 1,
+                        first_seen: stamp,
+                        last_seen: stamp,
+                        weight: w,
+                    });
+                    self.next_id += 1;
+                }
+            }
+        }
+        out
+    }
+
+    pub fn len(&self) -> usize {
+        self.fruits.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.fruits.is_empty()
+    }
+}
+
+/// Whether a base-frame point lies within `margin` of any detected fruit's sphere: such points
+/// belong to the fruit, the rest are obstacles.
+pub fn near_fruit(p: &Vector3<f64>, fruits: &[BaseDetection], margin: f64) -> bool {
+    fruits.iter().any(|f| (p - f.center).norm() <= f.diameter / 2.0 + margin)
+}

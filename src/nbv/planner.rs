@@ -1,0 +1,320 @@
+//! Next-best view (paper 4.3.3, Algorithm 1): fruits still occluded from every view so far form
+//! the under-observed set; IG(V) = Σ over them of (1 − I(v)) (or Beer–Lambert visibility);
+//! the camera position is moved by gradient ascent on IG, each step a small conic program
+//! (clarabel): maximise ∇IGᵀx inside a trust region, the UR5's reach, a stand-off from every
+//! obstacle and fruit, and height bounds. The camera always looks at the under-observed
+//! fruits' centroid. Multi-start from a view sphere; the best pose the UR5 IK accepts wins.
+
+use super::occlusion::{FruitTarget, OcclusionField, VisibilityModel};
+use super::ur5::{self, JointLimits, Joints};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::{Isometry3, Point3, Vector3};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct NbvParams {
+    pub model: VisibilityModel,
+    /// A fruit leaves the under-observed set once some view saw it with an un-normalised
+    /// occlusion (Σ∫g, m) below this. Un-normalised so it does not drift as the map grows.
+    pub occlusion_threshold_m: f64,
+    /// Gradient-ascent iterations per start (Algorithm 1's iteration threshold).
+    pub iterations: u32,
+    /// Starts sampled on the view sphere (plus the current camera position).
+    pub starts: u32,
+    /// Radius of the view sphere around the targets (m).
+    pub view_distance_m: f64,
+    /// Initial and smallest trust-region radius (m).
+    pub trust_region_m: f64,
+    pub min_step_m: f64,
+    /// Camera distance from the shoulder joint (0, 0, d1): at least / at most (m).
+    pub reach_min_m: f64,
+    pub reach_max_m: f64,
+    /// Camera distance from every obstacle Gaussian's mean and every fruit centre, at least (m).
+    pub standoff_m: f64,
+    /// Camera height in base_link (m).
+    pub height_min_m: f64,
+    pub height_max_m: f64,
+    /// Gaussians farther than this many standard deviations from a ray are culled.
+    pub cull_sigma: f64,
+}
+
+impl Default for NbvParams {
+    fn default() -> Self {
+        crate::params::Params::default().nbv.to_nbv().expect("default nbv parameters are valid")
+    }
+}
+
+/// What the planner needs to know about the robot.
+#[derive(Debug, Clone)]
+pub struct Robot {
+    /// The camera optical frame in tool0.
+    pub t_tool0_camera: Isometry3<f64>,
+    pub limits: JointLimits,
+}
+
+/// A fruit of the map with its history: `seen_occlusion_m` is the smallest un-normalised
+/// occlusion of any view that observed it (∞ if none measured yet).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannerFruit {
+    pub id: u32,
+    pub target: FruitTarget,
+    pub seen_occlusion_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub enum NbvStatus {
+    /// An optimised pose that passed the IK.
+    Optimised,
+    /// Nothing is under-observed; the pose keeps every fruit in view but gains nothing.
+    NothingToObserve,
+    /// No start gave a pose the IK accepts: the current pose is returned.
+    FallbackCurrent,
+}
+
+#[derive(Debug, Clone)]
+pub struct NbvResult {
+    pub status: NbvStatus,
+    pub camera_pose: Isometry3<f64>,
+    pub joints: Joints,
+    pub reachable: bool,
+    pub ig_before: f64,
+    pub ig_after: f64,
+    /// Indices (into the input fruits) of the under-observed set.
+    pub under_observed: Vec<usize>,
+    pub occlusion_before: Vec<f64>,
+    pub occlusion_after: Vec<f64>,
+    pub iterations: u32,
+    /// Conic steps whose solver status was not Solved/AlmostSolved (the step was rejected).
+    pub solver_failures: u32,
+    pub starts: u32,
+}
+
+/// IG at camera position `p` over `targets` and its gradient.
+pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets: &[FruitTarget], p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+    let n = field.len();
+    let mut ig = 0.0;
+    let mut grad = Vector3::zeros();
+    for t in targets {
+        let (raw, g) = field.raw_occlusion_grad(p, t);
+        let (gain, d) = model.gain(raw, n);
+        ig += gain;
+        grad += g * d;
+    }
+    (ig, grad)
+}
+
+/// The constraints every returned camera position satisfies (checked exactly).
+pub struct Constraints<'a> {
+    pub params: &'a NbvParams,
+    /// Stand-off points: obstacle means and fruit centres.
+    pub keep_away: Vec<Vector3<f64>>,
+}
+
+pub fn shoulder() -> Vector3<f64> {
+    Vector3::new(0.0, 0.0, ur5::D1)
+}
+
+impl Constraints<'_> {
+    pub fn violation(&self, p: &Vector3<f64>) -> Option<String> {
+        let q = self.params;
+        let r = (p - shoulder()).norm();
+        if r > q.reach_max_m + 1e-7 {
+            return Some(format!("{r:.3} m from the shoulder, above reach_max_m {}", q.reach_max_m));
+        }
+        if r < q.reach_min_m - 1e-7 {
+            return Some(format!("{r:.3} m from the shoulder, below reach_min_m {}", q.reach_min_m));
+        }
+        if p.z < q.height_min_m - 1e-7 || p.z > q.height_max_m + 1e-7 {
+            return Some(format!("height {:.3} m outside [{}, {}]", p.z, q.height_min_m, q.height_max_m));
+        }
+        for c in &self.keep_away {
+            let d = (p - c).norm();
+            if d < q.standoff_m - 1e-7 {
+                return Some(format!("{d:.3} m from an obstacle or fruit at ({:.3}, {:.3}, {:.3}), below standoff_m {}", c.x, c.y, c.z, q.standoff_m));
+            }
+        }
+        None
+    }
+
+    /// One trust-region step from `p` along `grad` as a conic program:
+    ///   min −gᵀx  s.t.  ‖x − p‖ ≤ ρ,  ‖x − shoulder‖ ≤ R,  ûᵀ(x − shoulder) ≥ r_min,
+    ///   z_min ≤ x_z ≤ z_max,  nⱼᵀ(x − cⱼ) ≥ d  for every stand-off point cⱼ within d + ρ.
+    /// The two non-convex constraints (minimum reach, stand-off) are replaced by their
+    /// tangent half-spaces at p, which lie inside the true feasible set, so a solution of the
+    /// program is feasible for the real constraints too.
+    pub fn step(&self, p: &Vector3<f64>, grad: &Vector3<f64>, rho: f64) -> Result<Vector3<f64>, String> {
+        let q = self.params;
+        let sh = shoulder();
+        let mut rows: Vec<([f64; 3], f64)> = Vec::new(); // a·x ≤ b
+        let u = (p - sh).try_normalize(1e-9).unwrap_or(Vector3::x());
+        rows.push(([-u.x, -u.y, -u.z], -q.reach_min_m - u.dot(&sh)));
+        rows.push(([0.0, 0.0, 1.0], q.height_max_m));
+        rows.push(([0.0, 0.0, -1.0], -q.height_min_m));
+        for c in &self.keep_away {
+            let v = p - c;
+            let dist = v.norm();
+            if dist < q.standoff_m + rho + 1e-9 && dist > 1e-9 {
+                let n = v / dist;
+                rows.push(([-n.x, -n.y, -n.z], -q.standoff_m - n.dot(c)));
+            }
+        }
+        let m_lin = rows.len();
+        // A x + s = b with s in [Nonnegative(m_lin), SOC(4) trust region, SOC(4) reach].
+        let mut a = vec![vec![0.0; 3]; m_lin + 8];
+        let mut b = vec![0.0; m_lin + 8];
+        for (i, (row, rhs)) in rows.iter().enumerate() {
+            a[i].copy_from_slice(row);
+            b[i] = *rhs;
+        }
+        let soc = |a: &mut Vec<Vec<f64>>, b: &mut Vec<f64>, at: usize, centre: &Vector3<f64>, radius: f64| {
+            b[at] = radius;
+            for k in 0..3 {
+                a[at + 1 + k][k] = -1.0;
+                b[at + 1 + k] = -centre[k];
+            }
+        };
+        soc(&mut a, &mut b, m_lin, p, rho);
+        soc(&mut a, &mut b, m_lin + 4, &sh, q.reach_max_m);
+        let a_csc = dense_to_csc(&a);
+        let pmat = CscMatrix::zeros((3, 3));
+        let cost = [-grad.x, -grad.y, -grad.z];
+        let cones = [SupportedConeT::NonnegativeConeT(m_lin), SupportedConeT::SecondOrderConeT(4), SupportedConeT::SecondOrderConeT(4)];
+        let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(50).build().map_err(|e| format!("clarabel settings: {e:?}"))?;
+        let mut solver = DefaultSolver::new(&pmat, &cost, &a_csc, &b, &cones, settings).map_err(|e| format!("clarabel setup: {e:?}"))?;
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {}
+            s => return Err(format!("clarabel: {s:?}")),
+        }
+        let x = Vector3::new(solver.solution.x[0], solver.solution.x[1], solver.solution.x[2]);
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err("clarabel returned a non-finite step".into());
+        }
+        Ok(x)
+    }
+}
+
+fn dense_to_csc(a: &[Vec<f64>]) -> CscMatrix<f64> {
+    let (m, n) = (a.len(), a.first().map_or(0, |r| r.len()));
+    let mut colptr = vec![0usize];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for j in 0..n {
+        for (i, row) in a.iter().enumerate() {
+            if row[j] != 0.0 {
+                rowval.push(i);
+                nzval.push(row[j]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(m, n, colptr, rowval, nzval)
+}
+
+/// Unit directions spread over the sphere (Fibonacci lattice), deterministic.
+pub fn sphere_directions(n: usize) -> Vec<Vector3<f64>> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let phi = golden * i as f64;
+            Vector3::new(r * phi.cos(), r * phi.sin(), z)
+        })
+        .collect()
+}
+
+/// The camera pose at `p` looking at `target`, and the UR5 joints holding it (nearest to
+/// `current`), if any.
+pub fn reachable_pose(p: &Vector3<f64>, target: &Vector3<f64>, robot: &Robot, current: &Joints) -> (Isometry3<f64>, Option<Joints>) {
+    let pose = crate::geometry::look_at(Point3::from(*p), Point3::from(*target));
+    let tool0 = pose * robot.t_tool0_camera.inverse();
+    (pose, ur5::nearest_solution(&tool0, current, &robot.limits))
+}
+
+/// Algorithm 1 from the current camera pose and joints. `keep_away` are extra stand-off
+/// points besides the Gaussians' means (the fruits' centres are always added).
+pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<f64>, joints: &Joints, robot: &Robot, params: &NbvParams) -> NbvResult {
+    let p0 = camera.translation.vector;
+    let n = field.len();
+    let raw_now: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&p0, &f.target)).collect();
+    // A fruit leaves the set once a view (this one included) saw it clearly enough.
+    let under: Vec<usize> = (0..fruits.len()).filter(|i| fruits[*i].seen_occlusion_m.min(raw_now[*i]) >= params.occlusion_threshold_m).collect();
+    let status_if_found = if under.is_empty() { NbvStatus::NothingToObserve } else { NbvStatus::Optimised };
+    let chosen: Vec<usize> = if under.is_empty() { (0..fruits.len()).collect() } else { under.clone() };
+    let targets: Vec<FruitTarget> = chosen.iter().map(|i| fruits[*i].target).collect();
+    let occ = |p: &Vector3<f64>| -> Vec<f64> { targets.iter().map(|t| params.model.occlusion(field.raw_occlusion(p, t), n)).collect() };
+    let ig_before = information_gain(field, &params.model, &targets, &p0).0;
+    let mut result = NbvResult {
+        status: NbvStatus::FallbackCurrent,
+        camera_pose: *camera,
+        joints: *joints,
+        reachable: true,
+        ig_before,
+        ig_after: ig_before,
+        under_observed: chosen.clone(),
+        occlusion_before: occ(&p0),
+        occlusion_after: occ(&p0),
+        iterations: 0,
+        solver_failures: 0,
+        starts: 0,
+    };
+    if targets.is_empty() {
+        return result;
+    }
+    let centroid = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
+    let mut keep_away: Vec<Vector3<f64>> = field.gaussians.iter().map(|g| g.mean).collect();
+    keep_away.extend(fruits.iter().map(|f| f.target.center));
+    let cons = Constraints { params, keep_away };
+
+    let mut starts: Vec<Vector3<f64>> = vec![p0];
+    starts.extend(sphere_directions(params.starts as usize * 4).into_iter().map(|d| centroid + d * params.view_distance_m).filter(|p| cons.violation(p).is_none()));
+    // Prefer the starts facing the robot (nearest the shoulder) when there are many feasible ones.
+    starts[1..].sort_by(|a, b| (a - shoulder()).norm().total_cmp(&(b - shoulder()).norm()));
+    starts.truncate(params.starts as usize + 1);
+
+    let mut finals: Vec<(f64, Vector3<f64>)> = Vec::new();
+    for s in starts.iter() {
+        if cons.violation(s).is_some() {
+            continue;
+        }
+        result.starts += 1;
+        let mut p = *s;
+        let (mut ig, mut grad) = information_gain(field, &params.model, &targets, &p);
+        let mut rho = params.trust_region_m;
+        for _ in 0..params.iterations {
+            if grad.norm() < 1e-15 || rho < params.min_step_m {
+                break;
+            }
+            result.iterations += 1;
+            match cons.step(&p, &grad, rho) {
+                Ok(x) if cons.violation(&x).is_none() => {
+                    let (ig_x, grad_x) = information_gain(field, &params.model, &targets, &x);
+                    if ig_x > ig {
+                        (p, ig, grad) = (x, ig_x, grad_x);
+                        rho = (rho * 1.5).min(4.0 * params.trust_region_m);
+                    } else {
+                        rho *= 0.5;
+                    }
+                }
+                Ok(_) | Err(_) => {
+                    result.solver_failures += 1;
+                    rho *= 0.5;
+                }
+            }
+        }
+        finals.push((ig, p));
+    }
+    finals.sort_by(|a, b| b.0.total_cmp(&a.0));
+    for (ig, p) in finals {
+        if let (pose, Some(q)) = reachable_pose(&p, &centroid, robot, joints) {
+            result.status = status_if_found;
+            result.camera_pose = pose;
+            result.joints = q;
+            result.ig_after = ig;
+            result.occlusion_after = occ(&p);
+            return result;
+        }
+    }
+    result
+}

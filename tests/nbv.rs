@@ -1,0 +1,277 @@
+//! Obstacle Gaussians, closed-form occlusion integrals, the NBV planner and the fruit map,
+//! each against an independent computation.
+
+use ff3d::mapping::{BaseDetection, FruitMap, MapParams, MergeMode};
+use ff3d::nbv::gaussian::{collision_index, fit_gaussians, Gaussian, ObstacleMap, ObstacleParams};
+use ff3d::nbv::occlusion::{line_integral, segment_integral_grad, FruitTarget, OcclusionField};
+use ff3d::nbv::planner::{plan, shoulder, Constraints, NbvParams, NbvStatus, PlannerFruit, Robot};
+use ff3d::nbv::ur5;
+use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+
+fn random_gaussian(rng: &mut impl Rng, centre: Vector3<f64>, spread: f64) -> Gaussian {
+    let mean = centre + Vector3::new(rng.random_range(-spread..spread), rng.random_range(-spread..spread), rng.random_range(-spread..spread));
+    let rot = UnitQuaternion::from_euler_angles(rng.random_range(-3.0..3.0), rng.random_range(-1.5..1.5), rng.random_range(-3.0..3.0));
+    let scales = Vector3::new(rng.random_range(0.004..0.05), rng.random_range(0.004..0.05), rng.random_range(0.004..0.05));
+    Gaussian::from_rotation_scales(mean, rot, scales).unwrap()
+}
+
+/// Composite Gauss–Legendre (5 points per panel) of the Gaussian along o + t·d, t in [t0, t1].
+fn numeric_integral(g: &Gaussian, o: &Vector3<f64>, d: &Vector3<f64>, t0: f64, t1: f64, panels: usize) -> f64 {
+    let x = [0.0, -0.538_469_310_105_683_1, 0.538_469_310_105_683_1, -0.906_179_845_938_664, 0.906_179_845_938_664];
+    let w = [0.568_888_888_888_888_9, 0.478_628_670_499_366_5, 0.478_628_670_499_366_5, 0.236_926_885_056_189_1, 0.236_926_885_056_189_1];
+    let h = (t1 - t0) / panels as f64;
+    let mut sum = 0.0;
+    for p in 0..panels {
+        let mid = t0 + (p as f64 + 0.5) * h;
+        for k in 0..5 {
+            let t = mid + 0.5 * h * x[k];
+            sum += 0.5 * h * w[k] * g.value(&(o + d * t));
+        }
+    }
+    sum
+}
+
+#[test]
+fn closed_form_line_integral_matches_dense_numerical_integration() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let mut worst: f64 = 0.0;
+    for _ in 0..300 {
+        let g = random_gaussian(&mut rng, Vector3::new(0.8, 0.0, 0.3), 0.1);
+        let o = Vector3::new(rng.random_range(0.0..0.4), rng.random_range(-0.4..0.4), rng.random_range(0.0..0.6));
+        // Aim near the Gaussian so the integral is not negligible, with a random length.
+        let aim = g.mean + Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05));
+        let d = aim - o;
+        let (t0, t1) = (rng.random_range(-0.2..0.3), rng.random_range(0.5..1.5));
+        let exact = line_integral(&g, &o, &d, t0, t1);
+        let numeric = numeric_integral(&g, &o, &d, t0, t1, 4000);
+        if numeric > 1e-12 {
+            worst = worst.max((exact - numeric).abs() / numeric);
+        } else {
+            assert!(exact.abs() < 1e-12, "exact {exact} numeric {numeric}");
+        }
+    }
+    assert!(worst <= 1e-6, "worst relative difference {worst:e}");
+}
+
+#[test]
+fn occlusion_gradient_matches_finite_differences() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let gaussians: Vec<Gaussian> = (0..40).map(|_| random_gaussian(&mut rng, Vector3::new(0.7, 0.0, 0.3), 0.08)).collect();
+    let field = OcclusionField::new(gaussians, f64::INFINITY);
+    for _ in 0..20 {
+        let fruit = FruitTarget { center: Vector3::new(rng.random_range(0.8..0.9), rng.random_range(-0.05..0.05), rng.random_range(0.25..0.35)), radius: 0.04 };
+        let p = Vector3::new(rng.random_range(0.2..0.4), rng.random_range(-0.2..0.2), rng.random_range(0.1..0.5));
+        let (value, grad) = field.raw_occlusion_grad(&p, &fruit);
+        assert!((value - field.raw_occlusion_all(&p, &fruit)).abs() <= 1e-12 * (1.0 + value));
+        let h = 1e-6;
+        for k in 0..3 {
+            let mut e = Vector3::zeros();
+            e[k] = h;
+            let fd = (field.raw_occlusion_all(&(p + e), &fruit) - field.raw_occlusion_all(&(p - e), &fruit)) / (2.0 * h);
+            assert!((fd - grad[k]).abs() <= 1e-5 * (1.0 + grad.norm()), "axis {k}: analytic {} finite difference {fd}", grad[k]);
+        }
+    }
+    // The partial derivatives of one segment integral too (o, u, s1 independently).
+    let g = random_gaussian(&mut rng, Vector3::new(0.5, 0.0, 0.2), 0.02);
+    let o = Vector3::new(0.1, 0.05, 0.1);
+    let u = (g.mean - o).normalize() + Vector3::new(0.01, -0.02, 0.015);
+    let s1 = 0.45;
+    let (_, d_o, d_u, d_s1) = segment_integral_grad(&g, &o, &u, s1);
+    // With u not unit, the integral is over t of g(o + t u) (no length factor): line_integral.
+    let f = |o: &Vector3<f64>, u: &Vector3<f64>, s1: f64| line_integral(&g, o, u, 0.0, s1);
+    let h = 1e-6;
+    for k in 0..3 {
+        let mut e = Vector3::zeros();
+        e[k] = h;
+        assert!(((f(&(o + e), &u, s1) - f(&(o - e), &u, s1)) / (2.0 * h) - d_o[k]).abs() < 1e-6);
+        assert!(((f(&o, &(u + e), s1) - f(&o, &(u - e), s1)) / (2.0 * h) - d_u[k]).abs() < 1e-6);
+    }
+    assert!(((f(&o, &u, s1 + h) - f(&o, &u, s1 - h)) / (2.0 * h) - d_s1).abs() < 1e-6);
+}
+
+#[test]
+fn culling_keeps_the_integral_within_its_bound() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let gaussians: Vec<Gaussian> = (0..1500).map(|_| random_gaussian(&mut rng, Vector3::new(1.0, 0.0, 0.3), 0.35)).collect();
+    let k = 5.0;
+    let field = OcclusionField::new(gaussians.clone(), k);
+    for _ in 0..30 {
+        let fruit = FruitTarget { center: Vector3::new(rng.random_range(0.9..1.2), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 };
+        let p = Vector3::new(0.3, rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5));
+        let culled = field.raw_occlusion(&p, &fruit);
+        let all = field.raw_occlusion_all(&p, &fruit);
+        // Each culled Gaussian's integrand is below exp(−k²/2) on the whole segment.
+        let bound = gaussians.len() as f64 * (-k * k / 2.0f64).exp() * (fruit.center - p).norm();
+        assert!(culled <= all + 1e-15 && all - culled <= bound, "culled {culled} all {all} bound {bound}");
+    }
+}
+
+#[test]
+fn gaussian_fit_recovers_a_known_covariance_and_merges_incrementally() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let truth = Gaussian::from_rotation_scales(Vector3::new(0.52, 0.11, 0.33), UnitQuaternion::from_euler_angles(0.3, -0.2, 0.9), Vector3::new(0.012, 0.006, 0.003)).unwrap();
+    let l = truth.cov.cholesky().unwrap().l();
+    let normal = |rng: &mut rand::rngs::StdRng| {
+        let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    };
+    let points: Vec<Vector3<f64>> = (0..20000).map(|_| truth.mean + l * Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng))).collect();
+    // One big voxel so every point lands in it.
+    let params = ObstacleParams { voxel_size: 1.0, min_points: 5, min_scale: 0.001 };
+    let fitted = fit_gaussians(&points, &params);
+    assert_eq!(fitted.len(), 1);
+    assert!((fitted[0].mean - truth.mean).norm() < 3e-4);
+    assert!((fitted[0].cov - truth.cov).abs().max() < 0.05 * truth.cov.abs().max());
+    // Σ = R S Sᵀ Rᵀ reproduces the fitted covariance.
+    let r = fitted[0].rotation.to_rotation_matrix().into_inner();
+    let s = Matrix3::from_diagonal(&fitted[0].scales);
+    assert!((r * s * s * r.transpose() - fitted[0].cov).abs().max() < 1e-12);
+    // Two views' halves merged incrementally give what all the points give at once.
+    let mut map = ObstacleMap::new(params.clone());
+    map.add_points(&points[..7000]);
+    map.add_points(&points[7000..]);
+    let merged = map.gaussians();
+    assert!((merged[0].mean - fitted[0].mean).norm() < 1e-12 && (merged[0].cov - fitted[0].cov).abs().max() < 1e-12);
+    // Scales are floored; few points give nothing; non-finite points are skipped.
+    let flat: Vec<Vector3<f64>> = (0..50).map(|i| Vector3::new(0.01 * (i % 7) as f64 / 7.0, 0.01 * (i / 7) as f64 / 7.0, 0.0)).collect();
+    let g = &fit_gaussians(&flat, &ObstacleParams { voxel_size: 1.0, min_points: 5, min_scale: 0.002 })[0];
+    assert!(g.scales.min() >= 0.002 - 1e-15);
+    assert!(fit_gaussians(&flat[..4], &ObstacleParams { voxel_size: 1.0, min_points: 5, min_scale: 0.002 }).is_empty());
+    let mut m = ObstacleMap::new(params);
+    assert_eq!(m.add_points(&[Vector3::new(f64::NAN, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.0)]), 1);
+    // The collision index is the mean of the Gaussians' values; 1/n at an isolated mean.
+    let two = [truth.clone(), Gaussian::from_rotation_scales(Vector3::new(5.0, 5.0, 5.0), UnitQuaternion::identity(), Vector3::new(0.01, 0.01, 0.01)).unwrap()];
+    assert!((collision_index(&two, &truth.mean) - 0.5).abs() < 1e-12);
+}
+
+fn robot() -> Robot {
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    Robot { t_tool0_camera: ff3d::sim::scenario::t_tool0_camera(&cfg.rig), limits: ur5::JointLimits::default() }
+}
+
+/// A canopy of Gaussians in front of the robot with fruits inside it.
+fn canopy(seed: u64, n: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let gaussians: Vec<Gaussian> = (0..n)
+        .map(|_| {
+            let mean = Vector3::new(rng.random_range(0.85..1.25), rng.random_range(-0.4..0.4), rng.random_range(0.0..0.6));
+            let rot = UnitQuaternion::from_euler_angles(rng.random_range(-3.0..3.0), rng.random_range(-1.5..1.5), rng.random_range(-3.0..3.0));
+            Gaussian::from_rotation_scales(mean, rot, Vector3::new(rng.random_range(0.005..0.02), rng.random_range(0.005..0.02), 0.004)).unwrap()
+        })
+        .collect();
+    let fruits = (0..9)
+        .map(|i| PlannerFruit {
+            id: i,
+            target: FruitTarget { center: Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 },
+            seen_occlusion_m: f64::INFINITY,
+        })
+        .collect();
+    (gaussians, fruits)
+}
+
+#[test]
+fn planner_returns_only_constrained_poses_the_ik_accepts() {
+    let robot = robot();
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
+    let pose = session.scan_path(1)[0];
+    let joints = session.reach(&pose, &ur5::HOME).unwrap();
+    let camera = session.camera_at(&joints);
+    for (seed, model) in [(1, "paper"), (2, "beer_lambert"), (3, "paper"), (4, "beer_lambert")] {
+        let mut params = ff3d::params::Params::default();
+        params.nbv.model = model.into();
+        let params = params.nbv.to_nbv().unwrap();
+        let (gaussians, fruits) = canopy(seed, 600);
+        let field = OcclusionField::new(gaussians, params.cull_sigma);
+        let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
+        assert_eq!(r.status, NbvStatus::Optimised, "seed {seed}");
+        assert!(r.reachable && r.starts >= 2 && r.iterations > 0);
+        let mut keep_away: Vec<Vector3<f64>> = field.gaussians.iter().map(|g| g.mean).collect();
+        keep_away.extend(fruits.iter().map(|f| f.target.center));
+        let cons = Constraints { params: &params, keep_away };
+        let p = r.camera_pose.translation.vector;
+        assert_eq!(cons.violation(&p), None, "seed {seed}: the returned pose breaks a constraint");
+        // The joints hold exactly that camera pose.
+        let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
+        assert!((held.translation.vector - p).norm() < 1e-7 && held.rotation.angle_to(&r.camera_pose.rotation) < 1e-7);
+        assert!(r.ig_after.is_finite() && r.ig_before.is_finite());
+        assert_eq!(r.occlusion_after.len(), r.under_observed.len());
+    }
+}
+
+#[test]
+fn planner_falls_back_to_the_current_pose_when_nothing_is_feasible() {
+    let robot = robot();
+    let joints = ur5::HOME;
+    let camera = ur5::forward(&joints) * robot.t_tool0_camera;
+    let (gaussians, fruits) = canopy(7, 200);
+    let field = OcclusionField::new(gaussians, 5.0);
+    // A reach shell thinner than anything the view sphere or the current pose satisfies.
+    let mut params = NbvParams::default();
+    params.height_min_m = 5.0;
+    params.height_max_m = 6.0;
+    let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
+    assert_eq!(r.status, NbvStatus::FallbackCurrent);
+    assert_eq!(r.joints, joints);
+    assert_eq!(r.camera_pose, camera);
+    // A step from inside a stand-off region is an infeasible program: clarabel's status is
+    // reported as an error, not a pose.
+    let params = NbvParams::default();
+    let cons = Constraints { params: &params, keep_away: vec![Vector3::new(0.5, 0.0, 0.3)] };
+    let p = Vector3::new(0.5, 0.0, 0.31);
+    let e = cons.step(&p, &Vector3::new(1.0, 0.0, 0.0), 0.01).unwrap_err();
+    assert!(e.contains("clarabel"), "{e}");
+    // A feasible step moves along the gradient and keeps the trust region.
+    let p = shoulder() + Vector3::new(0.45, 0.0, 0.1);
+    let cons = Constraints { params: &params, keep_away: vec![] };
+    let x = cons.step(&p, &Vector3::new(0.0, 1.0, 0.0), 0.05).unwrap();
+    assert!((x - p).norm() <= 0.05 + 1e-6 && x.y > p.y + 0.049);
+}
+
+fn det(center: [f64; 3], diameter: f64, score: f64) -> BaseDetection {
+    BaseDetection { class: 0, center: Vector3::from(center), diameter, size: Vector3::repeat(diameter), score, occlusion: 0.2 }
+}
+
+#[test]
+fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
+    for merge in [MergeMode::Nms, MergeMode::Fusion] {
+        let mut map = FruitMap::new(MapParams { merge, merge_iou: 0.2 });
+        // Two touching 7 cm apples and one more, seen from three views with 1 cm noise.
+        let truth = [[1.0, 0.0, 0.3], [1.0, 0.07, 0.3], [1.1, -0.2, 0.4]];
+        let noise = [[0.006, -0.004, 0.003], [-0.005, 0.006, -0.004], [0.003, 0.002, -0.006]];
+        for (view, n) in noise.iter().enumerate() {
+            let dets: Vec<BaseDetection> = truth.iter().enumerate().filter(|(i, _)| !(view == 2 && *i == 2)).map(|(i, t)| det([t[0] + n[0], t[1] + n[1] * (i as f64 - 0.5), t[2] + n[2]], 0.07, 0.6 + 0.1 * view as f64)).collect();
+            map.update(&dets, view as f64);
+        }
+        assert_eq!(map.len(), 3, "{merge:?}");
+        let ids: Vec<u32> = map.fruits.iter().map(|f| f.id).collect();
+        assert_eq!(ids, vec![1, 2, 3]);
+        // Missed in the last view, the third fruit is still there with its two observations.
+        let third = map.fruits.iter().find(|f| (f.center[1] + 0.2).abs() < 0.02).unwrap();
+        assert_eq!(third.observations, 2);
+        assert_eq!(third.last_seen, 1.0);
+        for f in &map.fruits[..2] {
+            assert_eq!(f.observations, 3);
+            assert!(f.center[1].abs() < 0.02 || (f.center[1] - 0.07).abs() < 0.02);
+        }
+    }
+    // NMS keeps the most confident estimate; fusion averages.
+    let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2 });
+    let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2 });
+    for (c, s) in [([1.0, 0.0, 0.3], 0.9), ([1.01, 0.0, 0.3], 0.5)] {
+        nms.update(&[det(c, 0.07, s)], 0.0);
+        fusion.update(&[det(c, 0.07, s)], 0.0);
+    }
+    assert_eq!(nms.fruits[0].center, [1.0, 0.0, 0.3]);
+    assert!((fusion.fruits[0].center[0] - (0.9 * 1.0 + 0.5 * 1.01) / 1.4).abs() < 1e-12);
+    // Non-finite detections are counted and skipped.
+    let u = nms.update(&[det([f64::NAN, 0.0, 0.0], 0.07, 0.9)], 1.0);
+    assert_eq!((u.rejected, nms.len()), (1, 1));
+    // Detections to base_link by the camera pose.
+    let t = Isometry3::new(Vector3::new(0.1, 0.2, 0.3), Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2));
+    let d = ff3d::infer::Detection { class: 0, center: [1.0, 0.0, 0.0], size: [0.06, 0.08, 0.07], diameter: 0.07, score: 0.8, occlusion: 0.1 };
+    let b = ff3d::mapping::to_base(&d, &t);
+    assert!((b.center - Vector3::new(0.1, 1.2, 0.3)).norm() < 1e-12);
+    assert!((b.size - Vector3::new(0.08, 0.06, 0.07)).norm() < 1e-12);
+}
