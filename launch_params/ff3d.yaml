@@ -25,7 +25,7 @@ ff3d:
       require_pose: false                   # drop clouds without a pose within the slop (true), or colour them in the camera frame (false)
     detect:
       weights: models/ff3d_compact.safetensors  # detector weight file (safetensors; model config in its metadata)
-      score_threshold: 0.3                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported
+      score_threshold: 0.1                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.1 is the best-F1 threshold of the shipped models on the validation set
       iou_threshold: 0.25                   # axis-aligned 3D NMS: drop a detection overlapping a better one by more than this IoU
       pre_nms: 1000                         # candidates kept per head level before NMS
     map:
@@ -42,15 +42,18 @@ ff3d:
       occlusion_threshold_m: 0.01           # a fruit stays under-observed until a view saw it with un-normalised occlusion (sum of integrals) below this, m
       iterations: 12                        # gradient-ascent iterations per start (Algorithm 1's iteration threshold)
       starts: 5                             # starts sampled on the view sphere, besides the current camera position
-      view_distance_m: 0.5                  # radius of the start sphere around the under-observed fruits, m
+      view_distance_m: 0.65                 # radius of the start sphere around the under-observed fruits, m
       trust_region_m: 0.05                  # initial trust-region radius of a step, m
       min_step_m: 0.002                     # a start stops when its trust region shrinks below this, m
       reach_min_m: 0.3                      # camera at least this far from the UR5 shoulder joint, m
       reach_max_m: 0.8                      # camera at most this far from the UR5 shoulder joint, m
       standoff_m: 0.12                      # camera at least this far from every obstacle Gaussian and fruit, m
+      min_target_distance_m: 0.55           # camera at least this far from the under-observed fruits' centroid, so the view still covers the canopy, m
       height_min_m: 0.0                     # lowest camera height in base_link, m
       height_max_m: 0.9                     # highest camera height in base_link, m
       cull_sigma: 5.0                       # Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each)
+      camera_in_tool0_translation: [0.0, -0.06, 0.03]  # T_tool0_camera translation, m: where the camera optical frame sits on the UR5 flange
+      camera_in_tool0_rotation: [0.0, 0.0, 0.0, 1.0]   # T_tool0_camera rotation, unit quaternion [x, y, z, w]
     colorize:
       min_depth_m: 0.05                     # points nearer than this along the optical axis count as behind the camera, m
       depth_tolerance_m: 0.05               # occlusion test: deeper than the nearest surface around the pixel by more than this = hidden, m (~2.5x Lidar range noise)

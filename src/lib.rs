@@ -17,4 +17,5 @@ pub mod plot;
 pub mod sensor;
 pub mod sparse;
 pub mod train;
+pub mod trial;
 pub mod sim;

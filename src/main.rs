@@ -148,6 +148,37 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Plan a next-best view offline: scene JSON in (`-` for stdin), plan JSON out (README).
+    Nbv {
+        #[arg(long)]
+        input: PathBuf,
+    },
+    /// Closed-loop multi-view trials in the simulator (the paper's Table 2 protocol).
+    Trial {
+        #[arg(long, default_value_t = 6)]
+        trials: usize,
+        #[arg(long, default_value_t = 9)]
+        apples: usize,
+        #[arg(long, default_value_t = 3)]
+        views: usize,
+        /// Scene seed of the first trial (trial k uses seed + k).
+        #[arg(long, default_value_t = 5000)]
+        seed: u64,
+        /// Ground truth with detector-like noise and misses instead of the trained detector.
+        #[arg(long)]
+        oracle_detections: bool,
+        /// Planners to compare (comma-separated): nbv, random, sweep.
+        #[arg(long, default_value = "nbv,random,sweep")]
+        planners: String,
+        /// Simulation config (JSON; any subset of `ff3d sim-config` output).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Bar chart of the per-planner means (default: out/trial.png).
+        #[arg(long)]
+        png: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Print the default simulation config (JSON) to edit and pass with --scene.
     SimConfig,
     /// Benchmarks.
@@ -172,6 +203,17 @@ enum Bench {
         #[arg(long)]
         weights: Option<PathBuf>,
         #[arg(long, default_value_t = 5)]
+        iterations: u32,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Occlusion levels (1500 Gaussians x 30 fruits) and one whole NBV optimisation.
+    Nbv {
+        #[arg(long, default_value_t = 1500)]
+        gaussians: usize,
+        #[arg(long, default_value_t = 30)]
+        fruits: usize,
+        #[arg(long, default_value_t = 200)]
         iterations: u32,
         #[arg(long)]
         json: bool,
@@ -211,6 +253,8 @@ fn load_params(global: &GlobalArgs) -> Result<Params> {
     Params::load(file, &global.params).context("loading parameters")
 }
 
+mod cli_nbv;
+
 fn main() {
     if let Err(e) = run() {
         eprintln!("error: {e:#}");
@@ -231,8 +275,13 @@ fn run() -> Result<()> {
         Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, json } => {
             train_cmd(&config, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, resume, json)
         }
-        Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), json),
+        Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Bench(Bench::Detect { executor, config, weights, iterations, json }) => bench_detect(&executor, &config, weights.as_deref(), iterations, json),
+        Command::Nbv { input } => cli_nbv::nbv_cmd(&input, &params),
+        Command::Trial { trials, apples, views, seed, oracle_detections, planners, scene, png, json } => {
+            cli_nbv::trial_cmd(trials, apples, views, seed, oracle_detections, &planners, scene.as_deref(), png.as_deref(), &params, json)
+        }
+        Command::Bench(Bench::Nbv { gaussians, fruits, iterations, json }) => cli_nbv::bench_nbv(gaussians, fruits, iterations, &params, json),
         Command::SimConfig => {
             println!("{}", serde_json::to_string_pretty(&ff3d::sim::scenario::SimConfig::default())?);
             Ok(())
@@ -821,12 +870,13 @@ fn train_cmd(config: &str, data: &Path, val: Option<&Path>, out: &Path, epochs: 
     Ok(())
 }
 
-fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, json: bool) -> Result<()> {
+fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params, json: bool) -> Result<()> {
     use ff3d::model::weights::Weights;
     let w = Weights::load(weights)?;
     let model = ff3d::infer::cpu::CpuModel::from_weights(&w)?;
     let scans = load_set(data, &w.config.classes)?;
-    let params = ff3d::infer::DetectParams::for_evaluation();
+    // The detect.* parameters, with every candidate down to 0.01 so AP integrates the whole curve.
+    let params = ff3d::infer::DetectParams { score_threshold: 0.01, ..all_params.detect.to_detect() };
     let bar = count_bar(scans.len() as u64, "detecting");
     if json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -848,7 +898,7 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, json: bool) -> Resu
     let png = png.map(Path::to_path_buf).unwrap_or_else(|| weights.with_extension("pr.png"));
     ff3d::plot::line_chart(&png, "precision-recall", "recall", "precision", &[("IoU 0.25", m25.curve.clone()), ("IoU 0.5", m50.curve.clone())]).map_err(anyhow::Error::msg)?;
     if json {
-        let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm });
+        let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm, "best_f1": { "score_threshold": m.best_f1[0], "precision": m.best_f1[1], "recall": m.best_f1[2], "f1": m.best_f1[3] } });
         println!("{}", serde_json::json!({ "weights": weights.display().to_string(), "data": data.display().to_string(), "scans": scans.len(),
             "iou_0.25": strip(&m25), "iou_0.5": strip(&m50), "latency_ms_median": latency, "pr_png": png.display().to_string() }));
     } else {
@@ -857,6 +907,8 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, json: bool) -> Resu
         println!("  matched at IoU 0.25: centre error {:.1} mm, diameter error {:.1} mm", m25.centre_error_mm, m25.diameter_error_mm);
         let b = m25.centre_bias_mm;
         println!("  mean centre offset (detection - truth, frame of the scan) x {:+.1}  y {:+.1}  z {:+.1} mm", b[0], b[1], b[2]);
+        let f = m25.best_f1;
+        println!("  best F1 at IoU 0.25: {:.3} (precision {:.3}, recall {:.3}) with detect.score_threshold {:.3}", f[3], f[1], f[2], f[0]);
         println!("  latency {latency:.0} ms per scan (median, CPU executor); precision-recall chart {}", png.display());
     }
     Ok(())

@@ -216,7 +216,7 @@ params! {
     }
     detect => DetectParamsYaml {
         weights: String = s("models/ff3d_compact.safetensors"), "Detector weight file (safetensors with the model config in its metadata).";
-        score_threshold: f64 = 0.3, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported.";
+        score_threshold: f64 = 0.1, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.1 is the best-F1 threshold of the shipped models on the validation set.";
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
     }
@@ -236,15 +236,18 @@ params! {
         occlusion_threshold_m: f64 = 0.01, "A fruit stays under-observed until a view saw it with an un-normalised occlusion (sum of integrals, m) below this.";
         iterations: u32 = 12, "Gradient-ascent iterations per start (Algorithm 1's iteration threshold).";
         starts: u32 = 5, "Starts sampled on the view sphere, besides the current camera position.";
-        view_distance_m: f64 = 0.5, "Radius of the start sphere around the under-observed fruits (m).";
+        view_distance_m: f64 = 0.65, "Radius of the start sphere around the under-observed fruits (m).";
         trust_region_m: f64 = 0.05, "Initial trust-region radius of a step (m).";
         min_step_m: f64 = 0.002, "A start stops when its trust region shrinks below this (m).";
         reach_min_m: f64 = 0.3, "Camera at least this far from the UR5 shoulder joint (m).";
         reach_max_m: f64 = 0.8, "Camera at most this far from the UR5 shoulder joint (m).";
         standoff_m: f64 = 0.12, "Camera at least this far from every obstacle Gaussian and fruit (m).";
+        min_target_distance_m: f64 = 0.55, "Camera at least this far from the under-observed fruits' centroid, so the view still covers the canopy (m).";
         height_min_m: f64 = 0.0, "Lowest camera height in base_link (m).";
         height_max_m: f64 = 0.9, "Highest camera height in base_link (m).";
         cull_sigma: f64 = 5.0, "Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each).";
+        camera_in_tool0_translation: Vec<f64> = vec![0.0, -0.06, 0.03], "T_tool0_camera translation (m): where the camera optical frame sits on the UR5 flange.";
+        camera_in_tool0_rotation: Vec<f64> = vec![0.0, 0.0, 0.0, 1.0], "T_tool0_camera rotation as a unit quaternion [x, y, z, w].";
     }
     colorize => ColorizeParamsYaml {
         min_depth_m: f64 = 0.05, "Points nearer than this along the optical axis count as behind the camera (m).";
@@ -280,6 +283,15 @@ impl MapParamsYaml {
 }
 
 impl NbvParamsYaml {
+    /// `T_tool0_camera` from the two parameters.
+    pub fn t_tool0_camera(&self) -> Result<crate::geometry::Iso, ParamError> {
+        let (t, q) = (&self.camera_in_tool0_translation, &self.camera_in_tool0_rotation);
+        if t.len() != 3 || q.len() != 4 {
+            return Err(ParamError::Invalid { key: "nbv.camera_in_tool0_translation".into(), reason: format!("needs 3 translation and 4 rotation values, got {} and {}", t.len(), q.len()) });
+        }
+        crate::geometry::iso_from_parts([t[0], t[1], t[2]], [q[0], q[1], q[2], q[3]]).map_err(|e| ParamError::Invalid { key: "nbv.camera_in_tool0_rotation".into(), reason: e.to_string() })
+    }
+
     pub fn to_nbv(&self) -> Result<crate::nbv::planner::NbvParams, ParamError> {
         use crate::nbv::occlusion::VisibilityModel;
         let model = match self.model.as_str() {
@@ -298,6 +310,7 @@ impl NbvParamsYaml {
             reach_min_m: self.reach_min_m,
             reach_max_m: self.reach_max_m,
             standoff_m: self.standoff_m,
+            min_target_distance_m: self.min_target_distance_m,
             height_min_m: self.height_min_m,
             height_max_m: self.height_max_m,
             cull_sigma: self.cull_sigma,
@@ -356,6 +369,7 @@ impl Params {
         }
         self.map.to_map()?;
         self.nbv.to_nbv()?;
+        self.nbv.t_tool0_camera()?;
         if !(self.map.merge_iou > 0.0 && self.map.merge_iou < 1.0) {
             return invalid("map.merge_iou", format!("must be within (0, 1), got {}", self.map.merge_iou));
         }
@@ -373,7 +387,7 @@ impl Params {
                 return invalid(key, format!("must be a finite number > 0, got {v}"));
             }
         }
-        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m)] {
+        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }

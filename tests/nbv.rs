@@ -187,9 +187,10 @@ fn planner_returns_only_constrained_poses_the_ik_accepts() {
         let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
         assert_eq!(r.status, NbvStatus::Optimised, "seed {seed}");
         assert!(r.reachable && r.starts >= 2 && r.iterations > 0);
-        let mut keep_away: Vec<Vector3<f64>> = field.gaussians.iter().map(|g| g.mean).collect();
-        keep_away.extend(fruits.iter().map(|f| f.target.center));
-        let cons = Constraints { params: &params, keep_away };
+        let targets: Vec<FruitTarget> = r.under_observed.iter().map(|i| fruits[*i].target).collect();
+        let centroid = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
+        let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+        let cons = Constraints::new(&params, &field, &all, Some(centroid));
         let p = r.camera_pose.translation.vector;
         assert_eq!(cons.violation(&p), None, "seed {seed}: the returned pose breaks a constraint");
         // The joints hold exactly that camera pose.
@@ -218,7 +219,7 @@ fn planner_falls_back_to_the_current_pose_when_nothing_is_feasible() {
     // A step from inside a stand-off region is an infeasible program: clarabel's status is
     // reported as an error, not a pose.
     let params = NbvParams::default();
-    let cons = Constraints { params: &params, keep_away: vec![Vector3::new(0.5, 0.0, 0.3)] };
+    let cons = Constraints { params: &params, keep_away: vec![(Vector3::new(0.5, 0.0, 0.3), params.standoff_m)] };
     let p = Vector3::new(0.5, 0.0, 0.31);
     let e = cons.step(&p, &Vector3::new(1.0, 0.0, 0.0), 0.01).unwrap_err();
     assert!(e.contains("clarabel"), "{e}");

@@ -29,6 +29,9 @@ pub struct Metrics {
     /// Mean signed centre offset (detection − truth, mm) per axis: a systematic bias shows
     /// here, where the mean error alone cannot tell bias from scatter.
     pub centre_bias_mm: [f64; 3],
+    /// The score threshold with the best F1 (keep detections scoring at least this), and its
+    /// precision, recall and F1: a data-driven `detect.score_threshold`.
+    pub best_f1: [f64; 4],
 }
 
 /// Greedy matching per scan in score order (a truth box matches once), then AP as the area
@@ -68,6 +71,15 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
         curve.push((if n_gt == 0 { 0.0 } else { tp as f64 / n_gt as f64 }, tp as f64 / (k + 1) as f64));
     }
     let ap = average_precision(&curve);
+    let mut best_f1 = [f64::NAN, 0.0, 0.0, 0.0];
+    for (k, (r, p)) in curve.iter().enumerate() {
+        let f1 = if r + p > 0.0 { 2.0 * r * p / (r + p) } else { 0.0 };
+        // Ties in score form one threshold: only the last of a run counts.
+        let run_ends = k + 1 == all.len() || all[k + 1].0 < all[k].0;
+        if run_ends && f1 > best_f1[3] {
+            best_f1 = [all[k].0, *p, *r, f1];
+        }
+    }
     let matched: Vec<&(f64, bool, f64, f64)> = all.iter().filter(|d| d.1).collect();
     let mean = |f: &dyn Fn(&(f64, bool, f64, f64)) -> f64| if matched.is_empty() { f64::NAN } else { matched.iter().map(|d| f(d)).sum::<f64>() / matched.len() as f64 };
     Metrics {
@@ -79,6 +91,7 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
         curve,
         centre_error_mm: mean(&|d| d.2),
         diameter_error_mm: mean(&|d| d.3),
+        best_f1,
         centre_bias_mm: bias.map(|b| if matched.is_empty() { f64::NAN } else { b / matched.len() as f64 }),
     }
 }

@@ -4,4 +4,5 @@
 pub mod gaussian;
 pub mod occlusion;
 pub mod planner;
+pub mod scene_json;
 pub mod ur5;

@@ -31,6 +31,9 @@ pub struct NbvParams {
     pub reach_max_m: f64,
     /// Camera distance from every obstacle Gaussian's mean and every fruit centre, at least (m).
     pub standoff_m: f64,
+    /// Camera distance from the targets' centroid, at least (m): keeps the view wide enough
+    /// to cover the canopy and near the range the detector was trained at.
+    pub min_target_distance_m: f64,
     /// Camera height in base_link (m).
     pub height_min_m: f64,
     pub height_max_m: f64,
@@ -106,8 +109,19 @@ pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets
 /// The constraints every returned camera position satisfies (checked exactly).
 pub struct Constraints<'a> {
     pub params: &'a NbvParams,
-    /// Stand-off points: obstacle means and fruit centres.
-    pub keep_away: Vec<Vector3<f64>>,
+    /// Points the camera keeps away from, each with its distance: obstacle means and fruit
+    /// centres (`standoff_m`), the targets' centroid (`min_target_distance_m`).
+    pub keep_away: Vec<(Vector3<f64>, f64)>,
+}
+
+impl<'a> Constraints<'a> {
+    /// Stand-off from every obstacle mean and fruit centre, and the minimum target distance.
+    pub fn new(params: &'a NbvParams, field: &OcclusionField, fruits: &[FruitTarget], centroid: Option<Vector3<f64>>) -> Self {
+        let mut keep_away: Vec<(Vector3<f64>, f64)> = field.gaussians.iter().map(|g| (g.mean, params.standoff_m)).collect();
+        keep_away.extend(fruits.iter().map(|f| (f.center, params.standoff_m)));
+        keep_away.extend(centroid.map(|c| (c, params.min_target_distance_m)));
+        Constraints { params, keep_away }
+    }
 }
 
 pub fn shoulder() -> Vector3<f64> {
@@ -127,10 +141,10 @@ impl Constraints<'_> {
         if p.z < q.height_min_m - 1e-7 || p.z > q.height_max_m + 1e-7 {
             return Some(format!("height {:.3} m outside [{}, {}]", p.z, q.height_min_m, q.height_max_m));
         }
-        for c in &self.keep_away {
+        for (c, min) in &self.keep_away {
             let d = (p - c).norm();
-            if d < q.standoff_m - 1e-7 {
-                return Some(format!("{d:.3} m from an obstacle or fruit at ({:.3}, {:.3}, {:.3}), below standoff_m {}", c.x, c.y, c.z, q.standoff_m));
+            if d < min - 1e-7 {
+                return Some(format!("{d:.3} m from the point ({:.3}, {:.3}, {:.3}), which the camera keeps {min} m away from", c.x, c.y, c.z));
             }
         }
         None
@@ -138,7 +152,7 @@ impl Constraints<'_> {
 
     /// One trust-region step from `p` along `grad` as a conic program:
     ///   min −gᵀx  s.t.  ‖x − p‖ ≤ ρ,  ‖x − shoulder‖ ≤ R,  ûᵀ(x − shoulder) ≥ r_min,
-    ///   z_min ≤ x_z ≤ z_max,  nⱼᵀ(x − cⱼ) ≥ d  for every stand-off point cⱼ within d + ρ.
+    ///   z_min ≤ x_z ≤ z_max,  nⱼᵀ(x − cⱼ) ≥ dⱼ  for every keep-away point cⱼ within dⱼ + ρ.
     /// The two non-convex constraints (minimum reach, stand-off) are replaced by their
     /// tangent half-spaces at p, which lie inside the true feasible set, so a solution of the
     /// program is feasible for the real constraints too.
@@ -150,12 +164,12 @@ impl Constraints<'_> {
         rows.push(([-u.x, -u.y, -u.z], -q.reach_min_m - u.dot(&sh)));
         rows.push(([0.0, 0.0, 1.0], q.height_max_m));
         rows.push(([0.0, 0.0, -1.0], -q.height_min_m));
-        for c in &self.keep_away {
+        for (c, min) in &self.keep_away {
             let v = p - c;
             let dist = v.norm();
-            if dist < q.standoff_m + rho + 1e-9 && dist > 1e-9 {
+            if dist < min + rho + 1e-9 && dist > 1e-9 {
                 let n = v / dist;
-                rows.push(([-n.x, -n.y, -n.z], -q.standoff_m - n.dot(c)));
+                rows.push(([-n.x, -n.y, -n.z], -min - n.dot(c)));
             }
         }
         let m_lin = rows.len();
@@ -263,9 +277,8 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
         return result;
     }
     let centroid = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
-    let mut keep_away: Vec<Vector3<f64>> = field.gaussians.iter().map(|g| g.mean).collect();
-    keep_away.extend(fruits.iter().map(|f| f.target.center));
-    let cons = Constraints { params, keep_away };
+    let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+    let cons = Constraints::new(params, field, &all, Some(centroid));
 
     let mut starts: Vec<Vector3<f64>> = vec![p0];
     starts.extend(sphere_directions(params.starts as usize * 4).into_iter().map(|d| centroid + d * params.view_distance_m).filter(|p| cons.violation(p).is_none()));

@@ -1,0 +1,207 @@
+//! CLI handlers of the multi-view commands: `nbv`, `trial`, `bench nbv`.
+
+use std::io::Read;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use ff3d::nbv::gaussian::Gaussian;
+use ff3d::nbv::occlusion::{FruitTarget, OcclusionField};
+use ff3d::nbv::planner::{plan, PlannerFruit, Robot};
+use ff3d::params::Params;
+use ff3d::trial::{run_trial, Detector, Planner, TrialResult};
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+
+pub fn nbv_cmd(input: &Path, params: &Params) -> Result<()> {
+    let mut text = String::new();
+    if input == Path::new("-") {
+        std::io::stdin().read_to_string(&mut text).context("reading the scene from stdin")?;
+    } else {
+        text = std::fs::read_to_string(input).with_context(|| format!("{}", input.display()))?;
+    }
+    let out = ff3d::nbv::scene_json::run(&text, params).map_err(anyhow::Error::msg)?;
+    println!("{out}");
+    Ok(())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: bool, planners: &str, scene: Option<&Path>, png: Option<&Path>, params: &Params, json: bool) -> Result<()> {
+    if trials == 0 || views == 0 {
+        bail!("--trials and --views must be at least 1");
+    }
+    let planners: Vec<Planner> = planners
+        .split(',')
+        .map(|p| match p.trim() {
+            "nbv" => Ok(Planner::Nbv),
+            "random" => Ok(Planner::Random),
+            "sweep" => Ok(Planner::Sweep),
+            other => bail!("--planners: unknown planner '{other}' (nbv, random, sweep)"),
+        })
+        .collect::<Result<_>>()?;
+    let mut config = ff3d::sim::scenario::load_config(scene).map_err(anyhow::Error::msg)?;
+    config.scene.apples = apples;
+    config.validate().map_err(anyhow::Error::msg)?;
+    let weights = Path::new(&params.detect.weights);
+    let model = if oracle {
+        None
+    } else {
+        let w = ff3d::model::weights::Weights::load(weights).with_context(|| format!("detect.weights {} (use --oracle-detections to run without a model)", weights.display()))?;
+        Some(ff3d::infer::cpu::CpuModel::from_weights(&w)?)
+    };
+    let detector = match &model {
+        Some(m) => Detector::Model(m, params.detect.to_detect()),
+        None => Detector::Oracle,
+    };
+    let bar = crate::count_bar((trials * planners.len()) as u64, "trials");
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut results: Vec<TrialResult> = Vec::new();
+    for t in 0..trials {
+        for p in &planners {
+            results.push(run_trial(t + 1, seed + t as u64, &config, *p, views, &detector, params).map_err(|e| anyhow::anyhow!("trial {} ({}): {e}", t + 1, p.name()))?);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let mean_of = |p: Planner, f: &dyn Fn(&TrialResult) -> f64| {
+        let v: Vec<f64> = results.iter().filter(|r| r.planner == p).map(f).filter(|x| x.is_finite()).collect();
+        if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+    };
+    let png = png.map(Path::to_path_buf).unwrap_or_else(|| Path::new("out/trial.png").to_path_buf());
+    if let Some(dir) = png.parent() {
+        std::fs::create_dir_all(dir).ok();
+    }
+    let series: Vec<(String, Vec<(f64, f64)>)> = planners.iter().map(|p| (format!("{} centre error (mm)", p.name()), results.iter().filter(|r| r.planner == *p).map(|r| (r.trial as f64, r.centre_error_mm)).collect())).collect();
+    let series_ref: Vec<(&str, Vec<(f64, f64)>)> = series.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
+    let chart = ff3d::plot::line_chart(&png, "mean fruit centre error after the last view", "trial", "mm", &series_ref);
+    let detector_name = if oracle { "oracle (truth + noise)".to_string() } else { weights.display().to_string() };
+    if json {
+        let summary: serde_json::Map<String, serde_json::Value> = planners
+            .iter()
+            .map(|p| {
+                (p.name().to_string(), serde_json::json!({
+                    "centre_error_mm": mean_of(*p, &|r| r.centre_error_mm),
+                    "diameter_error_mm": mean_of(*p, &|r| r.diameter_error_mm),
+                    "found_fraction": mean_of(*p, &|r| r.found_fraction),
+                    "false_positives": mean_of(*p, &|r| r.false_positives as f64),
+                    "plan_ms": mean_of(*p, &|r| r.plan_ms),
+                }))
+            })
+            .collect();
+        println!("{}", serde_json::json!({ "detector": detector_name, "trials": trials, "apples": apples, "views": views, "seed": seed, "mean": summary, "results": results, "png": chart.is_ok().then(|| png.display().to_string()) }));
+        return Ok(());
+    }
+    println!("{trials} trials, {apples} apples, {views} views, detector {detector_name}, seeds {seed}..{}", seed + trials as u64);
+    let mut header = format!("{:>5}", "trial");
+    for p in &planners {
+        header += &format!(" | {:>8} {:>8} {:>6}", format!("{} pos", p.name()), "diam", "found");
+    }
+    println!("{header}\n{}", "-".repeat(header.len()));
+    for t in 1..=trials {
+        let mut line = format!("{t:>5}");
+        for p in &planners {
+            let r = results.iter().find(|r| r.trial == t && r.planner == *p).expect("every trial ran every planner");
+            line += &format!(" | {:>8.1} {:>8.1} {:>5.0}%", r.centre_error_mm, r.diameter_error_mm, 100.0 * r.found_fraction);
+        }
+        println!("{line}");
+    }
+    let mut line = format!("{:>5}", "mean");
+    for p in &planners {
+        line += &format!(" | {:>8.1} {:>8.1} {:>5.0}%", mean_of(*p, &|r| r.centre_error_mm), mean_of(*p, &|r| r.diameter_error_mm), 100.0 * mean_of(*p, &|r| r.found_fraction));
+    }
+    println!("{line}");
+    println!("(pos, diam: mean centre and diameter error of found apples, mm; found: apples matched at IoU 0.25)");
+    if planners.contains(&Planner::Nbv) {
+        println!("NBV planning: {:.1} ms per view (mean); false positives per trial: {}", mean_of(Planner::Nbv, &|r| r.plan_ms), planners.iter().map(|p| format!("{} {:.1}", p.name(), mean_of(*p, &|r| r.false_positives as f64))).collect::<Vec<_>>().join(", "));
+    }
+    match chart {
+        Ok(()) => println!("chart {}", png.display()),
+        Err(e) => eprintln!("warning: no chart: {e}"),
+    }
+    Ok(())
+}
+
+/// A canopy-like random scene: `n` flat Gaussians in a 0.4 × 0.8 × 0.6 m box in front of the
+/// robot, `m` fruits inside it.
+fn bench_scene(n: usize, m: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(42);
+    let gaussians = (0..n)
+        .map(|_| {
+            let mean = Vector3::new(rng.random_range(0.85..1.25), rng.random_range(-0.4..0.4), rng.random_range(0.0..0.6));
+            let rot = UnitQuaternion::from_euler_angles(rng.random_range(-3.0..3.0), rng.random_range(-1.5..1.5), rng.random_range(-3.0..3.0));
+            Gaussian::from_rotation_scales(mean, rot, Vector3::new(rng.random_range(0.005..0.02), rng.random_range(0.005..0.02), 0.004)).expect("positive scales")
+        })
+        .collect();
+    let fruits = (0..m)
+        .map(|i| PlannerFruit {
+            id: i as u32,
+            target: FruitTarget { center: Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 },
+            seen_occlusion_m: f64::INFINITY,
+        })
+        .collect();
+    (gaussians, fruits)
+}
+
+pub fn bench_nbv(n: usize, m: usize, iterations: u32, params: &Params, json: bool) -> Result<()> {
+    let nbv = params.nbv.to_nbv()?;
+    let (gaussians, fruits) = bench_scene(n, m);
+    let t = Instant::now();
+    let field = OcclusionField::new(gaussians, nbv.cull_sigma);
+    let build_ms = t.elapsed().as_secs_f64() * 1e3;
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    let session = ff3d::sim::scenario::Session::new(&cfg, 0).map_err(anyhow::Error::msg)?;
+    let joints = session.reach(&session.scan_path(1)[0], &ff3d::nbv::ur5::HOME).context("bench view unreachable")?;
+    let camera = session.camera_at(&joints);
+    let p = camera.translation.vector;
+    let targets: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+    let time = |f: &dyn Fn() -> f64, reps: u32| {
+        let mut v = Vec::new();
+        let mut sink = 0.0;
+        for _ in 0..reps {
+            let t = Instant::now();
+            sink += f();
+            v.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        (median(v), sink)
+    };
+    let (culled_ms, a) = time(&|| targets.iter().map(|t| field.raw_occlusion(&p, t)).sum(), iterations);
+    let (all_ms, b) = time(&|| targets.iter().map(|t| field.raw_occlusion_all(&p, t)).sum(), iterations.div_ceil(4).max(3));
+    let (grad_ms, _) = time(&|| targets.iter().map(|t| field.raw_occlusion_grad(&p, t).0).sum(), iterations);
+    let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: ff3d::nbv::ur5::JointLimits::default() };
+    let mut plans = Vec::new();
+    let mut last = None;
+    for _ in 0..iterations.div_ceil(10).max(5) {
+        let t = Instant::now();
+        let r = plan(&field, &fruits, &camera, &joints, &robot, &nbv);
+        plans.push(t.elapsed().as_secs_f64() * 1e3);
+        last = Some(r);
+    }
+    let r = last.expect("at least one plan");
+    let plan_ms = median(plans);
+    // Culling drops only Gaussians below exp(-k^2/2) on the ray: the sums agree closely.
+    let per_rep = |sum: f64, reps: u32| sum / reps as f64;
+    let culling_error = (per_rep(a, iterations) - per_rep(b, iterations.div_ceil(4).max(3))).abs() / per_rep(b, iterations.div_ceil(4).max(3)).max(1e-300);
+    if json {
+        println!("{}", serde_json::json!({
+            "gaussians": n, "fruits": m, "bvh_build_ms": build_ms,
+            "occlusion_ms": culled_ms, "occlusion_brute_force_ms": all_ms, "speedup": all_ms / culled_ms,
+            "occlusion_with_gradient_ms": grad_ms,
+            "nbv_ms": plan_ms, "nbv_iterations": r.iterations, "nbv_starts": r.starts, "nbv_status": r.status,
+            "ig_before": r.ig_before, "ig_after": r.ig_after, "culling_relative_error": culling_error,
+        }));
+    } else {
+        println!("{n} Gaussians x {m} fruits (single thread):");
+        println!("  occlusion levels        {culled_ms:.3} ms (BVH culling at {} sigma)   brute force {all_ms:.3} ms   ratio x{:.1}   (relative difference {culling_error:.1e})", nbv.cull_sigma, all_ms / culled_ms);
+        println!("  with gradient           {grad_ms:.3} ms");
+        println!("  BVH build               {build_ms:.3} ms");
+        println!("  whole NBV optimisation  {plan_ms:.2} ms (median; {} starts, {} iterations, {:?}; IG {:.6} -> {:.6})", r.starts, r.iterations, r.status, r.ig_before, r.ig_after);
+    }
+    Ok(())
+}

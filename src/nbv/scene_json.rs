@@ -1,0 +1,149 @@
+//! `ff3d nbv`: a planning problem as JSON in, the plan as JSON out (schema in the README).
+//! Everything is in `base_link` with the UR5 base at the origin.
+
+use super::gaussian::Gaussian;
+use super::occlusion::{FruitTarget, OcclusionField};
+use super::planner::{plan, NbvResult, PlannerFruit, Robot};
+use super::ur5::{self, JointLimits};
+use crate::params::{ParamValue, Params};
+use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+use serde_json::{json, Value};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GaussianIn {
+    mean: [f64; 3],
+    cov: Option<[[f64; 3]; 3]>,
+    /// Orientation [x, y, z, w] and standard deviations, instead of `cov`.
+    rotation: Option<[f64; 4]>,
+    scale: Option<[f64; 3]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FruitIn {
+    center: [f64; 3],
+    radius: f64,
+    id: Option<u32>,
+    /// Smallest un-normalised occlusion a past view saw it with (m); absent: never measured.
+    seen_occlusion: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraIn {
+    position: [f64; 3],
+    orientation: [f64; 4],
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneIn {
+    #[serde(default)]
+    gaussians: Vec<GaussianIn>,
+    fruits: Vec<FruitIn>,
+    camera: CameraIn,
+    /// Current UR5 joints (rad); absent: the IK solution of the camera pose nearest HOME.
+    joints: Option<[f64; 6]>,
+    /// `nbv.*` parameters by their short name (e.g. "model": "beer_lambert").
+    #[serde(default)]
+    params: serde_json::Map<String, Value>,
+}
+
+fn unit_quaternion(q: [f64; 4], what: &str) -> Result<UnitQuaternion<f64>, String> {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if !n.is_finite() || (n - 1.0).abs() > 1e-3 {
+        return Err(format!("{what}: quaternion [x, y, z, w] must have unit norm, got norm {n}"));
+    }
+    Ok(UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])))
+}
+
+fn to_param(v: &Value) -> Option<ParamValue> {
+    Some(match v {
+        Value::Bool(b) => ParamValue::Bool(*b),
+        Value::Number(n) if n.is_i64() => ParamValue::Integer(n.as_i64()?),
+        Value::Number(n) => ParamValue::Double(n.as_f64()?),
+        Value::String(s) => ParamValue::String(s.clone()),
+        Value::Array(a) => ParamValue::DoubleArray(a.iter().map(|x| x.as_f64()).collect::<Option<Vec<_>>>()?),
+        _ => return None,
+    })
+}
+
+/// Parses and solves one problem; every error names the field at fault.
+pub fn run(input: &str, base: &Params) -> Result<Value, String> {
+    let scene: SceneIn = serde_json::from_str(input).map_err(|e| format!("scene JSON: {e}"))?;
+    let mut params = base.clone();
+    for (k, v) in &scene.params {
+        let key = format!("nbv.{k}");
+        let value = to_param(v).ok_or_else(|| format!("params.{k}: unsupported value {v}"))?;
+        params.set(&key, &value).map_err(|e| format!("params.{k}: {e}"))?;
+    }
+    params.validate().map_err(|e| format!("params: {e}"))?;
+    let nbv = params.nbv.to_nbv().map_err(|e| e.to_string())?;
+    let mut gaussians = Vec::with_capacity(scene.gaussians.len());
+    for (i, g) in scene.gaussians.iter().enumerate() {
+        let mean = Vector3::from(g.mean);
+        let made = match (&g.cov, &g.rotation, &g.scale) {
+            (Some(c), None, None) => Gaussian::from_covariance(mean, Matrix3::from_fn(|r, k| c[r][k]), 0.0),
+            (None, Some(q), Some(s)) => unit_quaternion(*q, &format!("gaussians[{i}].rotation")).and_then(|q| Gaussian::from_rotation_scales(mean, q, Vector3::from(*s))),
+            _ => Err("give either cov, or rotation and scale".into()),
+        };
+        gaussians.push(made.map_err(|e| format!("gaussians[{i}]: {e}"))?);
+    }
+    let mut fruits = Vec::with_capacity(scene.fruits.len());
+    for (i, f) in scene.fruits.iter().enumerate() {
+        if !(f.radius > 0.0 && f.radius.is_finite()) || !f.center.iter().all(|v| v.is_finite()) {
+            return Err(format!("fruits[{i}]: centre must be finite and radius > 0"));
+        }
+        fruits.push(PlannerFruit {
+            id: f.id.unwrap_or(i as u32),
+            target: FruitTarget { center: Vector3::from(f.center), radius: f.radius },
+            seen_occlusion_m: f.seen_occlusion.unwrap_or(f64::INFINITY),
+        });
+    }
+    if !scene.camera.position.iter().all(|v| v.is_finite()) {
+        return Err("camera.position must be finite".into());
+    }
+    let rotation = unit_quaternion(scene.camera.orientation, "camera.orientation")?;
+    let camera = Isometry3::from_parts(Translation3::from(Vector3::from(scene.camera.position)), rotation);
+    let robot = Robot { t_tool0_camera: params.nbv.t_tool0_camera().map_err(|e| e.to_string())?, limits: JointLimits::default() };
+    let joints = match scene.joints {
+        Some(j) if j.iter().all(|v| v.is_finite()) => j,
+        Some(_) => return Err("joints must be finite".into()),
+        None => ur5::nearest_solution(&(camera * robot.t_tool0_camera.inverse()), &ur5::HOME, &robot.limits)
+            .ok_or("camera: the UR5 cannot hold this camera pose (give `joints` to plan from it anyway)")?,
+    };
+    let field = OcclusionField::new(gaussians, nbv.cull_sigma);
+    let t = std::time::Instant::now();
+    let n = field.len();
+    let occlusion: Vec<f64> = fruits.iter().map(|f| nbv.model.occlusion(field.raw_occlusion(&camera.translation.vector, &f.target), n)).collect();
+    let raw: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&camera.translation.vector, &f.target)).collect();
+    let r = plan(&field, &fruits, &camera, &joints, &robot, &nbv);
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    Ok(result_json(&r, &fruits, occlusion, raw, ms))
+}
+
+fn pose_json(p: &Isometry3<f64>) -> Value {
+    let q = p.rotation.coords;
+    json!({ "position": [p.translation.x, p.translation.y, p.translation.z], "orientation": [q.x, q.y, q.z, q.w] })
+}
+
+fn result_json(r: &NbvResult, fruits: &[PlannerFruit], occlusion: Vec<f64>, raw: Vec<f64>, ms: f64) -> Value {
+    let mut best = pose_json(&r.camera_pose);
+    best["joints"] = json!(r.joints);
+    best["reachable"] = json!(r.reachable);
+    json!({
+        "occlusion": occlusion,
+        "occlusion_unnormalised_m": raw,
+        "under_observed": r.under_observed.iter().map(|i| fruits[*i].id).collect::<Vec<_>>(),
+        "best_view": best,
+        "information_gain": { "before": r.ig_before, "after": r.ig_after },
+        "occlusion_after": r.occlusion_after,
+        "status": r.status,
+        "iterations": r.iterations,
+        "starts": r.starts,
+        "solver_failures": r.solver_failures,
+        "time_ms": ms,
+    })
+}

@@ -1,0 +1,226 @@
+//! Closed-loop multi-view trials in the simulator (the paper's Table 2 protocol): an initial
+//! view, then each next view chosen by a planner and reached by the UR5's IK; the views'
+//! detections fused into the fruit map; at the end the map is scored against the scene's
+//! exact apples (centre error, diameter error, fraction found).
+
+use crate::geometry::boxes::{iou, Box3};
+use crate::infer::{cpu::CpuModel, DetectParams, Detection};
+use crate::mapping::{to_base, BaseDetection, FruitMap, MapParams};
+use crate::nbv::gaussian::ObstacleMap;
+use crate::nbv::occlusion::{FruitTarget, OcclusionField};
+use crate::nbv::planner::{plan, NbvParams, NbvStatus, PlannerFruit, Robot};
+use crate::nbv::ur5::{JointLimits, Joints, HOME};
+use crate::params::Params;
+use crate::sim::scenario::{look_at, Session, SimConfig, View};
+use nalgebra::{Point3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::HashMap;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Planner {
+    /// FF3D's NBV (the `nbv.*` parameters).
+    Nbv,
+    /// A random reachable view on the sphere around the canopy.
+    Random,
+    /// The fixed scan arc (`views.*` of the simulation config).
+    Sweep,
+}
+
+impl Planner {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Planner::Nbv => "nbv",
+            Planner::Random => "random",
+            Planner::Sweep => "sweep",
+        }
+    }
+}
+
+/// Where detections come from.
+pub enum Detector<'a> {
+    Model(&'a CpuModel, DetectParams),
+    /// Ground truth with detector-like noise and misses (measures the planner alone).
+    Oracle,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TrialResult {
+    pub trial: usize,
+    pub seed: u64,
+    pub planner: Planner,
+    pub apples: usize,
+    pub found: usize,
+    pub found_fraction: f64,
+    /// Map fruits matching no apple.
+    pub false_positives: usize,
+    pub centre_error_mm: f64,
+    pub diameter_error_mm: f64,
+    /// Views taken (a planner's view the IK could not reach falls back to the current one).
+    pub views: usize,
+    pub unreachable_views: usize,
+    pub obstacle_gaussians: usize,
+    /// NBV planning time per view (ms; NBV only).
+    pub plan_ms: f64,
+    /// Camera positions of the views taken (base_link, m).
+    pub camera_path: Vec<[f64; 3]>,
+}
+
+/// Oracle detections from the view's truth: apples with Lidar points, missed with a
+/// probability that grows with occlusion, centre and diameter perturbed as a detector's.
+fn oracle_detections(view: &View, rng: &mut ChaCha8Rng) -> Vec<Detection> {
+    let mut out = Vec::new();
+    for t in &view.truth {
+        if t.lidar_points < 10 {
+            continue;
+        }
+        let occ = t.occlusion.clamp(0.0, 1.0);
+        if rng.random::<f64>() < 0.05 + 0.5 * occ * occ {
+            continue;
+        }
+        let mut normal = || {
+            let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+            (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+        };
+        let sigma_c = 0.003 + 0.012 * occ;
+        let c = [t.centre_camera[0] + sigma_c * normal(), t.centre_camera[1] + sigma_c * normal(), t.centre_camera[2] + sigma_c * normal()];
+        let d = (t.diameter + (0.002 + 0.006 * occ) * normal()).max(0.02);
+        out.push(Detection { class: 0, center: c, size: [d; 3], diameter: d, score: (0.95 - 0.5 * occ).clamp(0.05, 1.0), occlusion: occ });
+    }
+    out
+}
+
+/// A random camera position on the sphere around the canopy centre that the UR5 reaches.
+fn random_view(session: &Session, current: &Joints, rng: &mut ChaCha8Rng) -> Option<Joints> {
+    let target = session.canopy_centre();
+    for _ in 0..500 {
+        let az: f64 = rng.random_range(-1.2..1.2);
+        let el: f64 = rng.random_range(-0.5..0.7);
+        let r: f64 = rng.random_range(0.5..0.85);
+        let eye = target + Vector3::new(-az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * r;
+        if let Some(q) = session.reach(&look_at(eye, target), current) {
+            return Some(q);
+        }
+    }
+    None
+}
+
+/// Runs one trial with one planner.
+pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, views: usize, detector: &Detector<'_>, params: &Params) -> Result<TrialResult, String> {
+    let session = Session::new(config, seed)?;
+    let nbv: NbvParams = params.nbv.to_nbv().map_err(|e| e.to_string())?;
+    let map_params: MapParams = params.map.to_map().map_err(|e| e.to_string())?;
+    let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: JointLimits::default() };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7121A1 ^ (planner as u64) << 32);
+    let mut map = FruitMap::new(map_params);
+    let mut obstacles = ObstacleMap::new(params.obstacles.to_obstacles());
+    let mut seen_occlusion: HashMap<u32, f64> = HashMap::new();
+    let sweep = session.scan_path(views);
+    let first = if planner == Planner::Sweep { sweep[0] } else { session.scan_path(1)[0] };
+    let mut joints = session.reach(&first, &HOME).ok_or("the initial view is unreachable")?;
+    let (mut unreachable, mut plan_ms, mut plans) = (0, 0.0, 0);
+    let mut truth = Vec::new();
+    let mut camera_path = Vec::new();
+    for v in 0..views {
+        let view = session.simulate_view(v, joints)?;
+        let c = view.t_base_camera.translation.vector;
+        camera_path.push([c.x, c.y, c.z]);
+        let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
+        let dets = match detector {
+            Detector::Model(model, dp) => {
+                let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
+                model.detect(&colored.xyz, &rgb, dp).map_err(|e| e.to_string())?
+            }
+            Detector::Oracle => oracle_detections(&view, &mut rng),
+        };
+        let base: Vec<BaseDetection> = dets.iter().map(|d| to_base(d, &view.t_base_camera)).collect();
+        let stamp = v as f64;
+        map.update(&base, stamp);
+        // Obstacles: every Lidar point (published extrinsic, like the robot) off the fruits.
+        let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
+        let margin = params.obstacles.fruit_margin_m;
+        let fruit_spheres: Vec<BaseDetection> = base.iter().cloned().chain(map.fruits.iter().map(|f| BaseDetection { class: f.class, center: f.center.into(), diameter: f.diameter, size: f.size.into(), score: f.score, occlusion: f.occlusion })).collect();
+        let pts: Vec<Vector3<f64>> = view
+            .lidar
+            .points
+            .iter()
+            .map(|p| (t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords)
+            .filter(|p| !crate::mapping::near_fruit(p, &fruit_spheres, margin))
+            .collect();
+        obstacles.add_points(&pts);
+        let field = OcclusionField::new(obstacles.gaussians(), nbv.cull_sigma);
+        let cam = view.t_base_camera.translation.vector;
+        for f in map.fruits.iter().filter(|f| f.last_seen == stamp) {
+            let raw = field.raw_occlusion(&cam, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
+            let e = seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
+            *e = e.min(raw);
+        }
+        truth = view.truth.clone();
+        if v + 1 == views {
+            break;
+        }
+        let next = match planner {
+            Planner::Sweep => session.reach(&sweep[v + 1], &joints),
+            Planner::Random => random_view(&session, &joints, &mut rng),
+            Planner::Nbv => {
+                let fruits: Vec<PlannerFruit> = map
+                    .fruits
+                    .iter()
+                    .map(|f| PlannerFruit { id: f.id, target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 }, seen_occlusion_m: seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY) })
+                    .collect();
+                let t = std::time::Instant::now();
+                let r = plan(&field, &fruits, &view.t_base_camera, &joints, &robot, &nbv);
+                plan_ms += t.elapsed().as_secs_f64() * 1e3;
+                plans += 1;
+                (r.status != NbvStatus::FallbackCurrent).then_some(r.joints)
+            }
+        };
+        match next {
+            Some(q) => joints = q,
+            None => unreachable += 1,
+        }
+    }
+    // Score the map against every apple of the scene: greedy by IoU of the diameter cubes.
+    let cube = |c: [f64; 3], d: f64| Box3::from_center_size(c, [d; 3]);
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, t) in truth.iter().enumerate() {
+        for (j, f) in map.fruits.iter().enumerate() {
+            let v = iou(&cube(t.centre_base, t.diameter), &cube(f.center, f.diameter));
+            if v >= 0.25 {
+                pairs.push((v, i, j));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let (mut used_t, mut used_f) = (vec![false; truth.len()], vec![false; map.fruits.len()]);
+    let (mut ce, mut de, mut found) = (0.0, 0.0, 0);
+    for (_, i, j) in pairs {
+        if used_t[i] || used_f[j] {
+            continue;
+        }
+        used_t[i] = true;
+        used_f[j] = true;
+        found += 1;
+        let (t, f) = (&truth[i], &map.fruits[j]);
+        ce += (0..3).map(|k| (t.centre_base[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() * 1e3;
+        de += (t.diameter - f.diameter).abs() * 1e3;
+    }
+    let mean = |s: f64| if found == 0 { f64::NAN } else { s / found as f64 };
+    Ok(TrialResult {
+        trial,
+        seed,
+        planner,
+        apples: truth.len(),
+        found,
+        found_fraction: if truth.is_empty() { 0.0 } else { found as f64 / truth.len() as f64 },
+        false_positives: used_f.iter().filter(|u| !**u).count(),
+        centre_error_mm: mean(ce),
+        diameter_error_mm: mean(de),
+        views,
+        unreachable_views: unreachable,
+        obstacle_gaussians: obstacles.len(),
+        plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
+        camera_path,
+    })
+}

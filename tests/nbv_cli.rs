@@ -1,0 +1,95 @@
+//! `ff3d nbv` (JSON in, JSON out) and `ff3d trial` end to end.
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn ff3d() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ff3d"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+/// Runs `ff3d nbv --input -` on `scene`; (success, stdout, stderr).
+fn nbv(scene: &str) -> (bool, String, String) {
+    let mut child = ff3d().args(["nbv", "--input", "-"]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    child.stdin.take().unwrap().write_all(scene.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// A leaf wall between the camera and two apples: one Gaussian in front of the first apple.
+fn scene(extra_params: &str) -> String {
+    format!(
+        r#"{{
+  "gaussians": [
+    {{"mean": [0.85, 0.0, 0.35], "cov": [[0.0004, 0, 0], [0, 0.0009, 0], [0, 0, 0.0009]]}},
+    {{"mean": [0.9, 0.3, 0.5], "rotation": [0, 0, 0, 1], "scale": [0.01, 0.02, 0.02]}}
+  ],
+  "fruits": [{{"center": [1.0, 0.0, 0.35], "radius": 0.04, "id": 7}}, {{"center": [1.0, -0.25, 0.3], "radius": 0.035}}],
+  "camera": {{"position": [0.3, 0.0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}},
+  "params": {{{extra_params}}}
+}}"#
+    )
+}
+
+#[test]
+fn nbv_plans_a_reachable_view_that_sees_the_hidden_apple_better() {
+    for model in ["paper", "beer_lambert"] {
+        let (ok, out, err) = nbv(&scene(&format!(r#""model": "{model}""#)));
+        assert!(ok, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        let occ = v["occlusion"].as_array().unwrap();
+        assert_eq!(occ.len(), 2);
+        // The first apple sits straight behind the Gaussian; the second is clear.
+        assert!(occ[0].as_f64().unwrap() > 10.0 * occ[1].as_f64().unwrap().max(1e-12), "{out}");
+        assert_eq!(v["under_observed"], serde_json::json!([7]));
+        let best = &v["best_view"];
+        assert_eq!(best["joints"].as_array().unwrap().len(), 6);
+        assert_eq!(best["reachable"], true);
+        assert_eq!(v["status"], "Optimised");
+        let (before, after) = (v["information_gain"]["before"].as_f64().unwrap(), v["information_gain"]["after"].as_f64().unwrap());
+        assert!(after > before, "{model}: IG {before} -> {after}");
+        let occ_after = v["occlusion_after"][0].as_f64().unwrap();
+        assert!(occ_after < occ[0].as_f64().unwrap(), "{model}: the hidden apple is no less occluded from the new view");
+        assert!(v["iterations"].as_u64().unwrap() > 0 && v["time_ms"].as_f64().unwrap() >= 0.0);
+    }
+}
+
+#[test]
+fn nbv_rejects_bad_scenes_naming_the_field() {
+    let cases = [
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [0, 0, 0, 2]}}"#, "camera.orientation"),
+        (r#"{"gaussians": [{"mean": [1, 0, 0], "cov": [[1, 0, 0], [0, -1, 0], [0, 0, 1]]}], "fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "gaussians[0]"),
+        (r#"{"gaussians": [{"mean": [1, 0, 0]}], "fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "gaussians[0]"),
+        (r#"{"fruits": [{"center": [1, 0, 0], "radius": -1}], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "fruits[0]"),
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}, "params": {"model": "magic"}}"#, "nbv.model"),
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}, "params": {"no_such": 1}}"#, "params.no_such"),
+        (r#"{"fruits": [], "camera": {"position": [5, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "camera"),
+        (r#"{"fruits": [], "camera": "#, "scene JSON"),
+    ];
+    for (input, field) in cases {
+        let (ok, _, err) = nbv(input);
+        assert!(!ok, "{input} was accepted");
+        assert!(err.contains(field), "{input}: the error does not name {field}: {err}");
+    }
+}
+
+#[test]
+fn trial_runs_the_closed_loop_and_reports_json() {
+    let out = ff3d().args(["trial", "--trials", "1", "--views", "2", "--oracle-detections", "--json", "--png", concat!(env!("CARGO_TARGET_TMPDIR"), "/trial.png")]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let results = v["results"].as_array().unwrap();
+    assert_eq!(results.len(), 3, "one result per planner");
+    for r in results {
+        assert_eq!(r["apples"], 9);
+        assert_eq!(r["camera_path"].as_array().unwrap().len(), 2);
+        let found = r["found_fraction"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&found));
+        assert!(r["obstacle_gaussians"].as_u64().unwrap() > 100);
+    }
+    // The NBV view is a different pose from the initial one.
+    let nbv = results.iter().find(|r| r["planner"] == "nbv").unwrap();
+    assert_ne!(nbv["camera_path"][0], nbv["camera_path"][1]);
+    assert!(std::path::Path::new(concat!(env!("CARGO_TARGET_TMPDIR"), "/trial.png")).exists());
+}
