@@ -9,8 +9,22 @@ ff3d:
       camera_info: /camera/color/camera_info  # intrinsics (sensor_msgs/CameraInfo) of the image topic
       camera_pose: /camera_pose             # camera optical frame pose in the base frame (geometry_msgs/PoseStamped)
       tf_static: /tf_static                 # static transforms (tf2_msgs/TFMessage): source of the Lidar-camera extrinsic
-      colored_points: /ff3d/colored_points  # output: coloured cloud (sensor_msgs/PointCloud2, packed float32 rgb)
+      colored_points: ~/colored_points      # output: coloured cloud (sensor_msgs/PointCloud2, packed float32 rgb); ~/ is the node's name
+      detections: ~/detections              # output: this scan's detections (vision_msgs/Detection3DArray, camera optical frame)
+      fruits: ~/fruits                      # output: the global fruit map (ff3d_msgs/FruitArray, base frame)
+      markers: ~/markers                    # output: RViz markers (visualization_msgs/MarkerArray): fruits, obstacle Gaussians, NBV arrow
+      nbv_goal: ~/nbv_goal                  # output: next camera pose for the arm (geometry_msgs/PoseStamped, base frame)
+      nbv: ~/nbv                            # output: the plan behind the goal (ff3d_msgs/NextBestView, with the UR5 joint solution)
+      diagnostics: /diagnostics             # output: per-stage latency, queue depth and drop counters (diagnostic_msgs/DiagnosticArray)
       ground_truth: /ff3d/ground_truth      # simulator ground truth per scan (ff3d_msgs/FruitArray, base frame)
+    node:
+      name: ff3d                            # node name (also the ~/ of output topics); -r __node:= overrides it
+      namespace: /                          # node namespace; -r __ns:= overrides it
+      sensor_qos_reliable: false            # subscribe to sensor topics reliably (true) or best effort as ROS sensor-data QoS (false)
+      sensor_qos_depth: 5                   # history depth (keep last) of the sensor subscriptions
+      queue_depth: 2                        # synchronized scans waiting for the worker at most; a newer scan replaces the oldest (latest wins), counted as dropped
+      log_interval_s: 5.0                   # the same warning is logged at most once per this interval, s
+      diagnostics_period_s: 1.0             # how often diagnostics are published, s
     frames:
       base: base_link                       # robot base frame (UR5 base); the fruit map lives here
       camera: camera_color_optical_frame    # camera optical frame (z forward, x right, y down)

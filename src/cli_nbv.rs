@@ -1,4 +1,4 @@
-//! CLI handlers of the multi-view commands: `nbv`, `trial`, `bench nbv`.
+//! CLI handlers of the multi-view and pipeline commands: `replay`, `nbv`, `trial`, `bench nbv`.
 
 use std::io::Read;
 use std::path::Path;
@@ -202,6 +202,45 @@ pub fn bench_nbv(n: usize, m: usize, iterations: u32, params: &Params, json: boo
         println!("  with gradient           {grad_ms:.3} ms");
         println!("  BVH build               {build_ms:.3} ms");
         println!("  whole NBV optimisation  {plan_ms:.2} ms (median; {} starts, {} iterations, {:?}; IG {:.6} -> {:.6})", r.starts, r.iterations, r.status, r.ig_before, r.ig_after);
+    }
+    Ok(())
+}
+
+pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Params, json: bool) -> Result<()> {
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| {
+        let stem = bag.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "bag".into());
+        Path::new("out").join(format!("{stem}_ff3d.mcap"))
+    });
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} replaying {msg} ({elapsed})").expect("valid template"));
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let r = ff3d::node::replay::replay(bag, &out, params, copy_inputs, |n| {
+        bar.set_message(format!("{n} messages"));
+        bar.tick();
+    })?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    println!("replayed {} -> {}", r.bag, r.out);
+    println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
+    println!("  scans           {} processed ({} detections: {:?} per scan)", r.scans, r.detections, r.detections_per_scan);
+    println!("  fruit map       {} fruits, {} obstacle Gaussians, {} NBV plans ({} reachable)", r.fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable);
+    let t = r.median_ms;
+    println!("  latency (median ms)  decode {:.1}  colorize {:.1}  detect {:.1}  map {:.2}  obstacles {:.1}  nbv {:.1}  total {:.1}", t.decode, t.colorize, t.detect, t.map, t.obstacles, t.nbv, t.total);
+    let s = r.inputs.sync;
+    println!("  sync            {} matched, {} without image, {} without pose, {} queue full, {} late; {} time resets", s.matched, s.no_image, s.no_pose, s.queue_full, s.late, r.inputs.time_resets);
+    for (reason, n) in r.inputs.rejected.iter().chain(r.failed_scans.iter()) {
+        println!("  rejected        {n} x {reason}");
+    }
+    if let Some(e) = &r.read_error {
+        println!("  read stopped    {e}");
+    }
+    if let Some(a) = r.accuracy {
+        println!("  accuracy vs /ff3d/ground_truth: {}/{} apples found ({:.0}%), centre error {:.1} mm, diameter error {:.1} mm, {} false positives", a.found, a.apples, 100.0 * a.found_fraction, a.centre_error_mm, a.diameter_error_mm, a.false_positives);
     }
     Ok(())
 }

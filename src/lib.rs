@@ -11,6 +11,7 @@ pub mod mapping;
 pub mod model;
 pub mod msgs;
 pub mod nbv;
+pub mod node;
 pub mod params;
 pub mod pipeline;
 pub mod plot;

@@ -148,6 +148,18 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the node's whole pipeline on a bag and write every output topic to an MCAP.
+    Replay {
+        bag: PathBuf,
+        /// Output bag (default: out/<bag name>_ff3d.mcap).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Write only the outputs, not a copy of the input messages.
+        #[arg(long)]
+        outputs_only: bool,
+        #[arg(long)]
+        json: bool,
+    },
     /// Plan a next-best view offline: scene JSON in (`-` for stdin), plan JSON out (README).
     Nbv {
         #[arg(long)]
@@ -277,6 +289,7 @@ fn run() -> Result<()> {
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Bench(Bench::Detect { executor, config, weights, iterations, json }) => bench_detect(&executor, &config, weights.as_deref(), iterations, json),
+        Command::Replay { bag, out, outputs_only, json } => cli_nbv::replay_cmd(&bag, out.as_deref(), !outputs_only, &params, json),
         Command::Nbv { input } => cli_nbv::nbv_cmd(&input, &params),
         Command::Trial { trials, apples, views, seed, oracle_detections, planners, scene, png, json } => {
             cli_nbv::trial_cmd(trials, apples, views, seed, oracle_detections, &planners, scene.as_deref(), png.as_deref(), &params, json)

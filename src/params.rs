@@ -196,8 +196,23 @@ params! {
         camera_info: String = s("/camera/color/camera_info"), "Camera intrinsics (sensor_msgs/CameraInfo) of the image topic.";
         camera_pose: String = s("/camera_pose"), "Camera optical frame pose in the base frame (geometry_msgs/PoseStamped).";
         tf_static: String = s("/tf_static"), "Static transforms (tf2_msgs/TFMessage), source of the Lidar-camera extrinsic.";
-        colored_points: String = s("/ff3d/colored_points"), "Output: coloured cloud (sensor_msgs/PointCloud2 with packed rgb).";
+        colored_points: String = s("~/colored_points"), "Output: coloured cloud (sensor_msgs/PointCloud2 with packed rgb); '~/' is the node's name.";
+        detections: String = s("~/detections"), "Output: this scan's detections (vision_msgs/Detection3DArray, camera optical frame).";
+        fruits: String = s("~/fruits"), "Output: the global fruit map (ff3d_msgs/FruitArray, base frame).";
+        markers: String = s("~/markers"), "Output: RViz markers (visualization_msgs/MarkerArray): fruits, obstacle Gaussians, NBV arrow.";
+        nbv_goal: String = s("~/nbv_goal"), "Output: next camera pose for the arm (geometry_msgs/PoseStamped, base frame).";
+        nbv: String = s("~/nbv"), "Output: the plan behind the goal (ff3d_msgs/NextBestView, with the UR5 joint solution).";
+        diagnostics: String = s("/diagnostics"), "Output: per-stage latency, queue depth and drop counters (diagnostic_msgs/DiagnosticArray).";
         ground_truth: String = s("/ff3d/ground_truth"), "Simulator ground truth per scan (ff3d_msgs/FruitArray, base frame).";
+    }
+    node => NodeParams {
+        name: String = s("ff3d"), "Node name (also the '~/' of output topics); a launch file's -r __node:= overrides it.";
+        namespace: String = s("/"), "Node namespace; -r __ns:= overrides it.";
+        sensor_qos_reliable: bool = false, "Subscribe to the sensor topics reliably (true) or best effort, as ROS sensor-data QoS (false).";
+        sensor_qos_depth: u32 = 5, "History depth (keep last) of the sensor subscriptions.";
+        queue_depth: u32 = 2, "Synchronized scans waiting for the worker at most; a newer scan replaces the oldest (latest wins), counted as dropped.";
+        log_interval_s: f64 = 5.0, "The same warning (a malformed message, a drop) is logged at most once per this interval.";
+        diagnostics_period_s: f64 = 1.0, "How often diagnostics are published (s).";
     }
     frames => FrameParams {
         base: String = s("base_link"), "Robot base frame (UR5 base); the fruit map lives here.";
@@ -262,6 +277,21 @@ params! {
 impl DetectParamsYaml {
     pub fn to_detect(&self) -> crate::infer::DetectParams {
         crate::infer::DetectParams { score_threshold: self.score_threshold, iou_threshold: self.iou_threshold, pre_nms: self.pre_nms as usize }
+    }
+}
+
+impl Params {
+    /// A topic name with `~/` resolved against the node's namespace and name (`/ff3d/x` by
+    /// default) and relative names against the namespace, as rcl does.
+    pub fn resolve_topic(&self, topic: &str) -> String {
+        let ns = self.node.namespace.trim_end_matches('/');
+        if let Some(rest) = topic.strip_prefix("~/") {
+            format!("{ns}/{}/{rest}", self.node.name)
+        } else if topic.starts_with('/') {
+            topic.to_string()
+        } else {
+            format!("{ns}/{topic}")
+        }
     }
 }
 
@@ -397,6 +427,12 @@ impl Params {
         }
         if !(self.nbv.height_min_m < self.nbv.height_max_m) {
             return invalid("nbv.height_min_m", format!("must be below nbv.height_max_m ({}), got {}", self.nbv.height_max_m, self.nbv.height_min_m));
+        }
+        if self.node.queue_depth == 0 || self.node.sensor_qos_depth == 0 {
+            return invalid("node.queue_depth", "node.queue_depth and node.sensor_qos_depth must be at least 1".into());
+        }
+        if !(self.node.log_interval_s >= 0.0) || !(self.node.diagnostics_period_s > 0.0) {
+            return invalid("node.diagnostics_period_s", "node.log_interval_s must be >= 0 and node.diagnostics_period_s > 0".into());
         }
         if !["base", "camera"].contains(&self.colorize.output_frame.as_str()) {
             return invalid("colorize.output_frame", format!("must be 'base' or 'camera', got '{}'", self.colorize.output_frame));

@@ -129,7 +129,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
                 _ => (colored.xyz, params.frames.camera.as_str()),
             };
             let out = build_cloud(Header::new(cloud.header.stamp, frame), &xyz, None, Some(&colored.rgb));
-            writer.write(&topics.colored_points, QosKind::SensorData, *log_time, &out)?;
+            writer.write(&params.resolve_topic(&topics.colored_points), QosKind::SensorData, *log_time, &out)?;
             report.clouds_colored += 1;
         }
         Ok(())

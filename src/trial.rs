@@ -181,19 +181,53 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             None => unreachable += 1,
         }
     }
-    // Score the map against every apple of the scene: greedy by IoU of the diameter cubes.
+    let truth: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
+    let score = score_map(&truth, &map.fruits);
+    Ok(TrialResult {
+        trial,
+        seed,
+        planner,
+        apples: score.apples,
+        found: score.found,
+        found_fraction: score.found_fraction,
+        false_positives: score.false_positives,
+        centre_error_mm: score.centre_error_mm,
+        diameter_error_mm: score.diameter_error_mm,
+        views,
+        unreachable_views: unreachable,
+        obstacle_gaussians: obstacles.len(),
+        plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
+        camera_path,
+    })
+}
+
+/// A fruit map scored against the true fruits (base frame).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct MapScore {
+    pub apples: usize,
+    pub found: usize,
+    pub found_fraction: f64,
+    pub false_positives: usize,
+    /// Means over the found apples (mm); NaN when none was found.
+    pub centre_error_mm: f64,
+    pub diameter_error_mm: f64,
+}
+
+/// Greedy one-to-one matching by IoU of the diameter cubes (at least 0.25, the detection
+/// protocol's threshold): each true fruit (centre, diameter) is found by at most one map fruit.
+pub fn score_map(truth: &[([f64; 3], f64)], fruits: &[crate::mapping::MapFruit]) -> MapScore {
     let cube = |c: [f64; 3], d: f64| Box3::from_center_size(c, [d; 3]);
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, t) in truth.iter().enumerate() {
-        for (j, f) in map.fruits.iter().enumerate() {
-            let v = iou(&cube(t.centre_base, t.diameter), &cube(f.center, f.diameter));
+        for (j, f) in fruits.iter().enumerate() {
+            let v = iou(&cube(t.0, t.1), &cube(f.center, f.diameter));
             if v >= 0.25 {
                 pairs.push((v, i, j));
             }
         }
     }
     pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let (mut used_t, mut used_f) = (vec![false; truth.len()], vec![false; map.fruits.len()]);
+    let (mut used_t, mut used_f) = (vec![false; truth.len()], vec![false; fruits.len()]);
     let (mut ce, mut de, mut found) = (0.0, 0.0, 0);
     for (_, i, j) in pairs {
         if used_t[i] || used_f[j] {
@@ -202,25 +236,17 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         used_t[i] = true;
         used_f[j] = true;
         found += 1;
-        let (t, f) = (&truth[i], &map.fruits[j]);
-        ce += (0..3).map(|k| (t.centre_base[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() * 1e3;
-        de += (t.diameter - f.diameter).abs() * 1e3;
+        let (t, f) = (&truth[i], &fruits[j]);
+        ce += (0..3).map(|k| (t.0[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() * 1e3;
+        de += (t.1 - f.diameter).abs() * 1e3;
     }
     let mean = |s: f64| if found == 0 { f64::NAN } else { s / found as f64 };
-    Ok(TrialResult {
-        trial,
-        seed,
-        planner,
+    MapScore {
         apples: truth.len(),
         found,
         found_fraction: if truth.is_empty() { 0.0 } else { found as f64 / truth.len() as f64 },
         false_positives: used_f.iter().filter(|u| !**u).count(),
         centre_error_mm: mean(ce),
         diameter_error_mm: mean(de),
-        views,
-        unreachable_views: unreachable,
-        obstacle_gaussians: obstacles.len(),
-        plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
-        camera_path,
-    })
+    }
 }

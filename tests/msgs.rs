@@ -246,8 +246,13 @@ fn round_trips_every_type_with_non_default_values() {
         joint_positions: [0.1, -1.2, 1.4, -0.3, 1.57, 0.0],
         iterations: 17,
     });
+    let kv = KeyValue { key: "latency_ms".into(), value: "12.5".into() };
+    round_trip(kv.clone());
+    let status = DiagnosticStatus { level: DiagnosticStatus::WARN, name: "ff3d: detector".into(), message: "slow".into(), hardware_id: "ur5".into(), values: vec![kv.clone(), kv] };
+    round_trip(status.clone());
+    round_trip(DiagnosticArray { header: sample_header(12), status: vec![status] });
     let writer = ALL_TYPES.with(|w| w.borrow_mut().take()).unwrap();
-    assert_eq!(writer.message_count(), 31);
+    assert_eq!(writer.message_count(), 34);
     writer.finish().unwrap();
 }
 

@@ -95,6 +95,7 @@ macro_rules! for_each_message_type {
         $mac!(Detection3DArray); $mac!(Detection3D); $mac!(ObjectHypothesisWithPose);
         $mac!(ObjectHypothesis); $mac!(BoundingBox3D);
         $mac!(Marker); $mac!(MarkerArray); $mac!(UVCoordinate); $mac!(MeshFile);
+        $mac!(KeyValue); $mac!(DiagnosticStatus); $mac!(DiagnosticArray);
         $mac!(Fruit); $mac!(FruitArray); $mac!(NextBestView);
     };
 }

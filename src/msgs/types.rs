@@ -342,6 +342,38 @@ pub struct MarkerArray {
 }
 ros_message!(MarkerArray, "visualization_msgs", "MarkerArray");
 
+// ---------------------------------------------------------------- diagnostic_msgs
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct KeyValue {
+    pub key: String,
+    pub value: String,
+}
+ros_message!(KeyValue, "diagnostic_msgs", "KeyValue");
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    pub values: Vec<KeyValue>,
+}
+ros_message!(DiagnosticStatus, "diagnostic_msgs", "DiagnosticStatus");
+
+impl DiagnosticStatus {
+    pub const OK: u8 = 0;
+    pub const WARN: u8 = 1;
+    pub const ERROR: u8 = 2;
+    pub const STALE: u8 = 3;
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+ros_message!(DiagnosticArray, "diagnostic_msgs", "DiagnosticArray");
+
 // ---------------------------------------------------------------- ff3d_msgs
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Fruit {

@@ -1,0 +1,392 @@
+//! The perception pipeline as plain stages, shared by `ff3d node` (DDS) and `ff3d replay`
+//! (bags): [`InputStage`] turns messages into synchronized scans (cheap; runs where messages
+//! arrive), [`Perception`] turns a scan into outputs (colorize → detect → map → obstacles →
+//! NBV; runs on the worker). Malformed input is counted by topic and reason, never fatal.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::geometry::{pose_to_iso, Iso, StaticTfTree};
+use crate::infer::{cpu::CpuModel, DetectParams, Detection};
+use crate::mapping::{to_base, BaseDetection, FruitMap};
+use crate::msgs::{CameraInfo, Image, PointCloud2, PoseStamped, TFMessage};
+use crate::nbv::gaussian::ObstacleMap;
+use crate::nbv::occlusion::{FruitTarget, OcclusionField};
+use crate::nbv::planner::{plan, NbvParams, NbvResult, PlannerFruit, Robot};
+use crate::nbv::ur5::{self, JointLimits};
+use crate::params::Params;
+use crate::sensor::camera::CameraModel;
+use crate::sensor::colorize::{transform_points, ColorizeParams, ColorizeStats, Colorizer};
+use crate::sensor::image::decode_image;
+use crate::sensor::pointcloud::read_points;
+use crate::sensor::sync::{ApproxSync, DropReason, SyncEvent, SyncStats};
+
+/// One input message, decoded.
+#[derive(Debug, Clone)]
+pub enum Input {
+    Cloud(PointCloud2),
+    Image(Image),
+    CameraInfo(CameraInfo),
+    Pose(PoseStamped),
+    TfStatic(TFMessage),
+}
+
+/// A synchronized scan with what is needed to process it.
+#[derive(Debug, Clone)]
+pub struct ScanInput {
+    pub cloud: Arc<PointCloud2>,
+    pub image: Arc<Image>,
+    /// T_base_camera, when a pose matched.
+    pub pose: Option<Iso>,
+    pub camera: CameraModel,
+    /// T_camera_lidar.
+    pub extrinsic: Iso,
+    pub extrinsic_from_params: bool,
+    /// When the cloud arrived (latency is measured from here).
+    pub received: Instant,
+}
+
+/// Counters of everything that did not become a processed scan.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct InputCounters {
+    pub messages: u64,
+    /// "topic: reason" → count.
+    pub rejected: BTreeMap<String, u64>,
+    pub sync: SyncStats,
+    /// Clouds whose stamp jumped back by more than a second (a bag restarted, the clock was
+    /// reset): the synchronizer started over.
+    pub time_resets: u64,
+    pub extrinsic_from_params: u64,
+}
+
+impl InputCounters {
+    pub fn reject(&mut self, topic: &str, reason: impl std::fmt::Display) {
+        *self.rejected.entry(format!("{topic}: {reason}")).or_default() += 1;
+    }
+
+    pub fn malformed(&self) -> u64 {
+        self.rejected.values().sum()
+    }
+}
+
+type Cloud = (Instant, Arc<PointCloud2>);
+
+pub struct InputStage {
+    params: Params,
+    tf: StaticTfTree,
+    camera: Option<CameraModel>,
+    sync: ApproxSync<Cloud, Arc<Image>, Iso>,
+    fallback_extrinsic: Iso,
+    last_cloud_ns: Option<u64>,
+    pub counters: InputCounters,
+}
+
+impl InputStage {
+    pub fn new(params: &Params) -> Result<Self, crate::params::ParamError> {
+        params.validate()?;
+        let fallback_extrinsic = params.extrinsic_iso().map_err(|e| crate::params::ParamError::Invalid { key: "extrinsic.rotation".into(), reason: e.to_string() })?;
+        Ok(InputStage {
+            params: params.clone(),
+            tf: StaticTfTree::default(),
+            camera: None,
+            sync: Self::new_sync(params),
+            fallback_extrinsic,
+            last_cloud_ns: None,
+            counters: InputCounters::default(),
+        })
+    }
+
+    fn new_sync(params: &Params) -> ApproxSync<Cloud, Arc<Image>, Iso> {
+        ApproxSync::new(params.sync.slop_s, params.sync.require_pose, params.sync.max_pending as usize)
+    }
+
+    /// Clouds waiting for their image or pose.
+    pub fn pending(&self) -> usize {
+        self.sync.pending()
+    }
+
+    /// Feeds one message; returns the scans it completed.
+    pub fn push(&mut self, input: Input) -> Vec<ScanInput> {
+        self.counters.messages += 1;
+        let topics = self.params.topics.clone();
+        let events = match input {
+            Input::TfStatic(m) => {
+                if let Err(e) = self.tf.add_message(&m) {
+                    self.counters.reject(&topics.tf_static, e);
+                }
+                Vec::new()
+            }
+            Input::CameraInfo(info) => {
+                match CameraModel::from_camera_info(&info) {
+                    Ok(c) => self.camera = Some(c),
+                    Err(e) => self.counters.reject(&topics.camera_info, e),
+                }
+                Vec::new()
+            }
+            Input::Image(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(img)),
+            Input::Pose(p) => match pose_to_iso(&p.pose) {
+                Ok(iso) => self.sync.push_pose(p.header.stamp.to_nanos(), iso),
+                Err(e) => {
+                    self.counters.reject(&topics.camera_pose, e);
+                    Vec::new()
+                }
+            },
+            Input::Cloud(c) => {
+                let t = c.header.stamp.to_nanos();
+                if self.last_cloud_ns.is_some_and(|last| t + 1_000_000_000 < last) {
+                    self.counters.time_resets += 1;
+                    self.accumulate_sync_stats();
+                    self.sync = Self::new_sync(&self.params);
+                }
+                self.last_cloud_ns = Some(t);
+                self.sync.push_cloud(t, (Instant::now(), Arc::new(c)))
+            }
+        };
+        self.to_scans(events)
+    }
+
+    /// Matches what is still pending (end of a bag).
+    pub fn flush(&mut self) -> Vec<ScanInput> {
+        let events = self.sync.flush();
+        let scans = self.to_scans(events);
+        self.accumulate_sync_stats();
+        self.sync = Self::new_sync(&self.params);
+        scans
+    }
+
+    fn accumulate_sync_stats(&mut self) {
+        let s = self.sync.stats;
+        let c = &mut self.counters.sync;
+        c.matched += s.matched;
+        c.no_image += s.no_image;
+        c.no_pose += s.no_pose;
+        c.queue_full += s.queue_full;
+        c.late += s.late;
+    }
+
+    /// Current sync counters (those of past synchronizers plus the running one).
+    pub fn sync_stats(&self) -> SyncStats {
+        let (a, b) = (self.counters.sync, self.sync.stats);
+        SyncStats { matched: a.matched + b.matched, no_image: a.no_image + b.no_image, no_pose: a.no_pose + b.no_pose, queue_full: a.queue_full + b.queue_full, late: a.late + b.late }
+    }
+
+    fn to_scans(&mut self, events: Vec<SyncEvent<Cloud, Arc<Image>, Iso>>) -> Vec<ScanInput> {
+        let mut out = Vec::new();
+        for e in events {
+            let m = match e {
+                SyncEvent::Matched(m) => m,
+                SyncEvent::Dropped { reason: DropReason::Late, .. } => continue, // counted by the sync
+                SyncEvent::Dropped { .. } => continue,
+            };
+            let (received, cloud) = m.cloud.value;
+            let Some(camera) = self.camera.clone() else {
+                self.counters.reject(&self.params.topics.lidar, "no CameraInfo received yet");
+                continue;
+            };
+            let lidar_frame = if cloud.header.frame_id.is_empty() { self.params.frames.lidar.clone() } else { cloud.header.frame_id.clone() };
+            let (extrinsic, from_params) = match self.params.extrinsic.source.as_str() {
+                "tf_static" => match self.tf.lookup(&self.params.frames.camera, &lidar_frame) {
+                    Ok(t) => (t, false),
+                    Err(_) => (self.fallback_extrinsic, true),
+                },
+                _ => (self.fallback_extrinsic, true),
+            };
+            self.counters.extrinsic_from_params += u64::from(from_params);
+            out.push(ScanInput { cloud, image: m.image.value, pose: m.pose.map(|p| p.value), camera, extrinsic, extrinsic_from_params: from_params, received });
+        }
+        out
+    }
+}
+
+/// Milliseconds per stage of one scan.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    pub decode: f64,
+    pub colorize: f64,
+    pub detect: f64,
+    pub map: f64,
+    pub obstacles: f64,
+    pub nbv: f64,
+    /// Cloud received → outputs ready.
+    pub total: f64,
+}
+
+/// What one scan produced (plain data; `convert` makes the messages).
+#[derive(Debug, Clone)]
+pub struct ScanOutput {
+    pub stamp: crate::msgs::Time,
+    /// Camera optical frame.
+    pub detections: Vec<Detection>,
+    /// Coloured points and their frame (`frames.base` when a pose matched and
+    /// `colorize.output_frame` is base, else the camera frame).
+    pub colored_xyz: Vec<[f32; 3]>,
+    pub colored_rgb: Vec<[u8; 3]>,
+    pub colored_frame: String,
+    pub colorize_stats: ColorizeStats,
+    pub non_finite_points: usize,
+    /// The map after this scan, the obstacle Gaussians and the plan (None without a pose).
+    pub map_updated: bool,
+    pub nbv: Option<NbvResult>,
+    /// Lidar points in each map fruit in this scan (by fruit id).
+    pub fruit_points: HashMap<u32, u32>,
+    pub times: StageTimes,
+}
+
+pub struct Perception {
+    pub params: Params,
+    colorizer: Colorizer,
+    colorize: ColorizeParams,
+    detector: CpuModel,
+    detect: DetectParams,
+    pub map: FruitMap,
+    pub obstacles: ObstacleMap,
+    /// Gaussians of the obstacle map as of the last scan (for markers).
+    pub field: OcclusionField,
+    nbv: NbvParams,
+    robot: Robot,
+    seen_occlusion: HashMap<u32, f64>,
+    pub scans: u64,
+    /// The detector's class names (from the weight file).
+    pub classes: Vec<String>,
+}
+
+impl Perception {
+    /// Loads the detector named by `detect.weights`; a missing or wrong file is an error
+    /// naming the file and what is wrong with it.
+    pub fn new(params: &Params) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        params.validate()?;
+        let weights = crate::model::weights::Weights::load(std::path::Path::new(&params.detect.weights)).with_context(|| format!("detect.weights '{}'", params.detect.weights))?;
+        let detector = CpuModel::from_weights(&weights).with_context(|| format!("detect.weights '{}'", params.detect.weights))?;
+        Ok(Perception {
+            params: params.clone(),
+            colorizer: Colorizer::default(),
+            colorize: params.colorize.to_colorize(),
+            detector,
+            detect: params.detect.to_detect(),
+            map: FruitMap::new(params.map.to_map()?),
+            obstacles: ObstacleMap::new(params.obstacles.to_obstacles()),
+            field: OcclusionField::new(Vec::new(), params.nbv.cull_sigma),
+            nbv: params.nbv.to_nbv()?,
+            robot: Robot { t_tool0_camera: params.nbv.t_tool0_camera()?, limits: JointLimits::default() },
+            seen_occlusion: HashMap::new(),
+            scans: 0,
+            classes: weights.config.classes.clone(),
+        })
+    }
+
+    /// One scan through every stage. An error names what was wrong with the scan's messages;
+    /// the state (map, obstacles) is unchanged then.
+    pub fn process(&mut self, scan: &ScanInput) -> Result<ScanOutput, String> {
+        let mut times = StageTimes::default();
+        let stamp = scan.cloud.header.stamp;
+        let t = Instant::now();
+        let image = decode_image(&scan.image).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
+        let (points, cloud_stats) = read_points(&scan.cloud).map_err(|e| format!("{}: {e}", self.params.topics.lidar))?;
+        times.decode = ms(t);
+        let t = Instant::now();
+        let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
+        times.colorize = ms(t);
+        let t = Instant::now();
+        let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
+        let detections = self.detector.detect(&colored.xyz, &rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
+        times.detect = ms(t);
+        self.scans += 1;
+
+        let mut out = ScanOutput {
+            stamp,
+            detections,
+            colored_xyz: Vec::new(),
+            colored_rgb: colored.rgb.clone(),
+            colored_frame: self.params.frames.camera.clone(),
+            colorize_stats,
+            non_finite_points: cloud_stats.non_finite,
+            map_updated: false,
+            nbv: None,
+            fruit_points: HashMap::new(),
+            times,
+        };
+        match (&scan.pose, self.params.colorize.output_frame.as_str()) {
+            (Some(pose), "base") => {
+                out.colored_xyz = transform_points(&colored.xyz, pose);
+                out.colored_frame = self.params.frames.base.clone();
+            }
+            _ => out.colored_xyz = colored.xyz.clone(),
+        }
+        if let Some(t_base_camera) = scan.pose {
+            self.update_world(&mut out, &points.xyz, &scan.extrinsic, &t_base_camera);
+        }
+        out.times.total = scan.received.elapsed().as_secs_f64() * 1e3;
+        Ok(out)
+    }
+
+    /// Map, obstacles and NBV for a scan with a camera pose.
+    fn update_world(&mut self, out: &mut ScanOutput, lidar_xyz: &[[f32; 3]], t_camera_lidar: &Iso, t_base_camera: &Iso) {
+        let stamp_s = out.stamp.as_secs_f64();
+        let t = Instant::now();
+        let base: Vec<BaseDetection> = out.detections.iter().map(|d| to_base(d, t_base_camera)).collect();
+        self.map.update(&base, stamp_s);
+        out.map_updated = true;
+        out.times.map = ms(t);
+
+        let t = Instant::now();
+        let t_base_lidar = t_base_camera * t_camera_lidar;
+        let spheres: Vec<BaseDetection> = base
+            .iter()
+            .cloned()
+            .chain(self.map.fruits.iter().map(|f| BaseDetection { class: f.class, center: f.center.into(), diameter: f.diameter, size: f.size.into(), score: f.score, occlusion: f.occlusion }))
+            .collect();
+        let margin = self.params.obstacles.fruit_margin_m;
+        let mut obstacle_points = Vec::with_capacity(lidar_xyz.len());
+        let mut fruit_points: HashMap<u32, u32> = HashMap::new();
+        for p in transform_points(lidar_xyz, &t_base_lidar) {
+            let v = nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            match self.map.fruits.iter().find(|f| (v - nalgebra::Vector3::from(f.center)).norm() <= f.diameter / 2.0 + margin) {
+                Some(f) => *fruit_points.entry(f.id).or_default() += 1,
+                None if !crate::mapping::near_fruit(&v, &spheres, margin) => obstacle_points.push(v),
+                None => {}
+            }
+        }
+        self.obstacles.add_points(&obstacle_points);
+        self.field = OcclusionField::new(self.obstacles.gaussians(), self.nbv.cull_sigma);
+        out.fruit_points = fruit_points;
+        out.times.obstacles = ms(t);
+
+        let t = Instant::now();
+        let cam = t_base_camera.translation.vector;
+        for f in self.map.fruits.iter().filter(|f| f.last_seen == stamp_s) {
+            let raw = self.field.raw_occlusion(&cam, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
+            let e = self.seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
+            *e = e.min(raw);
+        }
+        let fruits: Vec<PlannerFruit> = self
+            .map
+            .fruits
+            .iter()
+            .map(|f| PlannerFruit { id: f.id, target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 }, seen_occlusion_m: self.seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY) })
+            .collect();
+        // The arm's joints are not an input: the IK solution of this camera pose nearest HOME
+        // seeds the planner's IK (and is the fallback when nothing else is reachable).
+        let tool0 = t_base_camera * self.robot.t_tool0_camera.inverse();
+        let current = ur5::nearest_solution(&tool0, &ur5::HOME, &self.robot.limits);
+        let joints = current.unwrap_or(ur5::HOME);
+        out.nbv = (!fruits.is_empty()).then(|| {
+            let mut r = plan(&self.field, &fruits, t_base_camera, &joints, &self.robot, &self.nbv);
+            if current.is_none() && r.status == crate::nbv::planner::NbvStatus::FallbackCurrent {
+                r.reachable = false; // the arm cannot hold the current pose either
+            }
+            r
+        });
+        out.times.nbv = ms(t);
+    }
+
+    /// Ids of the map fruits, in map order (the planner's result indexes these).
+    pub fn fruit_ids(&self) -> Vec<u32> {
+        self.map.fruits.iter().map(|f| f.id).collect()
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

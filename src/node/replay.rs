@@ -1,0 +1,187 @@
+//! `ff3d replay`: the node's pipeline on a bag. Messages are fed in log-time order, every
+//! synchronized scan is processed at once (no drops: offline there is time), and the inputs
+//! plus every output topic go into an MCAP that Foxglove and `ros2 bag play` open.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use crate::bag::{BagReader, BagWriter, QosKind};
+use crate::msgs::{CameraInfo, FruitArray, Image, PointCloud2, PoseStamped, TFMessage};
+use crate::params::Params;
+use crate::trial::{score_map, MapScore};
+
+use super::convert::{diagnostics_msg, output_messages};
+use super::core::{Input, InputCounters, InputStage, Perception, StageTimes};
+
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ReplayReport {
+    pub bag: String,
+    pub out: String,
+    pub messages_in: u64,
+    pub messages_out: u64,
+    pub scans: u64,
+    pub detections: u64,
+    /// Detections per scan, in order.
+    pub detections_per_scan: Vec<usize>,
+    pub fruits: usize,
+    pub obstacle_gaussians: usize,
+    pub nbv_plans: u64,
+    pub nbv_reachable: u64,
+    /// Median milliseconds per stage over the scans.
+    pub median_ms: StageTimes,
+    pub inputs: InputCounters,
+    /// Scans whose processing failed, by reason.
+    pub failed_scans: BTreeMap<String, u64>,
+    /// The map against `/ff3d/ground_truth` (the last truth message), when the bag has one.
+    pub accuracy: Option<MapScore>,
+    pub read_error: Option<String>,
+}
+
+fn median_times(all: &[StageTimes]) -> StageTimes {
+    let med = |f: &dyn Fn(&StageTimes) -> f64| {
+        let mut v: Vec<f64> = all.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    StageTimes {
+        decode: med(&|t| t.decode),
+        colorize: med(&|t| t.colorize),
+        detect: med(&|t| t.detect),
+        map: med(&|t| t.map),
+        obstacles: med(&|t| t.obstacles),
+        nbv: med(&|t| t.nbv),
+        total: med(&|t| t.total),
+    }
+}
+
+/// Replays `input` into `output`; `progress(messages read)`.
+pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, mut progress: impl FnMut(u64)) -> anyhow::Result<ReplayReport> {
+    let mut perception = Perception::new(params)?;
+    let mut inputs = InputStage::new(params)?;
+    let reader = BagReader::open(input)?;
+    if let Some(dir) = output.parent() {
+        std::fs::create_dir_all(dir).ok();
+    }
+    let mut writer = BagWriter::create(output)?;
+    let mut report = ReplayReport { bag: input.display().to_string(), out: output.display().to_string(), ..Default::default() };
+    let topics = params.topics.clone();
+    let resolve = |t: &str| params.resolve_topic(t);
+    let mut channels: HashMap<u16, u16> = HashMap::new();
+    let mut times: Vec<StageTimes> = Vec::new();
+    let mut truth: Option<FruitArray> = None;
+    let mut last_log_ns = 0u64;
+
+    let handle = |scans: Vec<super::core::ScanInput>, log_ns: u64, perception: &mut Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
+        for scan in scans {
+            match perception.process(&scan) {
+                Ok(out) => {
+                    let msgs = output_messages(perception, &out);
+                    report.scans += 1;
+                    report.detections += out.detections.len() as u64;
+                    report.detections_per_scan.push(out.detections.len());
+                    times.push(out.times);
+                    // Outputs are stamped as the cloud; logged just after the input that completed the scan.
+                    let t = log_ns + 1;
+                    writer.write(&resolve(&topics.detections), QosKind::Reliable, t, &msgs.detections)?;
+                    writer.write(&resolve(&topics.colored_points), QosKind::Reliable, t, &msgs.colored)?;
+                    if let Some(m) = &msgs.fruits {
+                        writer.write(&resolve(&topics.fruits), QosKind::Reliable, t, m)?;
+                    }
+                    if let Some(m) = &msgs.markers {
+                        writer.write(&resolve(&topics.markers), QosKind::Reliable, t, m)?;
+                    }
+                    if let (Some(g), Some(n)) = (&msgs.nbv_goal, &msgs.nbv) {
+                        report.nbv_plans += 1;
+                        report.nbv_reachable += u64::from(n.reachable);
+                        writer.write(&resolve(&topics.nbv_goal), QosKind::Reliable, t, g)?;
+                        writer.write(&resolve(&topics.nbv), QosKind::Reliable, t, n)?;
+                    }
+                    let values: Vec<(String, String)> = [
+                        ("latency_ms.decode", out.times.decode),
+                        ("latency_ms.colorize", out.times.colorize),
+                        ("latency_ms.detect", out.times.detect),
+                        ("latency_ms.map", out.times.map),
+                        ("latency_ms.obstacles", out.times.obstacles),
+                        ("latency_ms.nbv", out.times.nbv),
+                        ("latency_ms.total", out.times.total),
+                    ]
+                    .iter()
+                    .map(|(k, v)| (k.to_string(), format!("{v:.3}")))
+                    .collect();
+                    writer.write(&resolve(&topics.diagnostics), QosKind::Reliable, t, &diagnostics_msg(out.stamp, &params.node.name, 0, "replay", &values))?;
+                }
+                Err(e) => *report.failed_scans.entry(e).or_default() += 1,
+            }
+        }
+        Ok(())
+    };
+
+    for item in reader.messages(&[])? {
+        let msg = match item {
+            Ok(m) => m,
+            Err(e) => {
+                report.read_error = Some(e.to_string());
+                break;
+            }
+        };
+        report.messages_in += 1;
+        progress(report.messages_in);
+        last_log_ns = msg.log_time_ns;
+        let ch = &msg.channel;
+        if copy_inputs {
+            let id = match channels.get(&ch.id) {
+                Some(id) => *id,
+                None => {
+                    let qos = ch.metadata.get("offered_qos_profiles").cloned().unwrap_or_default();
+                    let id = writer.add_topic(&ch.topic, &ch.type_name, &ch.definition, &qos)?;
+                    channels.insert(ch.id, id);
+                    id
+                }
+            };
+            writer.write_raw(id, msg.log_time_ns, msg.publish_time_ns, &msg.data)?;
+        }
+        let topic = ch.topic.as_str();
+        let decoded: Option<Result<Input, String>> = if topic == topics.lidar {
+            Some(msg.decode::<PointCloud2>().map(Input::Cloud).map_err(|e| e.to_string()))
+        } else if topic == topics.image {
+            Some(msg.decode::<Image>().map(Input::Image).map_err(|e| e.to_string()))
+        } else if topic == topics.camera_info {
+            Some(msg.decode::<CameraInfo>().map(Input::CameraInfo).map_err(|e| e.to_string()))
+        } else if topic == topics.camera_pose {
+            Some(msg.decode::<PoseStamped>().map(Input::Pose).map_err(|e| e.to_string()))
+        } else if topic == topics.tf_static {
+            Some(msg.decode::<TFMessage>().map(Input::TfStatic).map_err(|e| e.to_string()))
+        } else if topic == topics.ground_truth {
+            match msg.decode::<FruitArray>() {
+                Ok(t) => truth = Some(t),
+                Err(e) => inputs.counters.reject(topic, e),
+            }
+            None
+        } else {
+            None
+        };
+        let scans = match decoded {
+            Some(Ok(input)) => inputs.push(input),
+            Some(Err(e)) => {
+                inputs.counters.reject(topic, e);
+                Vec::new()
+            }
+            None => Vec::new(),
+        };
+        handle(scans, msg.log_time_ns, &mut perception, &mut writer, &mut report, &mut times)?;
+    }
+    let scans = inputs.flush();
+    handle(scans, last_log_ns, &mut perception, &mut writer, &mut report, &mut times)?;
+    report.inputs = inputs.counters.clone();
+    report.inputs.sync = inputs.sync_stats();
+    report.fruits = perception.map.len();
+    report.obstacle_gaussians = perception.obstacles.len();
+    report.median_ms = median_times(&times);
+    report.accuracy = truth.map(|t| {
+        let truth: Vec<([f64; 3], f64)> = t.fruits.iter().map(|f| ([f.center.x, f.center.y, f.center.z], f.diameter)).collect();
+        score_map(&truth, &perception.map.fruits)
+    });
+    report.messages_out = writer.message_count();
+    writer.finish()?;
+    Ok(report)
+}
