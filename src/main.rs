@@ -148,6 +148,42 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The ROS 2 node: subscribe, colorize, detect, map, plan, publish (until Ctrl-C).
+    /// Takes the usual ROS 2 arguments: --ros-args -p name:=value -r __node:=n -r __ns:=/ns
+    /// -r from:=to --params-file F.
+    Node {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        ros_args: Vec<String>,
+    },
+    /// Publish a bag's topics over DDS with their recorded timing.
+    Play {
+        bag: PathBuf,
+        /// Speed factor (2 = twice as fast).
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+        /// Start over at the end.
+        #[arg(long = "loop")]
+        looped: bool,
+        /// Only these topics (repeatable; default: all).
+        #[arg(long = "topic")]
+        topics: Vec<String>,
+    },
+    /// Print a DDS topic's messages as JSON lines (like `ros2 topic echo`).
+    Echo {
+        topic: String,
+        /// Message type, e.g. vision_msgs/msg/Detection3DArray.
+        #[arg(long = "type")]
+        type_name: String,
+        /// Stop after this many messages.
+        #[arg(long, default_value_t = 1)]
+        count: u64,
+        /// Stop after this many seconds.
+        #[arg(long, default_value_t = 30.0)]
+        timeout: f64,
+        /// Subscribe best effort instead of reliable.
+        #[arg(long)]
+        best_effort: bool,
+    },
     /// Run the node's whole pipeline on a bag and write every output topic to an MCAP.
     Replay {
         bag: PathBuf,
@@ -267,6 +303,43 @@ fn load_params(global: &GlobalArgs) -> Result<Params> {
 
 mod cli_nbv;
 
+/// A flag set by SIGINT or SIGTERM.
+fn stop_on_signal() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing the signal handler")?;
+    }
+    Ok(stop)
+}
+
+/// `ff3d node`: parameters from the params file(s) keyed by the node's name, then `-p`
+/// overrides, then `-r __node:=` / `__ns:=`.
+fn node_cmd(global: &GlobalArgs, ros_args: &[String]) -> Result<()> {
+    let ros = ff3d::node::ros::parse_ros_args(ros_args)?;
+    let name = ros.node_name.clone().unwrap_or_else(|| Params::default().node.name);
+    let mut params = Params::default();
+    let default = Path::new("launch_params/ff3d.yaml");
+    let mut files: Vec<PathBuf> = global.params_file.iter().cloned().collect();
+    if files.is_empty() && ros.params_files.is_empty() && default.exists() {
+        files.push(default.to_path_buf());
+    }
+    files.extend(ros.params_files.iter().cloned());
+    for f in &files {
+        params.apply_file(f, &name).with_context(|| format!("params file {}", f.display()))?;
+    }
+    params.apply_overrides(&global.params)?;
+    params.apply_overrides(&ros.overrides)?;
+    if let Some(n) = ros.node_name {
+        params.node.name = n;
+    }
+    if let Some(ns) = ros.namespace {
+        params.node.namespace = if ns.starts_with('/') { ns } else { format!("/{ns}") };
+    }
+    params.validate()?;
+    let stop = stop_on_signal()?;
+    ff3d::node::ros::run_node(params, &ros.remaps, stop)
+}
+
 fn main() {
     if let Err(e) = run() {
         eprintln!("error: {e:#}");
@@ -276,6 +349,23 @@ fn main() {
 
 fn run() -> Result<()> {
     let cli = Cli::parse();
+    match &cli.command {
+        Command::Node { ros_args } => return node_cmd(&cli.global, ros_args),
+        Command::Play { bag, rate, looped, topics } => {
+            let stop = stop_on_signal()?;
+            let n = ff3d::node::ros::play(bag, *rate, *looped, topics, stop)?;
+            eprintln!("published {n} messages from {}", bag.display());
+            return Ok(());
+        }
+        Command::Echo { topic, type_name, count, timeout, best_effort } => {
+            let n = ff3d::node::ros::echo(topic, type_name, *count, std::time::Duration::from_secs_f64(timeout.max(0.0)), !best_effort)?;
+            if n < *count {
+                bail!("{topic}: {n} of {count} messages within {timeout} s");
+            }
+            return Ok(());
+        }
+        _ => {}
+    }
     let params = load_params(&cli.global)?;
     match cli.command {
         Command::Info { bag, json, dump } => info(&bag, json, dump.as_deref()),
@@ -289,6 +379,7 @@ fn run() -> Result<()> {
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Bench(Bench::Detect { executor, config, weights, iterations, json }) => bench_detect(&executor, &config, weights.as_deref(), iterations, json),
+        Command::Node { .. } | Command::Play { .. } | Command::Echo { .. } => unreachable!("handled before the parameters load"),
         Command::Replay { bag, out, outputs_only, json } => cli_nbv::replay_cmd(&bag, out.as_deref(), !outputs_only, &params, json),
         Command::Nbv { input } => cli_nbv::nbv_cmd(&input, &params),
         Command::Trial { trials, apples, views, seed, oracle_detections, planners, scene, png, json } => {

@@ -4,3 +4,4 @@
 pub mod convert;
 pub mod core;
 pub mod replay;
+pub mod ros;

@@ -1,0 +1,531 @@
+//! The ros2-client wiring: `ff3d node` (subscribe → sync → latest-wins queue → worker →
+//! publish), `ff3d play` (a bag's topics over DDS with their recorded timing) and `ff3d echo`
+//! (print a topic as JSON lines). DDS runs only here; the pipeline is `core`.
+
+use std::collections::{HashMap, VecDeque};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context as _, Result};
+use ros2_client::dds::rustdds::Topic;
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue as RosValue, QosProfile};
+use serde::{de::DeserializeOwned, Serialize};
+
+use crate::msgs::{self, RosMessage};
+use crate::params::{ParamValue, Params};
+
+use super::convert::{diagnostics_msg, output_messages};
+use super::core::{Input, InputStage, Perception, ScanInput, StageTimes};
+
+/// What the standard ROS 2 command-line arguments asked for.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RosArgs {
+    pub params_files: Vec<PathBuf>,
+    /// `name:=value` parameter overrides.
+    pub overrides: Vec<String>,
+    /// `-r from:=to` topic remappings (after `__node` and `__ns` are taken out).
+    pub remaps: Vec<(String, String)>,
+    pub node_name: Option<String>,
+    pub namespace: Option<String>,
+    pub log_level: Option<String>,
+}
+
+/// Parses `--ros-args … [--]` as rcl does: `-p/--param name:=value`, `-r/--remap from:=to`
+/// (`__node:=`, `__ns:=` included), `--params-file FILE`, `--log-level L`. Arguments before
+/// `--ros-args` or after `--` are errors (ff3d takes none).
+pub fn parse_ros_args(args: &[String]) -> Result<RosArgs> {
+    let mut out = RosArgs::default();
+    let mut in_ros = false;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut value = |flag: &str| it.next().cloned().with_context(|| format!("{flag} needs a value"));
+        match a.as_str() {
+            "--ros-args" => in_ros = true,
+            "--" => in_ros = false,
+            "-p" | "--param" if in_ros => {
+                let v = value(a)?;
+                if !v.contains(":=") {
+                    bail!("{a} {v}: expected name:=value");
+                }
+                out.overrides.push(v);
+            }
+            "-r" | "--remap" if in_ros => {
+                let v = value(a)?;
+                let (from, to) = v.split_once(":=").with_context(|| format!("{a} {v}: expected from:=to"))?;
+                match from {
+                    "__node" | "__name" => out.node_name = Some(to.to_string()),
+                    "__ns" => out.namespace = Some(to.to_string()),
+                    _ => out.remaps.push((from.to_string(), to.to_string())),
+                }
+            }
+            "--params-file" if in_ros => out.params_files.push(PathBuf::from(value(a)?)),
+            "--log-level" if in_ros => out.log_level = Some(value(a)?),
+            "--enclave" if in_ros => {
+                value(a)?;
+            }
+            other => bail!("unexpected argument '{other}' (ROS arguments go after --ros-args)"),
+        }
+    }
+    Ok(out)
+}
+
+fn to_ros_value(v: &ParamValue) -> RosValue {
+    match v {
+        ParamValue::Bool(b) => RosValue::Boolean(*b),
+        ParamValue::Integer(i) => RosValue::Integer(*i),
+        ParamValue::Double(d) => RosValue::Double(*d),
+        ParamValue::String(s) => RosValue::String(s.clone()),
+        ParamValue::DoubleArray(a) => RosValue::DoubleArray(a.clone()),
+        ParamValue::IntegerArray(a) => RosValue::IntegerArray(a.clone()),
+        ParamValue::StringArray(a) => RosValue::StringArray(a.clone()),
+        ParamValue::BoolArray(a) => RosValue::BooleanArray(a.clone()),
+    }
+}
+
+/// `ROS_DOMAIN_ID` (0 when unset); anything but 0..=232 is an error.
+pub fn domain_id() -> Result<u16> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Err(_) => Ok(0),
+        Ok(s) if s.trim().is_empty() => Ok(0),
+        Ok(s) => match s.trim().parse::<u16>() {
+            Ok(d) if d <= 232 => Ok(d),
+            _ => bail!("ROS_DOMAIN_ID='{s}': expected an integer 0..232"),
+        },
+    }
+}
+
+fn context() -> Result<Context> {
+    let d = domain_id()?;
+    Context::with_options(ContextOptions::new().domain_id(d)).map_err(|e| anyhow::anyhow!("DDS participant on domain {d}: {e:?}"))
+}
+
+/// Sensor-data QoS: best effort (or reliable), keep last `depth`, volatile.
+fn sensor_qos(params: &Params) -> QosProfile {
+    let q = QosProfile::subscription_default().history(History::KeepLast { depth: params.node.sensor_qos_depth as usize });
+    if params.node.sensor_qos_reliable { q.reliability_reliable(WhenFull::DEFAULT) } else { q.reliability_best_effort() }
+}
+
+fn reliable_qos(depth: usize) -> QosProfile {
+    QosProfile::publisher_default().history(History::KeepLast { depth })
+}
+
+/// `/tf_static`: reliable, transient local, as tf2's static broadcaster.
+fn tf_static_qos() -> QosProfile {
+    QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 100 })
+}
+
+fn topic_of<T: RosMessage>(node: &Node, name: &str, qos: &QosProfile) -> Result<Topic> {
+    let n = Name::parse(name).map_err(|e| anyhow::anyhow!("topic name '{name}': {e:?}"))?;
+    node.create_topic(&n, MessageTypeName::new(T::PACKAGE, T::NAME), qos).map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))
+}
+
+fn publisher<T: RosMessage + Serialize>(node: &mut Node, name: &str, qos: QosProfile) -> Result<ros2_client::Publisher<T>> {
+    let t = topic_of::<T>(node, name, &qos)?;
+    node.create_publisher::<T>(&t, Some(qos)).map_err(|e| anyhow::anyhow!("publisher {name}: {e:?}"))
+}
+
+fn subscription<T: RosMessage + DeserializeOwned + 'static>(node: &mut Node, name: &str, qos: QosProfile) -> Result<ros2_client::Subscription<T>> {
+    let t = topic_of::<T>(node, name, &qos)?;
+    node.create_subscription::<T>(&t, Some(qos)).map_err(|e| anyhow::anyhow!("subscription {name}: {e:?}"))
+}
+
+/// A bounded queue where a push into a full queue drops the oldest entry (latest wins).
+pub struct LatestQueue<T> {
+    items: Mutex<VecDeque<T>>,
+    ready: Condvar,
+    capacity: usize,
+    pub dropped: AtomicU64,
+    pub max_depth: AtomicU64,
+}
+
+impl<T> LatestQueue<T> {
+    pub fn new(capacity: usize) -> Self {
+        LatestQueue { items: Mutex::new(VecDeque::new()), ready: Condvar::new(), capacity: capacity.max(1), dropped: AtomicU64::new(0), max_depth: AtomicU64::new(0) }
+    }
+
+    pub fn push(&self, item: T) {
+        let mut q = self.items.lock().expect("queue lock");
+        if q.len() >= self.capacity {
+            q.pop_front();
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        q.push_back(item);
+        self.max_depth.fetch_max(q.len() as u64, Ordering::Relaxed);
+        self.ready.notify_one();
+    }
+
+    /// The oldest entry, waiting up to `timeout`.
+    pub fn pop(&self, timeout: Duration) -> Option<T> {
+        let q = self.items.lock().expect("queue lock");
+        let (mut q, _) = self.ready.wait_timeout_while(q, timeout, |q| q.is_empty()).expect("queue lock");
+        q.pop_front()
+    }
+
+    pub fn len(&self) -> usize {
+        self.items.lock().expect("queue lock").len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Logs a warning at most once per interval per key, with the count suppressed meanwhile.
+struct RateLog {
+    interval: Duration,
+    last: HashMap<String, (Instant, u64)>,
+}
+
+impl RateLog {
+    fn warn(&mut self, key: &str, message: &str) {
+        let now = Instant::now();
+        let e = self.last.entry(key.to_string()).or_insert((now - self.interval - Duration::from_millis(1), 0));
+        if now.duration_since(e.0) >= self.interval {
+            let suppressed = if e.1 > 0 { format!(" ({} more since the last report)", e.1) } else { String::new() };
+            eprintln!("[WARN] [ff3d]: {message}{suppressed}");
+            *e = (now, 0);
+        } else {
+            e.1 += 1;
+        }
+    }
+}
+
+/// Resident memory of this process (kB), from /proc.
+pub fn resident_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = s.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4)
+}
+
+/// Figures the diagnostics report.
+#[derive(Debug, Default, Clone, serde::Serialize)]
+struct Figures {
+    scans_processed: u64,
+    scans_failed: u64,
+    last: StageTimes,
+    max_total_ms: f64,
+}
+
+/// Runs the node until SIGINT/SIGTERM (or `stop`).
+pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBool>) -> Result<()> {
+    let mut perception = Perception::new(&params)?;
+    let mut inputs = InputStage::new(&params)?;
+    let remap = |t: String| remaps.iter().find(|(from, _)| *from == t || params.resolve_topic(from) == t).map(|(_, to)| params.resolve_topic(to)).unwrap_or(t);
+    let topic = |t: &str| remap(params.resolve_topic(t));
+
+    let ctx = context()?;
+    let mut options = NodeOptions::new().enable_rosout(true);
+    for e in params.entries() {
+        options = options.declare_parameter(&e.name, to_ros_value(&e.value));
+    }
+    // The pipeline reads its parameters at start; a runtime change would silently not apply.
+    let declared: HashMap<String, RosValue> = params.entries().iter().map(|e| (e.name.clone(), to_ros_value(&e.value))).collect();
+    options = options.parameter_validator(Box::new(move |name: &str, v: &RosValue| {
+        if name == "use_sim_time" || declared.get(name) == Some(v) {
+            Ok(())
+        } else {
+            Err(format!("'{name}' is read at start; restart ff3d with the new value (launch file or --ros-args -p)"))
+        }
+    }));
+    let ns = params.node.namespace.clone();
+    let mut node = ctx.new_node(NodeName::new(&ns, &params.node.name).map_err(|e| anyhow::anyhow!("node name '{}' in namespace '{ns}': {e:?}", params.node.name))?, options).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
+
+    let t = &params.topics;
+    let sensor = sensor_qos(&params);
+    let sub_cloud = subscription::<msgs::PointCloud2>(&mut node, &topic(&t.lidar), sensor.clone())?;
+    let sub_image = subscription::<msgs::Image>(&mut node, &topic(&t.image), sensor.clone())?;
+    let sub_info = subscription::<msgs::CameraInfo>(&mut node, &topic(&t.camera_info), sensor.clone())?;
+    let sub_pose = subscription::<msgs::PoseStamped>(&mut node, &topic(&t.camera_pose), sensor.clone())?;
+    let sub_tf = subscription::<msgs::TFMessage>(&mut node, &topic(&t.tf_static), tf_static_qos())?;
+    let out_qos = reliable_qos(10);
+    let pub_det = publisher::<msgs::Detection3DArray>(&mut node, &topic(&t.detections), out_qos.clone())?;
+    let pub_fruits = publisher::<msgs::FruitArray>(&mut node, &topic(&t.fruits), out_qos.clone())?;
+    let pub_markers = publisher::<msgs::MarkerArray>(&mut node, &topic(&t.markers), out_qos.clone())?;
+    let pub_goal = publisher::<msgs::PoseStamped>(&mut node, &topic(&t.nbv_goal), out_qos.clone())?;
+    let pub_nbv = publisher::<msgs::NextBestView>(&mut node, &topic(&t.nbv), out_qos.clone())?;
+    let pub_cloud = publisher::<msgs::PointCloud2>(&mut node, &topic(&t.colored_points), reliable_qos(2))?;
+    let pub_diag = publisher::<msgs::DiagnosticArray>(&mut node, &topic(&t.diagnostics), reliable_qos(10))?;
+    eprintln!(
+        "[INFO] [ff3d]: node {} on DDS domain {} (ros2-client, {:?}); detector {} on the {} executor; subscribed to {}, {}, {}, {}, {}",
+        node.fully_qualified_name(),
+        ctx.domain_id(),
+        ros2_client::COMPILED_ROS_DISTRO,
+        params.detect.weights,
+        "cpu",
+        topic(&t.lidar),
+        topic(&t.image),
+        topic(&t.camera_info),
+        topic(&t.camera_pose),
+        topic(&t.tf_static)
+    );
+
+    // The spinner (discovery, parameter services, rosout) on its own executor thread.
+    let spinner = node.spinner().map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
+    let spin_stop = stop.clone();
+    let spin_thread = std::thread::spawn(move || {
+        let ex = smol::LocalExecutor::new();
+        let task = ex.spawn(async move {
+            let _ = spinner.spin().await;
+        });
+        smol::block_on(ex.run(async {
+            while !spin_stop.load(Ordering::Relaxed) {
+                smol::Timer::after(Duration::from_millis(50)).await;
+            }
+        }));
+        drop(task);
+    });
+
+    let queue: Arc<LatestQueue<ScanInput>> = Arc::new(LatestQueue::new(params.node.queue_depth as usize));
+    let figures = Arc::new(Mutex::new(Figures::default()));
+    let failures = Arc::new(Mutex::new(std::collections::BTreeMap::<String, u64>::new()));
+    let log = Arc::new(Mutex::new(RateLog { interval: Duration::from_secs_f64(params.node.log_interval_s), last: HashMap::new() }));
+
+    // Worker: the slow part, behind the queue, so DDS reading never waits for the detector.
+    let worker = {
+        let (queue, figures, failures, log, stop) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone());
+        std::thread::spawn(move || {
+            while !stop.load(Ordering::Relaxed) {
+                let Some(scan) = queue.pop(Duration::from_millis(100)) else { continue };
+                match perception.process(&scan) {
+                    Ok(out) => {
+                        let m = output_messages(&perception, &out);
+                        let mut errs = Vec::new();
+                        errs.push(pub_det.publish(m.detections).err().map(|e| format!("detections: {e:?}")));
+                        errs.push(pub_cloud.publish(m.colored).err().map(|e| format!("colored_points: {e:?}")));
+                        if let Some(f) = m.fruits {
+                            errs.push(pub_fruits.publish(f).err().map(|e| format!("fruits: {e:?}")));
+                        }
+                        if let Some(mk) = m.markers {
+                            errs.push(pub_markers.publish(mk).err().map(|e| format!("markers: {e:?}")));
+                        }
+                        if let (Some(g), Some(n)) = (m.nbv_goal, m.nbv) {
+                            errs.push(pub_goal.publish(g).err().map(|e| format!("nbv_goal: {e:?}")));
+                            errs.push(pub_nbv.publish(n).err().map(|e| format!("nbv: {e:?}")));
+                        }
+                        for e in errs.into_iter().flatten() {
+                            log.lock().expect("log lock").warn("publish", &format!("publishing {e}"));
+                        }
+                        let mut f = figures.lock().expect("figures lock");
+                        f.scans_processed += 1;
+                        f.last = out.times;
+                        f.max_total_ms = f.max_total_ms.max(out.times.total);
+                    }
+                    Err(e) => {
+                        log.lock().expect("log lock").warn(&e, &format!("scan skipped: {e}"));
+                        *failures.lock().expect("failures lock").entry(e).or_default() += 1;
+                        figures.lock().expect("figures lock").scans_failed += 1;
+                    }
+                }
+            }
+        })
+    };
+
+    // Reader loop: take every message, sync, hand complete scans to the worker.
+    let diag_period = Duration::from_secs_f64(params.node.diagnostics_period_s);
+    let mut next_diag = Instant::now() + diag_period;
+    let mut rejected_seen = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let mut got = false;
+        let mut take = |input: Option<Result<Input, String>>, name: &str, inputs: &mut InputStage| match input {
+            Some(Ok(i)) => {
+                got = true;
+                for scan in inputs.push(i) {
+                    queue.push(scan);
+                }
+            }
+            Some(Err(e)) => {
+                got = true;
+                inputs.counters.reject(name, format!("undecodable message: {e}"));
+            }
+            None => {}
+        };
+        take(sub_cloud.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Cloud(m))), &t.lidar, &mut inputs);
+        take(sub_image.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Image(m))), &t.image, &mut inputs);
+        take(sub_info.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CameraInfo(m))), &t.camera_info, &mut inputs);
+        take(sub_pose.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Pose(m))), &t.camera_pose, &mut inputs);
+        take(sub_tf.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::TfStatic(m))), &t.tf_static, &mut inputs);
+        let malformed = inputs.counters.malformed();
+        if malformed > rejected_seen {
+            if let Some((reason, _)) = inputs.counters.rejected.iter().last() {
+                log.lock().expect("log lock").warn("input", &format!("input rejected ({malformed} so far), e.g. {reason}"));
+            }
+            rejected_seen = malformed;
+        }
+        if Instant::now() >= next_diag {
+            next_diag += diag_period;
+            let f = figures.lock().expect("figures lock").clone();
+            let sync = inputs.sync_stats();
+            let failed: u64 = failures.lock().expect("failures lock").values().sum();
+            let values: Vec<(String, String)> = vec![
+                ("scans_processed".into(), f.scans_processed.to_string()),
+                ("scans_failed".into(), failed.to_string()),
+                ("queue_depth".into(), queue.len().to_string()),
+                ("queue_max_depth".into(), queue.max_depth.load(Ordering::Relaxed).to_string()),
+                ("dropped_queue_full".into(), queue.dropped.load(Ordering::Relaxed).to_string()),
+                ("dropped_sync".into(), (sync.no_image + sync.no_pose + sync.queue_full).to_string()),
+                ("late".into(), sync.late.to_string()),
+                ("time_resets".into(), inputs.counters.time_resets.to_string()),
+                ("malformed".into(), malformed.to_string()),
+                ("messages".into(), inputs.counters.messages.to_string()),
+                ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
+                ("latency_ms.colorize".into(), format!("{:.2}", f.last.colorize)),
+                ("latency_ms.detect".into(), format!("{:.2}", f.last.detect)),
+                ("latency_ms.map".into(), format!("{:.2}", f.last.map)),
+                ("latency_ms.obstacles".into(), format!("{:.2}", f.last.obstacles)),
+                ("latency_ms.nbv".into(), format!("{:.2}", f.last.nbv)),
+                ("latency_ms.total".into(), format!("{:.2}", f.last.total)),
+                ("latency_ms.total_max".into(), format!("{:.2}", f.max_total_ms)),
+                ("resident_kb".into(), resident_kb().map_or("unknown".into(), |k| k.to_string())),
+            ];
+            let level = if malformed > 0 || failed > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
+            let message = if level == msgs::DiagnosticStatus::OK { "running" } else { "running; some input was rejected (see values)" };
+            let now = msgs::Time::from_nanos(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64));
+            let _ = pub_diag.publish(diagnostics_msg(now, &params.node.name, level, message, &values));
+        }
+        if !got {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    worker.join().ok();
+    spin_thread.join().ok();
+    eprintln!("[INFO] [ff3d]: stopped");
+    Ok(())
+}
+
+/// A publisher of one bag topic that takes the bag's CDR bytes (decoded into the topic's type
+/// first, so a malformed recorded message is reported, not sent).
+type RawPublish = Box<dyn Fn(&[u8]) -> Result<(), String>>;
+
+fn raw_publisher(node: &mut Node, topic: &str, type_name: &str) -> Result<Option<RawPublish>> {
+    let qos = if topic.ends_with("tf_static") { tf_static_qos() } else { reliable_qos(5) };
+    let type_name = msgs::canonical_type_name(type_name);
+    macro_rules! try_type {
+        ($t:ident) => {
+            if type_name == <msgs::$t as RosMessage>::type_name() {
+                let p = publisher::<msgs::$t>(node, topic, qos)?;
+                return Ok(Some(Box::new(move |bytes: &[u8]| {
+                    let m: msgs::$t = msgs::decode(bytes).map_err(|e| e.to_string())?;
+                    p.publish(m).map_err(|e| format!("{e:?}"))
+                })));
+            }
+        };
+    }
+    use msgs::*;
+    crate::for_each_message_type!(try_type);
+    Ok(None)
+}
+
+/// Publishes a bag's messages with their recorded spacing (scaled by 1/rate).
+pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], stop: Arc<AtomicBool>) -> Result<u64> {
+    if !(rate > 0.0 && rate.is_finite()) {
+        bail!("--rate must be > 0, got {rate}");
+    }
+    let reader = crate::bag::BagReader::open(bag)?;
+    let ctx = context()?;
+    let mut node = ctx.new_node(NodeName::new("/", "ff3d_play").expect("valid name"), NodeOptions::new()).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
+    let spinner = node.spinner().map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
+    let spin_stop = stop.clone();
+    let spin_thread = std::thread::spawn(move || {
+        let ex = smol::LocalExecutor::new();
+        let _task = ex.spawn(async move {
+            let _ = spinner.spin().await;
+        });
+        smol::block_on(ex.run(async {
+            while !spin_stop.load(Ordering::Relaxed) {
+                smol::Timer::after(Duration::from_millis(50)).await;
+            }
+        }));
+    });
+    let mut pubs: HashMap<String, Option<RawPublish>> = HashMap::new();
+    let mut sent = 0u64;
+    // Discovery takes a moment; publishing into it would lose the first messages.
+    std::thread::sleep(Duration::from_millis(1500));
+    'outer: loop {
+        let start = Instant::now();
+        let mut first_log: Option<u64> = None;
+        let filter: Vec<&str> = topics.iter().map(String::as_str).collect();
+        for item in reader.messages(&filter)? {
+            let msg = match item {
+                Ok(m) => m,
+                Err(e) => {
+                    eprintln!("[WARN] [ff3d_play]: {e}; the rest of the bag is skipped");
+                    break;
+                }
+            };
+            if stop.load(Ordering::Relaxed) {
+                break 'outer;
+            }
+            let t0 = *first_log.get_or_insert(msg.log_time_ns);
+            let due = Duration::from_secs_f64(msg.log_time_ns.saturating_sub(t0) as f64 * 1e-9 / rate);
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+            let ch = &msg.channel;
+            if !pubs.contains_key(&ch.topic) {
+                let p = raw_publisher(&mut node, &ch.topic, &ch.type_name)?;
+                if p.is_none() {
+                    eprintln!("[WARN] [ff3d_play]: {} ({}): unknown type, not published", ch.topic, ch.type_name);
+                }
+                pubs.insert(ch.topic.clone(), p);
+                // Give the new writer a moment to be matched before its first sample.
+                std::thread::sleep(Duration::from_millis(300));
+            }
+            if let Some(Some(p)) = pubs.get(&ch.topic) {
+                match p(&msg.data) {
+                    Ok(()) => sent += 1,
+                    Err(e) => eprintln!("[WARN] [ff3d_play]: {}: {e}", ch.topic),
+                }
+            }
+        }
+        if !looped {
+            break;
+        }
+    }
+    // Let reliable writers deliver the last samples before the participant goes.
+    std::thread::sleep(Duration::from_millis(1000));
+    stop.store(true, Ordering::Relaxed);
+    spin_thread.join().ok();
+    Ok(sent)
+}
+
+/// Subscribes to `topic` (`type_name` like `vision_msgs/msg/Detection3DArray`) and prints each
+/// message as one JSON line until `count` messages or `timeout`.
+pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliable: bool) -> Result<u64> {
+    let ctx = context()?;
+    let mut node = ctx.new_node(NodeName::new("/", &format!("ff3d_echo_{}", std::process::id())).expect("valid name"), NodeOptions::new()).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
+    let qos = if reliable { reliable_qos(50) } else { QosProfile::subscription_default().history(History::KeepLast { depth: 50 }) };
+    let type_name = msgs::canonical_type_name(type_name);
+    type Take = Box<dyn Fn() -> Option<Result<serde_json::Value, String>>>;
+    let mut taker: Option<Take> = None;
+    macro_rules! try_type {
+        ($t:ident) => {
+            if taker.is_none() && type_name == <msgs::$t as RosMessage>::type_name() {
+                let s = subscription::<msgs::$t>(&mut node, topic, qos.clone())?;
+                taker = Some(Box::new(move || match s.take() {
+                    Ok(Some((m, _))) => Some(serde_json::to_value(&m).map_err(|e| e.to_string())),
+                    Ok(None) => None,
+                    Err(e) => Some(Err(format!("{e:?}"))),
+                }));
+            }
+        };
+    }
+    use msgs::*;
+    crate::for_each_message_type!(try_type);
+    let taker = taker.with_context(|| format!("unknown message type '{type_name}'"))?;
+    let started = Instant::now();
+    let mut n = 0;
+    while n < count && started.elapsed() < timeout {
+        match taker() {
+            Some(Ok(v)) => {
+                println!("{v}");
+                n += 1;
+            }
+            Some(Err(e)) => eprintln!("[WARN] [ff3d_echo]: {e}"),
+            None => std::thread::sleep(std::time::Duration::from_millis(2)),
+        }
+    }
+    Ok(n)
+}
