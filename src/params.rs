@@ -234,6 +234,7 @@ params! {
         score_threshold: f64 = 0.1, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.1 is the best-F1 threshold of the shipped models on the validation set.";
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
+        max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
     }
     map => MapParamsYaml {
         merge: String = s("nms"), "How a detection joins the fruit it matches: 'nms' keeps the more confident (the paper), 'fusion' averages weighted by score x visibility.";

@@ -231,6 +231,8 @@ pub struct ScanOutput {
     /// Lidar points in each map fruit in this scan (by fruit id).
     pub fruit_points: HashMap<u32, u32>,
     pub times: StageTimes,
+    /// Set when the cloud had more than `detect.max_points` coloured points.
+    pub thinned_from: Option<usize>,
 }
 
 pub struct Perception {
@@ -289,12 +291,17 @@ impl Perception {
         let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
         times.colorize = ms(t);
         let t = Instant::now();
-        let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
-        let detections = self.detector.detect(&colored.xyz, &rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
+        // Thinned evenly (every k-th point) when the cloud is larger than detect.max_points.
+        let max = (self.params.detect.max_points as usize).max(1);
+        let step = colored.xyz.len().div_ceil(max).max(1);
+        let xyz: Vec<[f32; 3]> = colored.xyz.iter().step_by(step).copied().collect();
+        let rgb: Vec<[f32; 3]> = colored.rgb.iter().step_by(step).map(|c| c.map(|x| x as f32 / 255.0)).collect();
+        let detections = self.detector.detect(&xyz, &rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
         times.detect = ms(t);
         self.scans += 1;
 
         let mut out = ScanOutput {
+            thinned_from: if step > 1 { Some(colored.xyz.len()) } else { None },
             stamp,
             detections,
             colored_xyz: Vec::new(),

@@ -26,6 +26,8 @@ pub struct ReplayReport {
     pub fruits: usize,
     pub obstacle_gaussians: usize,
     pub nbv_plans: u64,
+    /// Scans thinned to detect.max_points before detection.
+    pub thinned_scans: u64,
     pub nbv_reachable: u64,
     /// Median milliseconds per stage over the scans.
     pub median_ms: StageTimes,
@@ -79,6 +81,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                     report.scans += 1;
                     report.detections += out.detections.len() as u64;
                     report.detections_per_scan.push(out.detections.len());
+                    report.thinned_scans += u64::from(out.thinned_from.is_some());
                     times.push(out.times);
                     // Outputs are stamped as the cloud; logged just after the input that completed the scan.
                     let t = log_ns + 1;

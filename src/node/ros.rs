@@ -205,6 +205,8 @@ pub fn resident_kb() -> Option<u64> {
 struct Figures {
     scans_processed: u64,
     scans_failed: u64,
+    /// Clouds thinned to detect.max_points.
+    thinned: u64,
     last: StageTimes,
     max_total_ms: f64,
 }
@@ -310,6 +312,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                         }
                         let mut f = figures.lock().expect("figures lock");
                         f.scans_processed += 1;
+                        f.thinned += u64::from(out.thinned_from.is_some());
                         f.last = out.times;
                         f.max_total_ms = f.max_total_ms.max(out.times.total);
                     }
@@ -370,6 +373,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 ("time_resets".into(), inputs.counters.time_resets.to_string()),
                 ("malformed".into(), malformed.to_string()),
                 ("messages".into(), inputs.counters.messages.to_string()),
+                ("thinned_clouds".into(), f.thinned.to_string()),
                 ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
                 ("latency_ms.colorize".into(), format!("{:.2}", f.last.colorize)),
                 ("latency_ms.detect".into(), format!("{:.2}", f.last.detect)),

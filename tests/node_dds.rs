@@ -1,0 +1,349 @@
+//! The node over real DDS. Every test re-runs itself inside a private network namespace
+//! (`unshare -n`, loopback only, multicast routed to lo: DESIGN.md's network rule), so no
+//! packet leaves the machine; the DDS part runs only there.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use ff3d::bag::BagReader;
+use ff3d::msgs::*;
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ff3d");
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+const DEMO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/bags/orchard_demo.mcap");
+
+/// Inside the namespace: true (run the test body). Outside: re-runs this test there, asserts
+/// it passed, and returns false.
+fn in_private_netns(test: &str) -> bool {
+    if std::env::var("FF3D_IN_NETNS").is_ok() {
+        return true;
+    }
+    let exe = std::env::current_exe().unwrap();
+    let script = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" --exact \"$1\" --nocapture --test-threads 1";
+    let out = Command::new("unshare").args(["-n", "sh", "-c", script]).arg(&exe).arg(test).env("FF3D_IN_NETNS", "1").output().expect("running unshare -n (util-linux)");
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{test} inside `unshare -n` failed (DDS tests need a private network namespace; run as root or with CAP_SYS_ADMIN):\n{text}");
+    assert!(text.contains("1 passed"), "{test} did not run inside the namespace:\n{text}");
+    false
+}
+
+fn ff3d(args: &[&str]) -> Command {
+    let mut c = Command::new(BIN);
+    c.current_dir(ROOT).args(args);
+    c
+}
+
+fn spawn_node(extra: &[&str]) -> Child {
+    let mut args = vec!["node", "--ros-args"];
+    args.extend_from_slice(extra);
+    ff3d(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("ff3d node")
+}
+
+/// SIGINT, as a launch file stops a node; returns its stderr.
+fn stop(mut child: Child) -> String {
+    let _ = Command::new("kill").args(["-INT", &child.id().to_string()]).status();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn echo(topic: &str, type_name: &str, count: u32, timeout_s: u32) -> Child {
+    ff3d(&["echo", topic, "--type", type_name, "--count", &count.to_string(), "--timeout", &timeout_s.to_string()]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn lines(child: Child) -> Vec<serde_json::Value> {
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "ff3d echo: {}", String::from_utf8_lossy(&out.stderr));
+    BufReader::new(&out.stdout[..]).lines().map(|l| serde_json::from_str(&l.unwrap()).unwrap()).collect()
+}
+
+/// Centres of each detection of each Detection3DArray (JSON from echo or a bag's messages).
+fn centres(msgs: &[serde_json::Value]) -> Vec<Vec<[f64; 3]>> {
+    msgs.iter()
+        .map(|m| {
+            m["detections"].as_array().unwrap().iter().map(|d| {
+                let p = &d["bbox"]["center"]["position"];
+                [p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap(), p["z"].as_f64().unwrap()]
+            }).collect()
+        })
+        .collect()
+}
+
+#[test]
+fn end_to_end_play_node_subscriber_matches_replay() {
+    if !in_private_netns("end_to_end_play_node_subscriber_matches_replay") {
+        return;
+    }
+    // What replay gives for the same bag.
+    let replayed = std::env::temp_dir().join("ff3d_e2e_replay.mcap");
+    let st = ff3d(&["replay", DEMO, "--out", replayed.to_str().unwrap(), "--outputs-only", "--json"]).stdout(Stdio::null()).status().unwrap();
+    assert!(st.success());
+    let reader = BagReader::open(&replayed).unwrap();
+    let expected: Vec<serde_json::Value> =
+        reader.messages(&["/ff3d/detections"]).unwrap().map(|m| serde_json::to_value(m.unwrap().decode::<Detection3DArray>().unwrap()).unwrap()).collect();
+    assert_eq!(expected.len(), 3);
+
+    let node = spawn_node(&[]);
+    let dets = echo("/ff3d/detections", "vision_msgs/msg/Detection3DArray", 3, 60);
+    let fruits = echo("/ff3d/fruits", "ff3d_msgs/msg/FruitArray", 3, 60);
+    let markers = echo("/ff3d/markers", "visualization_msgs/msg/MarkerArray", 1, 60);
+    let goal = echo("/ff3d/nbv_goal", "geometry_msgs/msg/PoseStamped", 1, 60);
+    std::thread::sleep(Duration::from_secs(2));
+    let st = ff3d(&["play", DEMO]).stderr(Stdio::null()).status().unwrap();
+    assert!(st.success());
+    let (dets, fruits, markers, goal) = (lines(dets), lines(fruits), lines(markers), lines(goal));
+    let log = stop(node);
+    assert_eq!(centres(&dets), centres(&expected), "detections over DDS differ from replay's\n{log}");
+    assert_eq!(dets.iter().map(|d| d["header"]["stamp"].clone()).collect::<Vec<_>>(), expected.iter().map(|d| d["header"]["stamp"].clone()).collect::<Vec<_>>());
+    assert!(!fruits.last().unwrap()["fruits"].as_array().unwrap().is_empty());
+    assert_eq!(fruits.last().unwrap()["header"]["frame_id"], "base_link");
+    let m = markers[0]["markers"].as_array().unwrap();
+    assert_eq!(m[0]["action"], 3, "DELETEALL first");
+    assert!(m.iter().any(|k| k["ns"] == "fruits") && m.iter().any(|k| k["ns"] == "obstacles") && m.iter().any(|k| k["ns"] == "nbv"));
+    assert_eq!(goal[0]["header"]["frame_id"], "base_link");
+    assert!(log.contains("node /ff3d on DDS domain"), "{log}");
+}
+
+/// What a driver offers: reliable, keep last 5 (matches the node's best-effort readers).
+fn input_qos() -> QosProfile {
+    QosProfile::subscription_default().history(History::KeepLast { depth: 5 }).reliability_reliable(WhenFull::Wait(Duration::from_secs(2)))
+}
+
+/// An in-test DDS peer publishing the node's inputs (ros2-client, not the ff3d binary).
+struct Peer {
+    _ctx: Context,
+    node: ros2_client::Node,
+}
+
+impl Peer {
+    fn new(name: &str) -> Peer {
+        let ctx = Context::with_options(ContextOptions::new().domain_id(0)).unwrap();
+        let node = ctx.new_node(NodeName::new("/", name).unwrap(), NodeOptions::new()).unwrap();
+        Peer { _ctx: ctx, node }
+    }
+    fn publisher<T: RosMessage + serde::Serialize>(&mut self, topic: &str, qos: QosProfile) -> ros2_client::Publisher<T> {
+        let t = self.node.create_topic(&Name::parse(topic).unwrap(), MessageTypeName::new(T::PACKAGE, T::NAME), &qos).unwrap();
+        self.node.create_publisher(&t, Some(qos)).unwrap()
+    }
+    fn subscription<T: RosMessage + serde::de::DeserializeOwned + 'static>(&mut self, topic: &str) -> ros2_client::Subscription<T> {
+        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 50 });
+        let t = self.node.create_topic(&Name::parse(topic).unwrap(), MessageTypeName::new(T::PACKAGE, T::NAME), &qos).unwrap();
+        self.node.create_subscription(&t, Some(qos)).unwrap()
+    }
+}
+
+struct Demo {
+    clouds: Vec<PointCloud2>,
+    images: Vec<Image>,
+    poses: Vec<PoseStamped>,
+    info: CameraInfo,
+    tf: TFMessage,
+}
+
+fn demo() -> Demo {
+    let r = BagReader::open(DEMO).unwrap();
+    let mut d = Demo { clouds: vec![], images: vec![], poses: vec![], info: CameraInfo::default(), tf: TFMessage::default() };
+    for m in r.messages(&[]).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/livox/lidar" => d.clouds.push(m.decode().unwrap()),
+            "/camera/color/image_raw" => d.images.push(m.decode().unwrap()),
+            "/camera_pose" => d.poses.push(m.decode().unwrap()),
+            "/camera/color/camera_info" => d.info = m.decode().unwrap(),
+            "/tf_static" => d.tf = m.decode().unwrap(),
+            _ => {}
+        }
+    }
+    d
+}
+
+fn restamp<T>(mut m: T, header: impl Fn(&mut T) -> &mut Header, t: Time) -> T {
+    header(&mut m).stamp = t;
+    m
+}
+
+/// Waits for the next message on `sub` for up to `timeout`.
+fn next<T: 'static + serde::de::DeserializeOwned>(sub: &ros2_client::Subscription<T>, timeout: Duration) -> Option<T> {
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if let Ok(Some((m, _))) = sub.take() {
+            return Some(m);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    None
+}
+
+fn diag_value(d: &DiagnosticArray, key: &str) -> Option<f64> {
+    d.status.first()?.values.iter().find(|k| k.key == key)?.value.parse().ok()
+}
+
+#[test]
+fn malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed() {
+    if !in_private_netns("malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed") {
+        return;
+    }
+    let d = demo();
+    let node = spawn_node(&["-p", "node.diagnostics_period_s:=0.5", "-p", "node.queue_depth:=8", "-p", "sync.max_pending:=16"]);
+    let mut peer = Peer::new("robustness_peer");
+    let qos = input_qos();
+    let p_cloud = peer.publisher::<PointCloud2>("/livox/lidar", qos.clone());
+    let p_image = peer.publisher::<Image>("/camera/color/image_raw", qos.clone());
+    let p_info = peer.publisher::<CameraInfo>("/camera/color/camera_info", qos.clone());
+    let p_pose = peer.publisher::<PoseStamped>("/camera_pose", qos.clone());
+    let tfq = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
+    let p_tf = peer.publisher::<TFMessage>("/tf_static", tfq);
+    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+    let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
+    std::thread::sleep(Duration::from_secs(3));
+
+    let mut sec = 1_800_000_000;
+    let scan = |cloud: PointCloud2, image: Image, pose: PoseStamped, sec: &mut i32| {
+        *sec += 1;
+        let t = Time { sec: *sec, nanosec: 0 };
+        // A full send window is the reader's problem, not this test's: report and go on.
+        if let Err(e) = p_pose.publish(restamp(pose, |m| &mut m.header, t)) {
+            eprintln!("pose publish: {e:?}");
+        }
+        if let Err(e) = p_image.publish(restamp(image, |m| &mut m.header, t)) {
+            eprintln!("image publish: {e:?}");
+        }
+        if let Err(e) = p_cloud.publish(restamp(cloud, |m| &mut m.header, t)) {
+            eprintln!("cloud publish: {e:?}");
+        }
+        std::thread::sleep(Duration::from_millis(300));
+    };
+    // 1. A scan before any CameraInfo.
+    scan(d.clouds[0].clone(), d.images[0].clone(), d.poses[0].clone(), &mut sec);
+    p_info.publish(d.info.clone()).unwrap();
+    p_tf.publish(d.tf.clone()).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    // 2. A cloud whose data is shorter than width x point_step.
+    let mut bad = d.clouds[0].clone();
+    bad.data.truncate(bad.data.len() / 2);
+    scan(bad, d.images[0].clone(), d.poses[0].clone(), &mut sec);
+    // 3. An image in an encoding the node does not read, and one with too few bytes.
+    let mut img = d.images[0].clone();
+    img.encoding = "yuv422_yuy2_odd".into();
+    scan(d.clouds[0].clone(), img, d.poses[0].clone(), &mut sec);
+    let mut img = d.images[0].clone();
+    img.data.truncate(100);
+    scan(d.clouds[0].clone(), img, d.poses[0].clone(), &mut sec);
+    // 4. An empty cloud.
+    let mut empty = d.clouds[0].clone();
+    empty.width = 0;
+    empty.row_step = 0;
+    empty.data.clear();
+    scan(empty, d.images[0].clone(), d.poses[0].clone(), &mut sec);
+    // 5. A pose with a non-unit quaternion.
+    let mut pose = d.poses[0].clone();
+    pose.pose.orientation.w *= 2.0;
+    scan(d.clouds[0].clone(), d.images[0].clone(), pose, &mut sec);
+    // 6. Time going backwards by an hour.
+    sec -= 3600;
+    scan(d.clouds[1].clone(), d.images[1].clone(), d.poses[1].clone(), &mut sec);
+    sec += 7200;
+    // 7. A 5-million-point cloud (80 MB): the demo cloud repeated. Over best-effort sensor QoS
+    // it is ~1300 UDP fragments and RustDDS drops the sample when one is lost, so it may
+    // never reach the node; when it does, it is thinned to detect.max_points (the replay
+    // test checks that path). Either way the node must go on.
+    let mut huge = d.clouds[0].clone();
+    let reps = 5_000_000usize.div_ceil(huge.width as usize);
+    huge.data = huge.data.repeat(reps);
+    huge.width *= reps as u32;
+    huge.row_step = huge.width * huge.point_step;
+    scan(huge, d.images[0].clone(), d.poses[0].clone(), &mut sec);
+    std::thread::sleep(Duration::from_secs(3));
+    // Drain what came so far, then one good scan must still come through.
+    while next(&s_det, Duration::from_millis(200)).is_some() {}
+    scan(d.clouds[2].clone(), d.images[2].clone(), d.poses[2].clone(), &mut sec);
+    let good = next(&s_det, Duration::from_secs(60)).expect("the good scan after the bad ones gave no detections");
+    assert_eq!(good.header.stamp.sec, sec);
+    assert!(!good.detections.is_empty());
+    // Diagnostics count what was wrong.
+    std::thread::sleep(Duration::from_secs(1));
+    let mut last = None;
+    while let Some(m) = next(&s_diag, Duration::from_millis(300)) {
+        last = Some(m);
+    }
+    let diag = last.expect("diagnostics");
+    let log = stop(node);
+    let v = |k: &str| diag_value(&diag, k).unwrap_or_else(|| panic!("diagnostics lack {k}: {diag:?}"));
+    assert!(v("malformed") >= 2.0, "malformed (no CameraInfo, bad quaternion): {diag:?}\n{log}");
+    assert!(v("scans_failed") >= 3.0, "failed scans (short cloud, bad encoding, short image): {diag:?}\n{log}");
+    assert!(v("time_resets") >= 1.0, "{diag:?}");
+    eprintln!("5M-point cloud: thinned_clouds {} (0: lost in DDS transport)", v("thinned_clouds"));
+    assert!(v("scans_processed") >= 3.0);
+    assert!(log.contains("scan skipped"), "{log}");
+}
+
+#[test]
+fn load_10hz_for_a_minute_stays_bounded() {
+    if !in_private_netns("load_10hz_for_a_minute_stays_bounded") {
+        return;
+    }
+    let seconds: u64 = std::env::var("FF3D_LOAD_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let d = demo();
+    let node = spawn_node(&["-p", "node.diagnostics_period_s:=1.0"]);
+    let mut peer = Peer::new("load_peer");
+    let qos = input_qos();
+    let p_cloud = peer.publisher::<PointCloud2>("/livox/lidar", qos.clone());
+    let p_image = peer.publisher::<Image>("/camera/color/image_raw", qos.clone());
+    let p_info = peer.publisher::<CameraInfo>("/camera/color/camera_info", qos.clone());
+    let p_pose = peer.publisher::<PoseStamped>("/camera_pose", qos.clone());
+    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+    let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
+    let s_markers = peer.subscription::<MarkerArray>("/ff3d/markers");
+    std::thread::sleep(Duration::from_secs(3));
+    let start = Instant::now();
+    let (mut sent, mut received, mut markers) = (0u64, 0u64, 0u64);
+    let mut rss: Vec<(f64, f64)> = Vec::new();
+    let mut max_queue = 0.0f64;
+    let mut t_ns: u64 = 1_900_000_000_000_000_000;
+    while start.elapsed() < Duration::from_secs(seconds) {
+        let i = (sent % 3) as usize;
+        t_ns += 100_000_000;
+        let t = Time::from_nanos(t_ns);
+        if sent % 10 == 0 {
+            p_info.publish(d.info.clone()).unwrap();
+        }
+        p_pose.publish(restamp(d.poses[i].clone(), |m| &mut m.header, t)).unwrap();
+        p_image.publish(restamp(d.images[i].clone(), |m| &mut m.header, t)).unwrap();
+        p_cloud.publish(restamp(d.clouds[i].clone(), |m| &mut m.header, t)).unwrap();
+        sent += 1;
+        while let Ok(Some((m, _))) = s_det.take() {
+            assert!(m.detections.iter().all(|d| d.bbox.size.x > 0.0 && d.results.len() == 1 && d.header.frame_id == "camera_color_optical_frame"));
+            received += 1;
+        }
+        while let Ok(Some((m, _))) = s_markers.take() {
+            assert_eq!(m.markers[0].action, Marker::DELETEALL);
+            markers += 1;
+        }
+        while let Ok(Some((m, _))) = s_diag.take() {
+            if let Some(kb) = diag_value(&m, "resident_kb") {
+                rss.push((start.elapsed().as_secs_f64(), kb));
+            }
+            max_queue = max_queue.max(diag_value(&m, "queue_max_depth").unwrap_or(0.0));
+        }
+        let next = Duration::from_millis(100 * sent);
+        if let Some(w) = next.checked_sub(start.elapsed()) {
+            std::thread::sleep(w);
+        }
+    }
+    let log = stop(node);
+    eprintln!("load: sent {sent} scans in {seconds} s, {received} detection messages, {markers} marker arrays, queue max {max_queue}, RSS samples {rss:?}");
+    assert!(received >= seconds / 2, "too few outputs ({received}) at 10 Hz input\n{log}");
+    assert!(max_queue <= 2.0, "the latest-wins queue grew past its depth: {max_queue}");
+    // Memory: after the first third the map has settled; the rest must not keep growing.
+    let third: Vec<f64> = rss.iter().filter(|(t, _)| *t > seconds as f64 / 3.0).map(|r| r.1).collect();
+    assert!(third.len() >= 2, "too few diagnostics: {rss:?}");
+    let (first, last) = (third[0], *third.last().unwrap());
+    assert!(last < first * 1.25 + 20_000.0, "resident memory grew from {first} kB to {last} kB\n{log}");
+}

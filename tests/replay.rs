@@ -1,0 +1,123 @@
+//! `ff3d replay` end to end: the bundled bag, a bag with extreme and broken scans, a
+//! truncated bag. Output bags land in the test-bag directory the interop check decodes.
+
+mod common;
+
+use std::process::Command;
+
+use ff3d::bag::{BagReader, BagWriter, QosKind};
+use ff3d::msgs::*;
+
+const DEMO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/bags/orchard_demo.mcap");
+
+fn replay(bag: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["replay", bag.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(&args).output().unwrap();
+    assert!(o.status.success(), "ff3d replay: {}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn replay_of_the_demo_bag_writes_every_output_topic_and_scores_the_map() {
+    let out = common::test_bag_dir().join("replay_demo.mcap");
+    let r = replay(DEMO.as_ref(), &out, &[]);
+    assert_eq!(r["scans"], 3);
+    assert_eq!(r["nbv_plans"], 3);
+    let acc = &r["accuracy"];
+    assert_eq!(acc["apples"], 9);
+    assert!(acc["found"].as_u64().unwrap() >= 5, "{r}");
+    let reader = BagReader::open(&out).unwrap();
+    let mut counts: std::collections::HashMap<String, u64> = Default::default();
+    for m in reader.messages(&[]).unwrap() {
+        *counts.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    for (topic, n) in [("/ff3d/detections", 3), ("/ff3d/fruits", 3), ("/ff3d/markers", 3), ("/ff3d/nbv_goal", 3), ("/ff3d/nbv", 3), ("/ff3d/colored_points", 3), ("/diagnostics", 3), ("/livox/lidar", 3)] {
+        assert_eq!(counts.get(topic).copied(), Some(n), "{topic} in {counts:?}");
+    }
+    // The NBV message carries a joint solution that holds the goal pose.
+    let nbv: NextBestView = reader.messages(&["/ff3d/nbv"]).unwrap().last().unwrap().unwrap().decode().unwrap();
+    let goal = ff3d::geometry::pose_to_iso(&nbv.camera_pose).unwrap();
+    assert!(nbv.reachable);
+    let params = ff3d::params::Params::default();
+    let held = ff3d::nbv::ur5::forward(&nbv.joint_positions) * params.nbv.t_tool0_camera().unwrap();
+    assert!((held.translation.vector - goal.translation.vector).norm() < 1e-6);
+    assert_eq!(nbv.fruit_ids.len(), nbv.occlusion_after.len());
+}
+
+#[test]
+fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
+    // Not the interop directory: an 80 MB cloud is no test of a decoder.
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let reader = BagReader::open(DEMO).unwrap();
+    let msgs: Vec<_> = reader.messages(&[]).unwrap().map(|m| m.unwrap()).collect();
+    let find = |topic: &str| msgs.iter().filter(|m| m.channel.topic == topic).collect::<Vec<_>>();
+    let (clouds, images, poses) = (find("/livox/lidar"), find("/camera/color/image_raw"), find("/camera_pose"));
+    let info: CameraInfo = find("/camera/color/camera_info")[0].decode().unwrap();
+    let tf: TFMessage = find("/tf_static")[0].decode().unwrap();
+    let bag = dir.join("replay_extreme_in.mcap");
+    let mut w = BagWriter::create(&bag).unwrap();
+    let mut t = 1_760_000_000_000_000_000u64;
+    w.write("/tf_static", QosKind::Latched, t, &tf).unwrap();
+    w.write("/camera/color/camera_info", QosKind::SensorData, t, &info).unwrap();
+    let scan = |w: &mut BagWriter, cloud: PointCloud2, image: Image, pose: PoseStamped, t: &mut u64| {
+        *t += 500_000_000;
+        let stamp = Time::from_nanos(*t);
+        let (mut cloud, mut image, mut pose) = (cloud, image, pose);
+        cloud.header.stamp = stamp;
+        image.header.stamp = stamp;
+        pose.header.stamp = stamp;
+        w.write("/camera_pose", QosKind::SensorData, *t, &pose).unwrap();
+        w.write("/camera/color/image_raw", QosKind::SensorData, *t, &image).unwrap();
+        w.write("/livox/lidar", QosKind::SensorData, *t + 1, &cloud).unwrap();
+    };
+    let cloud0: PointCloud2 = clouds[0].decode().unwrap();
+    let image0: Image = images[0].decode().unwrap();
+    let pose0: PoseStamped = poses[0].decode().unwrap();
+    // A 5-million-point cloud (the demo cloud repeated): thinned, detected.
+    let mut huge = cloud0.clone();
+    let reps = 5_000_000usize.div_ceil(huge.width as usize);
+    huge.data = huge.data.repeat(reps);
+    huge.width *= reps as u32;
+    huge.row_step = huge.width * huge.point_step;
+    scan(&mut w, huge, image0.clone(), pose0.clone(), &mut t);
+    // Inconsistent sizes, an empty cloud, a bad quaternion, then a good scan.
+    let mut short = cloud0.clone();
+    short.data.truncate(1000);
+    scan(&mut w, short, image0.clone(), pose0.clone(), &mut t);
+    let mut empty = cloud0.clone();
+    (empty.width, empty.row_step) = (0, 0);
+    empty.data.clear();
+    scan(&mut w, empty, image0.clone(), pose0.clone(), &mut t);
+    let mut bad_pose = pose0.clone();
+    bad_pose.pose.orientation.x = 3.0;
+    scan(&mut w, cloud0.clone(), image0.clone(), bad_pose, &mut t);
+    scan(&mut w, cloud0.clone(), image0.clone(), pose0.clone(), &mut t);
+    w.finish().unwrap();
+
+    let out = dir.join("replay_extreme_out.mcap");
+    let r = replay(&bag, &out, &["--outputs-only"]);
+    assert_eq!(r["thinned_scans"], 1, "{r}");
+    assert_eq!(r["scans"], 4, "huge, empty, bad-pose (camera frame only) and good: {r}");
+    let failed = r["failed_scans"].as_object().unwrap();
+    assert!(failed.keys().any(|k| k.contains("PointCloud2 data has 1000 bytes")), "{r}");
+    let rejected = r["inputs"]["rejected"].as_object().unwrap();
+    assert!(rejected.keys().any(|k| k.starts_with("/camera_pose")), "{r}");
+    let per_scan: Vec<u64> = r["detections_per_scan"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    assert_eq!(per_scan[1], 0, "the empty cloud gives no detections");
+    assert!(per_scan[0] > 0 && per_scan[3] > 0, "{per_scan:?}");
+
+    // A bag cut mid-chunk: what was read is processed and the damage reported.
+    let bytes = std::fs::read(DEMO).unwrap();
+    let cut = dir.join("replay_truncated_in.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let r = replay(&cut, &dir.join("replay_truncated_out.mcap"), &["--outputs-only"]);
+    assert!(r["read_error"].is_string(), "{r}");
+    assert!(r["scans"].as_u64().unwrap() >= 1, "{r}");
+
+    // A weight file that is not one: a clear error naming the file, before any output.
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["replay", DEMO, "--out", dir.join("x.mcap").to_str().unwrap(), "-p", "detect.weights:=bags/colorize_demo.mcap"]).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("detect.weights 'bags/colorize_demo.mcap'"), "{err}");
+}
