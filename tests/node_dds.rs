@@ -27,6 +27,7 @@ fn in_private_netns(test: &str) -> bool {
     let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "{test} inside `unshare -n` failed (DDS tests need a private network namespace; run as root or with CAP_SYS_ADMIN):\n{text}");
     assert!(text.contains("1 passed"), "{test} did not run inside the namespace:\n{text}");
+    eprintln!("{text}");
     false
 }
 

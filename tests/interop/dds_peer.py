@@ -1,0 +1,366 @@
+#!/usr/bin/env python3
+"""Interop with an independent DDS implementation (Eclipse Cyclone DDS, via the `cyclonedds`
+package from PyPI): a Cyclone publisher drives `ff3d node` with the demo bag's PointCloud2,
+Image, CameraInfo, PoseStamped and /tf_static, and Cyclone subscribers decode the node's
+vision_msgs/Detection3DArray and visualization_msgs/MarkerArray on the standard ROS 2 topic
+and type names (rt/..., pkg::msg::dds_::Name_). The detections must equal what `ff3d replay`
+writes for the same bag (decoded independently with mcap-ros2-support).
+
+Run it inside a private network namespace (DESIGN.md's network rule), e.g.
+  unshare -n sh -c 'ip link set lo up; ip route add 224.0.0.0/4 dev lo; \
+      .venv/bin/python tests/interop/dds_peer.py --ff3d target/release/ff3d'
+"""
+
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+
+from cyclonedds.core import Qos, Policy
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint8, uint32
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from mcap_ros2.reader import read_ros2_messages
+
+
+def ros(pkg: str, name: str) -> str:
+    return f"{pkg}::msg::dds_::{name}_"
+
+
+# --------------------------------------------------------------------- message types (IDL)
+@dataclass
+class Time(IdlStruct, typename=ros("builtin_interfaces", "Time")):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Duration(IdlStruct, typename=ros("builtin_interfaces", "Duration")):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Header(IdlStruct, typename=ros("std_msgs", "Header")):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+class PointField(IdlStruct, typename=ros("sensor_msgs", "PointField")):
+    name: str
+    offset: uint32
+    datatype: uint8
+    count: uint32
+
+
+@dataclass
+class PointCloud2(IdlStruct, typename=ros("sensor_msgs", "PointCloud2")):
+    header: Header
+    height: uint32
+    width: uint32
+    fields: sequence[PointField]
+    is_bigendian: bool
+    point_step: uint32
+    row_step: uint32
+    data: sequence[uint8]
+    is_dense: bool
+
+
+@dataclass
+class Image(IdlStruct, typename=ros("sensor_msgs", "Image")):
+    header: Header
+    height: uint32
+    width: uint32
+    encoding: str
+    is_bigendian: uint8
+    step: uint32
+    data: sequence[uint8]
+
+
+@dataclass
+class RegionOfInterest(IdlStruct, typename=ros("sensor_msgs", "RegionOfInterest")):
+    x_offset: uint32
+    y_offset: uint32
+    height: uint32
+    width: uint32
+    do_rectify: bool
+
+
+@dataclass
+class CameraInfo(IdlStruct, typename=ros("sensor_msgs", "CameraInfo")):
+    header: Header
+    height: uint32
+    width: uint32
+    distortion_model: str
+    d: sequence[float64]
+    k: array[float64, 9]
+    r: array[float64, 9]
+    p: array[float64, 12]
+    binning_x: uint32
+    binning_y: uint32
+    roi: RegionOfInterest
+
+
+@dataclass
+class Point(IdlStruct, typename=ros("geometry_msgs", "Point")):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Vector3(IdlStruct, typename=ros("geometry_msgs", "Vector3")):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Quaternion(IdlStruct, typename=ros("geometry_msgs", "Quaternion")):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+class Pose(IdlStruct, typename=ros("geometry_msgs", "Pose")):
+    position: Point
+    orientation: Quaternion
+
+
+@dataclass
+class PoseStamped(IdlStruct, typename=ros("geometry_msgs", "PoseStamped")):
+    header: Header
+    pose: Pose
+
+
+@dataclass
+class Transform(IdlStruct, typename=ros("geometry_msgs", "Transform")):
+    translation: Vector3
+    rotation: Quaternion
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename=ros("geometry_msgs", "TransformStamped")):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+@dataclass
+class TFMessage(IdlStruct, typename=ros("tf2_msgs", "TFMessage")):
+    transforms: sequence[TransformStamped]
+
+
+@dataclass
+class PoseWithCovariance(IdlStruct, typename=ros("geometry_msgs", "PoseWithCovariance")):
+    pose: Pose
+    covariance: array[float64, 36]
+
+
+@dataclass
+class ObjectHypothesis(IdlStruct, typename=ros("vision_msgs", "ObjectHypothesis")):
+    class_id: str
+    score: float64
+
+
+@dataclass
+class ObjectHypothesisWithPose(IdlStruct, typename=ros("vision_msgs", "ObjectHypothesisWithPose")):
+    hypothesis: ObjectHypothesis
+    pose: PoseWithCovariance
+
+
+@dataclass
+class BoundingBox3D(IdlStruct, typename=ros("vision_msgs", "BoundingBox3D")):
+    center: Pose
+    size: Vector3
+
+
+@dataclass
+class Detection3D(IdlStruct, typename=ros("vision_msgs", "Detection3D")):
+    header: Header
+    results: sequence[ObjectHypothesisWithPose]
+    bbox: BoundingBox3D
+    id: str
+
+
+@dataclass
+class Detection3DArray(IdlStruct, typename=ros("vision_msgs", "Detection3DArray")):
+    header: Header
+    detections: sequence[Detection3D]
+
+
+@dataclass
+class ColorRGBA(IdlStruct, typename=ros("std_msgs", "ColorRGBA")):
+    r: float32
+    g: float32
+    b: float32
+    a: float32
+
+
+@dataclass
+class CompressedImage(IdlStruct, typename=ros("sensor_msgs", "CompressedImage")):
+    header: Header
+    format: str
+    data: sequence[uint8]
+
+
+@dataclass
+class UVCoordinate(IdlStruct, typename=ros("visualization_msgs", "UVCoordinate")):
+    u: float32
+    v: float32
+
+
+@dataclass
+class MeshFile(IdlStruct, typename=ros("visualization_msgs", "MeshFile")):
+    filename: str
+    data: sequence[uint8]
+
+
+@dataclass
+class Marker(IdlStruct, typename=ros("visualization_msgs", "Marker")):
+    header: Header
+    ns: str
+    id: int32
+    type: int32
+    action: int32
+    pose: Pose
+    scale: Vector3
+    color: ColorRGBA
+    lifetime: Duration
+    frame_locked: bool
+    points: sequence[Point]
+    colors: sequence[ColorRGBA]
+    texture_resource: str
+    texture: CompressedImage
+    uv_coordinates: sequence[UVCoordinate]
+    text: str
+    mesh_resource: str
+    mesh_file: MeshFile
+    mesh_use_embedded_materials: bool
+
+
+@dataclass
+class MarkerArray(IdlStruct, typename=ros("visualization_msgs", "MarkerArray")):
+    markers: sequence[Marker]
+
+
+# --------------------------------------------------------------------- bag -> IDL
+def header(h) -> Header:
+    return Header(Time(h.stamp.sec, h.stamp.nanosec), h.frame_id)
+
+
+def pose(p) -> Pose:
+    return Pose(Point(p.position.x, p.position.y, p.position.z), Quaternion(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w))
+
+
+def convert(topic: str, m):
+    if topic == "/livox/lidar":
+        return PointCloud2(header(m.header), m.height, m.width, [PointField(f.name, f.offset, f.datatype, f.count) for f in m.fields],
+                           bool(m.is_bigendian), m.point_step, m.row_step, list(bytes(m.data)), bool(m.is_dense))
+    if topic == "/camera/color/image_raw":
+        return Image(header(m.header), m.height, m.width, m.encoding, m.is_bigendian, m.step, list(bytes(m.data)))
+    if topic == "/camera/color/camera_info":
+        r = m.roi
+        return CameraInfo(header(m.header), m.height, m.width, m.distortion_model, list(m.d), list(m.k), list(m.r), list(m.p), m.binning_x, m.binning_y,
+                          RegionOfInterest(r.x_offset, r.y_offset, r.height, r.width, bool(r.do_rectify)))
+    if topic == "/camera_pose":
+        return PoseStamped(header(m.header), pose(m.pose))
+    if topic == "/tf_static":
+        return TFMessage([TransformStamped(header(t.header), t.child_frame_id, Transform(Vector3(t.transform.translation.x, t.transform.translation.y, t.transform.translation.z),
+                                                                                         Quaternion(t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w)))
+                          for t in m.transforms])
+    return None
+
+
+TYPES = {"/livox/lidar": PointCloud2, "/camera/color/image_raw": Image, "/camera/color/camera_info": CameraInfo, "/camera_pose": PoseStamped, "/tf_static": TFMessage}
+
+
+def centres_of(dets) -> list:
+    return [[(d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z) for d in a.detections] for a in dets]
+
+
+def main() -> int:  # noqa: C901 (one linear script)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ff3d", default="target/release/ff3d")
+    ap.add_argument("--bag", default="bags/orchard_demo.mcap")
+    ap.add_argument("--timeout", type=float, default=90.0)
+    args = ap.parse_args()
+    problems = []
+
+    # What replay gives, decoded by mcap-ros2-support.
+    out = os.path.join(tempfile.mkdtemp(), "replay.mcap")
+    subprocess.run([args.ff3d, "replay", args.bag, "--out", out, "--outputs-only", "--json"], check=True, stdout=subprocess.DEVNULL)
+    expected = [m.ros_msg for m in read_ros2_messages(out, topics=["/ff3d/detections"])]
+
+    node = subprocess.Popen([args.ff3d, "node"], stderr=subprocess.PIPE, text=True)
+    try:
+        dp = DomainParticipant(0)
+        reliable = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(10))
+        latched = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
+        det_reader = DataReader(dp, Topic(dp, "rt/ff3d/detections", Detection3DArray), qos=reliable)
+        marker_reader = DataReader(dp, Topic(dp, "rt/ff3d/markers", MarkerArray), qos=reliable)
+        writers = {t: DataWriter(dp, Topic(dp, "rt" + t, ty), qos=latched if t == "/tf_static" else reliable) for t, ty in TYPES.items()}
+        messages = [(m.channel.topic, m.log_time_ns, convert(m.channel.topic, m.ros_msg)) for m in read_ros2_messages(args.bag, topics=list(TYPES))]
+        time.sleep(3.0)  # discovery both ways
+        t0 = messages[0][1]
+        start = time.monotonic()
+        for topic, log_ns, msg in messages:
+            due = (log_ns - t0) * 1e-9 * 0.5  # twice the recorded speed
+            time.sleep(max(0.0, due - (time.monotonic() - start)))
+            writers[topic].write(msg)
+        dets: list = []
+        markers: list = []
+        deadline = time.monotonic() + args.timeout
+        while (len(dets) < len(expected) or not markers) and time.monotonic() < deadline:
+            dets.extend(det_reader.take(N=10))
+            markers.extend(marker_reader.take(N=10))
+            time.sleep(0.05)
+        if len(dets) != len(expected):
+            problems.append(f"received {len(dets)} Detection3DArray, expected {len(expected)}")
+        else:
+            got, want = centres_of(dets), centres_of(expected)
+            if got != want:
+                problems.append(f"detections differ from replay: {got} vs {want}")
+            for a in dets:
+                for d in a.detections:
+                    if d.results[0].hypothesis.class_id != "apple" or not d.bbox.size.x > 0:
+                        problems.append(f"malformed detection {d}")
+                if a.header.frame_id != "camera_color_optical_frame":
+                    problems.append(f"detections in frame {a.header.frame_id!r}")
+        if not markers:
+            problems.append("no MarkerArray received")
+        else:
+            mk = markers[-1].markers
+            if mk[0].action != 3:
+                problems.append("the first marker is not DELETEALL")
+            if not {"fruits", "obstacles", "nbv"} <= {m.ns for m in mk}:
+                problems.append(f"marker namespaces {sorted({m.ns for m in mk})}")
+        summary = {"detection_arrays": len(dets), "detections": sum(len(a.detections) for a in dets), "marker_arrays": len(markers),
+                   "markers_last": len(markers[-1].markers) if markers else 0, "problems": problems}
+        print(json.dumps(summary))
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            _, err = node.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            _, err = node.communicate()
+        if problems:
+            sys.stderr.write(err)
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
