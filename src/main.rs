@@ -255,6 +255,17 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// End-to-end latency per scan of the node's pipeline (cloud in -> detections out) on a bag,
+    /// with the per-stage breakdown.
+    Node {
+        #[arg(default_value = "bags/orchard_demo.mcap")]
+        bag: PathBuf,
+        /// Passes over the bag's scans.
+        #[arg(long, default_value_t = 3)]
+        passes: u32,
+        #[arg(long)]
+        json: bool,
+    },
     /// Occlusion levels (1500 Gaussians x 30 fruits) and one whole NBV optimisation.
     Nbv {
         #[arg(long, default_value_t = 1500)]
@@ -301,7 +312,7 @@ fn load_params(global: &GlobalArgs) -> Result<Params> {
     Params::load(file, &global.params).context("loading parameters")
 }
 
-mod cli_nbv;
+mod cli_pipeline;
 
 /// A flag set by SIGINT or SIGTERM.
 fn stop_on_signal() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
@@ -380,12 +391,13 @@ fn run() -> Result<()> {
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Bench(Bench::Detect { executor, config, weights, iterations, json }) => bench_detect(&executor, &config, weights.as_deref(), iterations, json),
         Command::Node { .. } | Command::Play { .. } | Command::Echo { .. } => unreachable!("handled before the parameters load"),
-        Command::Replay { bag, out, outputs_only, json } => cli_nbv::replay_cmd(&bag, out.as_deref(), !outputs_only, &params, json),
-        Command::Nbv { input } => cli_nbv::nbv_cmd(&input, &params),
+        Command::Replay { bag, out, outputs_only, json } => cli_pipeline::replay_cmd(&bag, out.as_deref(), !outputs_only, &params, json),
+        Command::Nbv { input } => cli_pipeline::nbv_cmd(&input, &params),
         Command::Trial { trials, apples, views, seed, oracle_detections, planners, scene, png, json } => {
-            cli_nbv::trial_cmd(trials, apples, views, seed, oracle_detections, &planners, scene.as_deref(), png.as_deref(), &params, json)
+            cli_pipeline::trial_cmd(trials, apples, views, seed, oracle_detections, &planners, scene.as_deref(), png.as_deref(), &params, json)
         }
-        Command::Bench(Bench::Nbv { gaussians, fruits, iterations, json }) => cli_nbv::bench_nbv(gaussians, fruits, iterations, &params, json),
+        Command::Bench(Bench::Node { bag, passes, json }) => cli_pipeline::bench_node(&bag, passes, &params, json),
+        Command::Bench(Bench::Nbv { gaussians, fruits, iterations, json }) => cli_pipeline::bench_nbv(gaussians, fruits, iterations, &params, json),
         Command::SimConfig => {
             println!("{}", serde_json::to_string_pretty(&ff3d::sim::scenario::SimConfig::default())?);
             Ok(())

@@ -244,3 +244,89 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     }
     Ok(())
 }
+
+/// The pipeline per scan as the node runs it, without the DDS transport: decode, sync,
+/// colorize, detect, map, obstacles, NBV, output messages and their CDR encoding. The
+/// baseline is the detector alone on the same points, measured in the same run.
+pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Result<()> {
+    use ff3d::node::core::{Input, InputStage, Perception};
+    let reader = ff3d::bag::BagReader::open(bag)?;
+    let mut raw: Vec<(String, Vec<u8>)> = Vec::new();
+    for m in reader.messages(&[])? {
+        let m = m?;
+        raw.push((m.channel.topic.clone(), m.data.clone()));
+    }
+    let t = &params.topics;
+    let mut totals: Vec<f64> = Vec::new();
+    let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
+    let mut encode_ms: Vec<f64> = Vec::new();
+    let mut detect_only: Vec<f64> = Vec::new();
+    let model = ff3d::infer::cpu::CpuModel::from_weights(&ff3d::model::weights::Weights::load(Path::new(&params.detect.weights))?)?;
+    for _ in 0..passes.max(1) {
+        // A fresh node per pass: the map and obstacles start empty, as on the robot.
+        let mut perception = Perception::new(params)?;
+        let mut inputs = InputStage::new(params)?;
+        for (topic, data) in &raw {
+            let started = Instant::now();
+            let input = if *topic == t.lidar {
+                Input::Cloud(ff3d::msgs::decode(data)?)
+            } else if *topic == t.image {
+                Input::Image(ff3d::msgs::decode(data)?)
+            } else if *topic == t.camera_info {
+                Input::CameraInfo(ff3d::msgs::decode(data)?)
+            } else if *topic == t.camera_pose {
+                Input::Pose(ff3d::msgs::decode(data)?)
+            } else if *topic == t.tf_static {
+                Input::TfStatic(ff3d::msgs::decode(data)?)
+            } else {
+                continue;
+            };
+            for scan in inputs.push(input) {
+                let out = perception.process(&scan).map_err(anyhow::Error::msg)?;
+                let te = Instant::now();
+                let msgs = ff3d::node::convert::output_messages(&perception, &out);
+                let mut bytes = ff3d::msgs::encode(&msgs.detections).len() + ff3d::msgs::encode(&msgs.colored).len();
+                if let Some(m) = &msgs.markers {
+                    bytes += ff3d::msgs::encode(m).len();
+                }
+                if let Some(m) = &msgs.fruits {
+                    bytes += ff3d::msgs::encode(m).len();
+                }
+                std::hint::black_box(bytes);
+                encode_ms.push(te.elapsed().as_secs_f64() * 1e3);
+                totals.push(started.elapsed().as_secs_f64() * 1e3);
+                stages.push(out.times);
+                // Baseline: the detector alone on the same coloured points.
+                let rgb: Vec<[f32; 3]> = out.colored_rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
+                let xyz: Vec<[f32; 3]> = match scan.pose {
+                    Some(p) if out.colored_frame == params.frames.base => ff3d::sensor::colorize::transform_points(&out.colored_xyz, &p.inverse()),
+                    _ => out.colored_xyz.clone(),
+                };
+                let td = Instant::now();
+                std::hint::black_box(model.detect(&xyz, &rgb, &params.detect.to_detect())?);
+                detect_only.push(td.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    if totals.is_empty() {
+        bail!("{}: no synchronized scan to time", bag.display());
+    }
+    let med = |v: &[f64]| median(v.to_vec());
+    let stage = |f: &dyn Fn(&ff3d::node::core::StageTimes) -> f64| med(&stages.iter().map(f).collect::<Vec<_>>());
+    let (total, base) = (med(&totals), med(&detect_only));
+    let breakdown = serde_json::json!({
+        "decode_ms": stage(&|s| s.decode), "colorize_ms": stage(&|s| s.colorize), "detect_ms": stage(&|s| s.detect),
+        "map_ms": stage(&|s| s.map), "obstacles_ms": stage(&|s| s.obstacles), "nbv_ms": stage(&|s| s.nbv), "messages_ms": med(&encode_ms),
+    });
+    if json {
+        println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "scans": totals.len(), "total_ms": total, "detector_only_ms": base, "ratio_total_to_detector": total / base, "stages": breakdown }));
+    } else {
+        println!("{} scans of {} ({} passes), median per scan:", totals.len(), bag.display(), passes.max(1));
+        println!("  cloud in -> outputs encoded  {total:.1} ms   (detector alone {base:.1} ms; ratio x{:.2})", total / base);
+        for (k, v) in breakdown.as_object().expect("object") {
+            println!("    {k:<14} {:.2}", v.as_f64().unwrap_or(f64::NAN));
+        }
+        println!("  (DDS transport not included: see README)");
+    }
+    Ok(())
+}
