@@ -1,0 +1,44 @@
+//! The ROS 2 command-line arguments a launch file passes to `ff3d node`.
+
+use ff3d::node::ros::parse_ros_args;
+
+fn args(s: &str) -> Vec<String> {
+    s.split_whitespace().map(String::from).collect()
+}
+
+#[test]
+fn launch_file_arguments_are_understood() {
+    let r = parse_ros_args(&args("--ros-args --params-file /tmp/a.yaml -p detect.score_threshold:=0.2 --param node.queue_depth:=3 -r __node:=picker -r __ns:=/left -r /livox/lidar:=/lidar/points --log-level info --")).unwrap();
+    assert_eq!(r.params_files, vec![std::path::PathBuf::from("/tmp/a.yaml")]);
+    assert_eq!(r.overrides, vec!["detect.score_threshold:=0.2".to_string(), "node.queue_depth:=3".to_string()]);
+    assert_eq!(r.node_name.as_deref(), Some("picker"));
+    assert_eq!(r.namespace.as_deref(), Some("/left"));
+    assert_eq!(r.remaps, vec![("/livox/lidar".to_string(), "/lidar/points".to_string())]);
+    assert_eq!(r.log_level.as_deref(), Some("info"));
+    assert_eq!(parse_ros_args(&[]).unwrap(), Default::default());
+    for bad in ["stray", "--ros-args -p novalue", "--ros-args -r nomap", "--ros-args -p"] {
+        assert!(parse_ros_args(&args(bad)).is_err(), "{bad} was accepted");
+    }
+}
+
+#[test]
+fn output_topics_resolve_against_the_node_name_and_namespace() {
+    let mut p = ff3d::params::Params::default();
+    assert_eq!(p.resolve_topic("~/detections"), "/ff3d/detections");
+    assert_eq!(p.resolve_topic("/diagnostics"), "/diagnostics");
+    p.node.name = "picker".into();
+    p.node.namespace = "/left".into();
+    assert_eq!(p.resolve_topic("~/detections"), "/left/picker/detections");
+    assert_eq!(p.resolve_topic("points"), "/left/points");
+}
+
+#[test]
+fn ros_domain_id_is_honoured_and_checked() {
+    // One test touches the variable, so there is no race with other tests in this file.
+    std::env::set_var("ROS_DOMAIN_ID", "42");
+    assert_eq!(ff3d::node::ros::domain_id().unwrap(), 42);
+    std::env::set_var("ROS_DOMAIN_ID", "300");
+    assert!(ff3d::node::ros::domain_id().is_err());
+    std::env::remove_var("ROS_DOMAIN_ID");
+    assert_eq!(ff3d::node::ros::domain_id().unwrap(), 0);
+}
