@@ -299,14 +299,18 @@ fn load_10hz_for_a_minute_stays_bounded() {
     let p_image = peer.publisher::<Image>("/camera/color/image_raw", qos.clone());
     let p_info = peer.publisher::<CameraInfo>("/camera/color/camera_info", qos.clone());
     let p_pose = peer.publisher::<PoseStamped>("/camera_pose", qos.clone());
+    let tfq = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
+    let p_tf = peer.publisher::<TFMessage>("/tf_static", tfq);
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
     let s_markers = peer.subscription::<MarkerArray>("/ff3d/markers");
     std::thread::sleep(Duration::from_secs(3));
+    p_tf.publish(d.tf.clone()).unwrap();
     let start = Instant::now();
-    let (mut sent, mut received, mut markers) = (0u64, 0u64, 0u64);
+    let (mut sent, mut received, mut markers, mut with_apples) = (0u64, 0u64, 0u64, 0u64);
     let mut rss: Vec<(f64, f64)> = Vec::new();
     let mut max_queue = 0.0f64;
+    let mut last_diag: Option<DiagnosticArray> = None;
     let mut t_ns: u64 = 1_900_000_000_000_000_000;
     while start.elapsed() < Duration::from_secs(seconds) {
         let i = (sent % 3) as usize;
@@ -322,6 +326,7 @@ fn load_10hz_for_a_minute_stays_bounded() {
         while let Ok(Some((m, _))) = s_det.take() {
             assert!(m.detections.iter().all(|d| d.bbox.size.x > 0.0 && d.results.len() == 1 && d.header.frame_id == "camera_color_optical_frame"));
             received += 1;
+            with_apples += u64::from(!m.detections.is_empty());
         }
         while let Ok(Some((m, _))) = s_markers.take() {
             assert_eq!(m.markers[0].action, Marker::DELETEALL);
@@ -332,6 +337,7 @@ fn load_10hz_for_a_minute_stays_bounded() {
                 rss.push((start.elapsed().as_secs_f64(), kb));
             }
             max_queue = max_queue.max(diag_value(&m, "queue_max_depth").unwrap_or(0.0));
+            last_diag = Some(m);
         }
         let next = Duration::from_millis(100 * sent);
         if let Some(w) = next.checked_sub(start.elapsed()) {
@@ -339,8 +345,11 @@ fn load_10hz_for_a_minute_stays_bounded() {
         }
     }
     let log = stop(node);
-    eprintln!("load: sent {sent} scans in {seconds} s, {received} detection messages, {markers} marker arrays, queue max {max_queue}, RSS samples {rss:?}");
+    let figures: Vec<String> = last_diag.iter().flat_map(|d| d.status[0].values.iter().map(|k| format!("{}={}", k.key, k.value))).collect();
+    eprintln!("load: sent {sent} scans in {seconds} s, {received} detection messages ({with_apples} with apples), {markers} marker arrays, queue max {max_queue}; last diagnostics: {}", figures.join(" "));
+    eprintln!("load: resident kB over time: {rss:?}");
     assert!(received >= seconds / 2, "too few outputs ({received}) at 10 Hz input\n{log}");
+    assert!(with_apples * 2 >= received, "most outputs should hold detections ({with_apples} of {received})");
     assert!(max_queue <= 2.0, "the latest-wins queue grew past its depth: {max_queue}");
     // Memory: after the first third the map has settled; the rest must not keep growing.
     let third: Vec<f64> = rss.iter().filter(|(t, _)| *t > seconds as f64 / 3.0).map(|r| r.1).collect();
