@@ -39,6 +39,7 @@ ff3d:
       require_pose: false                   # drop clouds without a pose within the slop (true), or colour them in the camera frame (false)
     detect:
       weights: models/ff3d_compact.safetensors  # detector weight file (safetensors; model config in its metadata)
+      executor: auto                        # auto (a hardware GPU through wgpu when there is one, else the CPU), gpu (any wgpu adapter, software ones included) or cpu
       score_threshold: 0.1                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.1 is the best-F1 threshold of the shipped models on the validation set
       iou_threshold: 0.25                   # axis-aligned 3D NMS: drop a detection overlapping a better one by more than this IoU
       pre_nms: 1000                         # candidates kept per head level before NMS

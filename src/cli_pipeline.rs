@@ -226,6 +226,7 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
         return Ok(());
     }
     println!("replayed {} -> {}", r.bag, r.out);
+    println!("  {}", r.executor);
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
     println!("  scans           {} processed ({} detections: {:?} per scan)", r.scans, r.detections, r.detections_per_scan);
     println!("  fruit map       {} fruits, {} obstacle Gaussians, {} NBV plans ({} reachable)", r.fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable);

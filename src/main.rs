@@ -1032,16 +1032,17 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
 
 fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations: u32, json: bool) -> Result<()> {
     use ff3d::sim::scenario::{Session, SimConfig};
-    if executor != "cpu" {
-        bail!("--executor '{executor}': only 'cpu' exists so far (the GPU executor is a later issue)");
+    if !["cpu", "gpu"].contains(&executor) {
+        bail!("--executor '{executor}': expected cpu or gpu");
     }
-    let model = match weights {
-        Some(p) => ff3d::infer::cpu::CpuModel::from_weights(&ff3d::model::weights::Weights::load(p)?)?,
+    let w = match weights {
+        Some(p) => ff3d::model::weights::Weights::load(p)?,
         None => {
             let c = ff3d::model::ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
-            ff3d::infer::cpu::CpuModel::new(&c, 0).map_err(anyhow::Error::msg)?
+            ff3d::infer::cpu::CpuModel::new(&c, 0).map_err(anyhow::Error::msg)?.to_weights(Default::default())?
         }
     };
+    let model = ff3d::infer::cpu::CpuModel::from_weights(&w)?;
     let session = Session::new(&SimConfig::default(), 0).map_err(anyhow::Error::msg)?;
     let pose = session.scan_path(1)[0];
     let joints = session.reach(&pose, &ff3d::nbv::ur5::HOME).context("bench view unreachable")?;
@@ -1051,27 +1052,51 @@ fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations
     let rgb = vec![[0.4f32, 0.5, 0.3]; xyz.len()];
     let params = ff3d::infer::DetectParams::default();
     let voxels = ff3d::sparse::voxelize(&xyz, &rgb, model.graph.config.voxel_size);
-    let mut times = Vec::new();
-    let mut vox_times = Vec::new();
-    for _ in 0..iterations.max(1) {
-        let t = Instant::now();
-        let _ = ff3d::sparse::voxelize(&xyz, &rgb, model.graph.config.voxel_size);
-        vox_times.push(t.elapsed().as_secs_f64() * 1e3);
-        let t = Instant::now();
-        let _ = model.detect(&xyz, &rgb, &params)?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    times.sort_by(f64::total_cmp);
-    vox_times.sort_by(f64::total_cmp);
-    let (ms, vox_ms) = (times[times.len() / 2], vox_times[vox_times.len() / 2]);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let time = |f: &dyn Fn() -> Result<()>| -> Result<f64> {
+        let mut v = Vec::new();
+        for _ in 0..iterations.max(1) {
+            let t = Instant::now();
+            f()?;
+            v.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        Ok(median(v))
+    };
+    let vox_ms = time(&|| {
+        std::hint::black_box(ff3d::sparse::voxelize(&xyz, &rgb, model.graph.config.voxel_size));
+        Ok(())
+    })?;
+    let cpu_ms = time(&|| {
+        std::hint::black_box(model.detect(&xyz, &rgb, &params)?);
+        Ok(())
+    })?;
+    // The GPU executor on the same scan, in the same run: CPU is its baseline.
+    let gpu = if executor == "gpu" {
+        let ctx = std::sync::Arc::new(ff3d::infer::gpu::GpuContext::new()?);
+        let g = ff3d::infer::gpu::GpuModel::from_weights(ctx.clone(), &w)?;
+        g.detect(&xyz, &rgb, &params)?; // warm-up: pipelines, first allocations
+        let ms = time(&|| {
+            std::hint::black_box(g.detect(&xyz, &rgb, &params)?);
+            Ok(())
+        })?;
+        Some((ctx.describe(), ms))
+    } else {
+        None
+    };
     if json {
         println!("{}", serde_json::json!({ "bench": "detect", "executor": executor, "config": model.graph.config.name, "points": xyz.len(),
-            "voxels": voxels.coords.len(), "ms_per_scan_median": ms, "baseline": "voxelization alone", "baseline_ms": vox_ms, "ratio_vs_baseline": ms / vox_ms,
-            "threads": rayon::current_num_threads() }));
+            "voxels": voxels.coords.len(), "cpu_ms_per_scan_median": cpu_ms, "gpu_ms_per_scan_median": gpu.as_ref().map(|g| g.1), "adapter": gpu.as_ref().map(|g| g.0.clone()),
+            "gpu_to_cpu_ratio": gpu.as_ref().map(|g| g.1 / cpu_ms), "voxelize_ms": vox_ms, "threads": rayon::current_num_threads() }));
     } else {
-        println!("detect ({executor}, {}): {} points, {} voxels", model.graph.config.name, xyz.len(), voxels.coords.len());
-        println!("  points -> detections: {ms:8.1} ms per scan (median of {iterations})");
-        println!("  baseline (voxelize):  {vox_ms:8.1} ms   ratio {:.1}", ms / vox_ms);
+        println!("detect ({}): {} points, {} voxels, median of {iterations}", model.graph.config.name, xyz.len(), voxels.coords.len());
+        println!("  cpu executor:  {cpu_ms:8.1} ms per scan ({} threads)", rayon::current_num_threads());
+        if let Some((name, ms)) = &gpu {
+            println!("  gpu executor:  {ms:8.1} ms per scan on {name}   gpu/cpu ratio {:.2}", ms / cpu_ms);
+        }
+        println!("  voxelization alone: {vox_ms:.1} ms");
     }
     Ok(())
 }

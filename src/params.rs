@@ -231,6 +231,7 @@ params! {
     }
     detect => DetectParamsYaml {
         weights: String = s("models/ff3d_compact.safetensors"), "Detector weight file (safetensors with the model config in its metadata).";
+        executor: String = s("auto"), "Detector executor: 'auto' (a hardware GPU through wgpu when there is one, else the CPU), 'gpu' (any wgpu adapter, software ones included) or 'cpu'.";
         score_threshold: f64 = 0.1, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.1 is the best-F1 threshold of the shipped models on the validation set.";
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
@@ -434,6 +435,9 @@ impl Params {
         }
         if !(self.node.log_interval_s >= 0.0) || !(self.node.diagnostics_period_s > 0.0) {
             return invalid("node.diagnostics_period_s", "node.log_interval_s must be >= 0 and node.diagnostics_period_s > 0".into());
+        }
+        if !["auto", "gpu", "cpu"].contains(&self.detect.executor.as_str()) {
+            return invalid("detect.executor", format!("must be 'auto', 'gpu' or 'cpu', got '{}'", self.detect.executor));
         }
         if !["base", "camera"].contains(&self.colorize.output_frame.as_str()) {
             return invalid("colorize.output_frame", format!("must be 'base' or 'camera', got '{}'", self.colorize.output_frame));

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::geometry::{pose_to_iso, Iso, StaticTfTree};
-use crate::infer::{cpu::CpuModel, DetectParams, Detection};
+use crate::infer::{DetectParams, Detection, Detector};
 use crate::mapping::{to_base, BaseDetection, FruitMap};
 use crate::msgs::{CameraInfo, Image, PointCloud2, PoseStamped, TFMessage};
 use crate::nbv::gaussian::ObstacleMap;
@@ -239,7 +239,9 @@ pub struct Perception {
     pub params: Params,
     colorizer: Colorizer,
     colorize: ColorizeParams,
-    detector: CpuModel,
+    pub detector: Detector,
+    /// Which executor runs the detector and why (logged once at start).
+    pub executor_line: String,
     detect: DetectParams,
     pub map: FruitMap,
     pub obstacles: ObstacleMap,
@@ -260,12 +262,13 @@ impl Perception {
         use anyhow::Context;
         params.validate()?;
         let weights = crate::model::weights::Weights::load(std::path::Path::new(&params.detect.weights)).with_context(|| format!("detect.weights '{}'", params.detect.weights))?;
-        let detector = CpuModel::from_weights(&weights).with_context(|| format!("detect.weights '{}'", params.detect.weights))?;
+        let (detector, executor_line) = Detector::load(&weights, &params.detect.executor).with_context(|| format!("detect.weights '{}' on detect.executor '{}'", params.detect.weights, params.detect.executor))?;
         Ok(Perception {
             params: params.clone(),
             colorizer: Colorizer::default(),
             colorize: params.colorize.to_colorize(),
             detector,
+            executor_line,
             detect: params.detect.to_detect(),
             map: FruitMap::new(params.map.to_map()?),
             obstacles: ObstacleMap::new(params.obstacles.to_obstacles()),

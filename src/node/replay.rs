@@ -17,6 +17,8 @@ use super::core::{Input, InputCounters, InputStage, Perception, StageTimes};
 pub struct ReplayReport {
     pub bag: String,
     pub out: String,
+    /// Which detector executor ran, and why.
+    pub executor: String,
     pub messages_in: u64,
     pub messages_out: u64,
     pub scans: u64,
@@ -65,7 +67,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         std::fs::create_dir_all(dir).ok();
     }
     let mut writer = BagWriter::create(output)?;
-    let mut report = ReplayReport { bag: input.display().to_string(), out: output.display().to_string(), ..Default::default() };
+    let mut report = ReplayReport { bag: input.display().to_string(), out: output.display().to_string(), executor: perception.executor_line.clone(), ..Default::default() };
     let topics = params.topics.clone();
     let resolve = |t: &str| params.resolve_topic(t);
     let mut channels: HashMap<u16, u16> = HashMap::new();

@@ -251,12 +251,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     let pub_cloud = publisher::<msgs::PointCloud2>(&mut node, &topic(&t.colored_points), reliable_qos(2))?;
     let pub_diag = publisher::<msgs::DiagnosticArray>(&mut node, &topic(&t.diagnostics), reliable_qos(10))?;
     eprintln!(
-        "[INFO] [ff3d]: node {} on DDS domain {} (ros2-client, {:?}); detector {} on the {} executor; subscribed to {}, {}, {}, {}, {}",
+        "[INFO] [ff3d]: node {} on DDS domain {} (ros2-client, {:?}); detector {}; {}; subscribed to {}, {}, {}, {}, {}",
         node.fully_qualified_name(),
         ctx.domain_id(),
         ros2_client::COMPILED_ROS_DISTRO,
         params.detect.weights,
-        "cpu",
+        perception.executor_line,
         topic(&t.lidar),
         topic(&t.image),
         topic(&t.camera_info),

@@ -1,0 +1,120 @@
+//! The GPU executor (wgpu + WGSL) against the CPU executor (candle) on the same weights.
+//! In CI and here these run on Mesa's software Vulkan (lavapipe). With no adapter at all a
+//! test fails with how to get one, unless FF3D_GPU_TESTS=skip says to skip: then it prints
+//! SKIPPED — never a silent pass.
+
+use std::sync::Arc;
+
+use ff3d::infer::cpu::CpuModel;
+use ff3d::infer::gpu::{GpuContext, GpuHead, GpuModel};
+use ff3d::model::weights::Weights;
+use ff3d::model::ModelConfig;
+use rand::{Rng, SeedableRng};
+
+fn context(test: &str) -> Option<Arc<GpuContext>> {
+    match GpuContext::new() {
+        Ok(c) => {
+            eprintln!("{test}: adapter {}", c.describe());
+            Some(Arc::new(c))
+        }
+        Err(e) if std::env::var("FF3D_GPU_TESTS").as_deref() == Ok("skip") => {
+            eprintln!("{test}: SKIPPED (FF3D_GPU_TESTS=skip): {e:#}");
+            None
+        }
+        Err(e) => panic!("{test}: {e:#}\n(install mesa-vulkan-drivers for a software adapter, or set FF3D_GPU_TESTS=skip to skip the GPU tests)"),
+    }
+}
+
+/// max |gpu − cpu| / max |cpu| over all sites of one output.
+fn rel(gpu: &[f32], cpu: &[f32]) -> f64 {
+    assert_eq!(gpu.len(), cpu.len());
+    let scale = cpu.iter().fold(0f64, |m, v| m.max(v.abs() as f64)).max(1e-12);
+    gpu.iter().zip(cpu).fold(0f64, |m, (a, b)| m.max((a - b).abs() as f64)) / scale
+}
+
+fn compare(cpu: &CpuModel, gpu: &GpuModel, xyz: &[[f32; 3]], rgb: &[[f32; 3]], what: &str) -> f64 {
+    let voxels = ff3d::sparse::voxelize(xyz, rgb, cpu.graph.config.voxel_size);
+    let c = cpu.forward(&voxels, false).unwrap();
+    let g: Vec<GpuHead> = gpu.forward(&voxels).unwrap();
+    assert_eq!(c.len(), g.len());
+    let mut worst: f64 = 0.0;
+    for (l, (c, g)) in c.iter().zip(&g).enumerate() {
+        assert_eq!(c.coords.as_slice(), g.coords.as_slice(), "{what}: level {l} coordinates differ (pruning kept other voxels)");
+        for (name, ct, gt) in [("cls", &c.cls, &g.cls), ("ctr", &c.ctr, &g.ctr), ("reg", &c.reg, &g.reg), ("occ", &c.occ, &g.occ)] {
+            let cv: Vec<f32> = ct.flatten_all().unwrap().to_vec1().unwrap();
+            let r = rel(gt, &cv);
+            assert!(r <= 1e-4, "{what}: level {l} {name}: relative difference {r:e}");
+            worst = worst.max(r);
+        }
+    }
+    worst
+}
+
+fn random_cloud(seed: u64, n: usize, extent: f32) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    // Clustered like foliage: points around a few hundred centres.
+    let centres: Vec<[f32; 3]> = (0..300).map(|_| [rng.random_range(-extent..extent), rng.random_range(-extent..extent), rng.random_range(0.4..0.4 + 2.0 * extent)]).collect();
+    let xyz: Vec<[f32; 3]> = (0..n)
+        .map(|i| {
+            let c = centres[i % centres.len()];
+            [c[0] + rng.random_range(-0.03..0.03), c[1] + rng.random_range(-0.03..0.03), c[2] + rng.random_range(-0.03..0.03)]
+        })
+        .collect();
+    let rgb = (0..n).map(|_| [rng.random_range(0.0..1.0), rng.random_range(0.0..1.0), rng.random_range(0.0..1.0)]).collect();
+    (xyz, rgb)
+}
+
+#[test]
+fn gpu_matches_cpu_on_random_weights_and_inputs_both_configs() {
+    let Some(ctx) = context("random") else { return };
+    for (config, seed, n, extent) in [(ModelConfig::compact(), 1, 20_000, 0.3), (ModelConfig::paper(), 2, 20_000, 0.4)] {
+        let cpu = CpuModel::new(&config, seed).unwrap();
+        let w: Weights = cpu.to_weights(Default::default()).unwrap();
+        let gpu = GpuModel::from_weights(ctx.clone(), &w).unwrap();
+        let (xyz, rgb) = random_cloud(seed, n, extent);
+        let worst = compare(&cpu, &gpu, &xyz, &rgb, &config.name);
+        eprintln!("{}: worst relative head difference {worst:.2e}", config.name);
+    }
+}
+
+#[test]
+fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
+    let Some(ctx) = context("shipped") else { return };
+    let w = Weights::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/models/ff3d_compact.safetensors"))).unwrap();
+    let cpu = CpuModel::from_weights(&w).unwrap();
+    let gpu = GpuModel::from_weights(ctx, &w).unwrap();
+    let params = ff3d::params::Params::default();
+    let mut inputs = ff3d::node::core::InputStage::new(&params).unwrap();
+    let reader = ff3d::bag::BagReader::open(concat!(env!("CARGO_MANIFEST_DIR"), "/bags/orchard_demo.mcap")).unwrap();
+    let mut scans = Vec::new();
+    for m in reader.messages(&[]).unwrap() {
+        let m = m.unwrap();
+        use ff3d::node::core::Input;
+        let input = match m.channel.topic.as_str() {
+            "/livox/lidar" => Input::Cloud(m.decode().unwrap()),
+            "/camera/color/image_raw" => Input::Image(m.decode().unwrap()),
+            "/camera/color/camera_info" => Input::CameraInfo(m.decode().unwrap()),
+            "/camera_pose" => Input::Pose(m.decode().unwrap()),
+            "/tf_static" => Input::TfStatic(m.decode().unwrap()),
+            _ => continue,
+        };
+        scans.extend(inputs.push(input));
+    }
+    scans.extend(inputs.flush());
+    assert_eq!(scans.len(), 3);
+    let dp = ff3d::infer::DetectParams::default();
+    for (i, scan) in scans.iter().enumerate() {
+        let image = ff3d::sensor::image::decode_image(&scan.image).unwrap();
+        let (points, _) = ff3d::sensor::pointcloud::read_points(&scan.cloud).unwrap();
+        let (colored, _) = ff3d::sensor::colorize::colorize(&points.xyz, &scan.extrinsic, &scan.camera, &image, &params.colorize.to_colorize()).unwrap();
+        let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
+        let worst = compare(&cpu, &gpu, &colored.xyz, &rgb, &format!("scan {i}"));
+        let (dc, dg) = (cpu.detect(&colored.xyz, &rgb, &dp).unwrap(), gpu.detect(&colored.xyz, &rgb, &dp).unwrap());
+        assert_eq!(dc.len(), dg.len(), "scan {i}: detection counts differ");
+        for (a, b) in dc.iter().zip(&dg) {
+            let d = (0..3).map(|k| (a.center[k] - b.center[k]).abs()).fold(0.0, f64::max);
+            assert!(d < 1e-4 && (a.score - b.score).abs() < 1e-4, "scan {i}: {a:?} vs {b:?}");
+        }
+        eprintln!("scan {i}: {} detections identical after NMS; worst relative head difference {worst:.2e}", dc.len());
+    }
+}
