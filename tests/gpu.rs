@@ -118,3 +118,38 @@ fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
         eprintln!("scan {i}: {} detections identical after NMS; worst relative head difference {worst:.2e}", dc.len());
     }
 }
+
+#[test]
+fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
+    if context("replay").is_none() {
+        return;
+    }
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let run = |executor: &str| -> serde_json::Value {
+        let out = dir.join(format!("gpu_replay_{executor}.mcap"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ff3d"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["replay", "bags/orchard_demo.mcap", "--out", out.to_str().unwrap(), "--outputs-only", "--json", "-p", &format!("detect.executor:={executor}")])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let reader = ff3d::bag::BagReader::open(&out).unwrap();
+        let dets: Vec<ff3d::msgs::Detection3DArray> = reader.messages(&["/ff3d/detections"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
+        serde_json::json!({ "report": r, "dets": dets.iter().map(|a| a.detections.iter().map(|d| [d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z, d.results[0].hypothesis.score]).collect::<Vec<_>>()).collect::<Vec<_>>() })
+    };
+    let (cpu, gpu) = (run("cpu"), run("gpu"));
+    assert!(gpu["report"]["executor"].as_str().unwrap().contains("executor: gpu"), "{}", gpu["report"]["executor"]);
+    let (c, g) = (cpu["dets"].as_array().unwrap(), gpu["dets"].as_array().unwrap());
+    assert_eq!(c.len(), g.len());
+    for (a, b) in c.iter().zip(g) {
+        let (a, b) = (a.as_array().unwrap(), b.as_array().unwrap());
+        assert_eq!(a.len(), b.len(), "detection counts differ");
+        for (x, y) in a.iter().zip(b) {
+            for k in 0..4 {
+                assert!((x[k].as_f64().unwrap() - y[k].as_f64().unwrap()).abs() < 1e-4, "{x} vs {y}");
+            }
+        }
+    }
+    assert_eq!(cpu["report"]["fruits"], gpu["report"]["fruits"]);
+}
