@@ -74,6 +74,11 @@ fn gpu_matches_cpu_on_random_weights_and_inputs_both_configs() {
         let (xyz, rgb) = random_cloud(seed, n, extent);
         let worst = compare(&cpu, &gpu, &xyz, &rgb, &config.name);
         eprintln!("{}: worst relative head difference {worst:.2e}", config.name);
+        // A second scan of the same size reuses the first one's buffers.
+        let before = ctx.allocations.load(std::sync::atomic::Ordering::Relaxed);
+        compare(&cpu, &gpu, &xyz, &rgb, &config.name);
+        let after = ctx.allocations.load(std::sync::atomic::Ordering::Relaxed);
+        assert_eq!(before, after, "{}: the second scan allocated {} new buffers", config.name, after - before);
     }
 }
 

@@ -34,7 +34,14 @@ pub struct GpuContext {
     conv: wgpu::ComputePipeline,
     gather_add: wgpu::ComputePipeline,
     max_pool: wgpu::ComputePipeline,
+    /// Feature, table and index buffers by size class (power of two bytes), returned after
+    /// each scan and reused by the next one of similar size instead of reallocated.
+    pool: std::sync::Mutex<HashMap<u64, Vec<wgpu::Buffer>>>,
+    pub allocations: std::sync::atomic::AtomicU64,
 }
+
+/// Buffers kept per size class at most.
+const POOL_PER_CLASS: usize = 64;
 
 /// Picks an adapter honouring `WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and `WGPU_POWER_PREF`.
 /// `Err` says why there is none.
@@ -84,7 +91,7 @@ impl GpuContext {
         let conv = pipeline("conv", include_str!("shaders/conv.wgsl"));
         let gather_add = pipeline("gather_add", include_str!("shaders/gather_add.wgsl"));
         let max_pool = pipeline("max_pool", include_str!("shaders/max_pool.wgsl"));
-        Ok(GpuContext { device, queue, adapter_info: info, limits, conv, gather_add, max_pool })
+        Ok(GpuContext { device, queue, adapter_info: info, limits, conv, gather_add, max_pool, pool: Default::default(), allocations: Default::default() })
     }
 
     /// "name (backend, device type)".
@@ -92,6 +99,41 @@ impl GpuContext {
         format!("{} ({:?}, {:?})", self.adapter_info.name, self.adapter_info.backend, self.adapter_info.device_type)
     }
 
+    /// A buffer of at least `bytes` from the pool (or a new one of the size class).
+    fn take(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
+        self.check_size(label, bytes)?;
+        let class = bytes.max(256).next_power_of_two().min(self.limits.max_storage_buffer_binding_size as u64).max(bytes);
+        if let Some(b) = self.pool.lock().expect("pool lock").get_mut(&class).and_then(Vec::pop) {
+            return Ok(b);
+        }
+        self.allocations.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: class,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }))
+    }
+
+    /// Returns a buffer for the next scan.
+    fn give(&self, b: wgpu::Buffer) {
+        let mut pool = self.pool.lock().expect("pool lock");
+        let v = pool.entry(b.size()).or_default();
+        if v.len() < POOL_PER_CLASS {
+            v.push(b);
+        }
+    }
+
+    /// A pooled buffer holding `data` (written before the next submission).
+    fn upload(&self, label: &str, data: &[u8]) -> Result<wgpu::Buffer> {
+        let b = self.take(label, data.len().max(4) as u64)?;
+        if !data.is_empty() {
+            self.queue.write_buffer(&b, 0, data);
+        }
+        Ok(b)
+    }
+
+    /// A buffer holding `data` for the model's lifetime (weights), not pooled.
     fn storage(&self, label: &str, data: &[u8]) -> Result<wgpu::Buffer> {
         self.check_size(label, data.len() as u64)?;
         // A zero-size binding is invalid: pad empty data to one word.
@@ -100,9 +142,7 @@ impl GpuContext {
     }
 
     fn output(&self, label: &str, floats: usize) -> Result<wgpu::Buffer> {
-        let size = (floats.max(1) * 4) as u64;
-        self.check_size(label, size)?;
-        Ok(self.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false }))
+        self.take(label, (floats.max(1) * 4) as u64)
     }
 
     fn uniform(&self, words: &[u32]) -> wgpu::Buffer {
@@ -345,7 +385,7 @@ impl GpuModel {
             }
         };
         let n_out = coords.len();
-        let table_buf = self.ctx.storage("table", bytemuck::cast_slice(&table))?;
+        let table_buf = self.ctx.upload("table", bytemuck::cast_slice(&table))?;
         let y = self.ctx.output("conv out", n_out * c_out)?;
         let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), 0, 0]);
         let bias = wts.bias.as_ref().unwrap_or(&self.dummy);
@@ -357,13 +397,13 @@ impl GpuModel {
 
     fn gather_add(&self, enc: &mut wgpu::CommandEncoder, keep: &mut Vec<wgpu::Buffer>, a: &wgpu::Buffer, ia: &[i32], b: Option<(&wgpu::Buffer, &[i32])>, c: usize, relu: bool) -> Result<wgpu::Buffer> {
         let n = ia.len();
-        let ia_buf = self.ctx.storage("rows a", bytemuck::cast_slice(ia))?;
+        let ia_buf = self.ctx.upload("rows a", bytemuck::cast_slice(ia))?;
         let none = vec![-1i32; n];
         let (b_buf, ib) = match b {
             Some((buf, ib)) => (buf, ib),
             None => (&self.dummy, none.as_slice()),
         };
-        let ib_buf = self.ctx.storage("rows b", bytemuck::cast_slice(ib))?;
+        let ib_buf = self.ctx.upload("rows b", bytemuck::cast_slice(ib))?;
         let y = self.ctx.output("gather out", n * c)?;
         let params = self.ctx.uniform(&[n as u32, c as u32, u32::from(relu), 0]);
         self.ctx.dispatch(enc, &self.ctx.gather_add, &[a, &ia_buf, b_buf, &ib_buf, &y, &params], n * c)?;
@@ -379,9 +419,10 @@ impl GpuModel {
             coords: Arc::new(voxels.coords.clone()),
             hash: Arc::new(CoordHash::from_coords(&voxels.coords)),
             stride: 1,
-            feats: Arc::new(ctx.storage("input", bytemuck::cast_slice(&flat))?),
+            feats: Arc::new(ctx.upload("input", bytemuck::cast_slice(&flat))?),
             channels: 3,
         };
+        let mut input = Some(input);
         let mut values: Vec<Option<GpuSparse>> = vec![None; self.graph.nodes.len()];
         let mut heads: HashMap<usize, GpuHead> = HashMap::new();
         let mut enc = ctx.device.create_command_encoder(&Default::default());
@@ -390,7 +431,7 @@ impl GpuModel {
         for (id, node) in self.graph.nodes.iter().enumerate() {
             match (node, self.plan[id]) {
                 (_, Plan::Fused) => {}
-                (Node::Input, _) => values[id] = Some(input.clone()),
+                (Node::Input, _) => values[id] = Some(input.take().context("the graph has one input")?),
                 (Node::Conv { x, kernel, c_in, c_out, .. }, Plan::Conv { store, act }) => {
                     let y = self.conv(&mut enc, &mut keep, &get(&values, *x)?, *kernel, *c_in, *c_out, &self.convs[&id], act)?;
                     values[id] = Some(y.clone());
@@ -409,7 +450,7 @@ impl GpuModel {
                     let x = get(&values, *x)?;
                     let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, 2);
                     let table = map.neighbour_table();
-                    let t = ctx.storage("pool table", bytemuck::cast_slice(&table))?;
+                    let t = ctx.upload("pool table", bytemuck::cast_slice(&table))?;
                     let y = ctx.output("pool out", map.n_out * x.channels)?;
                     let params = ctx.uniform(&[map.n_out as u32, x.channels as u32, 0, 0]);
                     ctx.dispatch(&mut enc, &ctx.max_pool, &[&x.feats, &t, &y, &params], map.n_out * x.channels)?;
@@ -465,7 +506,16 @@ impl GpuModel {
                         let e = std::mem::replace(&mut enc, ctx.device.create_command_encoder(&Default::default()));
                         host.push(ctx.read(e, &y.feats, n * c_out)?);
                     }
-                    keep.clear();
+                    for b in keep.drain(..) {
+                        if b.usage().contains(wgpu::BufferUsages::STORAGE) {
+                            ctx.give(b);
+                        }
+                    }
+                    for (y, _) in outs {
+                        if let Ok(b) = Arc::try_unwrap(y.feats) {
+                            ctx.give(b);
+                        }
+                    }
                     let occ = host.pop().expect("4 outputs");
                     let reg = host.pop().expect("4 outputs");
                     let ctr = host.pop().expect("4 outputs");
@@ -474,6 +524,19 @@ impl GpuModel {
                     values[id] = Some(x);
                 }
                 (node, plan) => bail!("graph node {id} ({node:?}) has an unexpected plan {}", if plan == Plan::Other { "other" } else { "fused" }),
+            }
+        }
+        // Every feature buffer goes back to the pool (all work has completed: the last head
+        // waited for its readback).
+        // (A tensor stored at several node ids unwraps at its last reference.)
+        for b in keep.drain(..) {
+            if b.usage().contains(wgpu::BufferUsages::STORAGE) {
+                ctx.give(b);
+            }
+        }
+        for v in values.into_iter().flatten() {
+            if let Ok(b) = Arc::try_unwrap(v.feats) {
+                ctx.give(b);
             }
         }
         Ok(self.graph.heads.iter().map(|h| heads.remove(h).expect("every head ran")).collect())
