@@ -83,6 +83,23 @@ fn gpu_matches_cpu_on_random_weights_and_inputs_both_configs() {
 }
 
 #[test]
+fn the_tiled_conv_kernel_matches_the_cpu_too() {
+    // Hardware GPUs run the workgroup-tiled conv; software adapters the plain one. Force the
+    // tiled one here so both kernels are checked on whatever adapter CI has.
+    let Some(ctx) = context("tiled") else { return };
+    let mut ctx = Arc::try_unwrap(ctx).ok().expect("a fresh context");
+    ctx.tiled = true;
+    let ctx = Arc::new(ctx);
+    for (config, seed, n, extent) in [(ModelConfig::compact(), 3, 6_000, 0.25), (ModelConfig::paper(), 4, 6_000, 0.3)] {
+        let cpu = CpuModel::new(&config, seed).unwrap();
+        let gpu = GpuModel::from_weights(ctx.clone(), &cpu.to_weights(Default::default()).unwrap()).unwrap();
+        let (xyz, rgb) = random_cloud(seed, n, extent);
+        let worst = compare(&cpu, &gpu, &xyz, &rgb, &format!("{} tiled", config.name));
+        eprintln!("{} (tiled conv): worst relative head difference {worst:.2e}", config.name);
+    }
+}
+
+#[test]
 fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
     let Some(ctx) = context("shipped") else { return };
     let w = Weights::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/models/ff3d_compact.safetensors"))).unwrap();

@@ -32,6 +32,11 @@ pub struct GpuContext {
     pub adapter_info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
     conv: wgpu::ComputePipeline,
+    conv_tiled: wgpu::ComputePipeline,
+    /// Which conv kernel runs: the workgroup-tiled one on hardware GPUs, the plain one per
+    /// output on software adapters (llvmpipe pays more for barriers than it saves in loads:
+    /// 20.7 s vs 6.8 s per 100 000-point scan). `FF3D_GPU_CONV=tiled|plain` overrides.
+    pub tiled: bool,
     gather_add: wgpu::ComputePipeline,
     max_pool: wgpu::ComputePipeline,
     /// Feature, table and index buffers by size class (power of two bytes), returned after
@@ -89,9 +94,15 @@ impl GpuContext {
             })
         };
         let conv = pipeline("conv", include_str!("shaders/conv.wgsl"));
+        let conv_tiled = pipeline("conv_tiled", include_str!("shaders/conv_tiled.wgsl"));
+        let tiled = match std::env::var("FF3D_GPU_CONV").as_deref() {
+            Ok("tiled") => true,
+            Ok("plain") => false,
+            _ => info.device_type != wgpu::DeviceType::Cpu,
+        };
         let gather_add = pipeline("gather_add", include_str!("shaders/gather_add.wgsl"));
         let max_pool = pipeline("max_pool", include_str!("shaders/max_pool.wgsl"));
-        Ok(GpuContext { device, queue, adapter_info: info, limits, conv, gather_add, max_pool, pool: Default::default(), allocations: Default::default() })
+        Ok(GpuContext { device, queue, adapter_info: info, limits, conv, conv_tiled, tiled, gather_add, max_pool, pool: Default::default(), allocations: Default::default() })
     }
 
     /// "name (backend, device type)".
@@ -171,15 +182,19 @@ impl GpuContext {
     }
 
     fn dispatch(&self, enc: &mut wgpu::CommandEncoder, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer], threads: usize) -> Result<()> {
+        let (x, y) = self.groups(threads)?;
+        self.dispatch_groups(enc, pipeline, buffers, (x, y, 1));
+        Ok(())
+    }
+
+    fn dispatch_groups(&self, enc: &mut wgpu::CommandEncoder, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer], groups: (u32, u32, u32)) {
         let layout = pipeline.get_bind_group_layout(0);
         let entries: Vec<wgpu::BindGroupEntry> = buffers.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() }).collect();
         let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
-        let (x, y) = self.groups(threads)?;
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, &bind, &[]);
-        pass.dispatch_workgroups(x, y, 1);
-        Ok(())
+        pass.dispatch_workgroups(groups.0, groups.1, groups.2);
     }
 
     /// Copies `floats` values of `buffer` back to the host (submits `enc` first).
@@ -387,11 +402,24 @@ impl GpuModel {
         let n_out = coords.len();
         let table_buf = self.ctx.upload("table", bytemuck::cast_slice(&table))?;
         let y = self.ctx.output("conv out", n_out * c_out)?;
-        let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), 0, 0]);
         let bias = wts.bias.as_ref().unwrap_or(&self.dummy);
-        self.ctx.dispatch(enc, &self.ctx.conv, &[&x.feats, &table_buf, &wts.w, bias, &y, &params], n_out * c_out)?;
+        if self.ctx.tiled {
+            // 16×16 tiles: channel tiles along x, site tiles along y, folded into z past the limit.
+            let max = self.ctx.limits.max_compute_workgroups_per_dimension;
+            let (cx, rows) = (c_out.div_ceil(16) as u32, n_out.div_ceil(16).max(1) as u32);
+            let (ry, rz) = (rows.min(max), rows.div_ceil(max));
+            if rz > max || cx > max {
+                bail!("a {n_out}-site conv needs more workgroups than the adapter allows");
+            }
+            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), ry, 0]);
+            self.ctx.dispatch_groups(enc, &self.ctx.conv_tiled, &[&x.feats, &table_buf, &wts.w, bias, &y, &params], (cx, ry, rz));
+            keep.push(params);
+        } else {
+            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), 0, 0]);
+            self.ctx.dispatch(enc, &self.ctx.conv, &[&x.feats, &table_buf, &wts.w, bias, &y, &params], n_out * c_out)?;
+            keep.push(params);
+        }
         keep.push(table_buf);
-        keep.push(params);
         Ok(GpuSparse { coords, hash, stride, feats: Arc::new(y), channels: c_out })
     }
 
