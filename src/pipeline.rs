@@ -1,7 +1,7 @@
 //! Bag-level processing: `ff3d colorize` copies a bag and adds the coloured cloud of every
 //! synchronized (cloud, image, pose) set.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -58,7 +58,6 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     let mut writer = BagWriter::create(output)?;
     let mut report = ColorizeReport::default();
     let topics = &params.topics;
-    let mut out_channels: HashMap<u16, u16> = HashMap::new();
     let mut tf = StaticTfTree::default();
     let mut camera: Option<CameraModel> = None;
     let mut sync: ApproxSync<Cloud, Arc<Image>, Iso> =
@@ -146,16 +145,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
         report.messages_in += 1;
         progress(report.messages_in);
         let ch = &msg.channel;
-        let out_id = match out_channels.get(&ch.id) {
-            Some(id) => *id,
-            None => {
-                let qos = ch.metadata.get("offered_qos_profiles").cloned().unwrap_or_default();
-                let id = writer.add_topic(&ch.topic, &ch.type_name, &ch.definition, &qos)?;
-                out_channels.insert(ch.id, id);
-                id
-            }
-        };
-        writer.write_raw(out_id, msg.log_time_ns, msg.publish_time_ns, &msg.data)?;
+        writer.copy(&msg)?;
         let topic = ch.topic.as_str();
         let events = if topic == topics.tf_static {
             match msg.decode::<TFMessage>().map_err(|e| e.to_string()).and_then(|m| tf.add_message(&m).map_err(|e| e.to_string())) {

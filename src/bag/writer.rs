@@ -95,6 +95,15 @@ impl BagWriter {
         self.write_raw(id, log_time_ns, log_time_ns, &encode(msg))
     }
 
+    /// Copies a message read from another bag, declaring its topic on first sight with the
+    /// source's type, definition and offered QoS.
+    pub fn copy(&mut self, msg: &super::BagMessage) -> Result<(), BagError> {
+        let ch = &msg.channel;
+        let qos = ch.metadata.get("offered_qos_profiles").cloned().unwrap_or_default();
+        let id = self.add_topic(&ch.topic, &ch.type_name, &ch.definition, &qos)?;
+        self.write_raw(id, msg.log_time_ns, msg.publish_time_ns, &msg.data)
+    }
+
     /// Writes an already-encoded CDR payload to a declared channel.
     pub fn write_raw(&mut self, channel_id: u16, log_time_ns: u64, publish_time_ns: u64, data: &[u8]) -> Result<(), BagError> {
         let header = mcap::records::MessageHeader {

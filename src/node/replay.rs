@@ -2,7 +2,7 @@
 //! synchronized scan is processed at once (no drops: offline there is time), and the inputs
 //! plus every output topic go into an MCAP that Foxglove and `ros2 bag play` open.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::bag::{BagReader, BagWriter, QosKind};
@@ -70,7 +70,6 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let mut report = ReplayReport { bag: input.display().to_string(), out: output.display().to_string(), executor: perception.executor_line.clone(), ..Default::default() };
     let topics = params.topics.clone();
     let resolve = |t: &str| params.resolve_topic(t);
-    let mut channels: HashMap<u16, u16> = HashMap::new();
     let mut times: Vec<StageTimes> = Vec::new();
     let mut truth: Option<FruitArray> = None;
     let mut last_log_ns = 0u64;
@@ -134,16 +133,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         last_log_ns = msg.log_time_ns;
         let ch = &msg.channel;
         if copy_inputs {
-            let id = match channels.get(&ch.id) {
-                Some(id) => *id,
-                None => {
-                    let qos = ch.metadata.get("offered_qos_profiles").cloned().unwrap_or_default();
-                    let id = writer.add_topic(&ch.topic, &ch.type_name, &ch.definition, &qos)?;
-                    channels.insert(ch.id, id);
-                    id
-                }
-            };
-            writer.write_raw(id, msg.log_time_ns, msg.publish_time_ns, &msg.data)?;
+            writer.copy(&msg)?;
         }
         let topic = ch.topic.as_str();
         let decoded: Option<Result<Input, String>> = if topic == topics.lidar {

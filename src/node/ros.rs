@@ -200,6 +200,23 @@ pub fn resident_kb() -> Option<u64> {
     Some(pages * 4)
 }
 
+/// Runs the node's spinner (discovery, graph, parameter services, rosout) on a thread of
+/// its own until `stop`.
+fn spawn_spinner(node: &mut Node, stop: Arc<AtomicBool>) -> Result<std::thread::JoinHandle<()>> {
+    let spinner = node.spinner().map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
+    Ok(std::thread::spawn(move || {
+        let ex = smol::LocalExecutor::new();
+        let _task = ex.spawn(async move {
+            let _ = spinner.spin().await;
+        });
+        smol::block_on(ex.run(async {
+            while !stop.load(Ordering::Relaxed) {
+                smol::Timer::after(Duration::from_millis(50)).await;
+            }
+        }));
+    }))
+}
+
 /// Figures the diagnostics report.
 #[derive(Debug, Default, Clone, serde::Serialize)]
 struct Figures {
@@ -265,20 +282,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     );
 
     // The spinner (discovery, parameter services, rosout) on its own executor thread.
-    let spinner = node.spinner().map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
-    let spin_stop = stop.clone();
-    let spin_thread = std::thread::spawn(move || {
-        let ex = smol::LocalExecutor::new();
-        let task = ex.spawn(async move {
-            let _ = spinner.spin().await;
-        });
-        smol::block_on(ex.run(async {
-            while !spin_stop.load(Ordering::Relaxed) {
-                smol::Timer::after(Duration::from_millis(50)).await;
-            }
-        }));
-        drop(task);
-    });
+    let spin_thread = spawn_spinner(&mut node, stop.clone())?;
 
     let queue: Arc<LatestQueue<ScanInput>> = Arc::new(LatestQueue::new(params.node.queue_depth as usize));
     let figures = Arc::new(Mutex::new(Figures::default()));
@@ -430,19 +434,7 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
     let reader = crate::bag::BagReader::open(bag)?;
     let ctx = context()?;
     let mut node = ctx.new_node(NodeName::new("/", "ff3d_play").expect("valid name"), NodeOptions::new()).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
-    let spinner = node.spinner().map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
-    let spin_stop = stop.clone();
-    let spin_thread = std::thread::spawn(move || {
-        let ex = smol::LocalExecutor::new();
-        let _task = ex.spawn(async move {
-            let _ = spinner.spin().await;
-        });
-        smol::block_on(ex.run(async {
-            while !spin_stop.load(Ordering::Relaxed) {
-                smol::Timer::after(Duration::from_millis(50)).await;
-            }
-        }));
-    });
+    let spin_thread = spawn_spinner(&mut node, stop.clone())?;
     let mut pubs: HashMap<String, Option<RawPublish>> = HashMap::new();
     let mut sent = 0u64;
     // Discovery takes a moment; publishing into it would lose the first messages.

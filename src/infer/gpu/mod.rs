@@ -39,6 +39,7 @@ pub struct GpuContext {
     pub tiled: bool,
     gather_add: wgpu::ComputePipeline,
     max_pool: wgpu::ComputePipeline,
+    select: wgpu::ComputePipeline,
     /// Feature, table and index buffers by size class (power of two bytes), returned after
     /// each scan and reused by the next one of similar size instead of reallocated.
     pool: std::sync::Mutex<HashMap<u64, Vec<wgpu::Buffer>>>,
@@ -102,7 +103,8 @@ impl GpuContext {
         };
         let gather_add = pipeline("gather_add", include_str!("shaders/gather_add.wgsl"));
         let max_pool = pipeline("max_pool", include_str!("shaders/max_pool.wgsl"));
-        Ok(GpuContext { device, queue, adapter_info: info, limits, conv, conv_tiled, tiled, gather_add, max_pool, pool: Default::default(), allocations: Default::default() })
+        let select = pipeline("select", include_str!("shaders/select.wgsl"));
+        Ok(GpuContext { device, queue, adapter_info: info, limits, conv, conv_tiled, tiled, gather_add, max_pool, select, pool: Default::default(), allocations: Default::default() })
     }
 
     /// "name (backend, device type)".
@@ -260,6 +262,8 @@ pub struct GpuHead {
     pub ctr: Vec<f32>,
     pub reg: Vec<f32>,
     pub occ: Vec<f32>,
+    /// All sites' class logits when only survivors were read back and a pruning needs them.
+    pub pruning_cls: Option<(Vec<Coord>, Vec<f32>)>,
 }
 
 pub struct GpuModel {
@@ -441,6 +445,13 @@ impl GpuModel {
 
     /// The heads' outputs for coloured points (m) as the CPU executor's `forward` gives them.
     pub fn forward(&self, voxels: &crate::sparse::Voxels) -> Result<Vec<GpuHead>> {
+        self.run(voxels, None)
+    }
+
+    /// With `survivors: Some(threshold)`, each head returns only the sites some class scores
+    /// above `threshold` at (selected on the GPU; only those are read back), in site order.
+    fn run(&self, voxels: &crate::sparse::Voxels, survivors: Option<f64>) -> Result<Vec<GpuHead>> {
+        let prune_sources: std::collections::HashSet<usize> = self.graph.nodes.iter().filter_map(|n| if let Node::Prune { by, .. } = n { Some(*by) } else { None }).collect();
         let ctx = &self.ctx;
         let flat: Vec<f32> = voxels.features.iter().flatten().copied().collect();
         let input = GpuSparse {
@@ -506,9 +517,13 @@ impl GpuModel {
                         continue;
                     }
                     let h = &heads[by];
-                    let classes = h.cls.len() / h.coords.len().max(1);
-                    let parent_scores: Vec<f32> = h.cls.chunks(classes.max(1)).map(|c| c.iter().copied().fold(f32::NEG_INFINITY, f32::max)).collect();
-                    let parents = CoordHash::from_coords(&h.coords);
+                    let (parent_coords, parent_cls) = match &h.pruning_cls {
+                        Some((c, l)) => (c, l),
+                        None => (&h.coords, &h.cls),
+                    };
+                    let classes = self.graph.config.classes.len().max(1);
+                    let parent_scores: Vec<f32> = parent_cls.chunks(classes).map(|c| c.iter().copied().fold(f32::NEG_INFINITY, f32::max)).collect();
+                    let parents = CoordHash::from_coords(parent_coords);
                     let s = h.stride;
                     let scores: Vec<f32> = x.coords.iter().map(|c| parents.get(c.map(|v| v.div_euclid(s) * s)).map_or(f32::NEG_INFINITY, |i| parent_scores[i as usize])).collect();
                     let rows = kmap::prune_rows(&scores, f32::NEG_INFINITY, *max_keep);
@@ -527,13 +542,47 @@ impl GpuModel {
                         let y = self.conv(&mut enc, &mut keep, &x, Kernel::One, x.channels, c_out, &w[i], 0)?;
                         outs.push((y, c_out));
                     }
-                    // Read back (the next pruning needs the class logits): submit what is queued.
+                    // Read back: everything, or the survivors only (plus the class logits a
+                    // later pruning needs). Reading submits what is queued.
                     let n = x.coords.len();
-                    let mut host = Vec::new();
-                    for (y, c_out) in &outs {
-                        let e = std::mem::replace(&mut enc, ctx.device.create_command_encoder(&Default::default()));
-                        host.push(ctx.read(e, &y.feats, n * c_out)?);
-                    }
+                    let fresh = |enc: &mut wgpu::CommandEncoder| std::mem::replace(enc, ctx.device.create_command_encoder(&Default::default()));
+                    let head = match survivors {
+                        None => {
+                            let mut host = Vec::new();
+                            for (y, c_out) in &outs {
+                                host.push(ctx.read(fresh(&mut enc), &y.feats, n * c_out)?);
+                            }
+                            let occ = host.pop().expect("4 outputs");
+                            let reg = host.pop().expect("4 outputs");
+                            let ctr = host.pop().expect("4 outputs");
+                            let cls = host.pop().expect("4 outputs");
+                            GpuHead { coords: x.coords.to_vec(), stride: x.stride, cls, ctr, reg, occ, pruning_cls: None }
+                        }
+                        Some(threshold) => {
+                            let stride = classes + 9;
+                            let count = ctx.upload("count", &[0u8; 4])?;
+                            let out = ctx.output("survivors", n * stride)?;
+                            // Slightly below the threshold: the host applies the exact one.
+                            let params = ctx.uniform(&[n as u32, classes as u32, ((threshold as f32) * (1.0 - 1e-5)).to_bits(), 0]);
+                            ctx.dispatch(&mut enc, &ctx.select, &[&outs[0].0.feats, &outs[1].0.feats, &outs[2].0.feats, &outs[3].0.feats, &count, &out, &params], n)?;
+                            let m = ctx.read(fresh(&mut enc), &count, 1)?[0].to_bits() as usize;
+                            let mut rows: Vec<Vec<f32>> = ctx.read(fresh(&mut enc), &out, m * stride)?.chunks(stride).map(<[f32]>::to_vec).collect();
+                            rows.sort_by_key(|r| r[0].to_bits());
+                            let mut h = GpuHead { coords: Vec::with_capacity(m), stride: x.stride, cls: vec![], ctr: vec![], reg: vec![], occ: vec![], pruning_cls: None };
+                            for r in &rows {
+                                h.coords.push(x.coords[r[0].to_bits() as usize]);
+                                h.cls.extend_from_slice(&r[1..1 + classes]);
+                                h.ctr.push(r[1 + classes]);
+                                h.reg.extend_from_slice(&r[2 + classes..8 + classes]);
+                                h.occ.push(r[8 + classes]);
+                            }
+                            if prune_sources.contains(&id) {
+                                h.pruning_cls = Some((x.coords.to_vec(), ctx.read(fresh(&mut enc), &outs[0].0.feats, n * classes)?));
+                            }
+                            keep.extend([count, out, params]);
+                            h
+                        }
+                    };
                     for b in keep.drain(..) {
                         if b.usage().contains(wgpu::BufferUsages::STORAGE) {
                             ctx.give(b);
@@ -544,11 +593,7 @@ impl GpuModel {
                             ctx.give(b);
                         }
                     }
-                    let occ = host.pop().expect("4 outputs");
-                    let reg = host.pop().expect("4 outputs");
-                    let ctr = host.pop().expect("4 outputs");
-                    let cls = host.pop().expect("4 outputs");
-                    heads.insert(id, GpuHead { coords: x.coords.to_vec(), stride: x.stride, cls, ctr, reg, occ });
+                    heads.insert(id, head);
                     values[id] = Some(x);
                 }
                 (node, plan) => bail!("graph node {id} ({node:?}) has an unexpected plan {}", if plan == Plan::Other { "other" } else { "fused" }),
@@ -576,7 +621,7 @@ impl GpuModel {
         if voxels.coords.is_empty() {
             return Ok(Vec::new());
         }
-        let heads = self.forward(&voxels)?;
+        let heads = self.run(&voxels, Some(params.score_threshold))?;
         let classes = self.graph.config.classes.len();
         let levels: Vec<LevelOutput<'_>> = heads.iter().map(|h| LevelOutput { coords: &h.coords, stride: h.stride, cls: &h.cls, classes, ctr: &h.ctr, reg: &h.reg, occ: &h.occ }).collect();
         Ok(decode(&levels, self.graph.config.voxel_size, params))
