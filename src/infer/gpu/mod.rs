@@ -2,13 +2,17 @@
 //! shaders through wgpu. Coordinates and kernel maps (neighbour tables) are built on the CPU
 //! with the same `sparse::kmap` code the CPU executor uses, so both executors see identical
 //! coordinate sets; all feature arithmetic runs on the GPU:
-//! - `conv.wgsl`: every convolution kind (submanifold k3, strided k3/k1, generative transposed
-//!   k2 as an 8-offset table with one live entry per output, 1×1 heads), output-stationary
-//!   over a neighbour table, batch norm folded into weights and bias at load, ReLU/ELU fused;
-//! - `gather_add.wgsl`: residual add (+ fused ReLU), union add, and the row gather of pruning;
+//! - `conv.wgsl` / `conv_tiled.wgsl`: every convolution kind (submanifold k3, strided k3/k1,
+//!   generative transposed k2 as an 8-offset table with one live entry per output, 1×1
+//!   heads), output-stationary over a neighbour table, batch norm folded into weights and
+//!   bias at load, the residual block's add and ReLU/ELU fused;
+//! - `gather_add.wgsl`: union add, the row gather of pruning, and a residual add the conv
+//!   could not take;
+//! - `select.wgsl`: the heads' candidate selection (scores over the threshold, compacted);
 //! - `max_pool.wgsl`: k2 s2 max pool.
 //! Pruning's top-k selection reads the coarser head's class logits back and selects on the
-//! CPU; the heads' outputs are read back and decoded (sigmoid, exp, NMS) on the CPU.
+//! CPU; of the heads, only the surviving candidates are read back, and the boxes (exp of the
+//! distances), per-level top-k and 3D NMS are finished on the CPU.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -246,7 +250,7 @@ struct ConvWeights {
 enum Plan {
     /// A conv with the batch norm and activation that follow it fused in: the result is
     /// stored at `store` (the last fused node) as well.
-    Conv { store: usize, act: u32 },
+    Conv { store: usize, act: u32, residual: Option<usize> },
     /// Already computed by the conv it was fused into.
     Fused,
     /// A residual add with the ReLU that follows it fused in.
@@ -324,6 +328,19 @@ impl GpuModel {
                             store = bn_id;
                         }
                     }
+                    // A residual add that alone consumes it, when the other operand is ready
+                    // before this conv runs.
+                    let mut residual = None;
+                    if uses[store] == 1 {
+                        if let Some((a_id, Node::Add { a, b })) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| inputs(m).contains(&store)) {
+                            let other = if *a == store { *b } else { *a };
+                            if other < id {
+                                residual = Some(other);
+                                plan[a_id] = Plan::Fused;
+                                store = a_id;
+                            }
+                        }
+                    }
                     // And an activation that alone consumes the result.
                     let mut act = 0;
                     if uses[store] == 1 {
@@ -340,7 +357,7 @@ impl GpuModel {
                             }
                         }
                     }
-                    plan[id] = Plan::Conv { store, act };
+                    plan[id] = Plan::Conv { store, act, residual };
                     convs.insert(id, ConvWeights { w: ctx.storage(name, bytemuck::cast_slice(&w))?, bias: bias.map(|b| ctx.storage(name, bytemuck::cast_slice(&b))).transpose()? });
                 }
                 Node::Add { .. } => {
@@ -384,7 +401,8 @@ impl GpuModel {
         Ok(GpuModel { ctx, graph, plan, convs, heads, dummy })
     }
 
-    fn conv(&self, enc: &mut wgpu::CommandEncoder, keep: &mut Vec<wgpu::Buffer>, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32) -> Result<GpuSparse> {
+    #[allow(clippy::too_many_arguments)]
+    fn conv(&self, enc: &mut wgpu::CommandEncoder, keep: &mut Vec<wgpu::Buffer>, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>) -> Result<GpuSparse> {
         let (coords, hash, stride, table, k): (Arc<Vec<Coord>>, Arc<CoordHash>, i32, Vec<i32>, usize) = match kernel {
             Kernel::One => (x.coords.clone(), x.hash.clone(), x.stride, (0..x.coords.len() as i32).collect(), 1),
             Kernel::Sub3 => (x.coords.clone(), x.hash.clone(), x.stride, kmap::submanifold(&x.coords, &x.hash, x.stride, 3).neighbour_table(), 27),
@@ -407,6 +425,15 @@ impl GpuModel {
         let table_buf = self.ctx.upload("table", bytemuck::cast_slice(&table))?;
         let y = self.ctx.output("conv out", n_out * c_out)?;
         let bias = wts.bias.as_ref().unwrap_or(&self.dummy);
+        if let Some(r) = residual {
+            if r.coords.len() != n_out || r.channels != c_out {
+                bail!("a fused residual add of {}x{} onto {n_out}x{c_out}", r.coords.len(), r.channels);
+            }
+        }
+        let (has_res, res) = match residual {
+            Some(r) => (1u32, &*r.feats),
+            None => (0u32, &self.dummy),
+        };
         if self.ctx.tiled {
             // 16×16 tiles: channel tiles along x, site tiles along y, folded into z past the limit.
             let max = self.ctx.limits.max_compute_workgroups_per_dimension;
@@ -415,12 +442,12 @@ impl GpuModel {
             if rz > max || cx > max {
                 bail!("a {n_out}-site conv needs more workgroups than the adapter allows");
             }
-            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), ry, 0]);
-            self.ctx.dispatch_groups(enc, &self.ctx.conv_tiled, &[&x.feats, &table_buf, &wts.w, bias, &y, &params], (cx, ry, rz));
+            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), ry, has_res]);
+            self.ctx.dispatch_groups(enc, &self.ctx.conv_tiled, &[&x.feats, &table_buf, &wts.w, bias, &y, &params, res], (cx, ry, rz));
             keep.push(params);
         } else {
-            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), 0, 0]);
-            self.ctx.dispatch(enc, &self.ctx.conv, &[&x.feats, &table_buf, &wts.w, bias, &y, &params], n_out * c_out)?;
+            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), has_res, 0]);
+            self.ctx.dispatch(enc, &self.ctx.conv, &[&x.feats, &table_buf, &wts.w, bias, &y, &params, res], n_out * c_out)?;
             keep.push(params);
         }
         keep.push(table_buf);
@@ -471,8 +498,9 @@ impl GpuModel {
             match (node, self.plan[id]) {
                 (_, Plan::Fused) => {}
                 (Node::Input, _) => values[id] = Some(input.take().context("the graph has one input")?),
-                (Node::Conv { x, kernel, c_in, c_out, .. }, Plan::Conv { store, act }) => {
-                    let y = self.conv(&mut enc, &mut keep, &get(&values, *x)?, *kernel, *c_in, *c_out, &self.convs[&id], act)?;
+                (Node::Conv { x, kernel, c_in, c_out, .. }, Plan::Conv { store, act, residual }) => {
+                    let res = residual.map(|r| get(&values, r)).transpose()?;
+                    let y = self.conv(&mut enc, &mut keep, &get(&values, *x)?, *kernel, *c_in, *c_out, &self.convs[&id], act, res.as_ref())?;
                     values[id] = Some(y.clone());
                     values[store] = Some(y);
                 }
@@ -539,7 +567,7 @@ impl GpuModel {
                     let w = &self.heads[*level];
                     let mut outs = Vec::new();
                     for (i, c_out) in [classes, 1, 6, 1].into_iter().enumerate() {
-                        let y = self.conv(&mut enc, &mut keep, &x, Kernel::One, x.channels, c_out, &w[i], 0)?;
+                        let y = self.conv(&mut enc, &mut keep, &x, Kernel::One, x.channels, c_out, &w[i], 0, None)?;
                         outs.push((y, c_out));
                     }
                     // Read back: everything, or the survivors only (plus the class logits a

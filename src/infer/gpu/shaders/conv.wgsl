@@ -11,7 +11,8 @@ struct Params {
     c_out: u32,
     act: u32,
     has_bias: u32,
-    _pad0: u32,
+    // 1: add residual[o, co] before the activation (a residual block's add, fused).
+    has_residual: u32,
     _pad1: u32,
 }
 
@@ -21,6 +22,7 @@ struct Params {
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<uniform> p: Params;
+@group(0) @binding(6) var<storage, read> residual: array<f32>;
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -45,6 +47,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     if (p.has_bias == 1u) {
         acc = acc + bias[co];
+    }
+    if (p.has_residual == 1u) {
+        acc = acc + residual[idx];
     }
     if (p.act == 1u) {
         acc = max(acc, 0.0);

@@ -4,7 +4,7 @@
 // input features (through the neighbour table, -1 = missing → 0) and a 16×16 tile of weights
 // into workgroup memory, then every invocation accumulates its output from the two tiles.
 // Batch norm is folded into W and bias on the host; the activation is fused (0 none, 1 ReLU,
-// 2 ELU). WGSL has no float atomics, hence gather per output instead of scatter per input.
+// 2 ELU), and so is a residual block's add. WGSL has no float atomics, hence gather per output instead of scatter per input.
 
 struct Params {
     n_out: u32,
@@ -15,7 +15,8 @@ struct Params {
     has_bias: u32,
     // Row tiles per unit of the z dispatch dimension (tiles past 65 535 fold into z).
     tiles_per_z: u32,
-    _pad: u32,
+    // 1: add residual[o, co] before the activation (a residual block's add, fused).
+    has_residual: u32,
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
@@ -24,6 +25,7 @@ struct Params {
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<uniform> p: Params;
+@group(0) @binding(6) var<storage, read> residual: array<f32>;
 
 const T: u32 = 16u;
 var<workgroup> xs: array<array<f32, 16>, 16>;   // [site][ci]
@@ -74,6 +76,9 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     }
     if (p.has_bias == 1u) {
         acc = acc + bias[co];
+    }
+    if (p.has_residual == 1u) {
+        acc = acc + residual[o * p.c_out + co];
     }
     if (p.act == 1u) {
         acc = max(acc, 0.0);
