@@ -352,6 +352,11 @@ fn node_cmd(global: &GlobalArgs, ros_args: &[String]) -> Result<()> {
 }
 
 fn main() {
+    // Mesa's Vulkan loader prints "error: XDG_RUNTIME_DIR is invalid" on every adapter probe
+    // without one (headless robots, CI); set before any thread starts.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
     if let Err(e) = run() {
         eprintln!("error: {e:#}");
         std::process::exit(1);
