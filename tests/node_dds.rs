@@ -357,3 +357,52 @@ fn load_10hz_for_a_minute_stays_bounded() {
     let (first, last) = (third[0], *third.last().unwrap());
     assert!(last < first * 1.25 + 20_000.0, "resident memory grew from {first} kB to {last} kB\n{log}");
 }
+
+#[test]
+fn every_parameter_is_declared_on_the_parameter_services() {
+    if !in_private_netns("every_parameter_is_declared_on_the_parameter_services") {
+        return;
+    }
+    use ros2_client::rcl_interfaces::{ListParametersRequest, ListParametersResponse};
+    use ros2_client::{ServiceMapping, ServiceTypeName};
+    let node = spawn_node(&["-p", "detect.score_threshold:=0.2"]);
+    let mut peer = Peer::new("param_client");
+    // `ros2 param list` asks this service; the spinner runs discovery for wait_for_service.
+    let spinner = peer.node.spinner().unwrap();
+    let (stop_tx, stop_rx) = smol::channel::bounded::<()>(1);
+    let spin = std::thread::spawn(move || {
+        let ex = smol::LocalExecutor::new();
+        let _task = ex.spawn(async move {
+            let _ = spinner.spin().await;
+        });
+        smol::block_on(ex.run(async move {
+            let _ = stop_rx.recv().await;
+        }));
+    });
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
+    let client = peer
+        .node
+        .create_client::<ListParametersRequest, ListParametersResponse>(ServiceMapping::Enhanced, &Name::new("/ff3d", "list_parameters").unwrap(), &ServiceTypeName::new("rcl_interfaces", "ListParameters"), qos.clone(), qos)
+        .unwrap();
+    let names: Option<Vec<String>> = smol::block_on(async {
+        let call = async {
+            client.wait_for_service(&peer.node).await;
+            let id = client.async_send_request(ListParametersRequest { prefixes: vec![], depth: 0 }).await.ok()?;
+            client.async_receive_response(id).await.ok().map(|r| r.result.names)
+        };
+        smol::future::or(call, async {
+            smol::Timer::after(Duration::from_secs(30)).await;
+            None
+        })
+        .await
+    });
+    let _ = stop_tx.try_send(());
+    spin.join().unwrap();
+    let log = stop(node);
+    let names = names.unwrap_or_else(|| panic!("no answer from /ff3d/list_parameters within 30 s\n{log}"));
+    let expected: Vec<String> = ff3d::params::Params::default().entries().into_iter().map(|e| e.name).collect();
+    for name in &expected {
+        assert!(names.contains(name), "{name} is not declared; the node lists {names:?}");
+    }
+    eprintln!("{} parameters listed by /ff3d/list_parameters", names.len());
+}
