@@ -139,15 +139,8 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         map.update(&base, stamp);
         // Obstacles: every Lidar point (published extrinsic, like the robot) off the fruits.
         let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
-        let margin = params.obstacles.fruit_margin_m;
-        let fruit_spheres: Vec<BaseDetection> = base.iter().cloned().chain(map.fruits.iter().map(|f| BaseDetection { class: f.class, center: f.center.into(), diameter: f.diameter, size: f.size.into(), score: f.score, occlusion: f.occlusion })).collect();
-        let pts: Vec<Vector3<f64>> = view
-            .lidar
-            .points
-            .iter()
-            .map(|p| (t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords)
-            .filter(|p| !crate::mapping::near_fruit(p, &fruit_spheres, margin))
-            .collect();
+        let points = view.lidar.points.iter().map(|p| (t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords);
+        let (pts, _) = crate::mapping::split_scan_points(points, &map, &base, params.obstacles.fruit_margin_m);
         obstacles.add_points(&pts);
         let field = OcclusionField::new(obstacles.gaussians(), nbv.cull_sigma);
         let cam = view.t_base_camera.translation.vector;

@@ -182,3 +182,19 @@ impl FruitMap {
 pub fn near_fruit(p: &Vector3<f64>, fruits: &[BaseDetection], margin: f64) -> bool {
     fruits.iter().any(|f| (p - f.center).norm() <= f.diameter / 2.0 + margin)
 }
+
+/// Splits a scan's points (base frame) after the map took its detections: a point within
+/// radius + `margin` of a map fruit counts for that fruit, one near any of the scan's own
+/// detections is left out, and the rest are obstacle points.
+pub fn split_scan_points(points: impl Iterator<Item = Vector3<f64>>, map: &FruitMap, detections: &[BaseDetection], margin: f64) -> (Vec<Vector3<f64>>, std::collections::HashMap<u32, u32>) {
+    let mut obstacles = Vec::new();
+    let mut counts = std::collections::HashMap::new();
+    for p in points {
+        match map.fruits.iter().find(|f| (p - Vector3::from(f.center)).norm() <= f.diameter / 2.0 + margin) {
+            Some(f) => *counts.entry(f.id).or_insert(0u32) += 1,
+            None if !near_fruit(&p, detections, margin) => obstacles.push(p),
+            None => {}
+        }
+    }
+    (obstacles, counts)
+}

@@ -342,22 +342,8 @@ impl Perception {
 
         let t = Instant::now();
         let t_base_lidar = t_base_camera * t_camera_lidar;
-        let spheres: Vec<BaseDetection> = base
-            .iter()
-            .cloned()
-            .chain(self.map.fruits.iter().map(|f| BaseDetection { class: f.class, center: f.center.into(), diameter: f.diameter, size: f.size.into(), score: f.score, occlusion: f.occlusion }))
-            .collect();
-        let margin = self.params.obstacles.fruit_margin_m;
-        let mut obstacle_points = Vec::with_capacity(lidar_xyz.len());
-        let mut fruit_points: HashMap<u32, u32> = HashMap::new();
-        for p in transform_points(lidar_xyz, &t_base_lidar) {
-            let v = nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            match self.map.fruits.iter().find(|f| (v - nalgebra::Vector3::from(f.center)).norm() <= f.diameter / 2.0 + margin) {
-                Some(f) => *fruit_points.entry(f.id).or_default() += 1,
-                None if !crate::mapping::near_fruit(&v, &spheres, margin) => obstacle_points.push(v),
-                None => {}
-            }
-        }
+        let points = transform_points(lidar_xyz, &t_base_lidar).into_iter().map(|p| nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        let (obstacle_points, fruit_points) = crate::mapping::split_scan_points(points, &self.map, &base, self.params.obstacles.fruit_margin_m);
         self.obstacles.add_points(&obstacle_points);
         self.field = OcclusionField::new(self.obstacles.gaussians(), self.nbv.cull_sigma);
         out.fruit_points = fruit_points;
