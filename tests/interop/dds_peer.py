@@ -313,7 +313,16 @@ def main() -> int:  # noqa: C901 (one linear script)
         marker_reader = DataReader(dp, Topic(dp, "rt/ff3d/markers", MarkerArray), qos=reliable)
         writers = {t: DataWriter(dp, Topic(dp, "rt" + t, ty), qos=latched if t == "/tf_static" else reliable) for t, ty in TYPES.items()}
         messages = [(m.channel.topic, m.log_time_ns, convert(m.channel.topic, m.ros_msg)) for m in read_ros2_messages(args.bag, topics=list(TYPES))]
-        time.sleep(3.0)  # discovery both ways
+        # Wait until the node (it loads its weights and probes for a GPU first) has matched
+        # every input writer and both output readers: volatile data sent before is lost.
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            if all(w.get_matched_subscriptions() for w in writers.values()) and det_reader.get_matched_publications() and marker_reader.get_matched_publications():
+                break
+            time.sleep(0.1)
+        else:
+            problems.append("the node's subscriptions and publications were not discovered within 60 s")
+        time.sleep(0.5)
         t0 = messages[0][1]
         start = time.monotonic()
         for topic, log_ns, msg in messages:
