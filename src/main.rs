@@ -919,14 +919,28 @@ fn train_cmd(config: &str, data: &Path, val: Option<&Path>, out: &Path, epochs: 
     use ff3d::model::weights::Weights;
     use ff3d::model::ModelConfig;
     let model_config = ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
+    let mut provenance = std::collections::BTreeMap::new();
+    let this_command = std::env::args().collect::<Vec<_>>().join(" ");
     let (model, start_epoch) = if resume {
         let w = Weights::load(out)?;
         if w.config != model_config {
             bail!("{}: the checkpoint is a '{}' model, not '{config}'", out.display(), w.config.name);
         }
         let done: usize = w.provenance.get("epochs_done").and_then(|v| v.parse().ok()).unwrap_or(0);
+        if done >= epochs {
+            bail!("{}: the checkpoint has {done} epochs done; --epochs {epochs} leaves nothing to train", out.display());
+        }
+        // The file records how it was made: every command in order and the earlier epochs.
+        let before = w.provenance.get("command").cloned().unwrap_or_default();
+        provenance.insert("command".into(), format!("{before} && {this_command}"));
+        let mut earlier = w.provenance.get("history_before_resume").cloned().unwrap_or_default();
+        if let Some(h) = w.provenance.get("history") {
+            earlier = if earlier.is_empty() { h.clone() } else { format!("{earlier}\n{h}") };
+        }
+        provenance.insert("history_before_resume".into(), earlier);
         (CpuModel::from_weights(&w)?, done)
     } else {
+        provenance.insert("command".into(), this_command);
         (CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?, 0)
     };
     let train_set = load_set(data, &model_config.classes)?;
@@ -935,8 +949,6 @@ fn train_cmd(config: &str, data: &Path, val: Option<&Path>, out: &Path, epochs: 
         None => Vec::new(),
     };
     let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, ..Default::default() };
-    let mut provenance = std::collections::BTreeMap::new();
-    provenance.insert("command".into(), std::env::args().collect::<Vec<_>>().join(" "));
     provenance.insert("train_scans".into(), train_set.len().to_string());
     provenance.insert("occlusion_loss".into(), (!no_occlusion).to_string());
     let steps = train_set.len().div_ceil(opts.batch);
@@ -1087,19 +1099,23 @@ fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations
             std::hint::black_box(g.detect(&xyz, &rgb, &params)?);
             Ok(())
         })?;
-        Some((ctx.describe(), ms))
+        // Where one scan's time goes (a further run, after the timed ones).
+        let (_, stages) = g.detect_timed(&xyz, &rgb, &params)?;
+        Some((ctx.describe(), ms, stages))
     } else {
         None
     };
     if json {
         println!("{}", serde_json::json!({ "bench": "detect", "executor": executor, "config": model.graph.config.name, "points": xyz.len(),
             "voxels": voxels.coords.len(), "cpu_ms_per_scan_median": cpu_ms, "gpu_ms_per_scan_median": gpu.as_ref().map(|g| g.1), "adapter": gpu.as_ref().map(|g| g.0.clone()),
-            "gpu_to_cpu_ratio": gpu.as_ref().map(|g| g.1 / cpu_ms), "voxelize_ms": vox_ms, "threads": rayon::current_num_threads() }));
+            "gpu_to_cpu_ratio": gpu.as_ref().map(|g| g.1 / cpu_ms), "gpu_stages": gpu.as_ref().map(|g| g.2.clone()), "voxelize_ms": vox_ms, "threads": rayon::current_num_threads() }));
     } else {
         println!("detect ({}): {} points, {} voxels, median of {iterations}", model.graph.config.name, xyz.len(), voxels.coords.len());
         println!("  cpu executor:  {cpu_ms:8.1} ms per scan ({} threads)", rayon::current_num_threads());
-        if let Some((name, ms)) = &gpu {
+        if let Some((name, ms, s)) = &gpu {
             println!("  gpu executor:  {ms:8.1} ms per scan on {name}   gpu/cpu ratio {:.2}", ms / cpu_ms);
+            println!("    one scan: voxelize {:.1} ms, kernel maps (CPU) {:.1} ms, uploads and recording {:.1} ms, waiting on the GPU {:.1} ms, top-k + NMS (CPU) {:.2} ms", s.voxelize_ms, s.kernel_maps_ms, s.encode_ms, s.gpu_wait_ms, s.nms_ms);
+            println!("    {} dispatches ({} split to fit the binding size), {:.1} MB uploaded, {:.1} kB read back", s.dispatches, s.split_dispatches, s.upload_bytes as f64 / 1e6, s.readback_bytes as f64 / 1e3);
         }
         println!("  voxelization alone: {vox_ms:.1} ms");
     }

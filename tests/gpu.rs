@@ -86,16 +86,78 @@ fn gpu_matches_cpu_on_random_weights_and_inputs_both_configs() {
 fn the_tiled_conv_kernel_matches_the_cpu_too() {
     // Hardware GPUs run the workgroup-tiled conv; software adapters the plain one. Force the
     // tiled one here so both kernels are checked on whatever adapter CI has.
-    let Some(ctx) = context("tiled") else { return };
-    let mut ctx = Arc::try_unwrap(ctx).ok().expect("a fresh context");
-    ctx.tiled = true;
-    let ctx = Arc::new(ctx);
+    let Some(ctx) = fresh("tiled", true, None) else { return };
     for (config, seed, n, extent) in [(ModelConfig::compact(), 3, 6_000, 0.25), (ModelConfig::paper(), 4, 6_000, 0.3)] {
         let cpu = CpuModel::new(&config, seed).unwrap();
         let gpu = GpuModel::from_weights(ctx.clone(), &cpu.to_weights(Default::default()).unwrap()).unwrap();
         let (xyz, rgb) = random_cloud(seed, n, extent);
         let worst = compare(&cpu, &gpu, &xyz, &rgb, &format!("{} tiled", config.name));
         eprintln!("{} (tiled conv): worst relative head difference {worst:.2e}", config.name);
+    }
+}
+
+#[test]
+fn pruning_on_the_gpu_keeps_the_cpu_executors_voxels() {
+    // A prune_keep far below the upsampled levels' sizes, so the GPU's top-k (parent scores,
+    // bitonic sort, keep mask) decides which voxels go on; compare() asserts the coordinates.
+    let Some(ctx) = context("prune") else { return };
+    for (keep, seed) in [(300, 5), (1_000, 6), (4_096, 7)] {
+        let config = ModelConfig { prune_keep: keep, ..ModelConfig::compact() };
+        let cpu = CpuModel::new(&config, seed).unwrap();
+        let gpu = GpuModel::from_weights(ctx.clone(), &cpu.to_weights(Default::default()).unwrap()).unwrap();
+        let (xyz, rgb) = random_cloud(seed, 12_000, 0.3);
+        let voxels = ff3d::sparse::voxelize(&xyz, &rgb, config.voxel_size);
+        let heads = cpu.forward(&voxels, false).unwrap();
+        assert!(heads.iter().any(|h| h.coords.len() == keep), "prune_keep {keep}: no level was pruned (sizes {:?})", heads.iter().map(|h| h.coords.len()).collect::<Vec<_>>());
+        let worst = compare(&cpu, &gpu, &xyz, &rgb, &format!("prune_keep {keep}"));
+        eprintln!("prune_keep {keep}: level sizes {:?}, worst relative head difference {worst:.2e}", heads.iter().map(|h| h.coords.len()).collect::<Vec<_>>());
+    }
+}
+
+/// A context of its own with the conv kernel and binding limit given.
+fn fresh(test: &str, tiled: bool, max_binding: Option<u64>) -> Option<Arc<GpuContext>> {
+    let mut ctx = Arc::try_unwrap(context(test)?).ok().expect("a fresh context");
+    ctx.tiled = tiled;
+    if let Some(b) = max_binding {
+        ctx.max_binding = b;
+    }
+    Some(Arc::new(ctx))
+}
+
+#[test]
+fn dispatches_split_to_fit_a_small_binding_limit_and_give_the_same_outputs() {
+    // Lower the binding limit to just above the largest buffer any shader reads whole: the
+    // row-indexed bindings (neighbour tables, outputs) no longer fit and every dispatch over
+    // them is split into chunks. Outputs must be bit-identical to the unsplit run, with
+    // either conv kernel.
+    let config = ModelConfig::compact();
+    let cpu = CpuModel::new(&config, 8).unwrap();
+    let w = cpu.to_weights(Default::default()).unwrap();
+    let (xyz, rgb) = random_cloud(8, 40_000, 0.35);
+    // Random weights score low: keep every site as a candidate.
+    let params = ff3d::infer::DetectParams { score_threshold: 0.0, ..Default::default() };
+    let voxels = ff3d::sparse::voxelize(&xyz, &rgb, config.voxel_size);
+    for tiled in [false, true] {
+        let Some(full) = fresh("split", tiled, None) else { return };
+        let unsplit = GpuModel::from_weights(full, &w).unwrap();
+        let (d0, s0) = unsplit.detect_timed(&xyz, &rgb, &params).unwrap();
+        assert_eq!(s0.split_dispatches, 0);
+        assert!(s0.max_chunk_binding > s0.max_whole_binding, "the test needs a row binding larger than every whole one: {s0:?}");
+        let limit = s0.max_whole_binding.next_multiple_of(256);
+        let split = GpuModel::from_weights(fresh("split", tiled, Some(limit)).unwrap(), &w).unwrap();
+        let (d1, s1) = split.detect_timed(&xyz, &rgb, &params).unwrap();
+        assert!(s1.split_dispatches > 0 && s1.max_chunk_binding <= limit, "{s1:?}");
+        assert!(!d0.is_empty());
+        assert_eq!(d0, d1, "split dispatches changed the detections (tiled {tiled})");
+        let (h0, h1) = (unsplit.forward(&voxels).unwrap(), split.forward(&voxels).unwrap());
+        for (a, b) in h0.iter().zip(&h1) {
+            assert_eq!(a.coords, b.coords);
+            assert!(a.cls == b.cls && a.ctr == b.ctr && a.reg == b.reg && a.occ == b.occ, "split dispatches changed the head outputs (tiled {tiled})");
+        }
+        eprintln!("tiled {tiled}: binding limit {limit} B: {} of {} dispatches split; {} detections identical", s1.split_dispatches, s1.dispatches, d1.len());
+        // Below the largest whole binding the scan fails with an error naming the limit.
+        let err = GpuModel::from_weights(fresh("split", tiled, Some(s0.max_whole_binding / 2)).unwrap(), &w).and_then(|m| m.detect(&xyz, &rgb, &params)).unwrap_err();
+        assert!(format!("{err:#}").contains("max_storage_buffer_binding_size"), "{err:#}");
     }
 }
 

@@ -66,43 +66,62 @@ pub fn location(c: Coord, stride: i32, voxel_size: f32) -> [f64; 3] {
     [(c[0] as f64 + half) * voxel_size as f64, (c[1] as f64 + half) * voxel_size as f64, (c[2] as f64 + half) * voxel_size as f64]
 }
 
-/// A box from a location and log face distances [x-, x+, y-, y+, z-, z+] in units of the
-/// level's location spacing `unit` (m): d = unit · exp(reg). Normalising by the spacing (as
-/// FCOS does) starts a 4 cm level's boxes at ±4 cm, not FCAF3D's ±1 m, which no fruit box
+/// Face distances (m) [x-, x+, y-, y+, z-, z+] from log distances in units of the level's
+/// location spacing `unit` (m): d = unit · exp(reg). Normalising by the spacing (as FCOS
+/// does) starts a 4 cm level's boxes at ±4 cm, not FCAF3D's ±1 m, which no fruit box
 /// overlaps, leaving DIoU without a gradient.
-pub fn box_from_distances(loc: [f64; 3], reg: &[f32], unit: f64) -> Box3 {
-    let d: Vec<f64> = reg.iter().map(|v| unit * (*v as f64).clamp(-20.0, 5.0).exp()).collect();
+pub fn face_distances(reg: &[f32], unit: f64) -> [f64; 6] {
+    std::array::from_fn(|k| unit * (reg[k] as f64).clamp(-20.0, 5.0).exp())
+}
+
+/// The box around `loc` (m) with face distances `d` (m).
+pub fn box_from_face_distances(loc: [f64; 3], d: &[f64; 6]) -> Box3 {
     Box3 { min: [loc[0] - d[0], loc[1] - d[2], loc[2] - d[4]], max: [loc[0] + d[1], loc[1] + d[3], loc[2] + d[5]] }
 }
 
+/// A box from a location and log face distances (see `face_distances`).
+pub fn box_from_distances(loc: [f64; 3], reg: &[f32], unit: f64) -> Box3 {
+    box_from_face_distances(loc, &face_distances(reg, unit))
+}
+
+/// One candidate of class `class` from its score, box and occlusion probability.
+pub fn candidate(class: usize, score: f64, b: Box3, occlusion: f64) -> Detection {
+    let size = b.size();
+    Detection { class, center: b.center(), size, diameter: (size[0] + size[1] + size[2]) / 3.0, score, occlusion }
+}
+
 pub fn decode(levels: &[LevelOutput<'_>], voxel_size: f32, params: &DetectParams) -> Vec<Detection> {
-    let mut cands: Vec<Detection> = Vec::new();
-    for l in levels {
-        let mut level: Vec<(f64, usize, usize)> = Vec::new();
-        for i in 0..l.coords.len() {
-            let ctr = sigmoid(l.ctr[i]) as f64;
-            for k in 0..l.classes {
-                let s = sigmoid(l.cls[i * l.classes + k]) as f64 * ctr;
-                if s > params.score_threshold {
-                    level.push((s, i, k));
+    let per_level = levels
+        .iter()
+        .map(|l| {
+            let unit = l.stride as f64 * voxel_size as f64;
+            let mut level = Vec::new();
+            for i in 0..l.coords.len() {
+                let ctr = sigmoid(l.ctr[i]) as f64;
+                for k in 0..l.classes {
+                    let s = sigmoid(l.cls[i * l.classes + k]) as f64 * ctr;
+                    if s > params.score_threshold {
+                        let b = box_from_distances(location(l.coords[i], l.stride, voxel_size), &l.reg[i * 6..i * 6 + 6], unit);
+                        level.push(candidate(k, s, b, sigmoid(l.occ[i]) as f64));
+                    }
                 }
             }
-        }
-        level.sort_by(|a, b| b.0.total_cmp(&a.0));
+            level
+        })
+        .collect();
+    finish(per_level, params)
+}
+
+/// Each level's candidates (over the score threshold, in site then class order) to
+/// detections: the `pre_nms` best per level, then 3D NMS per class; best first. The GPU
+/// executor decodes the candidates on the device and finishes here.
+pub fn finish(per_level: Vec<Vec<Detection>>, params: &DetectParams) -> Vec<Detection> {
+    let mut cands: Vec<Detection> = Vec::new();
+    for mut level in per_level {
+        // Stable: equal scores keep site order.
+        level.sort_by(|a, b| b.score.total_cmp(&a.score));
         level.truncate(params.pre_nms);
-        for (score, i, class) in level {
-            let unit = l.stride as f64 * voxel_size as f64;
-            let b = box_from_distances(location(l.coords[i], l.stride, voxel_size), &l.reg[i * 6..i * 6 + 6], unit);
-            let size = b.size();
-            cands.push(Detection {
-                class,
-                center: b.center(),
-                size,
-                diameter: (size[0] + size[1] + size[2]) / 3.0,
-                score,
-                occlusion: sigmoid(l.occ[i]) as f64,
-            });
-        }
+        cands.extend(level);
     }
     let mut out = Vec::new();
     let classes = cands.iter().map(|d| d.class).max().map_or(0, |m| m + 1);

@@ -3,7 +3,7 @@
 
 use super::ModelConfig;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Kernel {
     /// Submanifold k3 (stride 1): output coordinates = input coordinates.
     Sub3,

@@ -78,6 +78,30 @@ fn gather_pairs(out_coords: &[Coord], in_hash: &CoordHash, n_in: usize, offsets:
     KernelMap { offsets, pairs, n_in, n_out: out_coords.len() }
 }
 
+/// `KernelMap::neighbour_table` of `gather_pairs(out_coords, in_hash, …)` built directly and
+/// in parallel, without the pair lists (the GPU executor's kernel maps):
+/// `table[o · K + k]` = the input row at `out_coords[o] + offsets[k] · in_stride`, or -1.
+pub fn neighbour_table(out_coords: &[Coord], in_hash: &CoordHash, offsets: &[[i32; 3]], in_stride: i32) -> Vec<i32> {
+    use rayon::prelude::*;
+    let k = offsets.len();
+    let mut t = vec![-1i32; out_coords.len() * k];
+    if k == 0 {
+        return t;
+    }
+    // Chunks of 1024 sites: enough work per task, and the table written in place.
+    t.par_chunks_mut(1024 * k).enumerate().for_each(|(chunk, rows)| {
+        for (j, row) in rows.chunks_mut(k).enumerate() {
+            let c = out_coords[chunk * 1024 + j];
+            for (entry, d) in row.iter_mut().zip(offsets) {
+                if let Some(i) = in_hash.get(add(c, *d, in_stride)) {
+                    *entry = i as i32;
+                }
+            }
+        }
+    });
+    t
+}
+
 /// Submanifold convolution (stride 1): the output keeps the input's coordinates.
 pub fn submanifold(coords: &[Coord], hash: &CoordHash, stride: i32, kernel: u32) -> KernelMap {
     gather_pairs(coords, hash, coords.len(), kernel_offsets(kernel), stride)
@@ -203,4 +227,25 @@ pub fn max_pool_reference(map: &KernelMap, features: &[f32], c: usize) -> Vec<f3
     }
     out.iter_mut().filter(|v| v.is_infinite()).for_each(|v| *v = 0.0);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_direct_neighbour_table_equals_the_pair_lists_table() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        for stride in [1, 2, 4] {
+            // Unique coordinates (the union of a set with nothing drops duplicates).
+            let raw: Vec<super::Coord> = (0..5000).map(|_| std::array::from_fn(|_| rng.random_range(-20..20) * stride)).collect();
+            let (u, hash) = super::union(&raw, &[]);
+            let coords = u.coords;
+            for kernel in [1, 2, 3] {
+                let map = super::gather_pairs(&coords, &hash, coords.len(), super::kernel_offsets(kernel), stride);
+                assert_eq!(super::neighbour_table(&coords, &hash, &super::kernel_offsets(kernel), stride), map.neighbour_table());
+            }
+            let (out, _, map) = super::strided(&coords, &hash, stride, 3);
+            assert_eq!(super::neighbour_table(&out, &hash, &super::kernel_offsets(3), stride), map.neighbour_table());
+        }
+    }
 }

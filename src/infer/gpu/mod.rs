@@ -8,11 +8,17 @@
 //!   bias at load, the residual block's add and ReLU/ELU fused;
 //! - `gather_add.wgsl`: union add, the row gather of pruning, and a residual add the conv
 //!   could not take;
-//! - `select.wgsl`: the heads' candidate selection (scores over the threshold, compacted);
+//! - `prune_keys.wgsl`, `bitonic.wgsl`, `prune_mask.wgsl`: pruning's top-k (parent scores,
+//!   a bitonic sort, a keep mask); only the mask (one bit a site) is read back, since the
+//!   kept coordinates feed the next kernel maps;
+//! - `select.wgsl`: the heads' decode (sigmoid scores, exp of the face distances) and the
+//!   selection of the sites over the score threshold; only those are read back, and the
+//!   host adds their locations and runs the per-level top-k and 3D NMS;
 //! - `max_pool.wgsl`: k2 s2 max pool.
-//! Pruning's top-k selection reads the coarser head's class logits back and selects on the
-//! CPU; of the heads, only the surviving candidates are read back, and the boxes (exp of the
-//! distances), per-level top-k and 3D NMS are finished on the CPU.
+//! Every dispatch over rows is split into chunks whose row-indexed bindings fit the
+//! adapter's `max_storage_buffer_binding_size` (buffers themselves may be larger, up to
+//! `max_buffer_size`); a buffer a shader reads anywhere (gathered features) must fit one
+//! binding, else the scan fails with an error naming it.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -20,7 +26,7 @@ use std::sync::Arc;
 use anyhow::{bail, Context, Result};
 use wgpu::util::DeviceExt;
 
-use crate::infer::decode::{decode, Detection, DetectParams, LevelOutput};
+use crate::infer::decode::{box_from_face_distances, candidate, finish, location, Detection, DetectParams};
 use crate::model::{build_graph, Graph, Kernel, Node};
 use crate::model::weights::Weights;
 use crate::sparse::hash::CoordHash;
@@ -28,6 +34,10 @@ use crate::sparse::{kmap, voxelize, Coord};
 
 const BN_EPS: f32 = 1e-5;
 const WORKGROUP: u32 = 64;
+/// Chunks of a split dispatch are multiples of this many rows, so that every chunk's byte
+/// offset (rows × a multiple of 4 bytes) is a multiple of 256, the largest storage offset
+/// alignment an adapter may ask for.
+const CHUNK_ROWS: u64 = 64;
 
 /// A wgpu device with the compute pipelines, created once.
 pub struct GpuContext {
@@ -35,6 +45,9 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub adapter_info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
+    /// The largest storage binding a dispatch may use (the adapter's
+    /// `max_storage_buffer_binding_size`; tests lower it to exercise the splitting).
+    pub max_binding: u64,
     conv: wgpu::ComputePipeline,
     conv_tiled: wgpu::ComputePipeline,
     /// Which conv kernel runs: the workgroup-tiled one on hardware GPUs, the plain one per
@@ -44,6 +57,12 @@ pub struct GpuContext {
     gather_add: wgpu::ComputePipeline,
     max_pool: wgpu::ComputePipeline,
     select: wgpu::ComputePipeline,
+    prune_keys: wgpu::ComputePipeline,
+    prune_mask: wgpu::ComputePipeline,
+    bitonic: wgpu::ComputePipeline,
+    bitonic_layout: wgpu::BindGroupLayout,
+    /// The bitonic sort's (k, j) stages for a sort of 2^n keys, one uniform buffer each.
+    bitonic_stages: std::sync::Mutex<HashMap<u32, Arc<(wgpu::Buffer, u32)>>>,
     /// Feature, table and index buffers by size class (power of two bytes), returned after
     /// each scan and reused by the next one of similar size instead of reallocated.
     pool: std::sync::Mutex<HashMap<u64, Vec<wgpu::Buffer>>>,
@@ -71,6 +90,53 @@ pub fn select_adapter() -> Result<wgpu::Adapter> {
     pollster::block_on(instance.request_adapter(&options)).map_err(|e| anyhow::anyhow!("no wgpu adapter ({e}); on a machine without a GPU install Mesa's software Vulkan: apt-get install mesa-vulkan-drivers"))
 }
 
+/// How a dispatch binds one buffer.
+#[derive(Clone, Copy)]
+enum Arg<'a> {
+    /// Read anywhere (gathered): bound whole, its first `bytes`.
+    Whole(&'a wgpu::Buffer, u64),
+    /// Indexed by the dispatch's rows, this many bytes a row: bound per chunk of rows.
+    Rows(&'a wgpu::Buffer, u64),
+    /// The chunk's uniform parameters.
+    Params,
+}
+
+/// Where one scan's time went on the host, and what it moved; `GpuModel::detect_timed`.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct GpuStats {
+    /// Voxelization (CPU).
+    pub voxelize_ms: f64,
+    /// Coordinates, kernel maps and neighbour tables (CPU), and by kind.
+    pub kernel_maps_ms: f64,
+    pub kernel_maps_by_kind: std::collections::BTreeMap<&'static str, f64>,
+    /// Blocked on the GPU: the queued shaders finishing, and the readbacks.
+    pub gpu_wait_ms: f64,
+    /// Everything else before the decode: uploads, recording and submitting the shaders.
+    pub encode_ms: f64,
+    /// Survivors to detections: locations, per-level top-k, 3D NMS (CPU).
+    pub nms_ms: f64,
+    pub dispatches: u64,
+    /// Dispatches that were split into chunks to fit the binding size.
+    pub split_dispatches: u64,
+    pub readback_bytes: u64,
+    pub upload_bytes: u64,
+    /// The largest buffer bound whole, and the largest chunk binding (bytes).
+    pub max_whole_binding: u64,
+    pub max_chunk_binding: u64,
+}
+
+/// One scan's recording state: the encoder, the buffers to return to the pool after it, and
+/// the counters.
+struct Frame {
+    enc: wgpu::CommandEncoder,
+    keep: Vec<wgpu::Buffer>,
+    /// Neighbour tables by (input coordinate set, kernel): the convs of a level share one.
+    tables: HashMap<(usize, Kernel), KernelTable>,
+    stats: GpuStats,
+    maps: std::time::Duration,
+    wait: std::time::Duration,
+}
+
 impl GpuContext {
     pub fn new() -> Result<Self> {
         let adapter = select_adapter()?;
@@ -87,12 +153,12 @@ impl GpuContext {
             ..Default::default()
         }))
         .with_context(|| format!("opening adapter {}", info.name))?;
+        let module = |name: &str, src: &str| device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(name), source: wgpu::ShaderSource::Wgsl(src.into()) });
         let pipeline = |name: &str, src: &str| {
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(name), source: wgpu::ShaderSource::Wgsl(src.into()) });
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(name),
                 layout: None,
-                module: &module,
+                module: &module(name, src),
                 entry_point: Some("main"),
                 compilation_options: Default::default(),
                 cache: None,
@@ -108,7 +174,48 @@ impl GpuContext {
         let gather_add = pipeline("gather_add", include_str!("shaders/gather_add.wgsl"));
         let max_pool = pipeline("max_pool", include_str!("shaders/max_pool.wgsl"));
         let select = pipeline("select", include_str!("shaders/select.wgsl"));
-        Ok(GpuContext { device, queue, adapter_info: info, limits, conv, conv_tiled, tiled, gather_add, max_pool, select, pool: Default::default(), allocations: Default::default() })
+        let prune_keys = pipeline("prune_keys", include_str!("shaders/prune_keys.wgsl"));
+        let prune_mask = pipeline("prune_mask", include_str!("shaders/prune_mask.wgsl"));
+        // The sort's stages share one bind group; (k, j) come through a dynamic offset.
+        let entry = |binding: u32, ty: wgpu::BufferBindingType, dynamic: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: dynamic, min_binding_size: None },
+            count: None,
+        };
+        let bitonic_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("bitonic"),
+            entries: &[entry(0, wgpu::BufferBindingType::Storage { read_only: false }, false), entry(1, wgpu::BufferBindingType::Uniform, true)],
+        });
+        let bitonic_pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("bitonic"), bind_group_layouts: &[Some(&bitonic_layout)], immediate_size: 0 });
+        let bitonic = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("bitonic"),
+            layout: Some(&bitonic_pipeline_layout),
+            module: &module("bitonic", include_str!("shaders/bitonic.wgsl")),
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        Ok(GpuContext {
+            device,
+            queue,
+            adapter_info: info,
+            max_binding: limits.max_storage_buffer_binding_size as u64,
+            limits,
+            conv,
+            conv_tiled,
+            tiled,
+            gather_add,
+            max_pool,
+            select,
+            prune_keys,
+            prune_mask,
+            bitonic,
+            bitonic_layout,
+            bitonic_stages: Default::default(),
+            pool: Default::default(),
+            allocations: Default::default(),
+        })
     }
 
     /// "name (backend, device type)".
@@ -118,8 +225,11 @@ impl GpuContext {
 
     /// A buffer of at least `bytes` from the pool (or a new one of the size class).
     fn take(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
-        self.check_size(label, bytes)?;
-        let class = bytes.max(256).next_power_of_two().min(self.limits.max_storage_buffer_binding_size as u64).max(bytes);
+        let max = self.limits.max_buffer_size;
+        if bytes > max {
+            bail!("{label}: {bytes} bytes exceed the adapter's max_buffer_size {max}; thin the cloud (detect.max_points)");
+        }
+        let class = bytes.max(256).next_power_of_two().min(max).max(bytes);
         if let Some(b) = self.pool.lock().expect("pool lock").get_mut(&class).and_then(Vec::pop) {
             return Ok(b);
         }
@@ -142,17 +252,21 @@ impl GpuContext {
     }
 
     /// A pooled buffer holding `data` (written before the next submission).
-    fn upload(&self, label: &str, data: &[u8]) -> Result<wgpu::Buffer> {
+    fn upload(&self, f: &mut Frame, label: &str, data: &[u8]) -> Result<wgpu::Buffer> {
         let b = self.take(label, data.len().max(4) as u64)?;
         if !data.is_empty() {
             self.queue.write_buffer(&b, 0, data);
         }
+        f.stats.upload_bytes += data.len() as u64;
         Ok(b)
     }
 
-    /// A buffer holding `data` for the model's lifetime (weights), not pooled.
+    /// A buffer holding `data` for the model's lifetime (weights), not pooled. Weights are
+    /// read anywhere by the shaders, so each must fit one binding.
     fn storage(&self, label: &str, data: &[u8]) -> Result<wgpu::Buffer> {
-        self.check_size(label, data.len() as u64)?;
+        if data.len() as u64 > self.max_binding {
+            bail!("weight tensor '{label}': {} bytes exceed the adapter's max_storage_buffer_binding_size {}", data.len(), self.max_binding);
+        }
         // A zero-size binding is invalid: pad empty data to one word.
         let data = if data.is_empty() { &[0u8; 4][..] } else { data };
         Ok(self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: data, usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC }))
@@ -166,17 +280,9 @@ impl GpuContext {
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some("params"), contents: bytemuck::cast_slice(words), usage: wgpu::BufferUsages::UNIFORM })
     }
 
-    fn check_size(&self, label: &str, bytes: u64) -> Result<()> {
-        let max = self.limits.max_storage_buffer_binding_size as u64;
-        if bytes > max {
-            bail!("{label}: {bytes} bytes exceed the adapter's max_storage_buffer_binding_size {max}; thin the cloud (detect.max_points)");
-        }
-        Ok(())
-    }
-
     /// Workgroups for `threads` invocations, folded into two dimensions under the
     /// per-dimension limit.
-    fn groups(&self, threads: usize) -> Result<(u32, u32)> {
+    fn groups(&self, threads: usize) -> Result<(u32, u32, u32)> {
         let wg = (threads as u64).div_ceil(WORKGROUP as u64).max(1);
         let max = self.limits.max_compute_workgroups_per_dimension as u64;
         let x = wg.min(max);
@@ -184,29 +290,146 @@ impl GpuContext {
         if y > max {
             bail!("{threads} invocations exceed {max}x{max} workgroups");
         }
-        Ok((x as u32, y as u32))
+        Ok((x as u32, y as u32, 1))
     }
 
-    fn dispatch(&self, enc: &mut wgpu::CommandEncoder, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer], threads: usize) -> Result<()> {
-        let (x, y) = self.groups(threads)?;
-        self.dispatch_groups(enc, pipeline, buffers, (x, y, 1));
+    /// Dispatches `pipeline` over `rows` rows in as few chunks as keep every `Arg::Rows`
+    /// binding within `max_binding` (chunks are multiples of 64 rows, so offsets stay
+    /// aligned). `params(row0, rows)` gives a chunk's uniform words, `groups(rows)` its
+    /// workgroups. Nothing is dispatched for zero rows.
+    #[allow(clippy::too_many_arguments)]
+    fn dispatch_rows(&self, f: &mut Frame, what: &str, pipeline: &wgpu::ComputePipeline, rows: usize, args: &[Arg<'_>], params: &dyn Fn(usize, usize) -> Vec<u32>, groups: &dyn Fn(usize) -> Result<(u32, u32, u32)>) -> Result<()> {
+        if rows == 0 {
+            return Ok(());
+        }
+        let max = self.max_binding;
+        let mut widest = 4u64;
+        for a in args {
+            match a {
+                Arg::Whole(_, bytes) => {
+                    if *bytes > max {
+                        bail!("{what}: a {bytes}-byte buffer the shader reads whole exceeds the adapter's max_storage_buffer_binding_size {max}; thin the cloud (detect.max_points)");
+                    }
+                    f.stats.max_whole_binding = f.stats.max_whole_binding.max(*bytes);
+                }
+                Arg::Rows(_, per_row) => widest = widest.max(*per_row),
+                Arg::Params => {}
+            }
+        }
+        let chunk = if rows as u64 * widest <= max { rows } else { ((max / widest) / CHUNK_ROWS * CHUNK_ROWS) as usize };
+        if chunk == 0 {
+            bail!("{what}: {CHUNK_ROWS} rows of {widest} bytes exceed the adapter's max_storage_buffer_binding_size {max}");
+        }
+        let layout = pipeline.get_bind_group_layout(0);
+        let mut row0 = 0;
+        let mut pieces = 0;
+        while row0 < rows {
+            let n = chunk.min(rows - row0);
+            let uniform = self.uniform(&params(row0, n));
+            let entries: Vec<wgpu::BindGroupEntry> = args
+                .iter()
+                .enumerate()
+                .map(|(i, a)| {
+                    let resource = match a {
+                        Arg::Whole(b, bytes) => wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: b, offset: 0, size: wgpu::BufferSize::new(bytes.max(&4).next_multiple_of(4)) }),
+                        Arg::Rows(b, per_row) => {
+                            f.stats.max_chunk_binding = f.stats.max_chunk_binding.max(n as u64 * per_row);
+                            wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: b, offset: row0 as u64 * per_row, size: wgpu::BufferSize::new(n as u64 * per_row) })
+                        }
+                        Arg::Params => uniform.as_entire_binding(),
+                    };
+                    wgpu::BindGroupEntry { binding: i as u32, resource }
+                })
+                .collect();
+            let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(what), layout: &layout, entries: &entries });
+            let g = groups(n)?;
+            {
+                let mut pass = f.enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(what), timestamp_writes: None });
+                pass.set_pipeline(pipeline);
+                pass.set_bind_group(0, &bind, &[]);
+                pass.dispatch_workgroups(g.0, g.1, g.2);
+            }
+            f.keep_uniform(uniform);
+            pieces += 1;
+            row0 += n;
+        }
+        f.stats.dispatches += pieces;
+        if pieces > 1 {
+            f.stats.split_dispatches += 1;
+        }
         Ok(())
     }
 
-    fn dispatch_groups(&self, enc: &mut wgpu::CommandEncoder, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer], groups: (u32, u32, u32)) {
-        let layout = pipeline.get_bind_group_layout(0);
-        let entries: Vec<wgpu::BindGroupEntry> = buffers.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() }).collect();
-        let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
-        pass.set_pipeline(pipeline);
-        pass.set_bind_group(0, &bind, &[]);
-        pass.dispatch_workgroups(groups.0, groups.1, groups.2);
+    /// Sorts `keys` ((key, site) pairs, a power of two of them) best first on the GPU: all
+    /// the bitonic stages in one compute pass, one bind group.
+    fn bitonic_sort(&self, f: &mut Frame, keys: &wgpu::Buffer, n: usize) -> Result<()> {
+        debug_assert!(n.is_power_of_two());
+        let bytes = n as u64 * 8;
+        if bytes > self.max_binding {
+            bail!("pruning: sorting {n} sites needs {bytes} bytes in one binding, over the adapter's max_storage_buffer_binding_size {}; lower prune_keep or thin the cloud", self.max_binding);
+        }
+        let log = n.trailing_zeros();
+        let align = (self.limits.min_uniform_buffer_offset_alignment as u64).max(16);
+        let stages = {
+            let mut cache = self.bitonic_stages.lock().expect("stage lock");
+            cache
+                .entry(log)
+                .or_insert_with(|| {
+                    let mut words: Vec<u32> = Vec::new();
+                    let mut count = 0;
+                    let mut k = 2usize;
+                    while k <= n {
+                        let mut j = k / 2;
+                        while j >= 1 {
+                            let mut entry = vec![0u32; (align / 4) as usize];
+                            entry[..3].copy_from_slice(&[j as u32, k as u32, n as u32]);
+                            words.extend(entry);
+                            count += 1;
+                            j /= 2;
+                        }
+                        k *= 2;
+                    }
+                    let words = if words.is_empty() { vec![0u32; (align / 4) as usize] } else { words };
+                    Arc::new((self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some("bitonic stages"), contents: bytemuck::cast_slice(&words), usage: wgpu::BufferUsages::UNIFORM }), count))
+                })
+                .clone()
+        };
+        let (stage_buf, count) = (&stages.0, stages.1);
+        if count == 0 {
+            return Ok(());
+        }
+        let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("bitonic"),
+            layout: &self.bitonic_layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: keys, offset: 0, size: wgpu::BufferSize::new(bytes) }) },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: stage_buf, offset: 0, size: wgpu::BufferSize::new(16) }) },
+            ],
+        });
+        f.stats.max_whole_binding = f.stats.max_whole_binding.max(bytes);
+        let g = self.groups(n)?;
+        let mut pass = f.enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("bitonic"), timestamp_writes: None });
+        pass.set_pipeline(&self.bitonic);
+        for s in 0..count {
+            pass.set_bind_group(0, &bind, &[(s as u64 * align) as u32]);
+            pass.dispatch_workgroups(g.0, g.1, g.2);
+        }
+        f.stats.dispatches += count as u64;
+        Ok(())
     }
 
-    /// Copies `floats` values of `buffer` back to the host (submits `enc` first).
-    fn read(&self, enc: wgpu::CommandEncoder, buffer: &wgpu::Buffer, floats: usize) -> Result<Vec<f32>> {
-        let mut enc = enc;
-        let size = (floats * 4) as u64;
+    /// Copies `words` 32-bit values of `buffer` back to the host (submits what is recorded).
+    fn read(&self, f: &mut Frame, buffer: &wgpu::Buffer, words: usize) -> Result<Vec<u32>> {
+        let enc = std::mem::replace(&mut f.enc, self.device.create_command_encoder(&Default::default()));
+        let started = std::time::Instant::now();
+        let out = self.read_now(enc, buffer, words);
+        f.wait += started.elapsed();
+        f.stats.readback_bytes += words as u64 * 4;
+        out
+    }
+
+    fn read_now(&self, mut enc: wgpu::CommandEncoder, buffer: &wgpu::Buffer, words: usize) -> Result<Vec<u32>> {
+        let size = (words * 4) as u64;
         if size == 0 {
             self.queue.submit([enc.finish()]);
             return Ok(Vec::new());
@@ -222,10 +445,42 @@ impl GpuContext {
         self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("waiting for the GPU: {e:?}"))?;
         rx.recv().context("readback callback")?.map_err(|e| anyhow::anyhow!("mapping the readback buffer: {e:?}"))?;
         let data = slice.get_mapped_range().map_err(|e| anyhow::anyhow!("reading the mapped buffer: {e:?}"))?;
-        let out = bytemuck::cast_slice::<u8, f32>(&data).to_vec();
+        let out = bytemuck::cast_slice::<u8, u32>(&data).to_vec();
         drop(data);
         staging.unmap();
         Ok(out)
+    }
+
+    fn read_f32(&self, f: &mut Frame, buffer: &wgpu::Buffer, floats: usize) -> Result<Vec<f32>> {
+        Ok(self.read(f, buffer, floats)?.into_iter().map(f32::from_bits).collect())
+    }
+}
+
+/// One kernel map as the GPU uses it: output coordinates and the uploaded neighbour table.
+struct KernelTable {
+    /// Holds the input coordinates alive, so that their address (the cache key) is not
+    /// reused by another set within the scan.
+    _input: Arc<Vec<Coord>>,
+    coords: Arc<Vec<Coord>>,
+    hash: Arc<CoordHash>,
+    stride: i32,
+    table: Arc<wgpu::Buffer>,
+    k: usize,
+}
+
+impl Frame {
+    /// Uniform buffers are not pooled; they live until the scan's work is submitted.
+    fn keep_uniform(&mut self, b: wgpu::Buffer) {
+        self.keep.push(b);
+    }
+
+    /// Times a CPU kernel-map step of kind `what`.
+    fn map<T>(&mut self, what: &'static str, step: impl FnOnce() -> T) -> T {
+        let started = std::time::Instant::now();
+        let out = step();
+        self.maps += started.elapsed();
+        *self.stats.kernel_maps_by_kind.entry(what).or_default() += started.elapsed().as_secs_f64() * 1e3;
+        out
     }
 }
 
@@ -258,7 +513,7 @@ enum Plan {
     Other,
 }
 
-/// Host-side head outputs of one level.
+/// Host-side head outputs of one level (`GpuModel::forward`).
 pub struct GpuHead {
     pub coords: Vec<Coord>,
     pub stride: i32,
@@ -266,8 +521,13 @@ pub struct GpuHead {
     pub ctr: Vec<f32>,
     pub reg: Vec<f32>,
     pub occ: Vec<f32>,
-    /// All sites' class logits when only survivors were read back and a pruning needs them.
-    pub pruning_cls: Option<(Vec<Coord>, Vec<f32>)>,
+}
+
+/// What a head leaves for the rest of the scan: its outputs read back whole (`forward`), or
+/// its decoded survivors (`detect`); and, when a pruning reads it, its class logits on the GPU.
+enum HeadResult {
+    Full(GpuHead),
+    Survivors { candidates: Vec<Detection> },
 }
 
 pub struct GpuModel {
@@ -402,97 +662,146 @@ impl GpuModel {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn conv(&self, enc: &mut wgpu::CommandEncoder, keep: &mut Vec<wgpu::Buffer>, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>) -> Result<GpuSparse> {
-        let (coords, hash, stride, table, k): (Arc<Vec<Coord>>, Arc<CoordHash>, i32, Vec<i32>, usize) = match kernel {
-            Kernel::One => (x.coords.clone(), x.hash.clone(), x.stride, (0..x.coords.len() as i32).collect(), 1),
-            Kernel::Sub3 => (x.coords.clone(), x.hash.clone(), x.stride, kmap::submanifold(&x.coords, &x.hash, x.stride, 3).neighbour_table(), 27),
-            Kernel::Down3 | Kernel::Down1 => {
-                let kk = if kernel == Kernel::Down3 { 3 } else { 1 };
-                let (c, h, map) = kmap::strided(&x.coords, &x.hash, x.stride, kk);
-                (Arc::new(c), Arc::new(h), x.stride * 2, map.neighbour_table(), map.volume())
-            }
-            Kernel::Up2 => {
-                let (c, h, map) = kmap::generative_transpose(&x.coords, x.stride);
-                // Children are parent-major (row = parent·8 + offset): one live entry each.
-                let mut t = vec![-1i32; map.n_out * 8];
-                for o in 0..map.n_out {
-                    t[o * 8 + o % 8] = (o / 8) as i32;
+    fn conv(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>) -> Result<GpuSparse> {
+        let key = (Arc::as_ptr(&x.coords) as usize, kernel);
+        if !f.tables.contains_key(&key) {
+            let (coords, hash, stride, table, k): (Arc<Vec<Coord>>, Arc<CoordHash>, i32, Vec<i32>, usize) = f.map(kernel_name(kernel), || match kernel {
+                Kernel::One => (x.coords.clone(), x.hash.clone(), x.stride, (0..x.coords.len() as i32).collect(), 1),
+                Kernel::Sub3 => (x.coords.clone(), x.hash.clone(), x.stride, kmap::neighbour_table(&x.coords, &x.hash, &kmap::kernel_offsets(3), x.stride), 27),
+                Kernel::Down3 | Kernel::Down1 => {
+                    // As kmap::strided, the table built directly.
+                    let offsets = kmap::kernel_offsets(if kernel == Kernel::Down3 { 3 } else { 1 });
+                    let (c, h) = kmap::downsample_coords(&x.coords, x.stride);
+                    let t = kmap::neighbour_table(&c, &x.hash, &offsets, x.stride);
+                    (Arc::new(c), Arc::new(h), x.stride * 2, t, offsets.len())
                 }
-                (Arc::new(c), Arc::new(h), x.stride / 2, t, 8)
-            }
-        };
+                Kernel::Up2 => {
+                    let (c, h, map) = kmap::generative_transpose(&x.coords, x.stride);
+                    // Children are parent-major (row = parent·8 + offset): one live entry each.
+                    let mut t = vec![-1i32; map.n_out * 8];
+                    for o in 0..map.n_out {
+                        t[o * 8 + o % 8] = (o / 8) as i32;
+                    }
+                    (Arc::new(c), Arc::new(h), x.stride / 2, t, 8)
+                }
+            });
+            let table = Arc::new(self.ctx.upload(f, "table", bytemuck::cast_slice(&table))?);
+            f.tables.insert(key, KernelTable { _input: x.coords.clone(), coords, hash, stride, table, k });
+        }
+        let t = &f.tables[&key];
+        let (coords, hash, stride, k) = (t.coords.clone(), t.hash.clone(), t.stride, t.k);
+        // The table stays in the cache until the scan ends.
+        let table_buf = t.table.clone();
         let n_out = coords.len();
-        let table_buf = self.ctx.upload("table", bytemuck::cast_slice(&table))?;
         let y = self.ctx.output("conv out", n_out * c_out)?;
-        let bias = wts.bias.as_ref().unwrap_or(&self.dummy);
+        let bias = wts.bias.as_ref().map_or(Arg::Whole(&self.dummy, 16), |b| Arg::Whole(b, c_out as u64 * 4));
         if let Some(r) = residual {
             if r.coords.len() != n_out || r.channels != c_out {
                 bail!("a fused residual add of {}x{} onto {n_out}x{c_out}", r.coords.len(), r.channels);
             }
         }
         let (has_res, res) = match residual {
-            Some(r) => (1u32, &*r.feats),
-            None => (0u32, &self.dummy),
+            Some(r) => (1u32, Arg::Rows(&r.feats, c_out as u64 * 4)),
+            None => (0u32, Arg::Whole(&self.dummy, 16)),
         };
-        if self.ctx.tiled {
+        let x_arg = Arg::Whole(&x.feats, (x.coords.len() * c_in * 4) as u64);
+        let w_arg = Arg::Whole(&wts.w, (k * c_in * c_out * 4) as u64);
+        let args = [x_arg, Arg::Rows(&table_buf, k as u64 * 4), w_arg, bias, Arg::Rows(&y, c_out as u64 * 4), Arg::Params, res];
+        let has_bias = u32::from(wts.bias.is_some());
+        let ctx = &self.ctx;
+        if ctx.tiled {
             // 16×16 tiles: channel tiles along x, site tiles along y, folded into z past the limit.
-            let max = self.ctx.limits.max_compute_workgroups_per_dimension;
-            let (cx, rows) = (c_out.div_ceil(16) as u32, n_out.div_ceil(16).max(1) as u32);
-            let (ry, rz) = (rows.min(max), rows.div_ceil(max));
+            let max = ctx.limits.max_compute_workgroups_per_dimension;
+            let tiles = |n: usize| -> (u32, u32, u32) {
+                let rows = n.div_ceil(16).max(1) as u32;
+                (c_out.div_ceil(16) as u32, rows.min(max), rows.div_ceil(max))
+            };
+            let (cx, _, rz) = tiles(n_out);
             if rz > max || cx > max {
                 bail!("a {n_out}-site conv needs more workgroups than the adapter allows");
             }
-            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), ry, has_res]);
-            self.ctx.dispatch_groups(enc, &self.ctx.conv_tiled, &[&x.feats, &table_buf, &wts.w, bias, &y, &params, res], (cx, ry, rz));
-            keep.push(params);
+            ctx.dispatch_rows(f, "conv", &ctx.conv_tiled, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, tiles(n).1, has_res], &|n| Ok(tiles(n)))?;
         } else {
-            let params = self.ctx.uniform(&[n_out as u32, k as u32, c_in as u32, c_out as u32, act, u32::from(wts.bias.is_some()), has_res, 0]);
-            self.ctx.dispatch(enc, &self.ctx.conv, &[&x.feats, &table_buf, &wts.w, bias, &y, &params, res], n_out * c_out)?;
-            keep.push(params);
+            ctx.dispatch_rows(f, "conv", &ctx.conv, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, has_res, 0], &|n| ctx.groups(n * c_out))?;
         }
-        keep.push(table_buf);
         Ok(GpuSparse { coords, hash, stride, feats: Arc::new(y), channels: c_out })
     }
 
-    fn gather_add(&self, enc: &mut wgpu::CommandEncoder, keep: &mut Vec<wgpu::Buffer>, a: &wgpu::Buffer, ia: &[i32], b: Option<(&wgpu::Buffer, &[i32])>, c: usize, relu: bool) -> Result<wgpu::Buffer> {
+    /// y[i] = a[ia[i]] + b[ib[i]] (rows of `c` channels; -1 = zero), `na`/`nb` rows in a/b.
+    #[allow(clippy::too_many_arguments)]
+    fn gather_add(&self, f: &mut Frame, a: &wgpu::Buffer, na: usize, ia: &[i32], b: Option<(&wgpu::Buffer, usize, &[i32])>, c: usize, relu: bool) -> Result<wgpu::Buffer> {
         let n = ia.len();
-        let ia_buf = self.ctx.upload("rows a", bytemuck::cast_slice(ia))?;
+        let ia_buf = self.ctx.upload(f, "rows a", bytemuck::cast_slice(ia))?;
         let none = vec![-1i32; n];
-        let (b_buf, ib) = match b {
-            Some((buf, ib)) => (buf, ib),
-            None => (&self.dummy, none.as_slice()),
+        let (b_arg, ib) = match b {
+            Some((buf, nb, ib)) => (Arg::Whole(buf, (nb * c * 4) as u64), ib),
+            None => (Arg::Whole(&self.dummy, 16), none.as_slice()),
         };
-        let ib_buf = self.ctx.upload("rows b", bytemuck::cast_slice(ib))?;
+        let ib_buf = self.ctx.upload(f, "rows b", bytemuck::cast_slice(ib))?;
         let y = self.ctx.output("gather out", n * c)?;
-        let params = self.ctx.uniform(&[n as u32, c as u32, u32::from(relu), 0]);
-        self.ctx.dispatch(enc, &self.ctx.gather_add, &[a, &ia_buf, b_buf, &ib_buf, &y, &params], n * c)?;
-        keep.extend([ia_buf, ib_buf, params]);
+        let ctx = &self.ctx;
+        let args = [Arg::Whole(a, (na * c * 4) as u64), Arg::Rows(&ia_buf, 4), b_arg, Arg::Rows(&ib_buf, 4), Arg::Rows(&y, c as u64 * 4), Arg::Params];
+        ctx.dispatch_rows(f, "gather/add", &ctx.gather_add, n, &args, &|_, n| vec![n as u32, c as u32, u32::from(relu), 0], &|n| ctx.groups(n * c))?;
+        f.keep.extend([ia_buf, ib_buf]);
         Ok(y)
+    }
+
+    /// Keeps the `max_keep` sites of `x` whose parents at the pruning head score highest
+    /// (ties: the lower site), never a site without a parent: `kmap::prune_rows` on the GPU.
+    /// Returns the kept rows, ascending.
+    fn prune_rows(&self, f: &mut Frame, x: &GpuSparse, head: &(Vec<Coord>, i32, wgpu::Buffer), max_keep: usize) -> Result<Vec<u32>> {
+        let ctx = &self.ctx;
+        let (parent_coords, s, cls) = head;
+        let classes = self.graph.config.classes.len().max(1);
+        let parent: Vec<i32> = f.map("prune parents", || {
+            let parents = CoordHash::from_coords(parent_coords);
+            x.coords.iter().map(|c| parents.get(c.map(|v| v.div_euclid(*s) * s)).map_or(-1, |i| i as i32)).collect()
+        });
+        let n = x.coords.len();
+        let n_pad = n.next_power_of_two();
+        let parent_buf = ctx.upload(f, "prune parents", bytemuck::cast_slice(&parent))?;
+        let keys = ctx.take("prune keys", n_pad as u64 * 8)?;
+        let cls_arg = Arg::Whole(cls, (parent_coords.len() * classes * 4) as u64);
+        ctx.dispatch_rows(f, "prune keys", &ctx.prune_keys, n_pad, &[cls_arg, Arg::Whole(&parent_buf, n as u64 * 4), Arg::Rows(&keys, 8), Arg::Params], &|row0, rows| vec![rows as u32, n as u32, classes as u32, row0 as u32], &|rows| ctx.groups(rows))?;
+        ctx.bitonic_sort(f, &keys, n_pad)?;
+        let words = n.div_ceil(32);
+        let mask = ctx.take("prune mask", words.max(1) as u64 * 4)?;
+        f.enc.clear_buffer(&mask, 0, None);
+        // Keys of -inf (no parent) and below never pass the floor.
+        let floor = !f32::NEG_INFINITY.to_bits();
+        let keep = max_keep.min(n);
+        ctx.dispatch_rows(f, "prune mask", &ctx.prune_mask, keep, &[Arg::Whole(&keys, n_pad as u64 * 8), Arg::Whole(&mask, words as u64 * 4), Arg::Params], &|row0, rows| vec![rows as u32, row0 as u32, floor, 0], &|rows| ctx.groups(rows))?;
+        let bits = ctx.read(f, &mask, words)?;
+        f.keep.extend([parent_buf, keys, mask]);
+        Ok((0..n as u32).filter(|i| bits[(*i / 32) as usize] >> (i % 32) & 1 == 1).collect())
     }
 
     /// The heads' outputs for coloured points (m) as the CPU executor's `forward` gives them.
     pub fn forward(&self, voxels: &crate::sparse::Voxels) -> Result<Vec<GpuHead>> {
-        self.run(voxels, None)
+        let (heads, _) = self.run(voxels, None)?;
+        heads
+            .into_iter()
+            .map(|h| match h {
+                HeadResult::Full(h) => Ok(h),
+                HeadResult::Survivors { .. } => bail!("a head returned survivors when all outputs were asked for"),
+            })
+            .collect()
     }
 
-    /// With `survivors: Some(threshold)`, each head returns only the sites some class scores
-    /// above `threshold` at (selected on the GPU; only those are read back), in site order.
-    fn run(&self, voxels: &crate::sparse::Voxels, survivors: Option<f64>) -> Result<Vec<GpuHead>> {
+    /// With `survivors: Some(params)`, each head decodes on the GPU and returns only its
+    /// candidates over `params.score_threshold` (only those are read back), in site order.
+    fn run(&self, voxels: &crate::sparse::Voxels, survivors: Option<&DetectParams>) -> Result<(Vec<HeadResult>, Frame)> {
         let prune_sources: std::collections::HashSet<usize> = self.graph.nodes.iter().filter_map(|n| if let Node::Prune { by, .. } = n { Some(*by) } else { None }).collect();
         let ctx = &self.ctx;
+        let mut f = Frame { enc: ctx.device.create_command_encoder(&Default::default()), keep: Vec::new(), tables: HashMap::new(), stats: GpuStats::default(), maps: Default::default(), wait: Default::default() };
         let flat: Vec<f32> = voxels.features.iter().flatten().copied().collect();
-        let input = GpuSparse {
-            coords: Arc::new(voxels.coords.clone()),
-            hash: Arc::new(CoordHash::from_coords(&voxels.coords)),
-            stride: 1,
-            feats: Arc::new(ctx.upload("input", bytemuck::cast_slice(&flat))?),
-            channels: 3,
-        };
+        let input_feats = ctx.upload(&mut f, "input", bytemuck::cast_slice(&flat))?;
+        let input = GpuSparse { coords: Arc::new(voxels.coords.clone()), hash: Arc::new(f.map("coordinate hash", || CoordHash::from_coords(&voxels.coords))), stride: 1, feats: Arc::new(input_feats), channels: 3 };
         let mut input = Some(input);
         let mut values: Vec<Option<GpuSparse>> = vec![None; self.graph.nodes.len()];
-        let mut heads: HashMap<usize, GpuHead> = HashMap::new();
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        let mut keep: Vec<wgpu::Buffer> = Vec::new();
+        let mut heads: HashMap<usize, HeadResult> = HashMap::new();
+        // A pruning head's coordinates, stride and class logits, left on the GPU for the prune.
+        let mut prune_cls: HashMap<usize, (Vec<Coord>, i32, wgpu::Buffer)> = HashMap::new();
         let get = |values: &Vec<Option<GpuSparse>>, i: usize| -> Result<GpuSparse> { values[i].clone().with_context(|| format!("graph node {i} has no value yet")) };
         for (id, node) in self.graph.nodes.iter().enumerate() {
             match (node, self.plan[id]) {
@@ -500,14 +809,15 @@ impl GpuModel {
                 (Node::Input, _) => values[id] = Some(input.take().context("the graph has one input")?),
                 (Node::Conv { x, kernel, c_in, c_out, .. }, Plan::Conv { store, act, residual }) => {
                     let res = residual.map(|r| get(&values, r)).transpose()?;
-                    let y = self.conv(&mut enc, &mut keep, &get(&values, *x)?, *kernel, *c_in, *c_out, &self.convs[&id], act, res.as_ref())?;
+                    let y = self.conv(&mut f, &get(&values, *x)?, *kernel, *c_in, *c_out, &self.convs[&id], act, res.as_ref())?;
                     values[id] = Some(y.clone());
                     values[store] = Some(y);
                 }
                 (Node::Add { a, b }, Plan::Add { store, relu }) => {
                     let (a, b) = (get(&values, *a)?, get(&values, *b)?);
-                    let idx: Vec<i32> = (0..a.coords.len() as i32).collect();
-                    let y = self.gather_add(&mut enc, &mut keep, &a.feats, &idx, Some((&b.feats, &idx)), a.channels, relu)?;
+                    let n = a.coords.len();
+                    let idx: Vec<i32> = (0..n as i32).collect();
+                    let y = self.gather_add(&mut f, &a.feats, n, &idx, Some((&b.feats, n, &idx)), a.channels, relu)?;
                     let v = GpuSparse { feats: Arc::new(y), ..a };
                     values[id] = Some(v.clone());
                     values[store] = Some(v);
@@ -515,50 +825,50 @@ impl GpuModel {
                 (Node::BatchNorm { .. } | Node::Relu { .. } | Node::Elu { .. }, _) => bail!("graph node {id}: a batch norm or activation that does not follow a conv alone is not supported by the GPU executor"),
                 (Node::MaxPool { x }, _) => {
                     let x = get(&values, *x)?;
-                    let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, 2);
-                    let table = map.neighbour_table();
-                    let t = ctx.upload("pool table", bytemuck::cast_slice(&table))?;
-                    let y = ctx.output("pool out", map.n_out * x.channels)?;
-                    let params = ctx.uniform(&[map.n_out as u32, x.channels as u32, 0, 0]);
-                    ctx.dispatch(&mut enc, &ctx.max_pool, &[&x.feats, &t, &y, &params], map.n_out * x.channels)?;
-                    keep.extend([t, params]);
+                    let (coords, hash, table) = f.map("max pool", || {
+                        let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, 2);
+                        (coords, hash, map.neighbour_table())
+                    });
+                    let n_out = coords.len();
+                    let t = ctx.upload(&mut f, "pool table", bytemuck::cast_slice(&table))?;
+                    let y = ctx.output("pool out", n_out * x.channels)?;
+                    let c = x.channels;
+                    let args = [Arg::Whole(&x.feats, (x.coords.len() * c * 4) as u64), Arg::Rows(&t, 32), Arg::Rows(&y, c as u64 * 4), Arg::Params];
+                    ctx.dispatch_rows(&mut f, "max pool", &ctx.max_pool, n_out, &args, &|_, n| vec![n as u32, c as u32, 0, 0], &|n| ctx.groups(n * c))?;
+                    f.keep.push(t);
                     values[id] = Some(GpuSparse { coords: Arc::new(coords), hash: Arc::new(hash), stride: x.stride * 2, feats: Arc::new(y), channels: x.channels });
                 }
                 (Node::UnionAdd { a, b }, _) => {
                     let (a, b) = (get(&values, *a)?, get(&values, *b)?);
-                    let (u, hash) = kmap::union(&a.coords, &b.coords);
-                    let place = |rows: &[u32]| {
-                        let mut pos = vec![-1i32; u.coords.len()];
-                        for (i, r) in rows.iter().enumerate() {
-                            pos[*r as usize] = i as i32;
-                        }
-                        pos
-                    };
-                    let (ia, ib) = (place(&u.a_rows), place(&u.b_rows));
-                    let y = self.gather_add(&mut enc, &mut keep, &a.feats, &ia, Some((&b.feats, &ib)), a.channels, false)?;
+                    let (u, hash, ia, ib) = f.map("union", || {
+                        let (u, hash) = kmap::union(&a.coords, &b.coords);
+                        let place = |rows: &[u32]| {
+                            let mut pos = vec![-1i32; u.coords.len()];
+                            for (i, r) in rows.iter().enumerate() {
+                                pos[*r as usize] = i as i32;
+                            }
+                            pos
+                        };
+                        let (ia, ib) = (place(&u.a_rows), place(&u.b_rows));
+                        (u, hash, ia, ib)
+                    });
+                    let y = self.gather_add(&mut f, &a.feats, a.coords.len(), &ia, Some((&b.feats, b.coords.len(), &ib)), a.channels, false)?;
                     values[id] = Some(GpuSparse { coords: Arc::new(u.coords), hash: Arc::new(hash), stride: a.stride, feats: Arc::new(y), channels: a.channels });
                 }
                 (Node::Prune { x, by, keep: max_keep }, _) => {
                     let x = get(&values, *x)?;
+                    let head = prune_cls.remove(by).with_context(|| format!("graph node {id} prunes by head {by}, which has not run"))?;
                     if x.coords.len() <= *max_keep {
+                        f.keep.push(head.2);
                         values[id] = Some(x);
                         continue;
                     }
-                    let h = &heads[by];
-                    let (parent_coords, parent_cls) = match &h.pruning_cls {
-                        Some((c, l)) => (c, l),
-                        None => (&h.coords, &h.cls),
-                    };
-                    let classes = self.graph.config.classes.len().max(1);
-                    let parent_scores: Vec<f32> = parent_cls.chunks(classes).map(|c| c.iter().copied().fold(f32::NEG_INFINITY, f32::max)).collect();
-                    let parents = CoordHash::from_coords(parent_coords);
-                    let s = h.stride;
-                    let scores: Vec<f32> = x.coords.iter().map(|c| parents.get(c.map(|v| v.div_euclid(s) * s)).map_or(f32::NEG_INFINITY, |i| parent_scores[i as usize])).collect();
-                    let rows = kmap::prune_rows(&scores, f32::NEG_INFINITY, *max_keep);
+                    let rows = self.prune_rows(&mut f, &x, &head, *max_keep)?;
+                    f.keep.push(head.2);
                     let coords: Vec<Coord> = rows.iter().map(|r| x.coords[*r as usize]).collect();
                     let ia: Vec<i32> = rows.iter().map(|r| *r as i32).collect();
-                    let y = self.gather_add(&mut enc, &mut keep, &x.feats, &ia, None, x.channels, false)?;
-                    let hash = CoordHash::from_coords(&coords);
+                    let y = self.gather_add(&mut f, &x.feats, x.coords.len(), &ia, None, x.channels, false)?;
+                    let hash = f.map("coordinate hash", || CoordHash::from_coords(&coords));
                     values[id] = Some(GpuSparse { coords: Arc::new(coords), hash: Arc::new(hash), stride: x.stride, feats: Arc::new(y), channels: x.channels });
                 }
                 (Node::Head { x, level }, _) => {
@@ -567,92 +877,163 @@ impl GpuModel {
                     let w = &self.heads[*level];
                     let mut outs = Vec::new();
                     for (i, c_out) in [classes, 1, 6, 1].into_iter().enumerate() {
-                        let y = self.conv(&mut enc, &mut keep, &x, Kernel::One, x.channels, c_out, &w[i], 0, None)?;
+                        let y = self.conv(&mut f, &x, Kernel::One, x.channels, c_out, &w[i], 0, None)?;
                         outs.push((y, c_out));
                     }
-                    // Read back: everything, or the survivors only (plus the class logits a
-                    // later pruning needs). Reading submits what is queued.
+                    // Read back: everything, or the decoded survivors only. Reading submits
+                    // what is recorded.
                     let n = x.coords.len();
-                    let fresh = |enc: &mut wgpu::CommandEncoder| std::mem::replace(enc, ctx.device.create_command_encoder(&Default::default()));
-                    let head = match survivors {
+                    let result = match survivors {
                         None => {
                             let mut host = Vec::new();
                             for (y, c_out) in &outs {
-                                host.push(ctx.read(fresh(&mut enc), &y.feats, n * c_out)?);
+                                host.push(ctx.read_f32(&mut f, &y.feats, n * c_out)?);
                             }
                             let occ = host.pop().expect("4 outputs");
                             let reg = host.pop().expect("4 outputs");
                             let ctr = host.pop().expect("4 outputs");
                             let cls = host.pop().expect("4 outputs");
-                            GpuHead { coords: x.coords.to_vec(), stride: x.stride, cls, ctr, reg, occ, pruning_cls: None }
+                            HeadResult::Full(GpuHead { coords: x.coords.to_vec(), stride: x.stride, cls, ctr, reg, occ })
                         }
-                        Some(threshold) => {
-                            let stride = classes + 9;
-                            let count = ctx.upload("count", &[0u8; 4])?;
-                            let out = ctx.output("survivors", n * stride)?;
-                            // Slightly below the threshold: the host applies the exact one.
-                            let params = ctx.uniform(&[n as u32, classes as u32, ((threshold as f32) * (1.0 - 1e-5)).to_bits(), 0]);
-                            ctx.dispatch(&mut enc, &ctx.select, &[&outs[0].0.feats, &outs[1].0.feats, &outs[2].0.feats, &outs[3].0.feats, &count, &out, &params], n)?;
-                            let m = ctx.read(fresh(&mut enc), &count, 1)?[0].to_bits() as usize;
-                            let mut rows: Vec<Vec<f32>> = ctx.read(fresh(&mut enc), &out, m * stride)?.chunks(stride).map(<[f32]>::to_vec).collect();
-                            rows.sort_by_key(|r| r[0].to_bits());
-                            let mut h = GpuHead { coords: Vec::with_capacity(m), stride: x.stride, cls: vec![], ctr: vec![], reg: vec![], occ: vec![], pruning_cls: None };
-                            for r in &rows {
-                                h.coords.push(x.coords[r[0].to_bits() as usize]);
-                                h.cls.extend_from_slice(&r[1..1 + classes]);
-                                h.ctr.push(r[1 + classes]);
-                                h.reg.extend_from_slice(&r[2 + classes..8 + classes]);
-                                h.occ.push(r[8 + classes]);
-                            }
-                            if prune_sources.contains(&id) {
-                                h.pruning_cls = Some((x.coords.to_vec(), ctx.read(fresh(&mut enc), &outs[0].0.feats, n * classes)?));
-                            }
-                            keep.extend([count, out, params]);
-                            h
-                        }
+                        Some(params) => HeadResult::Survivors { candidates: self.decode_on_gpu(&mut f, &x, &outs, params)? },
                     };
-                    for b in keep.drain(..) {
-                        if b.usage().contains(wgpu::BufferUsages::STORAGE) {
-                            ctx.give(b);
-                        }
+                    let mut outs = outs.into_iter();
+                    let cls_out = outs.next().expect("4 outputs").0;
+                    if prune_sources.contains(&id) {
+                        let cls = Arc::try_unwrap(cls_out.feats).ok().context("the head's class logits are shared")?;
+                        prune_cls.insert(id, (x.coords.to_vec(), x.stride, cls));
+                    } else if let Ok(b) = Arc::try_unwrap(cls_out.feats) {
+                        ctx.give(b);
                     }
                     for (y, _) in outs {
                         if let Ok(b) = Arc::try_unwrap(y.feats) {
                             ctx.give(b);
                         }
                     }
-                    heads.insert(id, head);
+                    heads.insert(id, result);
                     values[id] = Some(x);
                 }
                 (node, plan) => bail!("graph node {id} ({node:?}) has an unexpected plan {}", if plan == Plan::Other { "other" } else { "fused" }),
             }
         }
-        // Every feature buffer goes back to the pool (all work has completed: the last head
-        // waited for its readback).
-        // (A tensor stored at several node ids unwraps at its last reference.)
-        for b in keep.drain(..) {
+        // Wait for everything recorded since the last readback before the buffers go back to
+        // the pool for the next scan.
+        let started = std::time::Instant::now();
+        let enc = std::mem::replace(&mut f.enc, ctx.device.create_command_encoder(&Default::default()));
+        ctx.queue.submit([enc.finish()]);
+        ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("waiting for the GPU: {e:?}"))?;
+        f.wait += started.elapsed();
+        for b in f.keep.drain(..) {
             if b.usage().contains(wgpu::BufferUsages::STORAGE) {
                 ctx.give(b);
             }
         }
+        for (_, (_, _, b)) in prune_cls.drain() {
+            ctx.give(b);
+        }
+        for (_, t) in f.tables.drain() {
+            if let Ok(b) = Arc::try_unwrap(t.table) {
+                ctx.give(b);
+            }
+        }
+        // (A tensor stored at several node ids unwraps at its last reference.)
         for v in values.into_iter().flatten() {
             if let Ok(b) = Arc::try_unwrap(v.feats) {
                 ctx.give(b);
             }
         }
-        Ok(self.graph.heads.iter().map(|h| heads.remove(h).expect("every head ran")).collect())
+        let heads = self.graph.heads.iter().map(|h| heads.remove(h).expect("every head ran")).collect();
+        Ok((heads, f))
+    }
+
+    /// One head's decode on the GPU (`select.wgsl`): its candidates over the threshold, in
+    /// site then class order, as `decode::decode` builds them.
+    fn decode_on_gpu(&self, f: &mut Frame, x: &GpuSparse, outs: &[(GpuSparse, usize)], params: &DetectParams) -> Result<Vec<Detection>> {
+        let ctx = &self.ctx;
+        let n = x.coords.len();
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let classes = self.graph.config.classes.len();
+        let stride = classes + 8;
+        let voxel = self.graph.config.voxel_size;
+        let unit = x.stride as f32 * voxel;
+        let count = ctx.upload(f, "count", &[0u8; 4])?;
+        let out = ctx.output("survivors", n * stride)?;
+        // Slightly below the threshold: the host applies the exact one.
+        let threshold = (params.score_threshold as f32) * (1.0 - 1e-5);
+        let args = [
+            Arg::Rows(&outs[0].0.feats, classes as u64 * 4),
+            Arg::Rows(&outs[1].0.feats, 4),
+            Arg::Rows(&outs[2].0.feats, 24),
+            Arg::Rows(&outs[3].0.feats, 4),
+            Arg::Whole(&count, 4),
+            Arg::Whole(&out, (n * stride * 4) as u64),
+            Arg::Params,
+        ];
+        ctx.dispatch_rows(f, "decode", &ctx.select, n, &args, &|row0, rows| vec![rows as u32, classes as u32, threshold.to_bits(), row0 as u32, unit.to_bits(), 0, 0, 0], &|rows| ctx.groups(rows))?;
+        let m = ctx.read(f, &count, 1)?[0] as usize;
+        let raw = ctx.read_f32(f, &out, m * stride)?;
+        f.keep.extend([count, out]);
+        let mut rows: Vec<&[f32]> = raw.chunks(stride).collect();
+        rows.sort_by_key(|r| r[0].to_bits());
+        let mut cands = Vec::new();
+        for r in rows {
+            let site = r[0].to_bits() as usize;
+            let d: [f64; 6] = std::array::from_fn(|k| r[1 + classes + k] as f64);
+            for k in 0..classes {
+                let score = r[1 + k] as f64;
+                if score > params.score_threshold {
+                    let b = box_from_face_distances(location(x.coords[site], x.stride, voxel), &d);
+                    cands.push(candidate(k, score, b, r[7 + classes] as f64));
+                }
+            }
+        }
+        Ok(cands)
     }
 
     /// Points (m) with colours (0..1) to detections, as `CpuModel::detect`.
     pub fn detect(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> Result<Vec<Detection>> {
+        Ok(self.detect_timed(xyz, rgb, params)?.0)
+    }
+
+    /// `detect`, with where the time went (`ff3d bench detect --executor gpu` prints it).
+    pub fn detect_timed(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> Result<(Vec<Detection>, GpuStats)> {
+        let started = std::time::Instant::now();
         let voxels = voxelize(xyz, rgb, self.graph.config.voxel_size);
+        let voxelize_ms = started.elapsed().as_secs_f64() * 1e3;
         if voxels.coords.is_empty() {
-            return Ok(Vec::new());
+            return Ok((Vec::new(), GpuStats { voxelize_ms, ..Default::default() }));
         }
-        let heads = self.run(&voxels, Some(params.score_threshold))?;
-        let classes = self.graph.config.classes.len();
-        let levels: Vec<LevelOutput<'_>> = heads.iter().map(|h| LevelOutput { coords: &h.coords, stride: h.stride, cls: &h.cls, classes, ctr: &h.ctr, reg: &h.reg, occ: &h.occ }).collect();
-        Ok(decode(&levels, self.graph.config.voxel_size, params))
+        let network = std::time::Instant::now();
+        let (heads, f) = self.run(&voxels, Some(params))?;
+        let network_ms = network.elapsed().as_secs_f64() * 1e3;
+        let nms = std::time::Instant::now();
+        let per_level = heads
+            .into_iter()
+            .map(|h| match h {
+                HeadResult::Survivors { candidates } => candidates,
+                HeadResult::Full(_) => Vec::new(),
+            })
+            .collect();
+        let detections = finish(per_level, params);
+        let mut stats = f.stats;
+        stats.voxelize_ms = voxelize_ms;
+        stats.kernel_maps_ms = f.maps.as_secs_f64() * 1e3;
+        stats.gpu_wait_ms = f.wait.as_secs_f64() * 1e3;
+        stats.encode_ms = (network_ms - stats.kernel_maps_ms - stats.gpu_wait_ms).max(0.0);
+        stats.nms_ms = nms.elapsed().as_secs_f64() * 1e3;
+        Ok((detections, stats))
+    }
+}
+
+fn kernel_name(k: Kernel) -> &'static str {
+    match k {
+        Kernel::Sub3 => "submanifold k3",
+        Kernel::One => "1x1",
+        Kernel::Down3 => "strided k3",
+        Kernel::Down1 => "strided k1",
+        Kernel::Up2 => "generative k2",
     }
 }
 

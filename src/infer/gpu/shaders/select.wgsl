@@ -1,14 +1,21 @@
-// Head decode, first half, on the GPU: a site survives when any class scores above the
-// threshold (score = sigmoid(cls) · sigmoid(centerness), as the CPU decode). Survivors are
-// appended through an atomic counter with their raw head values, so only they are read
-// back; the host sorts them (the append order is not deterministic) and finishes the decode
-// (boxes from exp of the distances, per-level top-k, 3D NMS).
+// Head decode on the GPU. Per site: the scores sigmoid(cls_k) · sigmoid(ctr) (as the CPU
+// decode), and when any class scores above the threshold the site is appended through an
+// atomic counter with its scores, its six face distances in metres (unit · exp of the
+// clamped regression, as `decode::face_distances`) and its occlusion probability. Only these
+// survivors are read back; the host sorts them by site (the append order is not
+// deterministic), adds each site's location and finishes with per-level top-k and 3D NMS.
+// Rows are dispatched in chunks (row0 = the chunk's first site) when the row-indexed
+// bindings would pass the adapter's binding size.
 
 struct Params {
-    n: u32,
+    rows: u32,
     classes: u32,
     threshold: f32,
-    _pad: u32,
+    row0: u32,
+    unit: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<storage, read> cls: array<f32>;
@@ -16,7 +23,7 @@ struct Params {
 @group(0) @binding(2) var<storage, read> reg: array<f32>;
 @group(0) @binding(3) var<storage, read> occ: array<f32>;
 @group(0) @binding(4) var<storage, read_write> count: atomic<u32>;
-// Per survivor: [site index (as bits), cls × classes, ctr, reg × 6, occ].
+// Per survivor: [site index (as bits), score × classes, face distance × 6 (m), occlusion].
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
 @group(0) @binding(6) var<uniform> p: Params;
 
@@ -27,7 +34,7 @@ fn sigmoid(v: f32) -> f32 {
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.y * (nwg.x * 64u) + gid.x;
-    if (i >= p.n) {
+    if (i >= p.rows) {
         return;
     }
     let c = sigmoid(ctr[i]);
@@ -41,15 +48,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let slot = atomicAdd(&count, 1u);
-    let stride = p.classes + 9u;
+    let stride = p.classes + 8u;
     let base = slot * stride;
-    out[base] = bitcast<f32>(i);
+    out[base] = bitcast<f32>(p.row0 + i);
     for (var k = 0u; k < p.classes; k = k + 1u) {
-        out[base + 1u + k] = cls[i * p.classes + k];
+        out[base + 1u + k] = sigmoid(cls[i * p.classes + k]) * c;
     }
-    out[base + 1u + p.classes] = ctr[i];
     for (var d = 0u; d < 6u; d = d + 1u) {
-        out[base + 2u + p.classes + d] = reg[i * 6u + d];
+        out[base + 1u + p.classes + d] = p.unit * exp(clamp(reg[i * 6u + d], -20.0, 5.0));
     }
-    out[base + 8u + p.classes] = occ[i];
+    out[base + 7u + p.classes] = sigmoid(occ[i]);
 }
