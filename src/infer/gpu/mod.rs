@@ -349,7 +349,8 @@ impl GpuContext {
                 pass.set_bind_group(0, &bind, &[]);
                 pass.dispatch_workgroups(g.0, g.1, g.2);
             }
-            f.keep_uniform(uniform);
+            // Kept until the scan's work is submitted (uniforms are not pooled).
+            f.keep.push(uniform);
             pieces += 1;
             row0 += n;
         }
@@ -469,11 +470,6 @@ struct KernelTable {
 }
 
 impl Frame {
-    /// Uniform buffers are not pooled; they live until the scan's work is submitted.
-    fn keep_uniform(&mut self, b: wgpu::Buffer) {
-        self.keep.push(b);
-    }
-
     /// Times a CPU kernel-map step of kind `what`.
     fn map<T>(&mut self, what: &'static str, step: impl FnOnce() -> T) -> T {
         let started = std::time::Instant::now();
