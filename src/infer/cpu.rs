@@ -11,7 +11,7 @@ use candle_core::{DType, Device, Tensor, Var, D};
 use crate::model::weights::{WeightTensor, Weights};
 use crate::model::{build_graph, Graph, Kernel, ModelConfig, Node};
 use crate::sparse::hash::CoordHash;
-use crate::sparse::kmap::{self, KernelMap};
+use crate::sparse::kmap;
 use crate::sparse::{Coord, Voxels};
 
 pub type Result<T> = std::result::Result<T, candle_core::Error>;
@@ -23,6 +23,9 @@ pub struct Sparse {
     pub hash: std::sync::Arc<CoordHash>,
     pub stride: i32,
     pub feats: Tensor,
+    /// The submanifold k3 gather table of these coordinates, built by the first conv that
+    /// needs it and shared by the others on the same coordinates (they clone this Arc).
+    pub sub3: std::sync::Arc<std::sync::OnceLock<Vec<u32>>>,
 }
 
 /// Raw head outputs at one level.
@@ -142,6 +145,7 @@ impl CpuModel {
             hash: std::sync::Arc::new(CoordHash::from_coords(&voxels.coords)),
             stride: 1,
             feats: Tensor::from_vec(flat, (n, 3), &self.device)?,
+            sub3: Default::default(),
         };
         let mut values: Vec<Option<Sparse>> = Vec::with_capacity(self.graph.nodes.len());
         let mut heads: HashMap<usize, HeadOut> = HashMap::new();
@@ -222,7 +226,7 @@ impl Sparse {
     pub fn new(coords: Vec<Coord>, stride: i32, feats: &[f32], channels: usize) -> Result<Self> {
         let hash = CoordHash::from_coords(&coords);
         let n = coords.len();
-        Ok(Sparse { coords: coords.into(), hash: hash.into(), stride, feats: Tensor::from_slice(feats, (n, channels), &Device::Cpu)? })
+        Ok(Sparse { coords: coords.into(), hash: hash.into(), stride, feats: Tensor::from_slice(feats, (n, channels), &Device::Cpu)?, sub3: Default::default() })
     }
 }
 
@@ -237,30 +241,35 @@ pub fn conv(x: &Sparse, w: &Tensor, kernel: Kernel, c_in: usize, c_out: usize) -
             // against [c_in, 8 * c_out] gives every child.
             let w = w.transpose(0, 1)?.reshape((c_in, 8 * c_out))?;
             let y = x.feats.matmul(&w)?.reshape((map.n_out, c_out))?;
-            Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride / 2, feats: y })
+            Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride / 2, feats: y, sub3: Default::default() })
         }
         Kernel::Sub3 => {
-            let map = kmap::submanifold(&x.coords, &x.hash, x.stride, 3);
-            let feats = gather_matmul(&x.feats, &map, w, c_in, c_out)?;
+            let table = x.sub3.get_or_init(|| gather_table(&x.coords, &x.hash, &kmap::kernel_offsets(3), x.stride, x.coords.len()));
+            let feats = gather_matmul(&x.feats, table.clone(), x.coords.len(), 27, w, c_in, c_out)?;
             Ok(Sparse { feats, ..x.clone() })
         }
         Kernel::Down3 | Kernel::Down1 => {
-            let k = if kernel == Kernel::Down3 { 3 } else { 1 };
-            let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, k);
-            let feats = gather_matmul(&x.feats, &map, w, c_in, c_out)?;
-            Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride * 2, feats })
+            // kmap::strided, with the table built directly.
+            let offsets = kmap::kernel_offsets(if kernel == Kernel::Down3 { 3 } else { 1 });
+            let (coords, hash) = kmap::downsample_coords(&x.coords, x.stride);
+            let table = gather_table(&coords, &x.hash, &offsets, x.stride, x.coords.len());
+            let feats = gather_matmul(&x.feats, table, coords.len(), offsets.len(), w, c_in, c_out)?;
+            Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride * 2, feats, sub3: Default::default() })
         }
     }
 }
 
-/// `y[o] = Σ_k x[table[o, k]] · W_k` with a zero row for missing neighbours.
-fn gather_matmul(x: &Tensor, map: &KernelMap, w: &Tensor, c_in: usize, c_out: usize) -> Result<Tensor> {
-    let k = map.volume();
-    let n_in = map.n_in as i64;
-    let table: Vec<u32> = map.neighbour_table().into_iter().map(|i| if i < 0 { n_in as u32 } else { i as u32 }).collect();
-    let idx = Tensor::from_vec(table, map.n_out * k, x.device())?;
+/// The neighbour table of outputs `out` over inputs `in_hash` (`kmap::neighbour_table`), a
+/// missing neighbour pointing at row `n_in`, the zero row `gather_matmul` appends.
+fn gather_table(out: &[Coord], in_hash: &CoordHash, offsets: &[[i32; 3]], in_stride: i32, n_in: usize) -> Vec<u32> {
+    kmap::neighbour_table(out, in_hash, offsets, in_stride).into_iter().map(|i| if i < 0 { n_in as u32 } else { i as u32 }).collect()
+}
+
+/// `y[o] = Σ_k x[table[o, k]] · W_k` over `n_out` outputs and `k` offsets.
+fn gather_matmul(x: &Tensor, table: Vec<u32>, n_out: usize, k: usize, w: &Tensor, c_in: usize, c_out: usize) -> Result<Tensor> {
+    let idx = Tensor::from_vec(table, n_out * k, x.device())?;
     let padded = Tensor::cat(&[x, &Tensor::zeros((1, c_in), DType::F32, x.device())?], 0)?;
-    let gathered = padded.index_select(&idx, 0)?.reshape((map.n_out, k * c_in))?;
+    let gathered = padded.index_select(&idx, 0)?.reshape((n_out, k * c_in))?;
     gathered.matmul(&w.reshape((k * c_in, c_out))?)
 }
 
@@ -273,7 +282,7 @@ pub fn max_pool(x: &Sparse) -> Result<Sparse> {
     let pad = Tensor::full(f32::MIN, (1, c), x.feats.device())?;
     let padded = Tensor::cat(&[&x.feats, &pad], 0)?;
     let y = padded.index_select(&idx, 0)?.reshape((map.n_out, 8, c))?.max(1)?;
-    Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride * 2, feats: y })
+    Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride * 2, feats: y, sub3: Default::default() })
 }
 
 pub fn union_add(a: &Sparse, b: &Sparse) -> Result<Sparse> {
@@ -291,7 +300,7 @@ pub fn union_add(a: &Sparse, b: &Sparse) -> Result<Sparse> {
         padded.index_select(&Tensor::from_vec(pos, n, feats.device())?, 0)
     };
     let feats = (place(&u.a_rows, &a.feats)? + place(&u.b_rows, &b.feats)?)?;
-    Ok(Sparse { coords: u.coords.into(), hash: hash.into(), stride: a.stride, feats })
+    Ok(Sparse { coords: u.coords.into(), hash: hash.into(), stride: a.stride, feats, sub3: Default::default() })
 }
 
 /// Keeps the voxels whose parent at the coarser head has the highest class logit.
@@ -311,7 +320,7 @@ fn prune(x: &Sparse, by: &HeadOut, keep: usize) -> Result<Sparse> {
     let coords: Vec<Coord> = rows.iter().map(|r| x.coords[*r as usize]).collect();
     let idx = Tensor::from_vec(rows.clone(), rows.len(), x.feats.device())?;
     let hash = CoordHash::from_coords(&coords);
-    Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride, feats: x.feats.index_select(&idx, 0)? })
+    Ok(Sparse { coords: coords.into(), hash: hash.into(), stride: x.stride, feats: x.feats.index_select(&idx, 0)?, sub3: Default::default() })
 }
 
 impl CpuModel {
