@@ -148,6 +148,15 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// What a weight file is and how it was made: config, training commands (resumes
+    /// included), the per-epoch history; `--png` charts the history.
+    Weights {
+        weights: PathBuf,
+        #[arg(long)]
+        png: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// The ROS 2 node: subscribe, colorize, detect, map, plan, publish (until Ctrl-C).
     /// Takes the usual ROS 2 arguments: --ros-args -p name:=value -r __node:=n -r __ns:=/ns
     /// -r from:=to --params-file F.
@@ -394,6 +403,7 @@ fn run() -> Result<()> {
             train_cmd(&config, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, resume, json)
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
+        Command::Weights { weights, png, json } => weights_cmd(&weights, png.as_deref(), json),
         Command::Bench(Bench::Detect { executor, config, weights, iterations, json }) => bench_detect(&executor, &config, weights.as_deref(), iterations, json),
         Command::Node { .. } | Command::Play { .. } | Command::Echo { .. } => unreachable!("handled before the parameters load"),
         Command::Replay { bag, out, outputs_only, json } => cli_pipeline::replay_cmd(&bag, out.as_deref(), !outputs_only, &params, json),
@@ -999,6 +1009,47 @@ fn train_cmd(config: &str, data: &Path, val: Option<&Path>, out: &Path, epochs: 
         println!("{}", serde_json::json!({ "out": out.display().to_string(), "seconds": seconds, "history": history, "loss_curve": curve_path.display().to_string() }));
     } else {
         println!("wrote {} after {} epochs in {:.0} s; loss curve {}", out.display(), epochs, seconds, curve_path.display());
+    }
+    Ok(())
+}
+
+fn weights_cmd(weights: &Path, png: Option<&Path>, json: bool) -> Result<()> {
+    let w = ff3d::model::weights::Weights::load(weights)?;
+    // Earlier runs (before each --resume), then the last one: JSON lists of epoch records.
+    let mut history: Vec<serde_json::Value> = Vec::new();
+    let earlier = w.provenance.get("history_before_resume").map(String::as_str).unwrap_or("");
+    for (i, part) in earlier.lines().chain(w.provenance.get("history").map(String::as_str)).enumerate() {
+        if part.trim().is_empty() {
+            continue;
+        }
+        let records: Vec<serde_json::Value> = serde_json::from_str(part).with_context(|| format!("{}: training history part {i} is not a JSON list", weights.display()))?;
+        history.extend(records);
+    }
+    let field = |r: &serde_json::Value, k: &str| r.get(k).and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
+    if let Some(png) = png {
+        let series = |k: &str| history.iter().map(|r| (field(r, "epoch"), field(r, k))).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
+        ff3d::plot::line_chart(png, &format!("{} training history", weights.display()), "epoch", "loss / AP", &[("training loss (epoch mean)", series("loss")), ("validation AP@0.25", series("val_ap25")), ("validation AP@0.5", series("val_ap50"))]).map_err(anyhow::Error::msg)?;
+    }
+    let commands: Vec<&str> = w.provenance.get("command").map(|c| c.split(" && ").collect()).unwrap_or_default();
+    if json {
+        println!("{}", serde_json::json!({ "weights": weights.display().to_string(), "config": w.config, "provenance": w.provenance.iter().filter(|(k, _)| !k.starts_with("history")).collect::<std::collections::BTreeMap<_, _>>(), "commands": commands, "history": history, "png": png.map(|p| p.display().to_string()) }));
+        return Ok(());
+    }
+    println!("{}: config '{}' ({} tensors)", weights.display(), w.config.name, w.tensors.len());
+    for (k, v) in w.provenance.iter().filter(|(k, _)| !k.starts_with("history") && *k != "command") {
+        println!("  {k}: {v}");
+    }
+    for (i, c) in commands.iter().enumerate() {
+        println!("  command {}: {c}", i + 1);
+    }
+    if !history.is_empty() {
+        println!("  epoch   loss   val AP@0.25  AP@0.5  AR@0.25   seconds");
+        for r in &history {
+            println!("  {:>5} {:>7.4} {:>10.3} {:>8.3} {:>8.3} {:>9.0}", field(r, "epoch"), field(r, "loss"), field(r, "val_ap25"), field(r, "val_ap50"), field(r, "val_ar25"), field(r, "seconds"));
+        }
+    }
+    if let Some(p) = png {
+        println!("  history chart: {}", p.display());
     }
     Ok(())
 }
