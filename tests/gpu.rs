@@ -162,6 +162,46 @@ fn dispatches_split_to_fit_a_small_binding_limit_and_give_the_same_outputs() {
 }
 
 #[test]
+fn neighbour_tables_built_on_the_gpu_equal_the_cpu_ones() {
+    // The same scan with the tables from the GPU hash and from the CPU kernel maps: identical
+    // tables give bit-identical head outputs. A cloud wider than the hash's packed keys
+    // (2047 voxels) falls back to the CPU for the levels that do not fit, and still matches
+    // the CPU executor.
+    let config = ModelConfig::compact();
+    let cpu = CpuModel::new(&config, 9).unwrap();
+    let w = cpu.to_weights(Default::default()).unwrap();
+    let (mut xyz, mut rgb) = random_cloud(9, 20_000, 0.3);
+    let mut runs = Vec::new();
+    for gpu_tables in [true, false] {
+        let mut ctx = Arc::try_unwrap(match context("tables") { Some(c) => c, None => return }).ok().expect("a fresh context");
+        ctx.gpu_tables = gpu_tables;
+        let gpu = GpuModel::from_weights(Arc::new(ctx), &w).unwrap();
+        let voxels = ff3d::sparse::voxelize(&xyz, &rgb, config.voxel_size);
+        let (_, stats) = gpu.detect_timed(&xyz, &rgb, &Default::default()).unwrap();
+        runs.push((gpu.forward(&voxels).unwrap(), stats));
+    }
+    let ((h_gpu, s_gpu), (h_cpu, s_cpu)) = (&runs[0], &runs[1]);
+    assert!(s_gpu.gpu_tables > 0 && s_gpu.cpu_tables == 0, "{s_gpu:?}");
+    assert!(s_cpu.gpu_tables == 0 && s_cpu.cpu_tables > 0, "{s_cpu:?}");
+    for (a, b) in h_gpu.iter().zip(h_cpu) {
+        assert_eq!(a.coords, b.coords);
+        assert!(a.cls == b.cls && a.ctr == b.ctr && a.reg == b.reg && a.occ == b.occ, "GPU-built tables changed the head outputs");
+    }
+    eprintln!("{} tables built on the GPU give the CPU-built tables' outputs bit for bit", s_gpu.gpu_tables);
+    // 30 m wide: stride 1 and 2 do not fit 2047 voxels, coarser strides do.
+    xyz.push([30.0, 0.0, 1.0]);
+    rgb.push([0.5, 0.5, 0.5]);
+    xyz.push([30.02, 0.0, 1.0]);
+    rgb.push([0.5, 0.5, 0.5]);
+    let Some(ctx) = context("tables") else { return };
+    let gpu = GpuModel::from_weights(ctx, &w).unwrap();
+    let (_, stats) = gpu.detect_timed(&xyz, &rgb, &Default::default()).unwrap();
+    assert!(stats.gpu_tables > 0 && stats.cpu_tables > 0, "{stats:?}");
+    let worst = compare(&cpu, &gpu, &xyz, &rgb, "wide cloud");
+    eprintln!("wide cloud: {} tables on the GPU, {} on the CPU; worst relative head difference {worst:.2e}", stats.gpu_tables, stats.cpu_tables);
+}
+
+#[test]
 fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
     let Some(ctx) = context("shipped") else { return };
     let w = Weights::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/models/ff3d_compact.safetensors"))).unwrap();

@@ -59,6 +59,12 @@ pub struct GpuContext {
     select: wgpu::ComputePipeline,
     prune_keys: wgpu::ComputePipeline,
     prune_mask: wgpu::ComputePipeline,
+    hash_insert: wgpu::ComputePipeline,
+    hash_lookup: wgpu::ComputePipeline,
+    /// Build the submanifold and strided neighbour tables on the GPU (a hash of each
+    /// coordinate set, then a lookup per output and offset) when the set fits the hash's
+    /// packed keys; `false` builds them all on the CPU (tests compare the two).
+    pub gpu_tables: bool,
     bitonic: wgpu::ComputePipeline,
     bitonic_layout: wgpu::BindGroupLayout,
     /// The bitonic sort's (k, j) stages for a sort of 2^n keys, one uniform buffer each.
@@ -115,6 +121,10 @@ pub struct GpuStats {
     pub encode_ms: f64,
     /// Survivors to detections: locations, per-level top-k, 3D NMS (CPU).
     pub nms_ms: f64,
+    /// Submanifold and strided neighbour tables built on the GPU, and on the CPU (1×1 and
+    /// generative tables are trivial and always come from the CPU).
+    pub gpu_tables: u64,
+    pub cpu_tables: u64,
     pub dispatches: u64,
     /// Dispatches that were split into chunks to fit the binding size.
     pub split_dispatches: u64,
@@ -132,6 +142,8 @@ struct Frame {
     keep: Vec<wgpu::Buffer>,
     /// Neighbour tables by (input coordinate set, kernel): the convs of a level share one.
     tables: HashMap<(usize, Kernel), KernelTable>,
+    /// GPU hashes by coordinate set (None: the set does not fit the packed keys).
+    hashes: HashMap<usize, Option<GpuHash>>,
     stats: GpuStats,
     maps: std::time::Duration,
     wait: std::time::Duration,
@@ -176,6 +188,8 @@ impl GpuContext {
         let select = pipeline("select", include_str!("shaders/select.wgsl"));
         let prune_keys = pipeline("prune_keys", include_str!("shaders/prune_keys.wgsl"));
         let prune_mask = pipeline("prune_mask", include_str!("shaders/prune_mask.wgsl"));
+        let hash_insert = pipeline("hash_insert", include_str!("shaders/hash_insert.wgsl"));
+        let hash_lookup = pipeline("hash_lookup", include_str!("shaders/hash_lookup.wgsl"));
         // The sort's stages share one bind group; (k, j) come through a dynamic offset.
         let entry = |binding: u32, ty: wgpu::BufferBindingType, dynamic: bool| wgpu::BindGroupLayoutEntry {
             binding,
@@ -210,6 +224,9 @@ impl GpuContext {
             select,
             prune_keys,
             prune_mask,
+            hash_insert,
+            hash_lookup,
+            gpu_tables: true,
             bitonic,
             bitonic_layout,
             bitonic_stages: Default::default(),
@@ -457,6 +474,18 @@ impl GpuContext {
     }
 }
 
+/// A coordinate set's hash on the GPU (`hash_insert.wgsl`).
+struct GpuHash {
+    /// Keeps the coordinates (the cache key's address) alive for the scan.
+    _coords: Arc<Vec<Coord>>,
+    /// The sites as i32 × 3.
+    sites: wgpu::Buffer,
+    keys: wgpu::Buffer,
+    values: wgpu::Buffer,
+    capacity: usize,
+    origin: [i32; 3],
+}
+
 /// One kernel map as the GPU uses it: output coordinates and the uploaded neighbour table.
 struct KernelTable {
     /// Holds the input coordinates alive, so that their address (the cache key) is not
@@ -660,7 +689,15 @@ impl GpuModel {
     #[allow(clippy::too_many_arguments)]
     fn conv(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>) -> Result<GpuSparse> {
         let key = (Arc::as_ptr(&x.coords) as usize, kernel);
+        if !f.tables.contains_key(&key) && matches!(kernel, Kernel::Sub3 | Kernel::Down3 | Kernel::Down1) && self.ctx.gpu_tables {
+            if let Some(t) = self.table_on_gpu(f, x, kernel)? {
+                f.tables.insert(key, t);
+            }
+        }
         if !f.tables.contains_key(&key) {
+            if matches!(kernel, Kernel::Sub3 | Kernel::Down3 | Kernel::Down1) {
+                f.stats.cpu_tables += 1;
+            }
             let (coords, hash, stride, table, k): (Arc<Vec<Coord>>, Arc<CoordHash>, i32, Vec<i32>, usize) = f.map(kernel_name(kernel), || match kernel {
                 Kernel::One => (x.coords.clone(), x.hash.clone(), x.stride, (0..x.coords.len() as i32).collect(), 1),
                 Kernel::Sub3 => (x.coords.clone(), x.hash.clone(), x.stride, kmap::neighbour_table(&x.coords, &x.hash, &kmap::kernel_offsets(3), x.stride), 27),
@@ -721,6 +758,71 @@ impl GpuModel {
             ctx.dispatch_rows(f, "conv", &ctx.conv, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, has_res, 0], &|n| ctx.groups(n * c_out))?;
         }
         Ok(GpuSparse { coords, hash, stride, feats: Arc::new(y), channels: c_out })
+    }
+
+    /// The hash of `x`'s coordinates on the GPU, built once per coordinate set; `None` when
+    /// the set spans more than the packed keys hold (2047 × 2047 × 1022 sites of its stride).
+    fn gpu_hash(&self, f: &mut Frame, x: &GpuSparse) -> Result<bool> {
+        let key = Arc::as_ptr(&x.coords) as usize;
+        if let Some(h) = f.hashes.get(&key) {
+            return Ok(h.is_some());
+        }
+        let n = x.coords.len();
+        let s = x.stride;
+        let lo: [i32; 3] = std::array::from_fn(|a| x.coords.iter().map(|c| c[a]).min().unwrap_or(0));
+        let hi: [i32; 3] = std::array::from_fn(|a| x.coords.iter().map(|c| c[a]).max().unwrap_or(0));
+        let span: [i64; 3] = std::array::from_fn(|a| (hi[a] as i64 - lo[a] as i64) / s as i64);
+        let capacity = (n.max(8) * 2).next_power_of_two();
+        if n == 0 || span[0] >= 2047 || span[1] >= 2047 || span[2] >= 1022 || capacity > 1 << 25 {
+            f.hashes.insert(key, None);
+            return Ok(false);
+        }
+        let flat: Vec<i32> = x.coords.iter().flatten().copied().collect();
+        let sites = self.ctx.upload(f, "hash sites", bytemuck::cast_slice(&flat))?;
+        let keys = self.ctx.upload(f, "hash keys", &vec![0xffu8; capacity * 4])?;
+        let values = self.ctx.take("hash values", capacity as u64 * 4)?;
+        let ctx = &self.ctx;
+        let args = [Arg::Rows(&sites, 12), Arg::Whole(&keys, capacity as u64 * 4), Arg::Whole(&values, capacity as u64 * 4), Arg::Params];
+        let mask = capacity as u32 - 1;
+        ctx.dispatch_rows(f, "hash insert", &ctx.hash_insert, n, &args, &|row0, rows| vec![rows as u32, row0 as u32, mask, s as u32, lo[0] as u32, lo[1] as u32, lo[2] as u32, 0], &|rows| ctx.groups(rows))?;
+        f.hashes.insert(key, Some(GpuHash { _coords: x.coords.clone(), sites, keys, values, capacity, origin: lo }));
+        Ok(true)
+    }
+
+    /// A submanifold or strided neighbour table built on the GPU from `x`'s hash, or `None`
+    /// when `x` does not fit the packed keys (the caller builds it on the CPU).
+    fn table_on_gpu(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel) -> Result<Option<KernelTable>> {
+        if !self.gpu_hash(f, x)? {
+            return Ok(None);
+        }
+        let (coords, hash, stride, out_sites) = match kernel {
+            Kernel::Sub3 => (x.coords.clone(), x.hash.clone(), x.stride, None),
+            _ => {
+                let (c, h) = f.map("downsample", || kmap::downsample_coords(&x.coords, x.stride));
+                let flat: Vec<i32> = c.iter().flatten().copied().collect();
+                let buf = self.ctx.upload(f, "output sites", bytemuck::cast_slice(&flat))?;
+                (Arc::new(c), Arc::new(h), x.stride * 2, Some(buf))
+            }
+        };
+        let k = if kernel == Kernel::Down1 { 1 } else { 27 };
+        let n_out = coords.len();
+        let table = self.ctx.take("table", (n_out.max(1) * k * 4) as u64)?;
+        let ctx = &self.ctx;
+        // Out of the cache while the dispatch records (it borrows the frame), then back.
+        let hh = f.hashes.remove(&(Arc::as_ptr(&x.coords) as usize)).flatten().expect("built above");
+        let (cap, origin) = (hh.capacity as u64, hh.origin);
+        let out = out_sites.as_ref().unwrap_or(&hh.sites);
+        let args = [Arg::Rows(out, 12), Arg::Whole(&hh.keys, cap * 4), Arg::Whole(&hh.values, cap * 4), Arg::Rows(&table, k as u64 * 4), Arg::Params];
+        let mask = cap as u32 - 1;
+        let s = x.stride;
+        let r = ctx.dispatch_rows(f, "neighbour table", &ctx.hash_lookup, n_out, &args, &|_, rows| vec![rows as u32, k as u32, mask, s as u32, origin[0] as u32, origin[1] as u32, origin[2] as u32, 0], &|rows| ctx.groups(rows * k));
+        f.hashes.insert(Arc::as_ptr(&x.coords) as usize, Some(hh));
+        r?;
+        if let Some(b) = out_sites {
+            f.keep.push(b);
+        }
+        f.stats.gpu_tables += 1;
+        Ok(Some(KernelTable { _input: x.coords.clone(), coords, hash, stride, table: Arc::new(table), k }))
     }
 
     /// y[i] = a[ia[i]] + b[ib[i]] (rows of `c` channels; -1 = zero), `na`/`nb` rows in a/b.
@@ -789,7 +891,7 @@ impl GpuModel {
     fn run(&self, voxels: &crate::sparse::Voxels, survivors: Option<&DetectParams>) -> Result<(Vec<HeadResult>, Frame)> {
         let prune_sources: std::collections::HashSet<usize> = self.graph.nodes.iter().filter_map(|n| if let Node::Prune { by, .. } = n { Some(*by) } else { None }).collect();
         let ctx = &self.ctx;
-        let mut f = Frame { enc: ctx.device.create_command_encoder(&Default::default()), keep: Vec::new(), tables: HashMap::new(), stats: GpuStats::default(), maps: Default::default(), wait: Default::default() };
+        let mut f = Frame { enc: ctx.device.create_command_encoder(&Default::default()), keep: Vec::new(), tables: HashMap::new(), hashes: HashMap::new(), stats: GpuStats::default(), maps: Default::default(), wait: Default::default() };
         let flat: Vec<f32> = voxels.features.iter().flatten().copied().collect();
         let input_feats = ctx.upload(&mut f, "input", bytemuck::cast_slice(&flat))?;
         let input = GpuSparse { coords: Arc::new(voxels.coords.clone()), hash: Arc::new(f.map("coordinate hash", || CoordHash::from_coords(&voxels.coords))), stride: 1, feats: Arc::new(input_feats), channels: 3 };
@@ -926,6 +1028,13 @@ impl GpuModel {
         }
         for (_, (_, _, b)) in prune_cls.drain() {
             ctx.give(b);
+        }
+        for (_, h) in f.hashes.drain() {
+            if let Some(h) = h {
+                for b in [h.sites, h.keys, h.values] {
+                    ctx.give(b);
+                }
+            }
         }
         for (_, t) in f.tables.drain() {
             if let Ok(b) = Arc::try_unwrap(t.table) {
