@@ -1,7 +1,11 @@
 //! The GPU executor: the same layer graph and weight file as `cpu`, run as WGSL compute
-//! shaders through wgpu. Coordinates and kernel maps (neighbour tables) are built on the CPU
-//! with the same `sparse::kmap` code the CPU executor uses, so both executors see identical
-//! coordinate sets; all feature arithmetic runs on the GPU:
+//! shaders through wgpu. Coordinate sets are built on the CPU with the same `sparse::kmap`
+//! code the CPU executor uses (downsampling, generative children, unions, the kept voxels of
+//! pruning), so both executors see identical coordinates in identical order; the rest runs
+//! on the GPU:
+//! - `hash_insert.wgsl`, `hash_lookup.wgsl`: the submanifold and strided neighbour tables,
+//!   from a hash of each coordinate set (sets wider than its packed keys, 2047 sites a side,
+//!   get their tables from the CPU);
 //! - `conv.wgsl` / `conv_tiled.wgsl`: every convolution kind (submanifold k3, strided k3/k1,
 //!   generative transposed k2 as an 8-offset table with one live entry per output, 1×1
 //!   heads), output-stationary over a neighbour table, batch norm folded into weights and
@@ -10,7 +14,7 @@
 //!   could not take;
 //! - `prune_keys.wgsl`, `bitonic.wgsl`, `prune_mask.wgsl`: pruning's top-k (parent scores,
 //!   a bitonic sort, a keep mask); only the mask (one bit a site) is read back, since the
-//!   kept coordinates feed the next kernel maps;
+//!   kept coordinates feed the next coordinate sets;
 //! - `select.wgsl`: the heads' decode (sigmoid scores, exp of the face distances) and the
 //!   selection of the sites over the score threshold; only those are read back, and the
 //!   host adds their locations and runs the per-level top-k and 3D NMS;
@@ -690,7 +694,8 @@ impl GpuModel {
     fn conv(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>) -> Result<GpuSparse> {
         let key = (Arc::as_ptr(&x.coords) as usize, kernel);
         if !f.tables.contains_key(&key) && matches!(kernel, Kernel::Sub3 | Kernel::Down3 | Kernel::Down1) && self.ctx.gpu_tables {
-            if let Some(t) = self.table_on_gpu(f, x, kernel)? {
+            let k = if kernel == Kernel::Down1 { 1 } else { 27 };
+            if let Some(t) = self.table_on_gpu(f, x, k, kernel != Kernel::Sub3)? {
                 f.tables.insert(key, t);
             }
         }
@@ -789,22 +794,22 @@ impl GpuModel {
         Ok(true)
     }
 
-    /// A submanifold or strided neighbour table built on the GPU from `x`'s hash, or `None`
-    /// when `x` does not fit the packed keys (the caller builds it on the CPU).
-    fn table_on_gpu(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel) -> Result<Option<KernelTable>> {
+    /// A neighbour table built on the GPU from `x`'s hash, or `None` when `x` does not fit
+    /// the packed keys (the caller builds it on the CPU): offsets {-1,0,1}³ (`k` 27), {0,1}³
+    /// (8, max pool) or {0} (1), over `x`'s coordinates or (`downsample`) their stride-2 set.
+    fn table_on_gpu(&self, f: &mut Frame, x: &GpuSparse, k: usize, downsample: bool) -> Result<Option<KernelTable>> {
         if !self.gpu_hash(f, x)? {
             return Ok(None);
         }
-        let (coords, hash, stride, out_sites) = match kernel {
-            Kernel::Sub3 => (x.coords.clone(), x.hash.clone(), x.stride, None),
-            _ => {
+        let (coords, hash, stride, out_sites) = match downsample {
+            false => (x.coords.clone(), x.hash.clone(), x.stride, None),
+            true => {
                 let (c, h) = f.map("downsample", || kmap::downsample_coords(&x.coords, x.stride));
                 let flat: Vec<i32> = c.iter().flatten().copied().collect();
                 let buf = self.ctx.upload(f, "output sites", bytemuck::cast_slice(&flat))?;
                 (Arc::new(c), Arc::new(h), x.stride * 2, Some(buf))
             }
         };
-        let k = if kernel == Kernel::Down1 { 1 } else { 27 };
         let n_out = coords.len();
         let table = self.ctx.take("table", (n_out.max(1) * k * 4) as u64)?;
         let ctx = &self.ctx;
@@ -923,18 +928,25 @@ impl GpuModel {
                 (Node::BatchNorm { .. } | Node::Relu { .. } | Node::Elu { .. }, _) => bail!("graph node {id}: a batch norm or activation that does not follow a conv alone is not supported by the GPU executor"),
                 (Node::MaxPool { x }, _) => {
                     let x = get(&values, *x)?;
-                    let (coords, hash, table) = f.map("max pool", || {
-                        let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, 2);
-                        (coords, hash, map.neighbour_table())
-                    });
+                    let on_gpu = if ctx.gpu_tables { self.table_on_gpu(&mut f, &x, 8, true)? } else { None };
+                    let (coords, hash, t) = match on_gpu {
+                        Some(t) => (t.coords, t.hash, Arc::try_unwrap(t.table).ok().context("a fresh pool table is not shared")?),
+                        None => {
+                            f.stats.cpu_tables += 1;
+                            let (coords, hash, table) = f.map("max pool", || {
+                                let (coords, hash, map) = kmap::strided(&x.coords, &x.hash, x.stride, 2);
+                                (Arc::new(coords), Arc::new(hash), map.neighbour_table())
+                            });
+                            (coords, hash, ctx.upload(&mut f, "pool table", bytemuck::cast_slice(&table))?)
+                        }
+                    };
                     let n_out = coords.len();
-                    let t = ctx.upload(&mut f, "pool table", bytemuck::cast_slice(&table))?;
                     let y = ctx.output("pool out", n_out * x.channels)?;
                     let c = x.channels;
                     let args = [Arg::Whole(&x.feats, (x.coords.len() * c * 4) as u64), Arg::Rows(&t, 32), Arg::Rows(&y, c as u64 * 4), Arg::Params];
                     ctx.dispatch_rows(&mut f, "max pool", &ctx.max_pool, n_out, &args, &|_, n| vec![n as u32, c as u32, 0, 0], &|n| ctx.groups(n * c))?;
                     f.keep.push(t);
-                    values[id] = Some(GpuSparse { coords: Arc::new(coords), hash: Arc::new(hash), stride: x.stride * 2, feats: Arc::new(y), channels: x.channels });
+                    values[id] = Some(GpuSparse { coords, hash, stride: x.stride * 2, feats: Arc::new(y), channels: x.channels });
                 }
                 (Node::UnionAdd { a, b }, _) => {
                     let (a, b) = (get(&values, *a)?, get(&values, *b)?);

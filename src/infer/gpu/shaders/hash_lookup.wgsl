@@ -1,6 +1,7 @@
 // Neighbour tables on the GPU, step 2 of 2: table[o · K + k] = the row of the input site at
 // out_coords[o] + offset_k · stride, or -1, looked up in the input set's hash
-// (hash_insert.wgsl). Offsets {-1,0,1}³ (k3) or {0} (k1), x-major as `kmap::kernel_offsets`.
+// (hash_insert.wgsl). Offsets {-1,0,1}³ (K 27), {0,1}³ (K 8, max pool) or {0} (K 1), x-major
+// as `kmap::kernel_offsets`.
 
 struct Params {
     rows: u32,
@@ -34,6 +35,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var delta = vec3<i32>(0, 0, 0);
     if (p.k == 27u) {
         delta = vec3<i32>(i32(kk / 9u) - 1, i32((kk / 3u) % 3u) - 1, i32(kk % 3u) - 1);
+    } else if (p.k == 8u) {
+        delta = vec3<i32>(i32(kk / 4u), i32((kk / 2u) % 2u), i32(kk % 2u));
     }
     let c = vec3<i32>(out_coords[3u * o], out_coords[3u * o + 1u], out_coords[3u * o + 2u]) + delta * p.stride;
     let d = (c - p.origin) / p.stride;
