@@ -67,7 +67,7 @@ pub struct GpuContext {
     hash_lookup: wgpu::ComputePipeline,
     /// Build the submanifold and strided neighbour tables on the GPU (a hash of each
     /// coordinate set, then a lookup per output and offset) when the set fits the hash's
-    /// packed keys; `false` builds them all on the CPU (tests compare the two).
+    /// packed keys; `false` (or `FF3D_GPU_TABLES=cpu`) builds them all on the CPU.
     pub gpu_tables: bool,
     bitonic: wgpu::ComputePipeline,
     bitonic_layout: wgpu::BindGroupLayout,
@@ -230,7 +230,7 @@ impl GpuContext {
             prune_mask,
             hash_insert,
             hash_lookup,
-            gpu_tables: true,
+            gpu_tables: std::env::var("FF3D_GPU_TABLES").as_deref() != Ok("cpu"),
             bitonic,
             bitonic_layout,
             bitonic_stages: Default::default(),
