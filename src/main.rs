@@ -366,6 +366,13 @@ fn main() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
+    // Output piped into a reader that quits early (`ff3d info … | head`): end quietly with
+    // the shell's status for SIGPIPE instead of panicking in println!. `exit` is _exit,
+    // async-signal-safe.
+    // SAFETY: the handler only calls an async-signal-safe function.
+    if let Err(e) = unsafe { signal_hook::low_level::register(signal_hook::consts::SIGPIPE, || signal_hook::low_level::exit(141)) } {
+        eprintln!("warning: could not install the SIGPIPE handler: {e}");
+    }
     if let Err(e) = run() {
         eprintln!("error: {e:#}");
         std::process::exit(1);
