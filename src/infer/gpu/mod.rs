@@ -1129,10 +1129,10 @@ impl GpuModel {
         let per_level = heads
             .into_iter()
             .map(|h| match h {
-                HeadResult::Survivors { candidates } => candidates,
-                HeadResult::Full(_) => Vec::new(),
+                HeadResult::Survivors { candidates } => Ok(candidates),
+                HeadResult::Full(_) => bail!("a head returned all its outputs when survivors were asked for"),
             })
-            .collect();
+            .collect::<Result<Vec<_>>>()?;
         let detections = finish(per_level, params);
         let mut stats = f.stats;
         stats.voxelize_ms = voxelize_ms;
