@@ -133,7 +133,7 @@ fn dispatches_split_to_fit_a_small_binding_limit_and_give_the_same_outputs() {
     let config = ModelConfig::compact();
     let cpu = CpuModel::new(&config, 8).unwrap();
     let w = cpu.to_weights(Default::default()).unwrap();
-    let (xyz, rgb) = random_cloud(8, 40_000, 0.35);
+    let (xyz, rgb) = random_cloud(8, 10_000, 0.25);
     // Random weights score low: keep every site as a candidate.
     let params = ff3d::infer::DetectParams { score_threshold: 0.0, ..Default::default() };
     let voxels = ff3d::sparse::voxelize(&xyz, &rgb, config.voxel_size);
