@@ -149,7 +149,6 @@ struct Frame {
     /// GPU hashes by coordinate set (None: the set does not fit the packed keys).
     hashes: HashMap<usize, Option<GpuHash>>,
     stats: GpuStats,
-    maps: std::time::Duration,
     wait: std::time::Duration,
 }
 
@@ -192,8 +191,8 @@ impl GpuContext {
         let select = pipeline("select", include_str!("shaders/select.wgsl"));
         let prune_keys = pipeline("prune_keys", include_str!("shaders/prune_keys.wgsl"));
         let prune_mask = pipeline("prune_mask", include_str!("shaders/prune_mask.wgsl"));
-        let hash_insert = pipeline("hash_insert", include_str!("shaders/hash_insert.wgsl"));
-        let hash_lookup = pipeline("hash_lookup", include_str!("shaders/hash_lookup.wgsl"));
+        let hash_insert = pipeline("hash_insert", concat!(include_str!("shaders/hash_common.wgsl"), include_str!("shaders/hash_insert.wgsl")));
+        let hash_lookup = pipeline("hash_lookup", concat!(include_str!("shaders/hash_common.wgsl"), include_str!("shaders/hash_lookup.wgsl")));
         // The sort's stages share one bind group; (k, j) come through a dynamic offset.
         let entry = |binding: u32, ty: wgpu::BufferBindingType, dynamic: bool| wgpu::BindGroupLayoutEntry {
             binding,
@@ -507,7 +506,6 @@ impl Frame {
     fn map<T>(&mut self, what: &'static str, step: impl FnOnce() -> T) -> T {
         let started = std::time::Instant::now();
         let out = step();
-        self.maps += started.elapsed();
         *self.stats.kernel_maps_by_kind.entry(what).or_default() += started.elapsed().as_secs_f64() * 1e3;
         out
     }
@@ -896,7 +894,7 @@ impl GpuModel {
     fn run(&self, voxels: &crate::sparse::Voxels, survivors: Option<&DetectParams>) -> Result<(Vec<HeadResult>, Frame)> {
         let prune_sources: std::collections::HashSet<usize> = self.graph.nodes.iter().filter_map(|n| if let Node::Prune { by, .. } = n { Some(*by) } else { None }).collect();
         let ctx = &self.ctx;
-        let mut f = Frame { enc: ctx.device.create_command_encoder(&Default::default()), keep: Vec::new(), tables: HashMap::new(), hashes: HashMap::new(), stats: GpuStats::default(), maps: Default::default(), wait: Default::default() };
+        let mut f = Frame { enc: ctx.device.create_command_encoder(&Default::default()), keep: Vec::new(), tables: HashMap::new(), hashes: HashMap::new(), stats: GpuStats::default(), wait: Default::default() };
         let flat: Vec<f32> = voxels.features.iter().flatten().copied().collect();
         let input_feats = ctx.upload(&mut f, "input", bytemuck::cast_slice(&flat))?;
         let input = GpuSparse { coords: Arc::new(voxels.coords.clone()), hash: Arc::new(f.map("coordinate hash", || CoordHash::from_coords(&voxels.coords))), stride: 1, feats: Arc::new(input_feats), channels: 3 };
@@ -1136,7 +1134,7 @@ impl GpuModel {
         let detections = finish(per_level, params);
         let mut stats = f.stats;
         stats.voxelize_ms = voxelize_ms;
-        stats.kernel_maps_ms = f.maps.as_secs_f64() * 1e3;
+        stats.kernel_maps_ms = stats.kernel_maps_by_kind.values().sum();
         stats.gpu_wait_ms = f.wait.as_secs_f64() * 1e3;
         stats.encode_ms = (network_ms - stats.kernel_maps_ms - stats.gpu_wait_ms).max(0.0);
         stats.nms_ms = nms.elapsed().as_secs_f64() * 1e3;

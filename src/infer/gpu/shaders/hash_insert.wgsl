@@ -17,11 +17,7 @@ struct Params {
 @group(0) @binding(2) var<storage, read_write> values: array<u32>;
 @group(0) @binding(3) var<uniform> p: Params;
 
-const EMPTY: u32 = 0xffffffffu;
-
-fn slot_of(key: u32, mask: u32) -> u32 {
-    return ((key * 0x9e3779b1u) >> 7u) & mask;
-}
+// EMPTY, pack_key and slot_of: hash_common.wgsl.
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -31,7 +27,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     let i = p.row0 + local;
     let d = (vec3<i32>(coords[3u * local], coords[3u * local + 1u], coords[3u * local + 2u]) - p.origin) / p.stride;
-    let key = u32(d.x) | (u32(d.y) << 11u) | (u32(d.z) << 22u);
+    let key = pack_key(d);
     var s = slot_of(key, p.mask);
     loop {
         let r = atomicCompareExchangeWeak(&keys[s], EMPTY, key);

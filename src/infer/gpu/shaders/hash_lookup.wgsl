@@ -18,11 +18,7 @@ struct Params {
 @group(0) @binding(3) var<storage, read_write> table: array<i32>;
 @group(0) @binding(4) var<uniform> p: Params;
 
-const EMPTY: u32 = 0xffffffffu;
-
-fn slot_of(key: u32, mask: u32) -> u32 {
-    return ((key * 0x9e3779b1u) >> 7u) & mask;
-}
+// EMPTY, pack_key and slot_of: hash_common.wgsl.
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -43,7 +39,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var found = -1;
     // Outside the packed range: no input site can be there.
     if (all(d >= vec3<i32>(0, 0, 0)) && d.x < 2048 && d.y < 2048 && d.z < 1023) {
-        let key = u32(d.x) | (u32(d.y) << 11u) | (u32(d.z) << 22u);
+        let key = pack_key(d);
         var s = slot_of(key, p.mask);
         loop {
             let kv = keys[s];
