@@ -133,6 +133,15 @@ enum Command {
         /// Continue from the checkpoint at --out (its epoch count is kept).
         #[arg(long)]
         resume: bool,
+        /// Residual blocks on each head level (the config's `decoder_blocks`; compact and
+        /// paper have 0).
+        #[arg(long)]
+        decoder_blocks: Option<usize>,
+        /// Start from this trained file instead of random weights: every tensor of the new
+        /// graph found there with the same shape is copied (new decoder blocks start as the
+        /// identity); its commands and history are kept in the new file. Epochs count from 0.
+        #[arg(long, conflicts_with = "resume")]
+        init_from: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -406,8 +415,13 @@ fn run() -> Result<()> {
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
         Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
-        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, json } => {
-            train_cmd(&config, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, resume, json)
+        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, init_from, json } => {
+            let start = match (resume, init_from) {
+                (true, _) => TrainStart::Resume,
+                (false, Some(p)) => TrainStart::InitFrom(p),
+                (false, None) => TrainStart::Fresh,
+            };
+            train_cmd(&config, decoder_blocks, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, start, json)
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Weights { weights, png, json } => weights_cmd(&weights, png.as_deref(), json),
@@ -931,31 +945,59 @@ fn load_set(dir: &Path, classes: &[String]) -> Result<Vec<ff3d::train::data::Sca
 }
 
 #[allow(clippy::too_many_arguments)]
-fn train_cmd(config: &str, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, resume: bool, json: bool) -> Result<()> {
+enum TrainStart {
+    Fresh,
+    Resume,
+    InitFrom(PathBuf),
+}
+
+/// An earlier file's commands and per-epoch history, carried into a file made from it.
+fn carry_history(w: &ff3d::model::weights::Weights, this_command: &str, provenance: &mut std::collections::BTreeMap<String, String>) {
+    let before = w.provenance.get("command").cloned().unwrap_or_default();
+    provenance.insert("command".into(), format!("{before} && {this_command}"));
+    let mut earlier = w.provenance.get("history_before_resume").cloned().unwrap_or_default();
+    if let Some(h) = w.provenance.get("history") {
+        earlier = if earlier.is_empty() { h.clone() } else { format!("{earlier}\n{h}") };
+    }
+    provenance.insert("history_before_resume".into(), earlier);
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, start: TrainStart, json: bool) -> Result<()> {
     use ff3d::infer::cpu::CpuModel;
     use ff3d::model::weights::Weights;
     use ff3d::model::ModelConfig;
-    let model_config = ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
+    let mut model_config = ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
+    if let Some(n) = decoder_blocks {
+        model_config.decoder_blocks = n;
+    }
     let mut provenance = std::collections::BTreeMap::new();
     let this_command = std::env::args().collect::<Vec<_>>().join(" ");
-    let (model, start_epoch) = if resume {
+    let (model, start_epoch) = if let TrainStart::Resume = start {
         let w = Weights::load(out)?;
+        if decoder_blocks.is_none() {
+            model_config.decoder_blocks = w.config.decoder_blocks;
+        }
         if w.config != model_config {
-            bail!("{}: the checkpoint is a '{}' model, not '{config}'", out.display(), w.config.name);
+            bail!("{}: the checkpoint is a '{}' model with {} decoder blocks, not '{config}' with {}", out.display(), w.config.name, w.config.decoder_blocks, model_config.decoder_blocks);
         }
         let done: usize = w.provenance.get("epochs_done").and_then(|v| v.parse().ok()).unwrap_or(0);
         if done >= epochs {
             bail!("{}: the checkpoint has {done} epochs done; --epochs {epochs} leaves nothing to train", out.display());
         }
         // The file records how it was made: every command in order and the earlier epochs.
-        let before = w.provenance.get("command").cloned().unwrap_or_default();
-        provenance.insert("command".into(), format!("{before} && {this_command}"));
-        let mut earlier = w.provenance.get("history_before_resume").cloned().unwrap_or_default();
-        if let Some(h) = w.provenance.get("history") {
-            earlier = if earlier.is_empty() { h.clone() } else { format!("{earlier}\n{h}") };
-        }
-        provenance.insert("history_before_resume".into(), earlier);
+        carry_history(&w, &this_command, &mut provenance);
         (CpuModel::from_weights(&w)?, done)
+    } else if let TrainStart::InitFrom(path) = &start {
+        let w = Weights::load(path)?;
+        let fresh = CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?.to_weights(Default::default())?;
+        let (init, copied, new) = ff3d::model::weights::init_from(fresh, &w);
+        if copied == 0 {
+            bail!("--init-from {}: no tensor matches the '{config}' graph by name and shape", path.display());
+        }
+        eprintln!("--init-from {}: {copied} tensors copied, {} new ({})", path.display(), new.len(), if new.is_empty() { "none".to_string() } else { new.join(", ") });
+        carry_history(&w, &this_command, &mut provenance);
+        (CpuModel::from_weights(&init)?, 0)
     } else {
         provenance.insert("command".into(), this_command);
         (CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?, 0)

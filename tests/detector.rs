@@ -101,3 +101,35 @@ fn paper_config_runs_with_heads_at_8_and_16_cm() {
         assert!(h.coords.iter().all(|c| c.iter().all(|v| v % h.stride == 0)));
     }
 }
+
+#[test]
+fn decoder_blocks_start_as_the_identity_when_grown_from_a_trained_file() {
+    let base = CpuModel::new(&ModelConfig::compact(), 1).unwrap().to_weights(Default::default()).unwrap();
+    let deeper = ModelConfig { decoder_blocks: 1, ..ModelConfig::compact() };
+    let fresh = CpuModel::new(&deeper, 2).unwrap().to_weights(Default::default()).unwrap();
+    let (grown, copied, new) = ff3d::model::weights::init_from(fresh, &base);
+    assert_eq!(copied, base.tensors.len(), "every tensor of the base file is reused");
+    // Two levels x (2 convs + 2 BNs x 4 tensors) = 20 new tensors, all in the blocks.
+    assert_eq!(new.len(), 20, "{new:?}");
+    assert!(new.iter().all(|n| n.contains(".block0.")), "{new:?}");
+    let scan = sim_scan(5);
+    let voxels = ff3d::sparse::voxelize(&scan.xyz, &scan.rgb, 0.01);
+    let outputs = |w: &Weights| {
+        let heads = CpuModel::from_weights(w).unwrap().forward(&voxels, false).unwrap();
+        heads.iter().map(|h| h.reg.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect::<Vec<_>>()
+    };
+    let (a, b) = (outputs(&base), outputs(&grown));
+    let max_diff = a.iter().flatten().zip(b.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    assert_eq!(a.iter().map(Vec::len).collect::<Vec<_>>(), b.iter().map(Vec::len).collect::<Vec<_>>());
+    assert!(max_diff <= 1e-6, "a zero-scale block changed the head by {max_diff}");
+    // And a block that is not at zero does change it (the block is in the path).
+    let mut moved = grown.clone();
+    for (name, t) in moved.tensors.iter_mut() {
+        if ff3d::model::graph::is_zero_init(name) {
+            t.data.iter_mut().for_each(|v| *v = 0.5);
+        }
+    }
+    let c = outputs(&moved);
+    let moved_diff = a.iter().flatten().zip(c.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    assert!(moved_diff > 1e-3, "a non-zero block left the head unchanged ({moved_diff})");
+}

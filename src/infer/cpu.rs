@@ -84,6 +84,8 @@ impl CpuModel {
                 // Kaiming (fan_out) as ME: std = sqrt(2 / (K * c_out)).
                 let fan_out = (shape[0] * shape[2]) as f64;
                 (0..n).map(|_| normal((2.0 / fan_out).sqrt())).collect()
+            } else if crate::model::graph::is_zero_init(&name) {
+                vec![0.0; n]
             } else if name.ends_with(".weight") || name.ends_with(".running_var") {
                 vec![1.0; n]
             } else {

@@ -22,6 +22,13 @@ pub struct ModelConfig {
     pub head_levels: usize,
     /// Channels of the decoder's output blocks and of the shared head.
     pub head_channels: usize,
+    /// Residual blocks (conv3-BN-ReLU-conv3-BN plus identity, no closing ReLU) on each head
+    /// level between the union-add and the head's conv: more mixing of the surface voxels'
+    /// features into the generated interior voxels the fruit's best locations sit on. The
+    /// second BN's scale starts at 0, so a block starts as the identity and can be added to a
+    /// trained model (`train --init-from`). Files without the field have none.
+    #[serde(default)]
+    pub decoder_blocks: usize,
     /// Voxels kept at most per decoder level after pruning.
     pub prune_keep: usize,
     pub classes: Vec<String>,
@@ -41,6 +48,7 @@ impl ModelConfig {
             decoder_from: 0,
             head_levels: 2,
             head_channels: 128,
+            decoder_blocks: 0,
             prune_keep: 100_000,
             classes: vec!["apple".into()],
         }
@@ -63,6 +71,7 @@ impl ModelConfig {
             decoder_from: 1,
             head_levels: 2,
             head_channels: 32,
+            decoder_blocks: 0,
             prune_keep: 40_000,
             classes: vec!["apple".into()],
         }

@@ -106,6 +106,19 @@ impl Builder {
         let y = self.push(Node::Add { a: y, b: x });
         self.push(Node::Relu { x: y })
     }
+    /// conv3-BN-ReLU-conv3-BN (+ identity), without the closing ReLU: with the second BN's
+    /// scale at 0 it is exactly the identity (the decoder's features can be negative).
+    fn linear_residual_block(&mut self, x: usize, name: &str, c: usize) -> usize {
+        let y = self.conv_bn(x, &format!("{name}.conv1"), Kernel::Sub3, c, c);
+        let y = self.push(Node::Relu { x: y });
+        let y = self.conv_bn(y, &format!("{name}.conv2"), Kernel::Sub3, c, c);
+        self.push(Node::Add { a: y, b: x })
+    }
+}
+
+/// Whether a weight is the closing BN scale of a decoder block (initialised to 0).
+pub fn is_zero_init(name: &str) -> bool {
+    name.starts_with("decoder.") && name.contains(".block") && name.ends_with(".conv2.bn.weight")
 }
 
 /// The FF3D graph of a config: MinkResNet encoder, GSDN-style generative decoder with
@@ -156,6 +169,9 @@ pub fn build_graph(config: &ModelConfig) -> Result<Graph, String> {
         }
         let name = format!("decoder.{rank}");
         if rank < config.head_levels {
+            for j in 0..config.decoder_blocks {
+                y = b.linear_residual_block(y, &format!("{name}.block{j}"), c);
+            }
             let o = b.conv_bn(y, &format!("{name}.out"), Kernel::Sub3, c, config.head_channels);
             let o = b.push(Node::Elu { x: o });
             let h = b.push(Node::Head { x: o, level: rank });

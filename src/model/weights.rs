@@ -96,3 +96,20 @@ impl Weights {
         Ok(Weights { config, tensors, provenance })
     }
 }
+
+/// `fresh` with every tensor that `trained` has under the same name and shape copied over:
+/// the weights, the tensors copied, and the names of those left as initialised.
+pub fn init_from(mut fresh: Weights, trained: &Weights) -> (Weights, usize, Vec<String>) {
+    let mut copied = 0;
+    let mut new = Vec::new();
+    for (name, t) in fresh.tensors.iter_mut() {
+        match trained.tensors.get(name) {
+            Some(src) if src.shape == t.shape => {
+                t.data.clone_from(&src.data);
+                copied += 1;
+            }
+            _ => new.push(name.clone()),
+        }
+    }
+    (fresh, copied, new)
+}
