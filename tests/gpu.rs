@@ -277,3 +277,32 @@ fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
     }
     assert_eq!(cpu["report"]["fruits"], gpu["report"]["fruits"]);
 }
+
+#[test]
+fn union_adds_run_inside_the_conv_before_them_and_decoder_blocks_match() {
+    // Every union-add of the decoder follows a conv (the upsampling branch's), so each is
+    // fused into it: the GPU counts them, and the heads still match the CPU's. The config
+    // has decoder blocks (a residual add without a closing ReLU) on the head levels.
+    let config = ModelConfig { decoder_blocks: 1, ..ModelConfig::compact() };
+    let unions = ff3d::model::build_graph(&config).unwrap().nodes.iter().filter(|n| matches!(n, ff3d::model::Node::UnionAdd { .. })).count();
+    assert!(unions >= 2);
+    let cpu = CpuModel::new(&config, 11).unwrap();
+    let mut w = cpu.to_weights(Default::default()).unwrap();
+    // Blocks away from their identity start, so they matter.
+    for (name, t) in w.tensors.iter_mut() {
+        if ff3d::model::graph::is_zero_init(name) {
+            t.data.iter_mut().for_each(|v| *v = 0.7);
+        }
+    }
+    let cpu = CpuModel::from_weights(&w).unwrap();
+    let (xyz, rgb) = random_cloud(11, 6_000, 0.25);
+    for tiled in [false, true] {
+        let Some(ctx) = fresh("union", tiled, None) else { return };
+        let gpu = GpuModel::from_weights(ctx, &w).unwrap();
+        let params = ff3d::infer::DetectParams { score_threshold: 0.0, ..Default::default() };
+        let (_, stats) = gpu.detect_timed(&xyz, &rgb, &params).unwrap();
+        assert_eq!(stats.fused_unions as usize, unions, "tiled {tiled}: {stats:?}");
+        let worst = compare(&cpu, &gpu, &xyz, &rgb, &format!("decoder blocks, tiled {tiled}"));
+        eprintln!("tiled {tiled}: {unions} union-adds fused; worst relative head difference {worst:.2e}");
+    }
+}

@@ -137,6 +137,8 @@ pub struct GpuStats {
     /// The largest buffer bound whole, and the largest chunk binding (bytes).
     pub max_whole_binding: u64,
     pub max_chunk_binding: u64,
+    /// Union-adds computed by the conv before them (the rest ran as their own pass).
+    pub fused_unions: u64,
 }
 
 /// One scan's recording state: the encoder, the buffers to return to the pool after it, and
@@ -532,7 +534,10 @@ struct ConvWeights {
 enum Plan {
     /// A conv with the batch norm and activation that follow it fused in: the result is
     /// stored at `store` (the last fused node) as well.
-    Conv { store: usize, act: u32, residual: Option<usize> },
+    /// `union`: (the union-add node, its other operand, whether the conv is its first
+    /// operand) when a union-add alone consumes the result; the conv then writes into the
+    /// union's rows and the result is stored at the union-add.
+    Conv { store: usize, act: u32, residual: Option<usize>, union: Option<(usize, usize, bool)> },
     /// Already computed by the conv it was fused into.
     Fused,
     /// A residual add with the ReLU that follows it fused in.
@@ -644,7 +649,18 @@ impl GpuModel {
                             }
                         }
                     }
-                    plan[id] = Plan::Conv { store, act, residual };
+                    // And a union-add that alone consumes that, when its other operand is ready.
+                    let mut union = None;
+                    if uses[store] == 1 {
+                        if let Some((u_id, Node::UnionAdd { a, b })) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| inputs(m).contains(&store)) {
+                            let (other, conv_first) = if *a == store { (*b, true) } else { (*a, false) };
+                            if other < id {
+                                union = Some((u_id, other, conv_first));
+                                plan[u_id] = Plan::Fused;
+                            }
+                        }
+                    }
+                    plan[id] = Plan::Conv { store, act, residual, union };
                     convs.insert(id, ConvWeights { w: ctx.storage(name, bytemuck::cast_slice(&w))?, bias: bias.map(|b| ctx.storage(name, bytemuck::cast_slice(&b))).transpose()? });
                 }
                 Node::Add { .. } => {
@@ -689,7 +705,38 @@ impl GpuModel {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn conv(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>) -> Result<GpuSparse> {
+    /// The union of two tensors' coordinates (`kmap::union`, `a`'s rows first), with each
+    /// union row's row in `a` and in `b` (-1 where it has none).
+    fn union_rows(f: &mut Frame, a: &[Coord], b: &[Coord]) -> (Vec<Coord>, CoordHash, Vec<i32>, Vec<i32>) {
+        f.map("union", || {
+            let (u, hash) = kmap::union(a, b);
+            let place = |rows: &[u32]| {
+                let mut pos = vec![-1i32; u.coords.len()];
+                for (i, r) in rows.iter().enumerate() {
+                    pos[*r as usize] = i as i32;
+                }
+                pos
+            };
+            let (ia, ib) = (place(&u.a_rows), place(&u.b_rows));
+            (u.coords, hash, ia, ib)
+        })
+    }
+
+    /// Union-add as its own pass: both operands gathered into the union's rows.
+    fn union_add(&self, f: &mut Frame, a: &GpuSparse, b: &GpuSparse) -> Result<GpuSparse> {
+        let (coords, hash, ia, ib) = Self::union_rows(f, &a.coords, &b.coords);
+        let y = self.gather_add(f, &a.feats, a.coords.len(), &ia, Some((&b.feats, b.coords.len(), &ib)), a.channels, false)?;
+        Ok(GpuSparse { coords: Arc::new(coords), hash: Arc::new(hash), stride: a.stride, feats: Arc::new(y), channels: a.channels })
+    }
+
+    /// A sparse conv with its batch norm, activation and residual add fused; with `union`
+    /// (the other operand of a union-add that alone consumes the result, and whether the
+    /// conv is the first operand) the union-add too: the other operand is gathered into the
+    /// union's rows, then the conv adds each output row onto its union row. Returns the
+    /// conv's output, or the union. A union larger than one binding falls back to the
+    /// separate pass.
+    #[allow(clippy::too_many_arguments)]
+    fn conv(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>, union: Option<(&GpuSparse, bool)>) -> Result<GpuSparse> {
         let key = (Arc::as_ptr(&x.coords) as usize, kernel);
         if !f.tables.contains_key(&key) && matches!(kernel, Kernel::Sub3 | Kernel::Down3 | Kernel::Down1) && self.ctx.gpu_tables {
             let k = if kernel == Kernel::Down1 { 1 } else { 27 };
@@ -729,7 +776,34 @@ impl GpuModel {
         // The table stays in the cache until the scan ends.
         let table_buf = t.table.clone();
         let n_out = coords.len();
-        let y = self.ctx.output("conv out", n_out * c_out)?;
+        // The fused union: its coordinates, the prefilled buffer and each output's union row.
+        let mut fused_union = None;
+        let mut unfused_union = None;
+        if let Some((other, conv_first)) = union {
+            if other.channels != c_out || other.stride != stride {
+                bail!("a fused union-add of {} channels at stride {} onto {c_out} at stride {stride}", other.channels, other.stride);
+            }
+            let (u, uhash, ia, ib) = if conv_first { Self::union_rows(f, &coords, &other.coords) } else { Self::union_rows(f, &other.coords, &coords) };
+            if (u.len() * c_out * 4) as u64 <= self.ctx.max_binding {
+                let (mine, theirs) = if conv_first { (&ia, &ib) } else { (&ib, &ia) };
+                let prefilled = self.gather_add(f, &other.feats, other.coords.len(), theirs, None, c_out, false)?;
+                let mut dst = vec![0i32; n_out];
+                for (row, m) in mine.iter().enumerate() {
+                    if *m >= 0 {
+                        dst[*m as usize] = row as i32;
+                    }
+                }
+                let dst = self.ctx.upload(f, "union rows", bytemuck::cast_slice(&dst))?;
+                f.stats.fused_unions += 1;
+                fused_union = Some((u, uhash, prefilled, dst));
+            } else {
+                unfused_union = Some((u, uhash, ia, ib, other, conv_first));
+            }
+        }
+        let y = match &fused_union {
+            Some(_) => None,
+            None => Some(self.ctx.output("conv out", n_out * c_out)?),
+        };
         let bias = wts.bias.as_ref().map_or(Arg::Whole(&self.dummy, 16), |b| Arg::Whole(b, c_out as u64 * 4));
         if let Some(r) = residual {
             if r.coords.len() != n_out || r.channels != c_out {
@@ -742,7 +816,12 @@ impl GpuModel {
         };
         let x_arg = Arg::Whole(&x.feats, (x.coords.len() * c_in * 4) as u64);
         let w_arg = Arg::Whole(&wts.w, (k * c_in * c_out * 4) as u64);
-        let args = [x_arg, Arg::Rows(&table_buf, k as u64 * 4), w_arg, bias, Arg::Rows(&y, c_out as u64 * 4), Arg::Params, res];
+        let (y_arg, rows_arg, scatter) = match (&fused_union, &y) {
+            (Some((u, _, buf, dst)), _) => (Arg::Whole(buf, (u.len() * c_out * 4) as u64), Arg::Rows(dst, 4), 1u32),
+            (None, Some(y)) => (Arg::Rows(y, c_out as u64 * 4), Arg::Whole(&self.dummy, 16), 0u32),
+            (None, None) => unreachable!("a conv has an output or a fused union"),
+        };
+        let args = [x_arg, Arg::Rows(&table_buf, k as u64 * 4), w_arg, bias, y_arg, Arg::Params, res, rows_arg];
         let has_bias = u32::from(wts.bias.is_some());
         let ctx = &self.ctx;
         if ctx.tiled {
@@ -756,11 +835,27 @@ impl GpuModel {
             if rz > max || cx > max {
                 bail!("a {n_out}-site conv needs more workgroups than the adapter allows");
             }
-            ctx.dispatch_rows(f, "conv", &ctx.conv_tiled, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, tiles(n).1, has_res], &|n| Ok(tiles(n)))?;
+            ctx.dispatch_rows(f, "conv", &ctx.conv_tiled, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, tiles(n).1, has_res, scatter, 0, 0, 0], &|n| Ok(tiles(n)))?;
         } else {
-            ctx.dispatch_rows(f, "conv", &ctx.conv, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, has_res, 0], &|n| ctx.groups(n * c_out))?;
+            ctx.dispatch_rows(f, "conv", &ctx.conv, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, has_res, scatter], &|n| ctx.groups(n * c_out))?;
         }
-        Ok(GpuSparse { coords, hash, stride, feats: Arc::new(y), channels: c_out })
+        let out = match (fused_union, y) {
+            (Some((u, uhash, buf, dst)), _) => {
+                f.keep.push(dst);
+                return Ok(GpuSparse { coords: Arc::new(u), hash: Arc::new(uhash), stride, feats: Arc::new(buf), channels: c_out });
+            }
+            (None, Some(y)) => GpuSparse { coords, hash, stride, feats: Arc::new(y), channels: c_out },
+            (None, None) => unreachable!("a conv has an output or a fused union"),
+        };
+        // A union too large to bind whole: the separate pass.
+        match unfused_union {
+            Some((u, uhash, ia, ib, other, conv_first)) => {
+                let ((a, na), (b, nb)) = if conv_first { ((&out.feats, n_out), (&other.feats, other.coords.len())) } else { ((&other.feats, other.coords.len()), (&out.feats, n_out)) };
+                let y = self.gather_add(f, a, na, &ia, Some((b, nb, &ib)), c_out, false)?;
+                Ok(GpuSparse { coords: Arc::new(u), hash: Arc::new(uhash), stride, feats: Arc::new(y), channels: c_out })
+            }
+            None => Ok(out),
+        }
     }
 
     /// The hash of `x`'s coordinates on the GPU, built once per coordinate set; `None` when
@@ -908,11 +1003,18 @@ impl GpuModel {
             match (node, self.plan[id]) {
                 (_, Plan::Fused) => {}
                 (Node::Input, _) => values[id] = Some(input.take().context("the graph has one input")?),
-                (Node::Conv { x, kernel, c_in, c_out, .. }, Plan::Conv { store, act, residual }) => {
+                (Node::Conv { x, kernel, c_in, c_out, .. }, Plan::Conv { store, act, residual, union }) => {
                     let res = residual.map(|r| get(&values, r)).transpose()?;
-                    let y = self.conv(&mut f, &get(&values, *x)?, *kernel, *c_in, *c_out, &self.convs[&id], act, res.as_ref())?;
-                    values[id] = Some(y.clone());
-                    values[store] = Some(y);
+                    let other = union.map(|(_, o, first)| Ok::<_, anyhow::Error>((get(&values, o)?, first))).transpose()?;
+                    let y = self.conv(&mut f, &get(&values, *x)?, *kernel, *c_in, *c_out, &self.convs[&id], act, res.as_ref(), other.as_ref().map(|(o, first)| (o, *first)))?;
+                    match union {
+                        // Only the union-add consumes the conv, so only it gets a value.
+                        Some((u_id, _, _)) => values[u_id] = Some(y),
+                        None => {
+                            values[id] = Some(y.clone());
+                            values[store] = Some(y);
+                        }
+                    }
                 }
                 (Node::Add { a, b }, Plan::Add { store, relu }) => {
                     let (a, b) = (get(&values, *a)?, get(&values, *b)?);
@@ -948,20 +1050,7 @@ impl GpuModel {
                 }
                 (Node::UnionAdd { a, b }, _) => {
                     let (a, b) = (get(&values, *a)?, get(&values, *b)?);
-                    let (u, hash, ia, ib) = f.map("union", || {
-                        let (u, hash) = kmap::union(&a.coords, &b.coords);
-                        let place = |rows: &[u32]| {
-                            let mut pos = vec![-1i32; u.coords.len()];
-                            for (i, r) in rows.iter().enumerate() {
-                                pos[*r as usize] = i as i32;
-                            }
-                            pos
-                        };
-                        let (ia, ib) = (place(&u.a_rows), place(&u.b_rows));
-                        (u, hash, ia, ib)
-                    });
-                    let y = self.gather_add(&mut f, &a.feats, a.coords.len(), &ia, Some((&b.feats, b.coords.len(), &ib)), a.channels, false)?;
-                    values[id] = Some(GpuSparse { coords: Arc::new(u.coords), hash: Arc::new(hash), stride: a.stride, feats: Arc::new(y), channels: a.channels });
+                    values[id] = Some(self.union_add(&mut f, &a, &b)?);
                 }
                 (Node::Prune { x, by, keep: max_keep }, _) => {
                     let x = get(&values, *x)?;
@@ -985,7 +1074,7 @@ impl GpuModel {
                     let w = &self.heads[*level];
                     let mut outs = Vec::new();
                     for (i, c_out) in [classes, 1, 6, 1].into_iter().enumerate() {
-                        let y = self.conv(&mut f, &x, Kernel::One, x.channels, c_out, &w[i], 0, None)?;
+                        let y = self.conv(&mut f, &x, Kernel::One, x.channels, c_out, &w[i], 0, None, None)?;
                         outs.push((y, c_out));
                     }
                     // Read back: everything, or the decoded survivors only. Reading submits

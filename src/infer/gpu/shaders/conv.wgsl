@@ -1,7 +1,9 @@
 // Sparse convolution, output-stationary: each invocation computes one output feature
 // y[o, co] = act(Σ_k Σ_ci x[table[o, k], ci] · W[k, ci, co] + bias[co]).
 // table[o, k] = -1 where the neighbour is missing. Batch norm is folded into W and bias on
-// the host; the activation is fused (0 none, 1 ReLU, 2 ELU). WGSL has no float atomics,
+// the host; the activation is fused (0 none, 1 ReLU, 2 ELU), and so is a union-add that
+// follows it: with `scatter`, output row o goes to row out_rows[o] of y, onto what is there
+// (the other operand, gathered into y beforehand). WGSL has no float atomics,
 // hence gather per output instead of scatter per input.
 
 struct Params {
@@ -13,7 +15,8 @@ struct Params {
     has_bias: u32,
     // 1: add residual[o, co] before the activation (a residual block's add, fused).
     has_residual: u32,
-    _pad1: u32,
+    // 1: y[out_rows[o], co] += result (a union-add after the activation, fused).
+    scatter: u32,
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
@@ -23,6 +26,7 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<uniform> p: Params;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
+@group(0) @binding(7) var<storage, read> out_rows: array<i32>;
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -58,5 +62,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             acc = exp(acc) - 1.0;
         }
     }
-    y[idx] = acc;
+    if (p.scatter == 1u) {
+        let dst = u32(out_rows[o]) * p.c_out + co;
+        y[dst] = y[dst] + acc;
+    } else {
+        y[idx] = acc;
+    }
 }

@@ -4,7 +4,9 @@
 // input features (through the neighbour table, -1 = missing → 0) and a 16×16 tile of weights
 // into workgroup memory, then every invocation accumulates its output from the two tiles.
 // Batch norm is folded into W and bias on the host; the activation is fused (0 none, 1 ReLU,
-// 2 ELU), and so is a residual block's add. WGSL has no float atomics, hence gather per output instead of scatter per input.
+// 2 ELU), and so is a residual block's add, and a union-add after the activation (with
+// `scatter`, output row o goes onto row out_rows[o] of y, prefilled with the other operand).
+// WGSL has no float atomics, hence gather per output instead of scatter per input.
 
 struct Params {
     n_out: u32,
@@ -17,6 +19,11 @@ struct Params {
     tiles_per_z: u32,
     // 1: add residual[o, co] before the activation (a residual block's add, fused).
     has_residual: u32,
+    // 1: y[out_rows[o], co] += result (a union-add after the activation, fused).
+    scatter: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
@@ -26,6 +33,7 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<uniform> p: Params;
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
+@group(0) @binding(7) var<storage, read> out_rows: array<i32>;
 
 const T: u32 = 16u;
 var<workgroup> xs: array<array<f32, 16>, 16>;   // [site][ci]
@@ -87,5 +95,10 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             acc = exp(acc) - 1.0;
         }
     }
-    y[o * p.c_out + co] = acc;
+    if (p.scatter == 1u) {
+        let dst = u32(out_rows[o]) * p.c_out + co;
+        y[dst] = y[dst] + acc;
+    } else {
+        y[o * p.c_out + co] = acc;
+    }
 }
