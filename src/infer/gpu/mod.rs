@@ -733,8 +733,7 @@ impl GpuModel {
     /// (the other operand of a union-add that alone consumes the result, and whether the
     /// conv is the first operand) the union-add too: the other operand is gathered into the
     /// union's rows, then the conv adds each output row onto its union row. Returns the
-    /// conv's output, or the union. A union larger than one binding falls back to the
-    /// separate pass.
+    /// conv's output, or the union.
     #[allow(clippy::too_many_arguments)]
     fn conv(&self, f: &mut Frame, x: &GpuSparse, kernel: Kernel, c_in: usize, c_out: usize, wts: &ConvWeights, act: u32, residual: Option<&GpuSparse>, union: Option<(&GpuSparse, bool)>) -> Result<GpuSparse> {
         let key = (Arc::as_ptr(&x.coords) as usize, kernel);
@@ -778,27 +777,27 @@ impl GpuModel {
         let n_out = coords.len();
         // The fused union: its coordinates, the prefilled buffer and each output's union row.
         let mut fused_union = None;
-        let mut unfused_union = None;
         if let Some((other, conv_first)) = union {
             if other.channels != c_out || other.stride != stride {
                 bail!("a fused union-add of {} channels at stride {} onto {c_out} at stride {stride}", other.channels, other.stride);
             }
             let (u, uhash, ia, ib) = if conv_first { Self::union_rows(f, &coords, &other.coords) } else { Self::union_rows(f, &other.coords, &coords) };
-            if (u.len() * c_out * 4) as u64 <= self.ctx.max_binding {
-                let (mine, theirs) = if conv_first { (&ia, &ib) } else { (&ib, &ia) };
-                let prefilled = self.gather_add(f, &other.feats, other.coords.len(), theirs, None, c_out, false)?;
-                let mut dst = vec![0i32; n_out];
-                for (row, m) in mine.iter().enumerate() {
-                    if *m >= 0 {
-                        dst[*m as usize] = row as i32;
-                    }
-                }
-                let dst = self.ctx.upload(f, "union rows", bytemuck::cast_slice(&dst))?;
-                f.stats.fused_unions += 1;
-                fused_union = Some((u, uhash, prefilled, dst));
-            } else {
-                unfused_union = Some((u, uhash, ia, ib, other, conv_first));
+            // The union is read whole by the next conv, so it must fit one binding either way.
+            let bytes = (u.len() * c_out * 4) as u64;
+            if bytes > self.ctx.max_binding {
+                bail!("union-add: a {bytes}-byte result exceeds the adapter's max_storage_buffer_binding_size {}; thin the cloud (detect.max_points)", self.ctx.max_binding);
             }
+            let (mine, theirs) = if conv_first { (&ia, &ib) } else { (&ib, &ia) };
+            let prefilled = self.gather_add(f, &other.feats, other.coords.len(), theirs, None, c_out, false)?;
+            let mut dst = vec![0i32; n_out];
+            for (row, m) in mine.iter().enumerate() {
+                if *m >= 0 {
+                    dst[*m as usize] = row as i32;
+                }
+            }
+            let dst = self.ctx.upload(f, "union rows", bytemuck::cast_slice(&dst))?;
+            f.stats.fused_unions += 1;
+            fused_union = Some((u, uhash, prefilled, dst));
         }
         let y = match &fused_union {
             Some(_) => None,
@@ -839,23 +838,14 @@ impl GpuModel {
         } else {
             ctx.dispatch_rows(f, "conv", &ctx.conv, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, has_res, scatter], &|n| ctx.groups(n * c_out))?;
         }
-        let out = match (fused_union, y) {
+        Ok(match (fused_union, y) {
             (Some((u, uhash, buf, dst)), _) => {
                 f.keep.push(dst);
-                return Ok(GpuSparse { coords: Arc::new(u), hash: Arc::new(uhash), stride, feats: Arc::new(buf), channels: c_out });
+                GpuSparse { coords: Arc::new(u), hash: Arc::new(uhash), stride, feats: Arc::new(buf), channels: c_out }
             }
             (None, Some(y)) => GpuSparse { coords, hash, stride, feats: Arc::new(y), channels: c_out },
             (None, None) => unreachable!("a conv has an output or a fused union"),
-        };
-        // A union too large to bind whole: the separate pass.
-        match unfused_union {
-            Some((u, uhash, ia, ib, other, conv_first)) => {
-                let ((a, na), (b, nb)) = if conv_first { ((&out.feats, n_out), (&other.feats, other.coords.len())) } else { ((&other.feats, other.coords.len()), (&out.feats, n_out)) };
-                let y = self.gather_add(f, a, na, &ia, Some((b, nb, &ib)), c_out, false)?;
-                Ok(GpuSparse { coords: Arc::new(u), hash: Arc::new(uhash), stride, feats: Arc::new(y), channels: c_out })
-            }
-            None => Ok(out),
-        }
+        })
     }
 
     /// The hash of `x`'s coordinates on the GPU, built once per coordinate set; `None` when
