@@ -1215,7 +1215,8 @@ fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations
         if let Some((name, ms, s)) = &gpu {
             println!("  gpu executor:  {ms:8.1} ms per scan on {name}   gpu/cpu ratio {:.2}", ms / cpu_ms);
             println!("    one scan: voxelize {:.1} ms, kernel maps (CPU) {:.1} ms, uploads and recording {:.1} ms, waiting on the GPU {:.1} ms, top-k + NMS (CPU) {:.2} ms", s.voxelize_ms, s.kernel_maps_ms, s.encode_ms, s.gpu_wait_ms, s.nms_ms);
-            println!("    {} dispatches ({} split to fit the binding size), {:.1} MB uploaded, {:.1} kB read back", s.dispatches, s.split_dispatches, s.upload_bytes as f64 / 1e6, s.readback_bytes as f64 / 1e3);
+            println!("    {} dispatches ({} split to fit the binding size), {} union-adds fused into a conv, {:.1} MB uploaded, {:.1} kB read back", s.dispatches, s.split_dispatches, s.fused_unions, s.upload_bytes as f64 / 1e6, s.readback_bytes as f64 / 1e3);
+            println!("    largest binding: {:.2} MB read whole, {:.2} MB a chunk", s.max_whole_binding as f64 / 1e6, s.max_chunk_binding as f64 / 1e6);
         }
         println!("  voxelization alone: {vox_ms:.1} ms");
     }
