@@ -137,9 +137,10 @@ enum Command {
         /// paper have 0).
         #[arg(long)]
         decoder_blocks: Option<usize>,
-        /// Start from this trained file instead of random weights: every tensor of the new
-        /// graph found there with the same shape is copied (new decoder blocks start as the
-        /// identity); its commands and history are kept in the new file. Epochs count from 0.
+        /// Start from this trained file (same config but for decoder_blocks) instead of random
+        /// weights: every tensor found there with the same shape is copied (new decoder blocks
+        /// start as the identity); its commands and history are kept in the new file. Epochs
+        /// count from 0.
         #[arg(long, conflicts_with = "resume")]
         init_from: Option<PathBuf>,
         #[arg(long)]
@@ -990,6 +991,10 @@ fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Opti
         (CpuModel::from_weights(&w)?, done)
     } else if let TrainStart::InitFrom(path) = &start {
         let w = Weights::load(path)?;
+        // Growing a model: the file must be the same architecture but for the decoder blocks.
+        if (ModelConfig { decoder_blocks: model_config.decoder_blocks, ..w.config.clone() }) != model_config {
+            bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks may differ)", path.display(), w.config.name);
+        }
         let fresh = CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?.to_weights(Default::default())?;
         let (init, copied, new) = ff3d::model::weights::init_from(fresh, &w);
         if copied == 0 {

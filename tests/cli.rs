@@ -78,6 +78,11 @@ fn bad_parameters_and_files_are_clear_errors() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.mcap"));
     let params = run_json(&["params", "--json"]);
     assert_eq!(params["sync.slop_s"], 0.05);
+    // Growing a model from a file of another architecture is refused before any training.
+    let out = ff3d().args(["train", "--config", "paper", "--init-from", "models/ff3d_compact.safetensors", "--data", "/nonexistent", "--out", "/nonexistent/w.safetensors"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("only decoder_blocks may differ"), "{err}");
 }
 
 #[test]
