@@ -15,12 +15,18 @@ const BIN: &str = env!("CARGO_BIN_EXE_ff3d");
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 const DEMO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/bags/orchard_demo.mcap");
 
+/// One DDS test at a time: the minute-long 10 Hz load test starves a test run beside it of
+/// CPU, and a starved echo that matches the node late misses its first (volatile) message.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Inside the namespace: true (run the test body). Outside: re-runs this test there, asserts
 /// it passed, and returns false.
 fn in_private_netns(test: &str) -> bool {
     if std::env::var("FF3D_IN_NETNS").is_ok() {
         return true;
     }
+    // A test that failed while holding the lock leaves it poisoned; the others still run.
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let exe = std::env::current_exe().unwrap();
     let script = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" --exact \"$1\" --nocapture --test-threads 1";
     let out = Command::new("unshare").args(["-n", "sh", "-c", script]).arg(&exe).arg(test).env("FF3D_IN_NETNS", "1").output().expect("running unshare -n (util-linux)");
