@@ -945,7 +945,6 @@ fn load_set(dir: &Path, classes: &[String]) -> Result<Vec<ff3d::train::data::Sca
     Ok(scans)
 }
 
-#[allow(clippy::too_many_arguments)]
 enum TrainStart {
     Fresh,
     Resume,
@@ -997,9 +996,6 @@ fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Opti
         }
         let fresh = CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?.to_weights(Default::default())?;
         let (init, copied, new) = ff3d::model::weights::init_from(fresh, &w);
-        if copied == 0 {
-            bail!("--init-from {}: no tensor matches the '{config}' graph by name and shape", path.display());
-        }
         eprintln!("--init-from {}: {copied} tensors copied, {} new ({})", path.display(), new.len(), if new.is_empty() { "none".to_string() } else { new.join(", ") });
         carry_history(&w, &this_command, &mut provenance);
         (CpuModel::from_weights(&init)?, 0)

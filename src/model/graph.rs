@@ -100,10 +100,7 @@ impl Builder {
     }
     /// ME BasicBlock: conv3-BN-ReLU-conv3-BN (+ identity) then ReLU.
     fn basic_block(&mut self, x: usize, name: &str, c: usize) -> usize {
-        let y = self.conv_bn(x, &format!("{name}.conv1"), Kernel::Sub3, c, c);
-        let y = self.push(Node::Relu { x: y });
-        let y = self.conv_bn(y, &format!("{name}.conv2"), Kernel::Sub3, c, c);
-        let y = self.push(Node::Add { a: y, b: x });
+        let y = self.linear_residual_block(x, name, c);
         self.push(Node::Relu { x: y })
     }
     /// conv3-BN-ReLU-conv3-BN (+ identity), without the closing ReLU: with the second BN's

@@ -704,29 +704,15 @@ impl GpuModel {
         Ok(GpuModel { ctx, graph, plan, convs, heads, dummy })
     }
 
-    #[allow(clippy::too_many_arguments)]
-    /// The union of two tensors' coordinates (`kmap::union`, `a`'s rows first), with each
-    /// union row's row in `a` and in `b` (-1 where it has none).
-    fn union_rows(f: &mut Frame, a: &[Coord], b: &[Coord]) -> (Vec<Coord>, CoordHash, Vec<i32>, Vec<i32>) {
-        f.map("union", || {
-            let (u, hash) = kmap::union(a, b);
-            let place = |rows: &[u32]| {
-                let mut pos = vec![-1i32; u.coords.len()];
-                for (i, r) in rows.iter().enumerate() {
-                    pos[*r as usize] = i as i32;
-                }
-                pos
-            };
-            let (ia, ib) = (place(&u.a_rows), place(&u.b_rows));
-            (u.coords, hash, ia, ib)
-        })
-    }
-
     /// Union-add as its own pass: both operands gathered into the union's rows.
     fn union_add(&self, f: &mut Frame, a: &GpuSparse, b: &GpuSparse) -> Result<GpuSparse> {
-        let (coords, hash, ia, ib) = Self::union_rows(f, &a.coords, &b.coords);
+        let (u, hash, ia, ib) = f.map("union", || {
+            let (u, hash) = kmap::union(&a.coords, &b.coords);
+            let (ia, ib) = (source_rows(u.coords.len(), &u.a_rows), source_rows(u.coords.len(), &u.b_rows));
+            (u, hash, ia, ib)
+        });
         let y = self.gather_add(f, &a.feats, a.coords.len(), &ia, Some((&b.feats, b.coords.len(), &ib)), a.channels, false)?;
-        Ok(GpuSparse { coords: Arc::new(coords), hash: Arc::new(hash), stride: a.stride, feats: Arc::new(y), channels: a.channels })
+        Ok(GpuSparse { coords: Arc::new(u.coords), hash: Arc::new(hash), stride: a.stride, feats: Arc::new(y), channels: a.channels })
     }
 
     /// A sparse conv with its batch norm, activation and residual add fused; with `union`
@@ -775,33 +761,33 @@ impl GpuModel {
         // The table stays in the cache until the scan ends.
         let table_buf = t.table.clone();
         let n_out = coords.len();
-        // The fused union: its coordinates, the prefilled buffer and each output's union row.
+        // The fused union: its coordinates and hash, and each output row's union row; `out`
+        // then starts as the other operand gathered into the union's rows.
         let mut fused_union = None;
-        if let Some((other, conv_first)) = union {
-            if other.channels != c_out || other.stride != stride {
-                bail!("a fused union-add of {} channels at stride {} onto {c_out} at stride {stride}", other.channels, other.stride);
-            }
-            let (u, uhash, ia, ib) = if conv_first { Self::union_rows(f, &coords, &other.coords) } else { Self::union_rows(f, &other.coords, &coords) };
-            // The union is read whole by the next conv, so it must fit one binding either way.
-            let bytes = (u.len() * c_out * 4) as u64;
-            if bytes > self.ctx.max_binding {
-                bail!("union-add: a {bytes}-byte result exceeds the adapter's max_storage_buffer_binding_size {}; thin the cloud (detect.max_points)", self.ctx.max_binding);
-            }
-            let (mine, theirs) = if conv_first { (&ia, &ib) } else { (&ib, &ia) };
-            let prefilled = self.gather_add(f, &other.feats, other.coords.len(), theirs, None, c_out, false)?;
-            let mut dst = vec![0i32; n_out];
-            for (row, m) in mine.iter().enumerate() {
-                if *m >= 0 {
-                    dst[*m as usize] = row as i32;
+        let out = match union {
+            Some((other, conv_first)) => {
+                if other.channels != c_out || other.stride != stride {
+                    bail!("a fused union-add of {} channels at stride {} onto {c_out} at stride {stride}", other.channels, other.stride);
                 }
+                let (u, uhash, theirs) = f.map("union", || {
+                    let (u, h) = if conv_first { kmap::union(&coords, &other.coords) } else { kmap::union(&other.coords, &coords) };
+                    let theirs = source_rows(u.coords.len(), if conv_first { &u.b_rows } else { &u.a_rows });
+                    (u, h, theirs)
+                });
+                // The union is read whole by the next conv, so it must fit one binding either way.
+                let bytes = (u.coords.len() * c_out * 4) as u64;
+                if bytes > self.ctx.max_binding {
+                    bail!("union-add: a {bytes}-byte result exceeds the adapter's max_storage_buffer_binding_size {}; thin the cloud (detect.max_points)", self.ctx.max_binding);
+                }
+                // Each output row's union row: the conv's own rows of the union map.
+                let mine = if conv_first { &u.a_rows } else { &u.b_rows };
+                let prefilled = self.gather_add(f, &other.feats, other.coords.len(), &theirs, None, c_out, false)?;
+                let dst = self.ctx.upload(f, "union rows", bytemuck::cast_slice(mine))?;
+                f.stats.fused_unions += 1;
+                fused_union = Some((u.coords, uhash, dst));
+                prefilled
             }
-            let dst = self.ctx.upload(f, "union rows", bytemuck::cast_slice(&dst))?;
-            f.stats.fused_unions += 1;
-            fused_union = Some((u, uhash, prefilled, dst));
-        }
-        let y = match &fused_union {
-            Some(_) => None,
-            None => Some(self.ctx.output("conv out", n_out * c_out)?),
+            None => self.ctx.output("conv out", n_out * c_out)?,
         };
         let bias = wts.bias.as_ref().map_or(Arg::Whole(&self.dummy, 16), |b| Arg::Whole(b, c_out as u64 * 4));
         if let Some(r) = residual {
@@ -815,10 +801,9 @@ impl GpuModel {
         };
         let x_arg = Arg::Whole(&x.feats, (x.coords.len() * c_in * 4) as u64);
         let w_arg = Arg::Whole(&wts.w, (k * c_in * c_out * 4) as u64);
-        let (y_arg, rows_arg, scatter) = match (&fused_union, &y) {
-            (Some((u, _, buf, dst)), _) => (Arg::Whole(buf, (u.len() * c_out * 4) as u64), Arg::Rows(dst, 4), 1u32),
-            (None, Some(y)) => (Arg::Rows(y, c_out as u64 * 4), Arg::Whole(&self.dummy, 16), 0u32),
-            (None, None) => unreachable!("a conv has an output or a fused union"),
+        let (y_arg, rows_arg, scatter) = match &fused_union {
+            Some((u, _, dst)) => (Arg::Whole(&out, (u.len() * c_out * 4) as u64), Arg::Rows(dst, 4), 1u32),
+            None => (Arg::Rows(&out, c_out as u64 * 4), Arg::Whole(&self.dummy, 16), 0u32),
         };
         let args = [x_arg, Arg::Rows(&table_buf, k as u64 * 4), w_arg, bias, y_arg, Arg::Params, res, rows_arg];
         let has_bias = u32::from(wts.bias.is_some());
@@ -838,13 +823,12 @@ impl GpuModel {
         } else {
             ctx.dispatch_rows(f, "conv", &ctx.conv, n_out, &args, &|_, n| vec![n as u32, k as u32, c_in as u32, c_out as u32, act, has_bias, has_res, scatter], &|n| ctx.groups(n * c_out))?;
         }
-        Ok(match (fused_union, y) {
-            (Some((u, uhash, buf, dst)), _) => {
+        Ok(match fused_union {
+            Some((u, uhash, dst)) => {
                 f.keep.push(dst);
-                GpuSparse { coords: Arc::new(u), hash: Arc::new(uhash), stride, feats: Arc::new(buf), channels: c_out }
+                GpuSparse { coords: Arc::new(u), hash: Arc::new(uhash), stride, feats: Arc::new(out), channels: c_out }
             }
-            (None, Some(y)) => GpuSparse { coords, hash, stride, feats: Arc::new(y), channels: c_out },
-            (None, None) => unreachable!("a conv has an output or a fused union"),
+            None => GpuSparse { coords, hash, stride, feats: Arc::new(out), channels: c_out },
         })
     }
 
@@ -1229,6 +1213,16 @@ fn kernel_name(k: Kernel) -> &'static str {
         Kernel::Down1 => "strided k1",
         Kernel::Up2 => "generative k2",
     }
+}
+
+/// For each of a union's `n` rows, the row of one operand it came from (-1 where none):
+/// the inverse of that operand's `UnionMap` rows, as `gather_add` reads it.
+fn source_rows(n: usize, rows: &[u32]) -> Vec<i32> {
+    let mut pos = vec![-1i32; n];
+    for (i, r) in rows.iter().enumerate() {
+        pos[*r as usize] = i as i32;
+    }
+    pos
 }
 
 fn inputs(node: &Node) -> Vec<usize> {
