@@ -143,6 +143,10 @@ enum Command {
         /// count from 0.
         #[arg(long, conflicts_with = "resume")]
         init_from: Option<PathBuf>,
+        /// What the centerness head learns: the paper's centerness, or the IoU of each
+        /// positive location's predicted box with its fruit (a score that ranks box quality).
+        #[arg(long, value_enum, default_value_t = ff3d::train::loss::QualityTarget::Centerness)]
+        centerness_target: ff3d::train::loss::QualityTarget,
         #[arg(long)]
         json: bool,
     },
@@ -416,13 +420,13 @@ fn run() -> Result<()> {
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
         Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
-        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, init_from, json } => {
+        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, init_from, centerness_target, json } => {
             let start = match (resume, init_from) {
                 (true, _) => TrainStart::Resume,
                 (false, Some(p)) => TrainStart::InitFrom(p),
                 (false, None) => TrainStart::Fresh,
             };
-            train_cmd(&config, decoder_blocks, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, start, json)
+            train_cmd(&config, decoder_blocks, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, centerness_target, start, json)
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Weights { weights, png, json } => weights_cmd(&weights, png.as_deref(), json),
@@ -963,7 +967,7 @@ fn carry_history(w: &ff3d::model::weights::Weights, this_command: &str, provenan
 }
 
 #[allow(clippy::too_many_arguments)]
-fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, start: TrainStart, json: bool) -> Result<()> {
+fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, quality: ff3d::train::loss::QualityTarget, start: TrainStart, json: bool) -> Result<()> {
     use ff3d::infer::cpu::CpuModel;
     use ff3d::model::weights::Weights;
     use ff3d::model::ModelConfig;
@@ -1008,9 +1012,10 @@ fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Opti
         Some(v) => load_set(v, &model_config.classes)?,
         None => Vec::new(),
     };
-    let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, ..Default::default() };
+    let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, quality, ..Default::default() };
     provenance.insert("train_scans".into(), train_set.len().to_string());
     provenance.insert("occlusion_loss".into(), (!no_occlusion).to_string());
+    provenance.insert("centerness_target".into(), format!("{quality:?}").to_lowercase());
     let steps = train_set.len().div_ceil(opts.batch);
     let bar = indicatif::ProgressBar::new(((epochs.saturating_sub(start_epoch)) * steps) as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps ({elapsed}, eta {eta})").expect("valid template").progress_chars("=> "));

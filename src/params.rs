@@ -235,6 +235,7 @@ params! {
         score_threshold: f64 = 0.1, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.1 is the best-F1 threshold of the shipped models on the validation set.";
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
+        grid_shifts: u32 = 1, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency.";
         max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
     }
     map => MapParamsYaml {
@@ -278,7 +279,7 @@ params! {
 
 impl DetectParamsYaml {
     pub fn to_detect(&self) -> crate::infer::DetectParams {
-        crate::infer::DetectParams { score_threshold: self.score_threshold, iou_threshold: self.iou_threshold, pre_nms: self.pre_nms as usize }
+        crate::infer::DetectParams { score_threshold: self.score_threshold, iou_threshold: self.iou_threshold, pre_nms: self.pre_nms as usize, grid_shifts: self.grid_shifts as usize }
     }
 }
 
@@ -435,6 +436,9 @@ impl Params {
         }
         if !(self.node.log_interval_s >= 0.0) || !(self.node.diagnostics_period_s > 0.0) {
             return invalid("node.diagnostics_period_s", "node.log_interval_s must be >= 0 and node.diagnostics_period_s > 0".into());
+        }
+        if ![1, 2, 4, 8].contains(&self.detect.grid_shifts) {
+            return invalid("detect.grid_shifts", format!("must be 1, 2, 4 or 8, got {}", self.detect.grid_shifts));
         }
         if !["auto", "gpu", "cpu"].contains(&self.detect.executor.as_str()) {
             return invalid("detect.executor", format!("must be 'auto', 'gpu' or 'cpu', got '{}'", self.detect.executor));

@@ -3,7 +3,9 @@
 use candle_core::{Device, Tensor, Var};
 use ff3d::eval::{average_precision, evaluate, ScanResult};
 use ff3d::geometry::boxes::{diou, iou, nms, Box3};
-use ff3d::train::loss::{bce_with_logits, diou_loss, focal_loss, target_entropy};
+use ff3d::infer::decode::{candidate, detect_shifted, fuse_passes, grid_shift_offsets, DetectParams, Detection};
+use ff3d::train::data::GtBox;
+use ff3d::train::loss::{bce_with_logits, diou_loss, focal_loss, quality_target, target_entropy, QualityTarget};
 
 fn unit_box(x: f64) -> Box3 {
     Box3 { min: [x, 0.0, 0.0], max: [x + 1.0, 1.0, 1.0] }
@@ -42,6 +44,67 @@ fn average_precision_and_recall_by_hand() {
     assert!((m2.ap - 1.0).abs() < 1e-12);
     assert_eq!(m2.curve.len(), 3);
     assert_eq!(average_precision(&[]), 0.0);
+}
+
+#[test]
+fn centerness_and_iou_targets_by_hand() {
+    // An 8 cm cube at the origin; a location 2 cm off-centre in x on a 4 cm level.
+    let truth = GtBox { center: [0.0; 3], size: [0.08; 3], class: 0, occlusion: 0.0, num_points: 100 };
+    let loc = [0.02, 0.0, 0.0];
+    // Face distances 0.06 / 0.02 in x, 0.04 / 0.04 elsewhere: centerness √(2/6).
+    let any_reg = [0.0f32; 6];
+    assert!((quality_target(QualityTarget::Centerness, loc, &any_reg, 0.04, &truth) - (1.0f64 / 3.0).sqrt()).abs() < 1e-12);
+    // Predicted distances 4 cm on every face (reg 0 at unit 4 cm): the box is the truth
+    // shifted 2 cm in x, IoU 6/10. The centerness target ignores the prediction; IoU does not.
+    assert!((quality_target(QualityTarget::Iou, loc, &any_reg, 0.04, &truth) - 0.6).abs() < 1e-9);
+    // Distances that reach the truth's faces exactly: IoU 1.
+    let exact = [(0.06f32 / 0.04).ln(), (0.02f32 / 0.04).ln(), 0.0, 0.0, 0.0, 0.0];
+    assert!((quality_target(QualityTarget::Iou, loc, &exact, 0.04, &truth) - 1.0).abs() < 1e-6);
+    // A box half the size in y (2 cm each side) inside the truth: IoU 1/2.
+    let thin = [(0.06f32 / 0.04).ln(), (0.02f32 / 0.04).ln(), 0.5f32.ln(), 0.5f32.ln(), 0.0, 0.0];
+    assert!((quality_target(QualityTarget::Iou, loc, &thin, 0.04, &truth) - 0.5).abs() < 1e-6);
+}
+
+fn det(center: [f64; 3], edge: f64, score: f64) -> Detection {
+    candidate(0, score, Box3::from_center_size(center, [edge; 3]), 0.5)
+}
+
+#[test]
+fn grid_shift_passes_fuse_by_hand() {
+    // Pass 0 sees two fruits, pass 1 the first one 2 cm further in x and nothing else.
+    let passes = vec![vec![det([0.0; 3], 0.08, 0.6), det([1.0, 0.0, 0.0], 0.08, 0.4)], vec![det([0.02, 0.0, 0.0], 0.08, 0.2)]];
+    let fused = fuse_passes(&passes, 0.25);
+    assert_eq!(fused.len(), 2);
+    // Score-weighted centre (0.6·0 + 0.2·0.02) / 0.8 = 5 mm; score (0.6 + 0.2) / 2.
+    assert!((fused[0].center[0] - 0.005).abs() < 1e-12 && (fused[0].score - 0.4).abs() < 1e-12, "{:?}", fused[0]);
+    assert!((fused[0].diameter - 0.08).abs() < 1e-12);
+    // The fruit only one pass found keeps its box at half its score.
+    assert!((fused[1].center[0] - 1.0).abs() < 1e-12 && (fused[1].score - 0.2).abs() < 1e-12);
+    // Boxes overlapping by no more than the threshold stay apart (IoU of 8 cm cubes 4 cm apart: 1/3).
+    assert_eq!(fuse_passes(&[vec![det([0.0; 3], 0.08, 0.6)], vec![det([0.04, 0.0, 0.0], 0.08, 0.5)]], 0.4).len(), 2);
+    // detect_shifted undoes each pass's shift: a detector that finds a box at the first point
+    // gives every pass's box at the unshifted point, so the fusion is that box at full score.
+    let points = [[0.3f32, -0.2, 1.5]];
+    let params = DetectParams { grid_shifts: 8, ..Default::default() };
+    for n in [1, 2, 4, 8] {
+        let offsets = grid_shift_offsets(n, 0.02);
+        assert_eq!(offsets.len(), n);
+        let mut calls = 0;
+        let out = detect_shifted(&points, n, 0.02, &params, |xyz| -> Result<Vec<Detection>, ()> {
+            calls += 1;
+            Ok(vec![det(xyz[0].map(|v| v as f64), 0.07, 0.9)])
+        })
+        .unwrap();
+        assert_eq!((calls, out.len()), (n, 1));
+        for k in 0..3 {
+            assert!((out[0].center[k] - points[0][k] as f64).abs() < 1e-6, "{n} passes: {:?}", out[0]);
+        }
+        assert!((out[0].score - 0.9).abs() < 1e-12);
+        // Each axis is shifted in half the passes (none with one pass).
+        for k in 0..3 {
+            assert_eq!(offsets.iter().filter(|o| o[k] > 0.0).count(), n / 2);
+        }
+    }
 }
 
 fn scalar(t: &Tensor) -> f64 {

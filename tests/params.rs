@@ -48,6 +48,7 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("extrinsic.source:=guess").contains("extrinsic.source"));
     assert!(bad("colorize.zbuffer_cell_px:=0").contains("zbuffer_cell_px"));
     assert!(bad("sync.slop_s:=-1").contains("sync.slop_s"));
+    assert!(bad("detect.grid_shifts:=3").contains("detect.grid_shifts"));
 }
 
 #[test]

@@ -327,7 +327,13 @@ fn prune(x: &Sparse, by: &HeadOut, keep: usize) -> Result<Sparse> {
 
 impl CpuModel {
     /// Points (m, any frame) with colours (0..1) to detections, in inference mode.
+    /// Detections of one cloud, over `params.grid_shifts` passes.
     pub fn detect(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &crate::infer::DetectParams) -> Result<Vec<crate::infer::Detection>> {
+        crate::infer::decode::detect_shifted(xyz, params.grid_shifts, self.graph.config.half_head_cell(), params, |xyz| self.detect_once(xyz, rgb, params))
+    }
+
+    /// Detections of one pass over the cloud.
+    pub fn detect_once(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &crate::infer::DetectParams) -> Result<Vec<crate::infer::Detection>> {
         let voxels = crate::sparse::voxelize(xyz, rgb, self.graph.config.voxel_size);
         if voxels.coords.is_empty() {
             return Ok(Vec::new());

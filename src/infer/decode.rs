@@ -28,6 +28,9 @@ pub struct DetectParams {
     pub iou_threshold: f64,
     /// Candidates kept per level before NMS.
     pub pre_nms: usize,
+    /// Passes over the scan, each shifted by a corner of a cube of half the finest head
+    /// spacing (1: one pass; 2, 4 or 8), their detections fused (see `detect_shifted`).
+    pub grid_shifts: usize,
 }
 
 impl DetectParams {
@@ -132,6 +135,82 @@ pub fn finish(per_level: Vec<Vec<Detection>>, params: &DetectParams) -> Vec<Dete
         for k in nms(&boxes, &scores, params.iou_threshold) {
             out.push(cands[idx[k]].clone());
         }
+    }
+    out.sort_by(|a, b| b.score.total_cmp(&a.score));
+    out
+}
+
+/// Offsets (m) of `passes` grid shifts (1, 2, 4 or 8): the origin first, then corners of a
+/// cube of edge `half_cell`, spread so that each axis is shifted in half the passes.
+pub fn grid_shift_offsets(passes: usize, half_cell: f64) -> Vec<[f64; 3]> {
+    let h = half_cell;
+    match passes {
+        0 | 1 => vec![[0.0; 3]],
+        2 => vec![[0.0; 3], [h, h, h]],
+        4 => vec![[0.0; 3], [h, h, 0.0], [h, 0.0, h], [0.0, h, h]],
+        _ => (0..8).map(|i| [(i & 1) as f64 * h, ((i >> 1) & 1) as f64 * h, ((i >> 2) & 1) as f64 * h]).collect(),
+    }
+}
+
+/// Test-time grid shifts: a head location sits at a fixed place in its cell, and its box
+/// errors follow where the fruit falls in the cell. Detecting the scan again with the points
+/// shifted by half a cell and averaging the boxes each fruit gets in the passes cancels part
+/// of that. `detect_once` detects one (shifted) cloud. With one pass, its detections as
+/// they are.
+pub fn detect_shifted<E>(xyz: &[[f32; 3]], passes: usize, half_cell: f64, params: &DetectParams, mut detect_once: impl FnMut(&[[f32; 3]]) -> Result<Vec<Detection>, E>) -> Result<Vec<Detection>, E> {
+    let offsets = grid_shift_offsets(passes, half_cell);
+    if offsets.len() == 1 {
+        return detect_once(xyz);
+    }
+    let mut per_pass = Vec::with_capacity(offsets.len());
+    for o in &offsets {
+        let shifted: Vec<[f32; 3]> = xyz.iter().map(|p| [p[0] + o[0] as f32, p[1] + o[1] as f32, p[2] + o[2] as f32]).collect();
+        let mut dets = detect_once(&shifted)?;
+        for d in &mut dets {
+            for k in 0..3 {
+                d.center[k] -= o[k];
+            }
+        }
+        per_pass.push(dets);
+    }
+    Ok(fuse_passes(&per_pass, params.iou_threshold))
+}
+
+/// Fuses the detections of several passes over one scan. Best first, each unclaimed
+/// detection gathers the unclaimed ones of its class overlapping it by more than
+/// `iou_threshold` (the NMS threshold: within a pass such boxes are duplicates); the fused box
+/// and occlusion are their score-weighted means, and the score is the mean over the passes of
+/// each pass's best member (0 for a pass that missed the fruit), so a box only one pass found
+/// ranks below one every pass found.
+pub fn fuse_passes(per_pass: &[Vec<Detection>], iou_threshold: f64) -> Vec<Detection> {
+    let mut all: Vec<(usize, &Detection)> = per_pass.iter().enumerate().flat_map(|(p, ds)| ds.iter().map(move |d| (p, d))).collect();
+    all.sort_by(|a, b| b.1.score.total_cmp(&a.1.score));
+    let boxes: Vec<Box3> = all.iter().map(|(_, d)| d.bbox()).collect();
+    let mut claimed = vec![false; all.len()];
+    let mut out = Vec::new();
+    for i in 0..all.len() {
+        if claimed[i] {
+            continue;
+        }
+        let (mut lo, mut hi, mut occ, mut weight) = ([0.0; 3], [0.0; 3], 0.0, 0.0);
+        let mut best = vec![0.0f64; per_pass.len()];
+        for j in i..all.len() {
+            let (pass, d) = all[j];
+            if claimed[j] || d.class != all[i].1.class || (j != i && crate::geometry::boxes::iou(&boxes[i], &boxes[j]) <= iou_threshold) {
+                continue;
+            }
+            claimed[j] = true;
+            let w = d.score.max(1e-12);
+            for k in 0..3 {
+                lo[k] += w * boxes[j].min[k];
+                hi[k] += w * boxes[j].max[k];
+            }
+            occ += w * d.occlusion;
+            weight += w;
+            best[pass] = best[pass].max(d.score);
+        }
+        let fused = Box3 { min: lo.map(|v| v / weight), max: hi.map(|v| v / weight) };
+        out.push(candidate(all[i].1.class, best.iter().sum::<f64>() / per_pass.len() as f64, fused, occ / weight));
     }
     out.sort_by(|a, b| b.score.total_cmp(&a.score));
     out

@@ -96,6 +96,11 @@ impl ModelConfig {
         (self.decoder_from..self.decoder_from + self.head_levels).map(|i| self.stage_stride(i)).collect()
     }
 
+    /// Half the spacing of the finest head's locations (m): the test-time grid shift.
+    pub fn half_head_cell(&self) -> f64 {
+        self.head_strides()[0] as f64 * self.voxel_size as f64 / 2.0
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         let n = self.stage_channels.len();
         if n == 0 || self.stage_blocks.len() != n {

@@ -1,12 +1,17 @@
 //! The FF3D loss (paper eq. 1): focal classification, DIoU box regression, centerness BCE
 //! and occlusion L1, each summed and divided by the number of positives.
+//!
+//! The centerness head's BCE target is the paper's centerness of the location in its box, or
+//! (`QualityTarget::Iou`) the IoU of the box the location predicts with its ground truth, so
+//! that the score cls × ctr ranks a fruit's locations by how well their boxes fit.
 
 use candle_core::{Tensor, D};
 
 use super::assign::{centerness, face_distances, LevelTargets};
 use super::data::GtBox;
 use crate::infer::cpu::HeadOut;
-use crate::infer::decode::location;
+use crate::geometry::boxes::{iou, Box3};
+use crate::infer::decode::{box_from_distances, location};
 
 type Result<T> = std::result::Result<T, candle_core::Error>;
 
@@ -77,6 +82,27 @@ pub fn diou_loss(loc: &Tensor, reg: &Tensor, unit: &Tensor, gt_min: &Tensor, gt_
     diou.affine(-1.0, 1.0)?.sum_all()
 }
 
+/// What the centerness head learns to predict for a positive location.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+pub enum QualityTarget {
+    /// FCOS / FCAF3D: √(Π min/max) of the location's face distances to its box.
+    #[default]
+    Centerness,
+    /// The IoU of the location's predicted box with its box (no gradient through the box).
+    /// The paper's centerness only knows where a location sits, not whether its box is right;
+    /// a fruit owns several locations and the score picks which one survives NMS.
+    Iou,
+}
+
+/// The centerness head's target for a positive at `loc` (m) with log face distances `reg`
+/// in units of its level spacing `unit` (m), assigned to `truth`.
+pub fn quality_target(quality: QualityTarget, loc: [f64; 3], reg: &[f32], unit: f64, truth: &GtBox) -> f64 {
+    match quality {
+        QualityTarget::Centerness => centerness(&face_distances(loc, truth)),
+        QualityTarget::Iou => iou(&box_from_distances(loc, reg, unit), &Box3::from_center_size(truth.center, truth.size)),
+    }
+}
+
 /// The loss terms of one scan, each already divided by max(n_pos, 1).
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct LossTerms {
@@ -88,7 +114,7 @@ pub struct LossTerms {
 }
 
 /// The total loss tensor and its terms. `with_occlusion: false` trains plain FCAF3D.
-pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], voxel_size: f32, classes: usize, with_occlusion: bool) -> Result<(Tensor, LossTerms)> {
+pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], voxel_size: f32, classes: usize, with_occlusion: bool, quality: QualityTarget) -> Result<(Tensor, LossTerms)> {
     let device = heads[0].cls.device().clone();
     let mut total_cls = Tensor::zeros((), candle_core::DType::F32, &device)?;
     let mut pos_rows: Vec<(usize, u32, usize)> = Vec::new(); // (level, row, box)
@@ -115,6 +141,7 @@ pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], v
     // Positives' outputs and targets, gathered level by level.
     let (mut reg, mut ctr, mut occ) = (Vec::new(), Vec::new(), Vec::new());
     let (mut loc, mut gmin, mut gmax, mut ctr_t, mut occ_t, mut unit) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut located: Vec<([f64; 3], &GtBox, f64)> = Vec::new(); // (location, its box, level spacing)
     for (l, h) in heads.iter().enumerate() {
         let rows: Vec<(u32, usize)> = pos_rows.iter().filter(|p| p.0 == l).map(|p| (p.1, p.2)).collect();
         if rows.is_empty() {
@@ -130,12 +157,15 @@ pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], v
             loc.extend(p.map(|v| v as f32));
             gmin.extend((0..3).map(|k| (bx.center[k] - bx.size[k] / 2.0) as f32));
             gmax.extend((0..3).map(|k| (bx.center[k] + bx.size[k] / 2.0) as f32));
-            ctr_t.push(centerness(&face_distances(p, bx)) as f32);
             unit.push(h.stride as f32 * voxel_size);
             occ_t.push(bx.occlusion as f32);
+            located.push((p, bx, h.stride as f64 * voxel_size as f64));
         }
     }
     let reg = Tensor::cat(&reg, 0)?;
+    for ((p, truth, spacing), r) in located.iter().zip(reg.to_vec2::<f32>()?) {
+        ctr_t.push(quality_target(quality, *p, &r, *spacing, truth) as f32);
+    }
     let ctr = Tensor::cat(&ctr, 0)?.squeeze(1)?;
     let occ = Tensor::cat(&occ, 0)?.squeeze(1)?;
     let t3 = |v: Vec<f32>| Tensor::from_vec(v, (n_pos, 3), &device);

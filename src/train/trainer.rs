@@ -9,7 +9,7 @@ use rand::SeedableRng;
 
 use super::assign::{assign, AssignParams};
 use super::data::{augment, Augment, Scan};
-use super::loss::{scan_loss, LossTerms};
+use super::loss::{scan_loss, LossTerms, QualityTarget};
 use crate::eval::{evaluate, ScanResult};
 use crate::geometry::boxes::Box3;
 use crate::infer::cpu::CpuModel;
@@ -27,6 +27,8 @@ pub struct TrainOptions {
     pub seed: u64,
     pub clip_norm: f64,
     pub with_occlusion: bool,
+    /// The centerness head's target (see `QualityTarget`).
+    pub quality: QualityTarget,
     pub augment: Augment,
     pub assign: AssignParams,
     /// Learning rate ×0.1 after these fractions of the epochs (FCAF3D: 8/12 and 11/12).
@@ -43,6 +45,7 @@ impl Default for TrainOptions {
             seed: 0,
             clip_norm: 10.0,
             with_occlusion: true,
+            quality: QualityTarget::Centerness,
             augment: Augment::default(),
             assign: AssignParams::default(),
             lr_steps: [8.0 / 12.0, 11.0 / 12.0],
@@ -78,7 +81,7 @@ pub fn batch_loss(model: &CpuModel, scans: &[&Scan], opts: &TrainOptions, rng: O
         let heads = model.forward(&voxels, true)?;
         let locations: Vec<Vec<[f64; 3]>> = heads.iter().map(|h| h.coords.iter().map(|c| location(*c, h.stride, cfg.voxel_size)).collect()).collect();
         let targets = assign(&locations, &s.boxes, &opts.assign);
-        let (loss, t) = scan_loss(&heads, &targets, &s.boxes, cfg.voxel_size, cfg.classes.len(), opts.with_occlusion)?;
+        let (loss, t) = scan_loss(&heads, &targets, &s.boxes, cfg.voxel_size, cfg.classes.len(), opts.with_occlusion, opts.quality)?;
         let n = scans.len() as f64;
         terms.cls += t.cls / n;
         terms.reg += t.reg / n;

@@ -1170,12 +1170,14 @@ impl GpuModel {
         Ok(cands)
     }
 
-    /// Points (m) with colours (0..1) to detections, as `CpuModel::detect`.
+    /// Points (m) with colours (0..1) to detections over `params.grid_shifts` passes, as
+    /// `CpuModel::detect`.
     pub fn detect(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> Result<Vec<Detection>> {
-        Ok(self.detect_timed(xyz, rgb, params)?.0)
+        crate::infer::decode::detect_shifted(xyz, params.grid_shifts, self.graph.config.half_head_cell(), params, |xyz| Ok(self.detect_timed(xyz, rgb, params)?.0))
     }
 
-    /// `detect`, with where the time went (`ff3d bench detect --executor gpu` prints it).
+    /// One pass of `detect`, with where the time went (`ff3d bench detect --executor gpu`
+    /// prints it).
     pub fn detect_timed(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> Result<(Vec<Detection>, GpuStats)> {
         let started = std::time::Instant::now();
         let voxels = voxelize(xyz, rgb, self.graph.config.voxel_size);
