@@ -1082,8 +1082,20 @@ fn weights_cmd(weights: &Path, png: Option<&Path>, json: bool) -> Result<()> {
     }
     let field = |r: &serde_json::Value, k: &str| r.get(k).and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
     if let Some(png) = png {
-        let series = |k: &str| history.iter().map(|r| (field(r, "epoch"), field(r, k))).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
-        ff3d::plot::line_chart(png, &format!("{} training history", weights.display()), "epoch", "loss / AP", &[("training loss (epoch mean)", series("loss")), ("validation AP@0.25", series("val_ap25")), ("validation AP@0.5", series("val_ap50"))]).map_err(anyhow::Error::msg)?;
+        // A run started with --init-from counts its epochs from 1 again: chart them after the
+        // epochs the file already had.
+        let mut model_epoch = Vec::with_capacity(history.len());
+        let (mut offset, mut last) = (0.0, 0.0);
+        for r in &history {
+            let e = field(r, "epoch");
+            if e <= last {
+                offset += last;
+            }
+            last = e;
+            model_epoch.push(offset + e);
+        }
+        let series = |k: &str| history.iter().zip(&model_epoch).map(|(r, e)| (*e, field(r, k))).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
+        ff3d::plot::line_chart(png, &format!("{} training history", weights.display()), "epoch (runs from --init-from continue the count)", "loss / AP", &[("training loss (epoch mean)", series("loss")), ("validation AP@0.25", series("val_ap25")), ("validation AP@0.5", series("val_ap50"))]).map_err(anyhow::Error::msg)?;
     }
     let commands: Vec<&str> = w.provenance.get("command").map(|c| c.split(" && ").collect()).unwrap_or_default();
     if json {
@@ -1173,7 +1185,8 @@ fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations
     let mut xyz: Vec<[f32; 3]> = view.lidar.points.iter().map(|p| { let q = session.t_camera_lidar_true * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64); [q.x as f32, q.y as f32, q.z as f32] }).collect();
     xyz.truncate(100_000);
     let rgb = vec![[0.4f32, 0.5, 0.3]; xyz.len()];
-    let params = ff3d::infer::DetectParams::default();
+    // One pass over the scan: the network's latency. detect.grid_shifts N costs N passes.
+    let params = ff3d::infer::DetectParams { grid_shifts: 1, ..Default::default() };
     let voxels = ff3d::sparse::voxelize(&xyz, &rgb, model.graph.config.voxel_size);
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
@@ -1214,9 +1227,9 @@ fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations
     if json {
         println!("{}", serde_json::json!({ "bench": "detect", "executor": executor, "config": model.graph.config.name, "points": xyz.len(),
             "voxels": voxels.coords.len(), "cpu_ms_per_scan_median": cpu_ms, "gpu_ms_per_scan_median": gpu.as_ref().map(|g| g.1), "adapter": gpu.as_ref().map(|g| g.0.clone()),
-            "gpu_to_cpu_ratio": gpu.as_ref().map(|g| g.1 / cpu_ms), "gpu_stages": gpu.as_ref().map(|g| g.2.clone()), "voxelize_ms": vox_ms, "threads": rayon::current_num_threads() }));
+            "gpu_to_cpu_ratio": gpu.as_ref().map(|g| g.1 / cpu_ms), "gpu_stages": gpu.as_ref().map(|g| g.2.clone()), "voxelize_ms": vox_ms, "threads": rayon::current_num_threads(), "passes": 1 }));
     } else {
-        println!("detect ({}): {} points, {} voxels, median of {iterations}", model.graph.config.name, xyz.len(), voxels.coords.len());
+        println!("detect ({}): {} points, {} voxels, median of {iterations}, one pass (detect.grid_shifts N takes N)", model.graph.config.name, xyz.len(), voxels.coords.len());
         println!("  cpu executor:  {cpu_ms:8.1} ms per scan ({} threads)", rayon::current_num_threads());
         if let Some((name, ms, s)) = &gpu {
             println!("  gpu executor:  {ms:8.1} ms per scan on {name}   gpu/cpu ratio {:.2}", ms / cpu_ms);

@@ -232,10 +232,10 @@ params! {
     detect => DetectParamsYaml {
         weights: String = s("models/ff3d_compact.safetensors"), "Detector weight file (safetensors with the model config in its metadata).";
         executor: String = s("auto"), "Detector executor: 'auto' (a hardware GPU through wgpu when there is one, else the CPU), 'gpu' (any wgpu adapter, software ones included) or 'cpu'.";
-        score_threshold: f64 = 0.1, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.1 is the best-F1 threshold of the shipped models on the validation set.";
+        score_threshold: f64 = 0.2, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.2 is the best-F1 threshold (IoU 0.25) of the shipped models on the validation set.";
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
-        grid_shifts: u32 = 1, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency.";
+        grid_shifts: u32 = 2, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency (2: held-out AP@0.5 +0.07 at 2x).";
         max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
     }
     map => MapParamsYaml {
