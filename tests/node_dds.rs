@@ -103,8 +103,9 @@ fn end_to_end_play_node_subscriber_matches_replay() {
     let markers = echo("/ff3d/markers", "visualization_msgs/msg/MarkerArray", 1, 60);
     let goal = echo("/ff3d/nbv_goal", "geometry_msgs/msg/PoseStamped", 1, 60);
     // The node loads its weights and probes for a GPU before it subscribes; `play` publishes
-    // volatile data, so give discovery time (under CI load too).
-    std::thread::sleep(Duration::from_secs(5));
+    // volatile data, so give discovery time (under CI load too: 5 s once left an echo
+    // unmatched at the first scan).
+    std::thread::sleep(Duration::from_secs(10));
     let st = ff3d(&["play", DEMO]).stderr(Stdio::null()).status().unwrap();
     assert!(st.success());
     let (dets, fruits, markers, goal) = (lines(dets), lines(fruits), lines(markers), lines(goal));
