@@ -85,12 +85,12 @@ fn grid_shift_passes_fuse_by_hand() {
     // detect_shifted undoes each pass's shift: a detector that finds a box at the first point
     // gives every pass's box at the unshifted point, so the fusion is that box at full score.
     let points = [[0.3f32, -0.2, 1.5]];
-    let params = DetectParams { grid_shifts: 8, ..Default::default() };
     for n in [1, 2, 4, 8] {
+        let params = DetectParams { grid_shifts: n, ..Default::default() };
         let offsets = grid_shift_offsets(n, 0.02);
         assert_eq!(offsets.len(), n);
         let mut calls = 0;
-        let out = detect_shifted(&points, n, 0.02, &params, |xyz| -> Result<Vec<Detection>, ()> {
+        let out = detect_shifted(&points, 0.02, &params, |xyz| -> Result<Vec<Detection>, ()> {
             calls += 1;
             Ok(vec![det(xyz[0].map(|v| v as f64), 0.07, 0.9)])
         })

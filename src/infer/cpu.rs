@@ -326,10 +326,10 @@ fn prune(x: &Sparse, by: &HeadOut, keep: usize) -> Result<Sparse> {
 }
 
 impl CpuModel {
-    /// Points (m, any frame) with colours (0..1) to detections, in inference mode.
-    /// Detections of one cloud, over `params.grid_shifts` passes.
+    /// Points (m, any frame) with colours (0..1) to detections, in inference mode, over
+    /// `params.grid_shifts` passes.
     pub fn detect(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &crate::infer::DetectParams) -> Result<Vec<crate::infer::Detection>> {
-        crate::infer::decode::detect_shifted(xyz, params.grid_shifts, self.graph.config.half_head_cell(), params, |xyz| self.detect_once(xyz, rgb, params))
+        crate::infer::decode::detect_shifted(xyz, self.graph.config.half_head_cell(), params, |xyz| self.detect_once(xyz, rgb, params))
     }
 
     /// Detections of one pass over the cloud.

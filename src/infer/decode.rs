@@ -1,7 +1,7 @@
 //! Head outputs to detections: scores, boxes from the six face distances, occlusion, then
 //! score threshold and axis-aligned 3D NMS.
 
-use crate::geometry::boxes::{nms, Box3};
+use crate::geometry::boxes::{iou, nms, Box3};
 use crate::sparse::Coord;
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -155,10 +155,10 @@ pub fn grid_shift_offsets(passes: usize, half_cell: f64) -> Vec<[f64; 3]> {
 /// Test-time grid shifts: a head location sits at a fixed place in its cell, and its box
 /// errors follow where the fruit falls in the cell. Detecting the scan again with the points
 /// shifted by half a cell and averaging the boxes each fruit gets in the passes cancels part
-/// of that. `detect_once` detects one (shifted) cloud. With one pass, its detections as
-/// they are.
-pub fn detect_shifted<E>(xyz: &[[f32; 3]], passes: usize, half_cell: f64, params: &DetectParams, mut detect_once: impl FnMut(&[[f32; 3]]) -> Result<Vec<Detection>, E>) -> Result<Vec<Detection>, E> {
-    let offsets = grid_shift_offsets(passes, half_cell);
+/// of that. `params.grid_shifts` passes; `detect_once` detects one (shifted) cloud. With one
+/// pass, its detections as they are.
+pub fn detect_shifted<E>(xyz: &[[f32; 3]], half_cell: f64, params: &DetectParams, mut detect_once: impl FnMut(&[[f32; 3]]) -> Result<Vec<Detection>, E>) -> Result<Vec<Detection>, E> {
+    let offsets = grid_shift_offsets(params.grid_shifts, half_cell);
     if offsets.len() == 1 {
         return detect_once(xyz);
     }
@@ -196,7 +196,7 @@ pub fn fuse_passes(per_pass: &[Vec<Detection>], iou_threshold: f64) -> Vec<Detec
         let mut best = vec![0.0f64; per_pass.len()];
         for j in i..all.len() {
             let (pass, d) = all[j];
-            if claimed[j] || d.class != all[i].1.class || (j != i && crate::geometry::boxes::iou(&boxes[i], &boxes[j]) <= iou_threshold) {
+            if claimed[j] || d.class != all[i].1.class || (j != i && iou(&boxes[i], &boxes[j]) <= iou_threshold) {
                 continue;
             }
             claimed[j] = true;

@@ -1173,7 +1173,7 @@ impl GpuModel {
     /// Points (m) with colours (0..1) to detections over `params.grid_shifts` passes, as
     /// `CpuModel::detect`.
     pub fn detect(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> Result<Vec<Detection>> {
-        crate::infer::decode::detect_shifted(xyz, params.grid_shifts, self.graph.config.half_head_cell(), params, |xyz| Ok(self.detect_timed(xyz, rgb, params)?.0))
+        crate::infer::decode::detect_shifted(xyz, self.graph.config.half_head_cell(), params, |xyz| Ok(self.detect_timed(xyz, rgb, params)?.0))
     }
 
     /// One pass of `detect`, with where the time went (`ff3d bench detect --executor gpu`
