@@ -233,7 +233,10 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     let t = r.median_ms;
     println!("  latency (median ms)  decode {:.1}  colorize {:.1}  detect {:.1}  map {:.2}  obstacles {:.1}  nbv {:.1}  total {:.1}", t.decode, t.colorize, t.detect, t.map, t.obstacles, t.nbv, t.total);
     let s = r.inputs.sync;
-    println!("  sync            {} matched, {} without image, {} without pose, {} queue full, {} late; {} time resets", s.matched, s.no_image, s.no_pose, s.queue_full, s.late, r.inputs.time_resets);
+    println!(
+        "  sync            {} matched ({} of them without a pose); dropped: {} without image, {} without pose, {} queue full, {} late; {} time resets",
+        s.matched, s.matched_without_pose, s.no_image, s.no_pose, s.queue_full, s.late, r.inputs.time_resets
+    );
     for (reason, n) in r.inputs.rejected.iter().chain(r.failed_scans.iter()) {
         println!("  rejected        {n} x {reason}");
     }

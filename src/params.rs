@@ -227,7 +227,7 @@ params! {
     sync => SyncParams {
         slop_s: f64 = 0.05, "Approximate-time sync: largest stamp difference between a cloud and its image or pose (s).";
         max_pending: u32 = 8, "Clouds waiting for their image or pose at most; older ones are dropped and counted.";
-        require_pose: bool = false, "Drop clouds with no camera pose within the slop (true), or colour them in the camera frame only (false).";
+        require_pose: bool = false, "Drop clouds with no camera pose within the slop (true), or colour them in the camera frame only, without a map update (false: a cloud waits for its pose until the next cloud arrives, and no longer once three clouds went without any pose ever arriving).";
     }
     detect => DetectParamsYaml {
         weights: String = s("models/ff3d_compact.safetensors"), "Detector weight file (safetensors with the model config in its metadata).";

@@ -90,16 +90,17 @@ fn end_to_end_play_node_subscriber_matches_replay() {
     }
     // What replay gives for the same bag.
     let replayed = std::env::temp_dir().join("ff3d_e2e_replay.mcap");
-    // One detection pass (replay and node alike): this test is about the transport, and with
-    // two passes the node kept both CI cores busy and an echo got 2 of 3 /ff3d/fruits in CI.
-    let st = ff3d(&["replay", DEMO, "--out", replayed.to_str().unwrap(), "--outputs-only", "--json", "-p", "detect.grid_shifts:=1"]).stdout(Stdio::null()).status().unwrap();
+    let st = ff3d(&["replay", DEMO, "--out", replayed.to_str().unwrap(), "--outputs-only", "--json"]).stdout(Stdio::null()).status().unwrap();
     assert!(st.success());
     let reader = BagReader::open(&replayed).unwrap();
     let expected: Vec<serde_json::Value> =
         reader.messages(&["/ff3d/detections"]).unwrap().map(|m| serde_json::to_value(m.unwrap().decode::<Detection3DArray>().unwrap()).unwrap()).collect();
     assert_eq!(expected.len(), 3);
 
-    let node = spawn_node(&["-p", "detect.grid_shifts:=1"]);
+    // The node as launched, with the default parameters. Each scan's map output needs its
+    // pose: over DDS a pose can come after its image (once it did in CI, and the synchronizer
+    // let the scan go without it: 2 of 3 /ff3d/fruits); the sync now waits for it.
+    let node = spawn_node(&[]);
     let dets = echo("/ff3d/detections", "vision_msgs/msg/Detection3DArray", 3, 60);
     let fruits = echo("/ff3d/fruits", "ff3d_msgs/msg/FruitArray", 3, 60);
     let markers = echo("/ff3d/markers", "visualization_msgs/msg/MarkerArray", 1, 60);

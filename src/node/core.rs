@@ -134,13 +134,18 @@ impl InputStage {
             },
             Input::Cloud(c) => {
                 let t = c.header.stamp.to_nanos();
+                // Time went back (a bag restarted, sim time reset): what waits is matched with
+                // what came before, then matching starts afresh.
+                let mut events = Vec::new();
                 if self.last_cloud_ns.is_some_and(|last| t + 1_000_000_000 < last) {
                     self.counters.time_resets += 1;
+                    events = self.sync.flush();
                     self.accumulate_sync_stats();
                     self.sync = Self::new_sync(&self.params);
                 }
                 self.last_cloud_ns = Some(t);
-                self.sync.push_cloud(t, (Instant::now(), Arc::new(c)))
+                events.extend(self.sync.push_cloud(t, (Instant::now(), Arc::new(c))));
+                events
             }
         };
         self.to_scans(events)
@@ -156,19 +161,12 @@ impl InputStage {
     }
 
     fn accumulate_sync_stats(&mut self) {
-        let s = self.sync.stats;
-        let c = &mut self.counters.sync;
-        c.matched += s.matched;
-        c.no_image += s.no_image;
-        c.no_pose += s.no_pose;
-        c.queue_full += s.queue_full;
-        c.late += s.late;
+        self.counters.sync = self.counters.sync + self.sync.stats;
     }
 
     /// Current sync counters (those of past synchronizers plus the running one).
     pub fn sync_stats(&self) -> SyncStats {
-        let (a, b) = (self.counters.sync, self.sync.stats);
-        SyncStats { matched: a.matched + b.matched, no_image: a.no_image + b.no_image, no_pose: a.no_pose + b.no_pose, queue_full: a.queue_full + b.queue_full, late: a.late + b.late }
+        self.counters.sync + self.sync.stats
     }
 
     fn to_scans(&mut self, events: Vec<SyncEvent<Cloud, Arc<Image>, Iso>>) -> Vec<ScanInput> {

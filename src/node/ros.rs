@@ -373,6 +373,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 ("queue_max_depth".into(), queue.max_depth.load(Ordering::Relaxed).to_string()),
                 ("dropped_queue_full".into(), queue.dropped.load(Ordering::Relaxed).to_string()),
                 ("dropped_sync".into(), (sync.no_image + sync.no_pose + sync.queue_full).to_string()),
+                ("matched_without_pose".into(), sync.matched_without_pose.to_string()),
                 ("late".into(), sync.late.to_string()),
                 ("time_resets".into(), inputs.counters.time_resets.to_string()),
                 ("malformed".into(), malformed.to_string()),

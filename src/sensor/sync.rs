@@ -1,8 +1,16 @@
 //! Approximate-time matching of a Lidar cloud with the camera image and pose nearest to its
 //! stamp (within `slop`). A cloud is matched as soon as it can be matched for certain: once
 //! an image (and pose) stamped at or after it has arrived, no later message can be nearer.
+//! Topics arrive in no fixed order over DDS, so a cloud waits for its pose even when a pose is
+//! optional (`require_pose` false): until a pose stamped at or after it arrives, or the next
+//! cloud does (the pose lags or is lost; the cloud goes on without one, counted). Once
+//! `CAMERA_ONLY_AFTER` clouds went without a pose and none has ever come (a camera-only
+//! setup), clouds no longer wait.
 
 use std::collections::VecDeque;
+
+/// Clouds matched without any pose having arrived after which a pose is no longer waited for.
+pub const CAMERA_ONLY_AFTER: u64 = 3;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stamped<T> {
@@ -39,8 +47,24 @@ pub struct SyncStats {
     pub matched: u64,
     pub no_image: u64,
     pub no_pose: u64,
+    /// Matched without a pose (`require_pose` false): coloured in the camera frame only.
+    pub matched_without_pose: u64,
     pub queue_full: u64,
     pub late: u64,
+}
+
+impl std::ops::Add for SyncStats {
+    type Output = SyncStats;
+    fn add(self, o: SyncStats) -> SyncStats {
+        SyncStats {
+            matched: self.matched + o.matched,
+            no_image: self.no_image + o.no_image,
+            no_pose: self.no_pose + o.no_pose,
+            matched_without_pose: self.matched_without_pose + o.matched_without_pose,
+            queue_full: self.queue_full + o.queue_full,
+            late: self.late + o.late,
+        }
+    }
 }
 
 pub struct ApproxSync<C, I, P> {
@@ -50,6 +74,8 @@ pub struct ApproxSync<C, I, P> {
     clouds: VecDeque<Stamped<C>>,
     images: VecDeque<Stamped<I>>,
     poses: VecDeque<Stamped<P>>,
+    /// Whether any pose has arrived (a pose stream exists).
+    pose_stream: bool,
     last_matched_ns: Option<u64>,
     pub stats: SyncStats,
 }
@@ -77,6 +103,7 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
             clouds: VecDeque::new(),
             images: VecDeque::new(),
             poses: VecDeque::new(),
+            pose_stream: false,
             last_matched_ns: None,
             stats: SyncStats::default(),
         }
@@ -106,6 +133,7 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
 
     pub fn push_pose(&mut self, stamp_ns: u64, value: P) -> Vec<SyncEvent<C, I, P>> {
         insert_sorted(&mut self.poses, Stamped { stamp_ns, value }, 4 * self.max_pending);
+        self.pose_stream = true;
         self.drain(false)
     }
 
@@ -124,7 +152,9 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
             let t = cloud.stamp_ns;
             let image_decided = flush || self.images.back().is_some_and(|i| i.stamp_ns >= t)
                 || self.images.back().is_some_and(|i| i.stamp_ns > t.saturating_add(self.slop_ns));
-            let pose_decided = !self.require_pose || flush || self.poses.back().is_some_and(|p| p.stamp_ns >= t);
+            let pose_decided = flush
+                || self.poses.back().is_some_and(|p| p.stamp_ns >= t)
+                || (!self.require_pose && (self.clouds.len() > 1 || (!self.pose_stream && self.stats.matched_without_pose >= CAMERA_ONLY_AFTER)));
             if !(image_decided && pose_decided) {
                 break;
             }
@@ -142,6 +172,7 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
                 }
                 (Some(image), pose) => {
                     self.stats.matched += 1;
+                    self.stats.matched_without_pose += u64::from(pose.is_none());
                     self.last_matched_ns = Some(t);
                     events.push(SyncEvent::Matched(Matched { cloud, image, pose }));
                 }

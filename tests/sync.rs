@@ -1,0 +1,186 @@
+//! The approximate-time synchronizer, message orders worked by hand.
+
+use ff3d::sensor::sync::{ApproxSync, SyncEvent};
+
+const MS: u64 = 1_000_000;
+
+type Sync = ApproxSync<&'static str, &'static str, &'static str>;
+
+/// (cloud, image, pose) of each match, `-` for no pose; drops as `drop:REASON`.
+fn show(events: Vec<SyncEvent<&'static str, &'static str, &'static str>>) -> Vec<String> {
+    events
+        .into_iter()
+        .map(|e| match e {
+            SyncEvent::Matched(m) => format!("{}+{}+{}", m.cloud.value, m.image.value, m.pose.map_or("-", |p| p.value)),
+            SyncEvent::Dropped { reason, .. } => format!("drop:{reason:?}"),
+        })
+        .collect()
+}
+
+#[test]
+fn a_pose_arriving_after_the_image_still_joins_its_cloud() {
+    // Over DDS the pose of a scan can come after its image: the cloud waits for it even when
+    // a pose is optional, once a pose stream exists.
+    let mut s: Sync = ApproxSync::new(0.05, false, 8);
+    assert!(show(s.push_pose(0, "p0")).is_empty(), "no cloud yet");
+    assert!(show(s.push_cloud(100 * MS, "c1")).is_empty());
+    assert!(show(s.push_image(100 * MS, "i1")).is_empty(), "the pose of 100 ms has not come");
+    assert_eq!(show(s.push_pose(100 * MS, "p1")), ["c1+i1+p1"]);
+    assert_eq!(s.stats.matched, 1);
+    assert_eq!(s.stats.matched_without_pose, 0);
+}
+
+#[test]
+fn without_any_pose_clouds_wait_for_the_next_until_the_setup_is_camera_only() {
+    let mut s: Sync = ApproxSync::new(0.05, false, 8);
+    // The first clouds wait a Lidar period: their pose may still be on its way.
+    let names = ["c0", "c1", "c2", "c3", "c4"];
+    let mut matched = Vec::new();
+    for (k, name) in names.iter().enumerate() {
+        let t = (k as u64 + 1) * 100 * MS;
+        matched.extend(show(s.push_cloud(t, name)));
+        matched.extend(show(s.push_image(t + MS, ["i0", "i1", "i2", "i3", "i4"][k])));
+        let expected: &[&str] = match k {
+            0 => &[],
+            1 => &["c0+i0+-"],
+            2 => &["c0+i0+-", "c1+i1+-"],
+            // Three clouds went without any pose: camera only, c2 and the rest match at once.
+            3 => &["c0+i0+-", "c1+i1+-", "c2+i2+-", "c3+i3+-"],
+            _ => &["c0+i0+-", "c1+i1+-", "c2+i2+-", "c3+i3+-", "c4+i4+-"],
+        };
+        assert_eq!(matched, expected, "after {name}");
+    }
+    assert_eq!(s.stats.matched_without_pose, 5);
+}
+
+#[test]
+fn a_lagging_pose_stream_lets_the_cloud_go_at_the_next_cloud() {
+    let mut s: Sync = ApproxSync::new(0.05, false, 8);
+    s.push_pose(0, "p0");
+    assert!(show(s.push_cloud(100 * MS, "c1")).is_empty());
+    assert!(show(s.push_image(100 * MS, "i1")).is_empty());
+    // The next cloud: the first has waited a whole Lidar period for its pose.
+    assert_eq!(show(s.push_cloud(200 * MS, "c2")), ["c1+i1+-"]);
+    assert_eq!(s.stats.matched_without_pose, 1);
+    // The second's image and pose, in the other order.
+    assert!(show(s.push_image(200 * MS, "i2")).is_empty());
+    assert_eq!(show(s.push_pose(201 * MS, "p2")), ["c2+i2+p2"]);
+    assert_eq!((s.stats.matched, s.stats.matched_without_pose), (2, 1));
+}
+
+#[test]
+fn a_required_pose_waits_and_a_missing_one_drops_the_cloud() {
+    let mut s: Sync = ApproxSync::new(0.05, true, 8);
+    assert!(show(s.push_cloud(100 * MS, "c1")).is_empty());
+    assert!(show(s.push_image(100 * MS, "i1")).is_empty());
+    assert!(show(s.push_cloud(200 * MS, "c2")).is_empty(), "a required pose does not give up at the next cloud");
+    // The first pose is 60 ms late: out of the slop for c1, too early for c2.
+    assert_eq!(show(s.push_pose(160 * MS, "p1")), ["drop:NoPoseWithinSlop"]);
+    assert_eq!(s.stats.no_pose, 1);
+    assert!(show(s.push_image(200 * MS, "i2")).is_empty());
+    assert_eq!(show(s.push_pose(205 * MS, "p2")), ["c2+i2+p2"]);
+}
+
+#[test]
+fn the_nearest_image_and_pose_within_the_slop_are_taken() {
+    let mut s: Sync = ApproxSync::new(0.05, false, 8);
+    s.push_pose(60 * MS, "p_far");
+    s.push_pose(95 * MS, "p_near");
+    s.push_image(40 * MS, "i_out_of_slop");
+    s.push_image(90 * MS, "i_near");
+    assert!(show(s.push_cloud(100 * MS, "c1")).is_empty(), "nothing at or after 100 ms yet");
+    s.push_pose(130 * MS, "p_after");
+    assert_eq!(show(s.push_image(140 * MS, "i_after")), ["c1+i_near+p_near"]);
+}
+
+#[test]
+fn no_image_within_the_slop_drops_and_old_clouds_are_late() {
+    let mut s: Sync = ApproxSync::new(0.05, false, 8);
+    assert!(show(s.push_cloud(100 * MS, "c1")).is_empty());
+    assert!(show(s.push_pose(100 * MS, "p1")).is_empty());
+    assert_eq!(show(s.push_image(200 * MS, "i2")), ["drop:NoImageWithinSlop"]);
+    assert!(show(s.push_cloud(200 * MS, "c2")).is_empty(), "waits for its pose");
+    assert_eq!(show(s.push_pose(200 * MS, "p2")), ["c2+i2+p2"]);
+    assert_eq!(show(s.push_cloud(150 * MS, "c_old")), ["drop:Late"]);
+    assert_eq!((s.stats.no_image, s.stats.late, s.stats.matched), (1, 1, 1));
+}
+
+#[test]
+fn more_waiting_clouds_than_max_pending_drop_the_oldest() {
+    let mut s: Sync = ApproxSync::new(0.05, true, 2);
+    s.push_cloud(100 * MS, "c1");
+    s.push_cloud(200 * MS, "c2");
+    assert_eq!(show(s.push_cloud(300 * MS, "c3")), ["drop:QueueFull"]);
+    assert_eq!(s.pending(), 2);
+    // End of a bag: what waits is matched with what came, or dropped.
+    s.push_image(200 * MS, "i2");
+    let out = show(s.flush());
+    assert_eq!(out, ["drop:NoPoseWithinSlop", "drop:NoImageWithinSlop"]);
+}
+
+/// The demo bag's messages as node inputs, by topic.
+fn demo_inputs() -> (Vec<ff3d::node::core::Input>, Vec<[ff3d::node::core::Input; 3]>) {
+    use ff3d::node::core::Input;
+    let reader = ff3d::bag::BagReader::open(concat!(env!("CARGO_MANIFEST_DIR"), "/bags/orchard_demo.mcap")).unwrap();
+    let (mut setup, mut clouds, mut images, mut poses) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for m in reader.messages(&[]).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/livox/lidar" => clouds.push(Input::Cloud(m.decode().unwrap())),
+            "/camera/color/image_raw" => images.push(Input::Image(m.decode().unwrap())),
+            "/camera_pose" => poses.push(Input::Pose(m.decode().unwrap())),
+            "/camera/color/camera_info" => setup.push(Input::CameraInfo(m.decode().unwrap())),
+            "/tf_static" => setup.push(Input::TfStatic(m.decode().unwrap())),
+            _ => {}
+        }
+    }
+    assert_eq!((clouds.len(), images.len(), poses.len()), (3, 3, 3));
+    let scans = clouds.into_iter().zip(images).zip(poses).map(|((c, i), p)| [c, i, p]).collect();
+    (setup, scans)
+}
+
+#[test]
+fn the_node_input_stage_keeps_each_scans_pose_whatever_the_arrival_order() {
+    let params = ff3d::params::Params::default();
+    let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+    let (setup, scans) = demo_inputs();
+    let mut out = Vec::new();
+    for m in setup {
+        out.extend(stage.push(m));
+    }
+    // Scan by scan: cloud, image, then the pose last (a pose stream exists from the first).
+    for [cloud, image, pose] in scans {
+        out.extend(stage.push(cloud));
+        out.extend(stage.push(image));
+        out.extend(stage.push(pose));
+    }
+    out.extend(stage.flush());
+    assert_eq!(out.len(), 3);
+    assert!(out.iter().all(|s| s.pose.is_some()), "a scan lost its pose");
+    assert_eq!(stage.sync_stats().matched_without_pose, 0);
+}
+
+#[test]
+fn a_time_reset_matches_the_waiting_cloud_instead_of_losing_it() {
+    use ff3d::node::core::Input;
+    let params = ff3d::params::Params::default();
+    let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+    let (setup, scans) = demo_inputs();
+    for m in setup {
+        stage.push(m);
+    }
+    let mut scans = scans.into_iter();
+    let [c0, i0, p0] = scans.next().unwrap();
+    assert_eq!(stage.push(p0).len() + stage.push(c0).len() + stage.push(i0).len(), 1, "a complete scan matches at once");
+    // The second scan's pose never comes; then time jumps back an hour.
+    let [c1, i1, _] = scans.next().unwrap();
+    assert!(stage.push(c1).is_empty() && stage.push(i1).is_empty(), "the cloud waits for its pose");
+    let [Input::Cloud(mut c2), _, _] = scans.next().unwrap() else { panic!("cloud first") };
+    c2.header.stamp.sec -= 3600;
+    let out = stage.push(Input::Cloud(c2));
+    assert_eq!(out.len(), 1, "the waiting cloud goes on, without its pose");
+    assert!(out[0].pose.is_none());
+    assert_eq!(stage.counters.time_resets, 1);
+    assert_eq!(stage.sync_stats().matched_without_pose, 1);
+    assert_eq!(stage.pending(), 1, "the new cloud waits for its image");
+}
