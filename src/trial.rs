@@ -53,6 +53,9 @@ pub struct TrialResult {
     pub apples: usize,
     pub found: usize,
     pub found_fraction: f64,
+    /// Apples with at least `MIN_EVAL_POINTS` Lidar points in some view taken: those a
+    /// detector could have found (the rest no view saw).
+    pub seen: usize,
     /// Map fruits matching no apple.
     pub false_positives: usize,
     pub centre_error_mm: f64,
@@ -122,8 +125,10 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let (mut unreachable, mut plan_ms, mut plans) = (0, 0.0, 0);
     let mut truth = Vec::new();
     let mut camera_path = Vec::new();
+    let mut seen = std::collections::HashSet::new();
     for v in 0..views {
         let view = session.simulate_view(v, joints)?;
+        seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
         let c = view.t_base_camera.translation.vector;
         camera_path.push([c.x, c.y, c.z]);
         let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
@@ -183,6 +188,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         apples: score.apples,
         found: score.found,
         found_fraction: score.found_fraction,
+        seen: seen.len(),
         false_positives: score.false_positives,
         centre_error_mm: score.centre_error_mm,
         diameter_error_mm: score.diameter_error_mm,

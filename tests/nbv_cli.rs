@@ -86,6 +86,9 @@ fn trial_runs_the_closed_loop_and_reports_json() {
         assert_eq!(r["camera_path"].as_array().unwrap().len(), 2);
         let found = r["found_fraction"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&found));
+        // The oracle detects only apples with Lidar points: what it found, some view saw.
+        let (n_found, seen) = (r["found"].as_u64().unwrap(), r["seen"].as_u64().unwrap());
+        assert!(n_found <= seen && seen <= 9, "found {n_found}, seen {seen}");
         assert!(r["obstacle_gaussians"].as_u64().unwrap() > 100);
     }
     // The NBV view is a different pose from the initial one.
