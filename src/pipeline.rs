@@ -3,17 +3,15 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Arc;
 
 use crate::bag::{BagError, BagReader, BagWriter, QosKind};
-use crate::geometry::{pose_to_iso, Iso, StaticTfTree};
-use crate::msgs::{CameraInfo, Header, Image, PointCloud2, PoseStamped, TFMessage};
+use crate::msgs::Header;
+use crate::node::core::{bag_input, InputStage, ScanInput};
 use crate::params::Params;
-use crate::sensor::camera::CameraModel;
 use crate::sensor::colorize::{transform_points, ColorizeStats};
 use crate::sensor::image::decode_image;
 use crate::sensor::pointcloud::{build_cloud, read_points};
-use crate::sensor::sync::{ApproxSync, SyncEvent, SyncStats};
+use crate::sensor::sync::SyncStats;
 
 /// What a colorize run did, for the summary table and `--json`.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -38,10 +36,6 @@ impl ColorizeReport {
     }
 }
 
-type Cloud = (u64, Arc<PointCloud2>);
-
-/// Colours every synchronized scan of `input` and writes all input messages plus the
-/// coloured clouds to `output`. `progress` is called with the number of messages read.
 /// Errors that stop a bag run (damage inside the bag does not: it ends the read and is
 /// reported in [`ColorizeReport::read_error`]).
 #[derive(Debug, thiserror::Error)]
@@ -52,47 +46,27 @@ pub enum PipelineError {
     Params(#[from] crate::params::ParamError),
 }
 
+/// Colours every synchronized scan of `input` and writes all input messages plus the
+/// coloured clouds to `output`. `progress` is called with the number of messages read.
+/// Inputs are read and synchronized as the node does (`InputStage`).
 pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: impl FnMut(u64)) -> Result<ColorizeReport, PipelineError> {
-    params.validate()?;
+    let mut inputs = InputStage::new(params)?;
     let reader = BagReader::open(input)?;
     let mut writer = BagWriter::create(output)?;
     let mut report = ColorizeReport::default();
     let topics = &params.topics;
-    let mut tf = StaticTfTree::default();
-    let mut camera: Option<CameraModel> = None;
-    let mut sync: ApproxSync<Cloud, Arc<Image>, Iso> =
-        ApproxSync::new(params.sync.slop_s, params.sync.require_pose, params.sync.max_pending as usize);
     let colorize_params = params.colorize.to_colorize();
-    let fallback_extrinsic = params.extrinsic_iso().map_err(|e| crate::params::ParamError::Invalid {
-        key: "extrinsic.rotation".into(),
-        reason: e.to_string(),
-    })?;
-
     let mut colorizer = crate::sensor::colorize::Colorizer::default();
-    let mut handle = |events: Vec<SyncEvent<Cloud, Arc<Image>, Iso>>,
-                      report: &mut ColorizeReport,
-                      writer: &mut BagWriter,
-                      tf: &StaticTfTree,
-                      camera: &Option<CameraModel>|
-     -> Result<(), BagError> {
-        for event in events {
-            let m = match event {
-                SyncEvent::Matched(m) => m,
-                SyncEvent::Dropped { .. } => continue, // counted in sync stats
-            };
-            let (log_time, cloud) = &m.cloud.value;
-            let Some(camera) = camera else {
-                report.reject(&topics.lidar, "no CameraInfo received yet");
-                continue;
-            };
-            let image = match decode_image(&m.image.value) {
+    let mut handle = |scans: Vec<ScanInput>, log_ns: u64, report: &mut ColorizeReport, writer: &mut BagWriter| -> Result<(), BagError> {
+        for scan in scans {
+            let image = match decode_image(&scan.image) {
                 Ok(i) => i,
                 Err(e) => {
                     report.reject(&topics.image, e);
                     continue;
                 }
             };
-            let (points, cloud_stats) = match read_points(cloud) {
+            let (points, cloud_stats) = match read_points(&scan.cloud) {
                 Ok(p) => p,
                 Err(e) => {
                     report.reject(&topics.lidar, e);
@@ -100,18 +74,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
                 }
             };
             report.non_finite_points += cloud_stats.non_finite as u64;
-            let lidar_frame = if cloud.header.frame_id.is_empty() { params.frames.lidar.as_str() } else { cloud.header.frame_id.as_str() };
-            let extrinsic = match params.extrinsic.source.as_str() {
-                "tf_static" => match tf.lookup(&params.frames.camera, lidar_frame) {
-                    Ok(t) => t,
-                    Err(_) => {
-                        report.extrinsic_from_params += 1;
-                        fallback_extrinsic
-                    }
-                },
-                _ => fallback_extrinsic,
-            };
-            let (colored, stats) = match colorizer.run(&points.xyz, &extrinsic, camera, &image, &colorize_params) {
+            let (colored, stats) = match colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &colorize_params) {
                 Ok(c) => c,
                 Err(e) => {
                     report.reject(&topics.image, e);
@@ -123,17 +86,19 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
             report.points.behind += stats.behind;
             report.points.outside += stats.outside;
             report.points.occluded += stats.occluded;
-            let (xyz, frame) = match (&m.pose, params.colorize.output_frame.as_str()) {
-                (Some(pose), "base") => (transform_points(&colored.xyz, &pose.value), params.frames.base.as_str()),
+            let (xyz, frame) = match (&scan.pose, params.colorize.output_frame.as_str()) {
+                (Some(pose), "base") => (transform_points(&colored.xyz, pose), params.frames.base.as_str()),
                 _ => (colored.xyz, params.frames.camera.as_str()),
             };
-            let out = build_cloud(Header::new(cloud.header.stamp, frame), &xyz, None, Some(&colored.rgb));
-            writer.write(&params.resolve_topic(&topics.colored_points), QosKind::SensorData, *log_time, &out)?;
+            let out = build_cloud(Header::new(scan.cloud.header.stamp, frame), &xyz, None, Some(&colored.rgb));
+            // Logged with the input that completed the scan (as replay does).
+            writer.write(&params.resolve_topic(&topics.colored_points), QosKind::SensorData, log_ns, &out)?;
             report.clouds_colored += 1;
         }
         Ok(())
     };
 
+    let mut last_log_ns = 0;
     for item in reader.messages(&[])? {
         let msg = match item {
             Ok(m) => m,
@@ -144,57 +109,25 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
         };
         report.messages_in += 1;
         progress(report.messages_in);
-        let ch = &msg.channel;
+        last_log_ns = msg.log_time_ns;
         writer.copy(&msg)?;
-        let topic = ch.topic.as_str();
-        let events = if topic == topics.tf_static {
-            match msg.decode::<TFMessage>().map_err(|e| e.to_string()).and_then(|m| tf.add_message(&m).map_err(|e| e.to_string())) {
-                Ok(()) => Vec::new(),
-                Err(e) => {
-                    report.reject(topic, e);
-                    Vec::new()
-                }
+        let scans = match bag_input(&msg, topics) {
+            Some(Ok(input)) => inputs.push(input),
+            Some(Err(e)) => {
+                inputs.counters.reject(&msg.channel.topic, e);
+                Vec::new()
             }
-        } else if topic == topics.camera_info {
-            match msg.decode::<CameraInfo>().map_err(|e| e.to_string()).and_then(|i| CameraModel::from_camera_info(&i).map_err(|e| e.to_string())) {
-                Ok(c) => camera = Some(c),
-                Err(e) => report.reject(topic, e),
-            }
-            Vec::new()
-        } else if topic == topics.image {
-            match msg.decode::<Image>() {
-                Ok(img) => sync.push_image(img.header.stamp.to_nanos(), Arc::new(img)),
-                Err(e) => {
-                    report.reject(topic, e);
-                    Vec::new()
-                }
-            }
-        } else if topic == topics.camera_pose {
-            match msg.decode::<PoseStamped>().map_err(|e| e.to_string()).and_then(|p| {
-                pose_to_iso(&p.pose).map(|iso| (p.header.stamp.to_nanos(), iso)).map_err(|e| e.to_string())
-            }) {
-                Ok((stamp, iso)) => sync.push_pose(stamp, iso),
-                Err(e) => {
-                    report.reject(topic, e);
-                    Vec::new()
-                }
-            }
-        } else if topic == topics.lidar {
-            match msg.decode::<PointCloud2>() {
-                Ok(c) => sync.push_cloud(c.header.stamp.to_nanos(), (msg.log_time_ns, Arc::new(c))),
-                Err(e) => {
-                    report.reject(topic, e);
-                    Vec::new()
-                }
-            }
-        } else {
-            Vec::new()
+            None => Vec::new(),
         };
-        handle(events, &mut report, &mut writer, &tf, &camera)?;
+        handle(scans, msg.log_time_ns, &mut report, &mut writer)?;
     }
-    let events = sync.flush();
-    handle(events, &mut report, &mut writer, &tf, &camera)?;
-    report.sync = sync.stats;
+    let scans = inputs.flush();
+    handle(scans, last_log_ns, &mut report, &mut writer)?;
+    report.sync = inputs.sync_stats();
+    report.extrinsic_from_params = inputs.counters.extrinsic_from_params;
+    for (reason, n) in &inputs.counters.rejected {
+        *report.rejected.entry(reason.clone()).or_default() += n;
+    }
     report.messages_out = writer.message_count();
     writer.finish()?;
     Ok(report)

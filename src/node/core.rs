@@ -32,6 +32,26 @@ pub enum Input {
     TfStatic(TFMessage),
 }
 
+/// A bag message on one of the node's input topics as an `Input`; None for other topics,
+/// an error naming what failed to decode.
+pub fn bag_input(msg: &crate::bag::BagMessage, topics: &crate::params::TopicParams) -> Option<Result<Input, String>> {
+    let topic = msg.channel.topic.as_str();
+    let input = if topic == topics.lidar {
+        msg.decode::<PointCloud2>().map(Input::Cloud)
+    } else if topic == topics.image {
+        msg.decode::<Image>().map(Input::Image)
+    } else if topic == topics.camera_info {
+        msg.decode::<CameraInfo>().map(Input::CameraInfo)
+    } else if topic == topics.camera_pose {
+        msg.decode::<PoseStamped>().map(Input::Pose)
+    } else if topic == topics.tf_static {
+        msg.decode::<TFMessage>().map(Input::TfStatic)
+    } else {
+        return None;
+    };
+    Some(input.map_err(|e| e.to_string()))
+}
+
 /// A synchronized scan with what is needed to process it.
 #[derive(Debug, Clone)]
 pub struct ScanInput {

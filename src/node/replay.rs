@@ -6,12 +6,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::bag::{BagReader, BagWriter, QosKind};
-use crate::msgs::{CameraInfo, FruitArray, Image, PointCloud2, PoseStamped, TFMessage};
+use crate::msgs::FruitArray;
 use crate::params::Params;
 use crate::trial::{score_map, MapScore};
 
 use super::convert::{diagnostics_msg, output_messages};
-use super::core::{Input, InputCounters, InputStage, Perception, StageTimes};
+use super::core::{bag_input, InputCounters, InputStage, Perception, StageTimes};
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct ReplayReport {
@@ -136,26 +136,13 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
             writer.copy(&msg)?;
         }
         let topic = ch.topic.as_str();
-        let decoded: Option<Result<Input, String>> = if topic == topics.lidar {
-            Some(msg.decode::<PointCloud2>().map(Input::Cloud).map_err(|e| e.to_string()))
-        } else if topic == topics.image {
-            Some(msg.decode::<Image>().map(Input::Image).map_err(|e| e.to_string()))
-        } else if topic == topics.camera_info {
-            Some(msg.decode::<CameraInfo>().map(Input::CameraInfo).map_err(|e| e.to_string()))
-        } else if topic == topics.camera_pose {
-            Some(msg.decode::<PoseStamped>().map(Input::Pose).map_err(|e| e.to_string()))
-        } else if topic == topics.tf_static {
-            Some(msg.decode::<TFMessage>().map(Input::TfStatic).map_err(|e| e.to_string()))
-        } else if topic == topics.ground_truth {
+        if topic == topics.ground_truth {
             match msg.decode::<FruitArray>() {
                 Ok(t) => truth = Some(t),
                 Err(e) => inputs.counters.reject(topic, e),
             }
-            None
-        } else {
-            None
-        };
-        let scans = match decoded {
+        }
+        let scans = match bag_input(&msg, &topics) {
             Some(Ok(input)) => inputs.push(input),
             Some(Err(e)) => {
                 inputs.counters.reject(topic, e);
