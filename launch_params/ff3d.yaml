@@ -46,7 +46,7 @@ ff3d:
       grid_shifts: 2                        # test-time grid shifts: passes over each scan (1, 2, 4 or 8), the points shifted by half the finest head spacing, boxes fused; N passes cost N times the latency
       max_points: 1000000                   # clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory)
     map:
-      merge: nms                            # how a detection joins its map fruit: nms keeps the more confident (the paper); fusion averages, weighted by score x visibility
+      merge: fusion                         # how a detection joins its map fruit: fusion averages, weighted by score x visibility (lower centre error in the trials); nms keeps the more confident (the paper)
       merge_iou: 0.2                        # a detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU
     obstacles:
       voxel_size_m: 0.04                    # obstacle voxel edge: one Gaussian per voxel of non-fruit points, m
