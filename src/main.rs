@@ -616,7 +616,10 @@ fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Res
         println!("points: {} in, {} coloured, {} behind the camera, {} outside the image, {} hidden (parallax), {} non-finite",
             p.input, p.colored, p.behind, p.outside, p.occluded, report.non_finite_points);
         let s = &report.sync;
-        println!("sync:   {} matched ({} without a pose); dropped: {} without image, {} without pose, {} late, {} over queue", s.matched, s.matched_without_pose, s.no_image, s.no_pose, s.late, s.queue_full);
+        println!(
+            "sync:   {} matched ({} without a pose); dropped: {} without image, {} without pose, {} late, {} over queue; {} time resets",
+            s.matched, s.matched_without_pose, s.no_image, s.no_pose, s.late, s.queue_full, report.time_resets
+        );
         if report.extrinsic_from_params > 0 {
             println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform)", report.extrinsic_from_params, params.topics.tf_static);
         }

@@ -26,6 +26,8 @@ pub struct ColorizeReport {
     pub rejected: BTreeMap<String, u64>,
     /// Clouds coloured with the parameter extrinsic because /tf_static had none (yet).
     pub extrinsic_from_params: u64,
+    /// Clouds whose stamp jumped back by more than a second: the synchronizer started over.
+    pub time_resets: u64,
     /// Set when the bag was damaged: the error, after which reading stopped.
     pub read_error: Option<String>,
 }
@@ -125,6 +127,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     handle(scans, last_log_ns, &mut report, &mut writer)?;
     report.sync = inputs.sync_stats();
     report.extrinsic_from_params = inputs.counters.extrinsic_from_params;
+    report.time_resets = inputs.counters.time_resets;
     for (reason, n) in &inputs.counters.rejected {
         *report.rejected.entry(reason.clone()).or_default() += n;
     }

@@ -75,7 +75,7 @@ pub struct TrialResult {
 fn oracle_detections(view: &View, rng: &mut ChaCha8Rng) -> Vec<Detection> {
     let mut out = Vec::new();
     for t in &view.truth {
-        if t.lidar_points < 10 {
+        if t.lidar_points < crate::train::trainer::MIN_EVAL_POINTS {
             continue;
         }
         let occ = t.occlusion.clamp(0.0, 1.0);

@@ -44,7 +44,8 @@ fn without_any_pose_clouds_wait_for_the_next_until_the_setup_is_camera_only() {
             0 => &[],
             1 => &["c0+i0+-"],
             2 => &["c0+i0+-", "c1+i1+-"],
-            // Three clouds went without any pose: camera only, c2 and the rest match at once.
+            // c2 goes at c3 as the first two did; then three clouds went without any pose:
+            // camera only, c3 and the rest match on their image.
             3 => &["c0+i0+-", "c1+i1+-", "c2+i2+-", "c3+i3+-"],
             _ => &["c0+i0+-", "c1+i1+-", "c2+i2+-", "c3+i3+-", "c4+i4+-"],
         };
@@ -106,6 +107,20 @@ fn no_image_within_the_slop_drops_and_old_clouds_are_late() {
 }
 
 #[test]
+fn with_one_pending_cloud_a_new_cloud_releases_the_waiting_one() {
+    let mut s: Sync = ApproxSync::new(0.05, false, 1);
+    s.push_pose(0, "p0");
+    s.push_cloud(100 * MS, "c1");
+    assert!(show(s.push_image(100 * MS, "i1")).is_empty());
+    // Not dropped for the queue: c1's pose is not coming, so c2 lets it go without one.
+    assert_eq!(show(s.push_cloud(200 * MS, "c2")), ["c1+i1+-"]);
+    assert_eq!((s.stats.queue_full, s.stats.matched_without_pose), (0, 1));
+    // Without its image yet, the older of two clouds is dropped.
+    s.push_cloud(300 * MS, "c3");
+    assert_eq!(s.stats.queue_full, 1);
+}
+
+#[test]
 fn more_waiting_clouds_than_max_pending_drop_the_oldest() {
     let mut s: Sync = ApproxSync::new(0.05, true, 2);
     s.push_cloud(100 * MS, "c1");
@@ -140,28 +155,32 @@ fn demo_inputs() -> (Vec<ff3d::node::core::Input>, Vec<[ff3d::node::core::Input;
 }
 
 #[test]
-fn the_node_input_stage_keeps_each_scans_pose_whatever_the_arrival_order() {
-    let params = ff3d::params::Params::default();
-    let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
-    let (setup, scans) = demo_inputs();
-    let mut out = Vec::new();
-    for m in setup {
-        out.extend(stage.push(m));
+fn the_node_input_stage_keeps_each_scans_pose_in_any_arrival_order() {
+    // Each scan's cloud (0), image (1) and pose (2) fed in this order, the same for all three
+    // scans; the pose stream exists only from the first pose on.
+    for order in [[0, 1, 2], [2, 0, 1], [1, 2, 0], [0, 2, 1], [1, 0, 2], [2, 1, 0]] {
+        let params = ff3d::params::Params::default();
+        let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+        let (setup, scans) = demo_inputs();
+        let mut out = Vec::new();
+        for m in setup {
+            out.extend(stage.push(m));
+        }
+        for scan in scans {
+            let mut scan = scan.map(Some);
+            for k in order {
+                out.extend(stage.push(scan[k].take().unwrap()));
+            }
+        }
+        out.extend(stage.flush());
+        assert_eq!(out.len(), 3, "order {order:?}");
+        assert!(out.iter().all(|s| s.pose.is_some()), "order {order:?}: a scan lost its pose");
+        assert_eq!(stage.sync_stats().matched_without_pose, 0);
     }
-    // Scan by scan: cloud, image, then the pose last (a pose stream exists from the first).
-    for [cloud, image, pose] in scans {
-        out.extend(stage.push(cloud));
-        out.extend(stage.push(image));
-        out.extend(stage.push(pose));
-    }
-    out.extend(stage.flush());
-    assert_eq!(out.len(), 3);
-    assert!(out.iter().all(|s| s.pose.is_some()), "a scan lost its pose");
-    assert_eq!(stage.sync_stats().matched_without_pose, 0);
 }
 
 #[test]
-fn a_time_reset_matches_the_waiting_cloud_instead_of_losing_it() {
+fn a_time_reset_matches_the_waiting_cloud_and_keeps_the_new_time_lines_messages() {
     use ff3d::node::core::Input;
     let params = ff3d::params::Params::default();
     let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
@@ -172,15 +191,20 @@ fn a_time_reset_matches_the_waiting_cloud_instead_of_losing_it() {
     let mut scans = scans.into_iter();
     let [c0, i0, p0] = scans.next().unwrap();
     assert_eq!(stage.push(p0).len() + stage.push(c0).len() + stage.push(i0).len(), 1, "a complete scan matches at once");
-    // The second scan's pose never comes; then time jumps back an hour.
+    // The second scan's pose never comes; then the bag restarts an hour earlier, its image
+    // and pose before its cloud.
     let [c1, i1, _] = scans.next().unwrap();
     assert!(stage.push(c1).is_empty() && stage.push(i1).is_empty(), "the cloud waits for its pose");
-    let [Input::Cloud(mut c2), _, _] = scans.next().unwrap() else { panic!("cloud first") };
+    let [Input::Cloud(mut c2), Input::Image(mut i2), Input::Pose(mut p2)] = scans.next().unwrap() else { panic!("cloud, image, pose") };
     c2.header.stamp.sec -= 3600;
+    i2.header.stamp.sec -= 3600;
+    p2.header.stamp.sec -= 3600;
+    assert!(stage.push(Input::Image(i2)).is_empty() && stage.push(Input::Pose(p2)).is_empty());
     let out = stage.push(Input::Cloud(c2));
-    assert_eq!(out.len(), 1, "the waiting cloud goes on, without its pose");
-    assert!(out[0].pose.is_none());
+    assert_eq!(out.len(), 2, "the waiting cloud goes on, then the new one with its image and pose");
+    assert!(out[0].pose.is_none() && out[1].pose.is_some());
+    assert!(out[1].cloud.header.stamp.sec + 3000 < out[0].cloud.header.stamp.sec, "the second is the new time line's");
     assert_eq!(stage.counters.time_resets, 1);
     assert_eq!(stage.sync_stats().matched_without_pose, 1);
-    assert_eq!(stage.pending(), 1, "the new cloud waits for its image");
+    assert_eq!(stage.pending(), 0);
 }

@@ -73,10 +73,13 @@ pub struct InputCounters {
     pub messages: u64,
     /// "topic: reason" → count.
     pub rejected: BTreeMap<String, u64>,
+    /// The synchronizer's counters (filled by `InputStage::counters_now`).
     pub sync: SyncStats,
     /// Clouds whose stamp jumped back by more than a second (a bag restarted, the clock was
     /// reset): the synchronizer started over.
     pub time_resets: u64,
+    /// Clouds given the parameter extrinsic because /tf_static had no transform (yet) with
+    /// `extrinsic.source: tf_static`.
     pub extrinsic_from_params: u64,
 }
 
@@ -155,13 +158,12 @@ impl InputStage {
             Input::Cloud(c) => {
                 let t = c.header.stamp.to_nanos();
                 // Time went back (a bag restarted, sim time reset): what waits is matched with
-                // what came before, then matching starts afresh.
+                // what came before, then matching starts over with the images and poses of the
+                // new time line (stamped more than a second before the last cloud).
                 let mut events = Vec::new();
-                if self.last_cloud_ns.is_some_and(|last| t + 1_000_000_000 < last) {
+                if let Some(last) = self.last_cloud_ns.filter(|last| t + 1_000_000_000 < *last) {
                     self.counters.time_resets += 1;
-                    events = self.sync.flush();
-                    self.accumulate_sync_stats();
-                    self.sync = Self::new_sync(&self.params);
+                    events = self.sync.restart(t.saturating_sub(self.sync.slop_ns())..last - 1_000_000_000);
                 }
                 self.last_cloud_ns = Some(t);
                 events.extend(self.sync.push_cloud(t, (Instant::now(), Arc::new(c))));
@@ -171,22 +173,20 @@ impl InputStage {
         self.to_scans(events)
     }
 
-    /// Matches what is still pending (end of a bag).
+    /// Matches what is still pending (end of a bag); matching starts over after it.
     pub fn flush(&mut self) -> Vec<ScanInput> {
-        let events = self.sync.flush();
-        let scans = self.to_scans(events);
-        self.accumulate_sync_stats();
-        self.sync = Self::new_sync(&self.params);
-        scans
+        let events = self.sync.restart(0..0);
+        self.to_scans(events)
     }
 
-    fn accumulate_sync_stats(&mut self) {
-        self.counters.sync = self.counters.sync + self.sync.stats;
-    }
-
-    /// Current sync counters (those of past synchronizers plus the running one).
+    /// The synchronizer's counters.
     pub fn sync_stats(&self) -> SyncStats {
-        self.counters.sync + self.sync.stats
+        self.sync.stats
+    }
+
+    /// All counters, the synchronizer's included.
+    pub fn counters_now(&self) -> InputCounters {
+        InputCounters { sync: self.sync.stats, ..self.counters.clone() }
     }
 
     fn to_scans(&mut self, events: Vec<SyncEvent<Cloud, Arc<Image>, Iso>>) -> Vec<ScanInput> {
@@ -206,11 +206,13 @@ impl InputStage {
             let (extrinsic, from_params) = match self.params.extrinsic.source.as_str() {
                 "tf_static" => match self.tf.lookup(&self.params.frames.camera, &lidar_frame) {
                     Ok(t) => (t, false),
-                    Err(_) => (self.fallback_extrinsic, true),
+                    Err(_) => {
+                        self.counters.extrinsic_from_params += 1;
+                        (self.fallback_extrinsic, true)
+                    }
                 },
                 _ => (self.fallback_extrinsic, true),
             };
-            self.counters.extrinsic_from_params += u64::from(from_params);
             out.push(ScanInput { cloud, image: m.image.value, pose: m.pose.map(|p| p.value), camera, extrinsic, extrinsic_from_params: from_params, received });
         }
         out

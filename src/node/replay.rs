@@ -154,8 +154,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     }
     let scans = inputs.flush();
     handle(scans, last_log_ns, &mut perception, &mut writer, &mut report, &mut times)?;
-    report.inputs = inputs.counters.clone();
-    report.inputs.sync = inputs.sync_stats();
+    report.inputs = inputs.counters_now();
     report.fruits = perception.map.len();
     report.obstacle_gaussians = perception.obstacles.len();
     report.median_ms = median_times(&times);

@@ -53,20 +53,6 @@ pub struct SyncStats {
     pub late: u64,
 }
 
-impl std::ops::Add for SyncStats {
-    type Output = SyncStats;
-    fn add(self, o: SyncStats) -> SyncStats {
-        SyncStats {
-            matched: self.matched + o.matched,
-            no_image: self.no_image + o.no_image,
-            no_pose: self.no_pose + o.no_pose,
-            matched_without_pose: self.matched_without_pose + o.matched_without_pose,
-            queue_full: self.queue_full + o.queue_full,
-            late: self.late + o.late,
-        }
-    }
-}
-
 pub struct ApproxSync<C, I, P> {
     slop_ns: u64,
     require_pose: bool,
@@ -117,6 +103,9 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
             return events;
         }
         insert_sorted(&mut self.clouds, Stamped { stamp_ns, value }, usize::MAX);
+        // A new cloud can release the one before it (its pose is not coming): match first,
+        // then drop what is still over the limit.
+        events.extend(self.drain(false));
         while self.clouds.len() > self.max_pending {
             let old = self.clouds.pop_front().expect("non-empty");
             self.stats.queue_full += 1;
@@ -140,6 +129,23 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
     /// Matches what is still pending with what has arrived (end of a bag).
     pub fn flush(&mut self) -> Vec<SyncEvent<C, I, P>> {
         self.drain(true)
+    }
+
+    /// Time went back (a bag restarted): the pending clouds are matched with what has arrived,
+    /// then matching starts over, keeping the images and poses stamped in `new_timeline` (those
+    /// of the new time line that came before its first cloud). Counters carry on.
+    pub fn restart(&mut self, new_timeline: std::ops::Range<u64>) -> Vec<SyncEvent<C, I, P>> {
+        // Set aside first: draining trims the oldest messages, and the new time line's are.
+        let images: VecDeque<_> = self.images.iter().filter(|m| new_timeline.contains(&m.stamp_ns)).cloned().collect();
+        let poses: VecDeque<_> = self.poses.iter().filter(|m| new_timeline.contains(&m.stamp_ns)).cloned().collect();
+        let events = self.drain(true);
+        (self.images, self.poses) = (images, poses);
+        self.last_matched_ns = None;
+        events
+    }
+
+    pub fn slop_ns(&self) -> u64 {
+        self.slop_ns
     }
 
     pub fn pending(&self) -> usize {
