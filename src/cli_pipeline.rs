@@ -91,6 +91,7 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
                     "diameter_error_mm": mean_of(*p, &|r| r.diameter_error_mm),
                     "found_fraction": mean_of(*p, &|r| r.found_fraction),
                     "seen_fraction": mean_of(*p, &|r| r.seen as f64 / r.apples.max(1) as f64),
+                    "detected_fraction": mean_of(*p, &|r| r.detected as f64 / r.apples.max(1) as f64),
                     "false_positives": mean_of(*p, &|r| r.false_positives as f64),
                     "plan_ms": mean_of(*p, &|r| r.plan_ms),
                 }))
@@ -120,9 +121,16 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
     println!("{line}");
     println!("(pos, diam: mean centre and diameter error of found apples, mm; found: apples matched at IoU 0.25)");
     println!(
-        "seen (apples with >= {} Lidar points in some view, the most a detector could find): {}",
+        "seen (apples with >= {} Lidar points in some view, the most a detector could find) / detected (by some view's detections) / found (in the map): {}",
         ff3d::train::trainer::MIN_EVAL_POINTS,
-        planners.iter().map(|p| format!("{} {:.0}%", p.name(), 100.0 * mean_of(*p, &|r| r.seen as f64 / r.apples.max(1) as f64))).collect::<Vec<_>>().join(", ")
+        planners
+            .iter()
+            .map(|p| {
+                let frac = |f: &dyn Fn(&TrialResult) -> usize| 100.0 * mean_of(*p, &|r| f(r) as f64 / r.apples.max(1) as f64);
+                format!("{} {:.0} / {:.0} / {:.0}%", p.name(), frac(&|r| r.seen), frac(&|r| r.detected), frac(&|r| r.found))
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     if planners.contains(&Planner::Nbv) {
         println!("NBV planning: {:.1} ms per view (mean); false positives per trial: {}", mean_of(Planner::Nbv, &|r| r.plan_ms), planners.iter().map(|p| format!("{} {:.1}", p.name(), mean_of(*p, &|r| r.false_positives as f64))).collect::<Vec<_>>().join(", "));

@@ -56,6 +56,10 @@ pub struct TrialResult {
     /// Apples with at least `MIN_EVAL_POINTS` Lidar points in some view taken: those a
     /// detector could have found (the rest no view saw).
     pub seen: usize,
+    /// Apples some single view's detection found (IoU >= 0.25 of the diameter cubes, as the
+    /// map is scored): with `seen` and `found`, where apples are lost (unseen, undetected, or
+    /// lost in the map).
+    pub detected: usize,
     /// Map fruits matching no apple.
     pub false_positives: usize,
     pub centre_error_mm: f64,
@@ -126,6 +130,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let mut truth = Vec::new();
     let mut camera_path = Vec::new();
     let mut seen = std::collections::HashSet::new();
+    let mut detected = std::collections::HashSet::new();
     for v in 0..views {
         let view = session.simulate_view(v, joints)?;
         seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
@@ -140,6 +145,12 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             Detector::Oracle => oracle_detections(&view, &mut rng),
         };
         let base: Vec<BaseDetection> = dets.iter().map(|d| to_base(d, &view.t_base_camera)).collect();
+        let cube = |c: [f64; 3], d: f64| Box3::from_center_size(c, [d; 3]);
+        for t in &view.truth {
+            if base.iter().any(|b| iou(&cube(b.center.into(), b.diameter), &cube(t.centre_base, t.diameter)) >= 0.25) {
+                detected.insert(t.id);
+            }
+        }
         let stamp = v as f64;
         map.update(&base, stamp);
         // Obstacles: every Lidar point (published extrinsic, like the robot) off the fruits.
@@ -189,6 +200,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         found: score.found,
         found_fraction: score.found_fraction,
         seen: seen.len(),
+        detected: detected.len(),
         false_positives: score.false_positives,
         centre_error_mm: score.centre_error_mm,
         diameter_error_mm: score.diameter_error_mm,

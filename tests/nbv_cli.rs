@@ -89,6 +89,7 @@ fn trial_runs_the_closed_loop_and_reports_json() {
         // The oracle detects only apples with Lidar points: what it found, some view saw.
         let (n_found, seen) = (r["found"].as_u64().unwrap(), r["seen"].as_u64().unwrap());
         assert!(n_found <= seen && seen <= 9, "found {n_found}, seen {seen}");
+        assert!(r["detected"].as_u64().unwrap() <= 9);
         assert!(r["obstacle_gaussians"].as_u64().unwrap() > 100);
     }
     // The NBV view is a different pose from the initial one.
