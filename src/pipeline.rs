@@ -6,7 +6,7 @@ use std::path::Path;
 
 use crate::bag::{BagError, BagReader, BagWriter, QosKind};
 use crate::msgs::Header;
-use crate::node::core::{bag_input, InputStage, ScanInput};
+use crate::node::core::{InputStage, ScanInput};
 use crate::params::Params;
 use crate::sensor::colorize::{transform_points, ColorizeStats};
 use crate::sensor::image::decode_image;
@@ -113,14 +113,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
         progress(report.messages_in);
         last_log_ns = msg.log_time_ns;
         writer.copy(&msg)?;
-        let scans = match bag_input(&msg, topics) {
-            Some(Ok(input)) => inputs.push(input),
-            Some(Err(e)) => {
-                inputs.counters.reject(&msg.channel.topic, e);
-                Vec::new()
-            }
-            None => Vec::new(),
-        };
+        let scans = inputs.push_bag_message(&msg);
         handle(scans, msg.log_time_ns, &mut report, &mut writer)?;
     }
     let scans = inputs.flush();

@@ -145,9 +145,8 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             Detector::Oracle => oracle_detections(&view, &mut rng),
         };
         let base: Vec<BaseDetection> = dets.iter().map(|d| to_base(d, &view.t_base_camera)).collect();
-        let cube = |c: [f64; 3], d: f64| Box3::from_center_size(c, [d; 3]);
         for t in &view.truth {
-            if base.iter().any(|b| iou(&cube(b.center.into(), b.diameter), &cube(t.centre_base, t.diameter)) >= 0.25) {
+            if base.iter().any(|b| iou(&diameter_cube(b.center.into(), b.diameter), &diameter_cube(t.centre_base, t.diameter)) >= MATCH_IOU) {
                 detected.insert(t.id);
             }
         }
@@ -224,15 +223,23 @@ pub struct MapScore {
     pub diameter_error_mm: f64,
 }
 
+/// A fruit found by an estimate: IoU of their diameter cubes at least this (the detection
+/// protocol's looser threshold).
+const MATCH_IOU: f64 = 0.25;
+
+/// The cube of a fruit's diameter about its centre (what the map and the scoring compare).
+fn diameter_cube(centre: [f64; 3], diameter: f64) -> Box3 {
+    Box3::from_center_size(centre, [diameter; 3])
+}
+
 /// Greedy one-to-one matching by IoU of the diameter cubes (at least 0.25, the detection
 /// protocol's threshold): each true fruit (centre, diameter) is found by at most one map fruit.
 pub fn score_map(truth: &[([f64; 3], f64)], fruits: &[crate::mapping::MapFruit]) -> MapScore {
-    let cube = |c: [f64; 3], d: f64| Box3::from_center_size(c, [d; 3]);
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, t) in truth.iter().enumerate() {
         for (j, f) in fruits.iter().enumerate() {
-            let v = iou(&cube(t.0, t.1), &cube(f.center, f.diameter));
-            if v >= 0.25 {
+            let v = iou(&diameter_cube(t.0, t.1), &f.cube());
+            if v >= MATCH_IOU {
                 pairs.push((v, i, j));
             }
         }

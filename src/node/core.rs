@@ -32,26 +32,6 @@ pub enum Input {
     TfStatic(TFMessage),
 }
 
-/// A bag message on one of the node's input topics as an `Input`; None for other topics,
-/// an error naming what failed to decode.
-pub fn bag_input(msg: &crate::bag::BagMessage, topics: &crate::params::TopicParams) -> Option<Result<Input, String>> {
-    let topic = msg.channel.topic.as_str();
-    let input = if topic == topics.lidar {
-        msg.decode::<PointCloud2>().map(Input::Cloud)
-    } else if topic == topics.image {
-        msg.decode::<Image>().map(Input::Image)
-    } else if topic == topics.camera_info {
-        msg.decode::<CameraInfo>().map(Input::CameraInfo)
-    } else if topic == topics.camera_pose {
-        msg.decode::<PoseStamped>().map(Input::Pose)
-    } else if topic == topics.tf_static {
-        msg.decode::<TFMessage>().map(Input::TfStatic)
-    } else {
-        return None;
-    };
-    Some(input.map_err(|e| e.to_string()))
-}
-
 /// A synchronized scan with what is needed to process it.
 #[derive(Debug, Clone)]
 pub struct ScanInput {
@@ -113,15 +93,11 @@ impl InputStage {
             params: params.clone(),
             tf: StaticTfTree::default(),
             camera: None,
-            sync: Self::new_sync(params),
+            sync: ApproxSync::new(params.sync.slop_s, params.sync.require_pose, params.sync.max_pending as usize),
             fallback_extrinsic,
             last_cloud_ns: None,
             counters: InputCounters::default(),
         })
-    }
-
-    fn new_sync(params: &Params) -> ApproxSync<Cloud, Arc<Image>, Iso> {
-        ApproxSync::new(params.sync.slop_s, params.sync.require_pose, params.sync.max_pending as usize)
     }
 
     /// Clouds waiting for their image or pose.
@@ -171,6 +147,33 @@ impl InputStage {
             }
         };
         self.to_scans(events)
+    }
+
+    /// Feeds one bag message: those on the input topics are decoded and pushed (one that does
+    /// not decode is counted under its topic), the rest ignored. Returns the scans completed.
+    pub fn push_bag_message(&mut self, msg: &crate::bag::BagMessage) -> Vec<ScanInput> {
+        let topics = &self.params.topics;
+        let topic = msg.channel.topic.as_str();
+        let input = if topic == topics.lidar {
+            msg.decode::<PointCloud2>().map(Input::Cloud)
+        } else if topic == topics.image {
+            msg.decode::<Image>().map(Input::Image)
+        } else if topic == topics.camera_info {
+            msg.decode::<CameraInfo>().map(Input::CameraInfo)
+        } else if topic == topics.camera_pose {
+            msg.decode::<PoseStamped>().map(Input::Pose)
+        } else if topic == topics.tf_static {
+            msg.decode::<TFMessage>().map(Input::TfStatic)
+        } else {
+            return Vec::new();
+        };
+        match input {
+            Ok(input) => self.push(input),
+            Err(e) => {
+                self.counters.reject(topic, e);
+                Vec::new()
+            }
+        }
     }
 
     /// Matches what is still pending (end of a bag); matching starts over after it.

@@ -11,7 +11,7 @@ use crate::params::Params;
 use crate::trial::{score_map, MapScore};
 
 use super::convert::{diagnostics_msg, output_messages};
-use super::core::{bag_input, InputCounters, InputStage, Perception, StageTimes};
+use super::core::{InputCounters, InputStage, Perception, StageTimes};
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct ReplayReport {
@@ -142,14 +142,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                 Err(e) => inputs.counters.reject(topic, e),
             }
         }
-        let scans = match bag_input(&msg, &topics) {
-            Some(Ok(input)) => inputs.push(input),
-            Some(Err(e)) => {
-                inputs.counters.reject(topic, e);
-                Vec::new()
-            }
-            None => Vec::new(),
-        };
+        let scans = inputs.push_bag_message(&msg);
         handle(scans, msg.log_time_ns, &mut perception, &mut writer, &mut report, &mut times)?;
     }
     let scans = inputs.flush();
