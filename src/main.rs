@@ -137,6 +137,20 @@ enum Command {
         /// paper have 0).
         #[arg(long)]
         decoder_blocks: Option<usize>,
+        /// The encoder stage the decoder starts at (the config's `decoder_from`: the finest
+        /// head's stride is that stage's). With --init-from, a finer one than the file's grows
+        /// a new finest head level.
+        #[arg(long)]
+        decoder_from: Option<usize>,
+        /// The config's `generate_keep`: a head level generates children of only this many
+        /// of its voxels, the best scored (0: all of them).
+        #[arg(long)]
+        generate_keep: Option<usize>,
+        /// Assign each fruit on every head level (its best locations on each), not on one
+        /// level by FCAF3D's rule: the coarser head, whose scores prune the finer level, keeps
+        /// learning the fruit.
+        #[arg(long)]
+        assign_every_level: bool,
         /// Start from this trained file (same config but for decoder_blocks) instead of random
         /// weights: every tensor found there with the same shape is copied (new decoder blocks
         /// start as the identity); its commands and history are kept in the new file. Epochs
@@ -420,13 +434,13 @@ fn run() -> Result<()> {
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
         Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
-        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, init_from, centerness_target, json } => {
+        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, decoder_from, generate_keep, assign_every_level, init_from, centerness_target, json } => {
             let start = match (resume, init_from) {
                 (true, _) => TrainStart::Resume,
                 (false, Some(p)) => TrainStart::InitFrom(p),
                 (false, None) => TrainStart::Fresh,
             };
-            train_cmd(&config, decoder_blocks, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, centerness_target, start, json)
+            train_cmd(&config, ConfigOverrides { decoder_blocks, decoder_from, generate_keep }, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, centerness_target, assign_every_level, start, json)
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Weights { weights, png, json } => weights_cmd(&weights, png.as_deref(), json),
@@ -970,23 +984,37 @@ fn carry_history(w: &ff3d::model::weights::Weights, this_command: &str, provenan
 }
 
 #[allow(clippy::too_many_arguments)]
-fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, quality: ff3d::train::loss::QualityTarget, start: TrainStart, json: bool) -> Result<()> {
+/// Decoder settings given on the command line; those not given come from the config, or on
+/// `--resume` from the checkpoint.
+struct ConfigOverrides {
+    decoder_blocks: Option<usize>,
+    decoder_from: Option<usize>,
+    generate_keep: Option<usize>,
+}
+
+impl ConfigOverrides {
+    fn apply(&self, config: &mut ff3d::model::ModelConfig, base: &ff3d::model::ModelConfig) {
+        config.decoder_blocks = self.decoder_blocks.unwrap_or(base.decoder_blocks);
+        config.decoder_from = self.decoder_from.unwrap_or(base.decoder_from);
+        config.generate_keep = self.generate_keep.unwrap_or(base.generate_keep);
+    }
+}
+
+fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, quality: ff3d::train::loss::QualityTarget, assign_every_level: bool, start: TrainStart, json: bool) -> Result<()> {
     use ff3d::infer::cpu::CpuModel;
     use ff3d::model::weights::Weights;
     use ff3d::model::ModelConfig;
     let mut model_config = ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
-    if let Some(n) = decoder_blocks {
-        model_config.decoder_blocks = n;
-    }
+    let named = model_config.clone();
+    overrides.apply(&mut model_config, &named);
+    model_config.validate().map_err(|e| anyhow::anyhow!("--config {config}: {e}"))?;
     let mut provenance = std::collections::BTreeMap::new();
     let this_command = std::env::args().collect::<Vec<_>>().join(" ");
     let (model, start_epoch) = if let TrainStart::Resume = start {
         let w = Weights::load(out)?;
-        if decoder_blocks.is_none() {
-            model_config.decoder_blocks = w.config.decoder_blocks;
-        }
+        overrides.apply(&mut model_config, &w.config);
         if w.config != model_config {
-            bail!("{}: the checkpoint is a '{}' model with {} decoder blocks, not '{config}' with {}", out.display(), w.config.name, w.config.decoder_blocks, model_config.decoder_blocks);
+            bail!("{}: the checkpoint is a '{}' model ({}), not the '{config}' model asked for ({})", out.display(), w.config.name, serde_json::to_string(&w.config)?, serde_json::to_string(&model_config)?);
         }
         let done: usize = w.provenance.get("epochs_done").and_then(|v| v.parse().ok()).unwrap_or(0);
         if done >= epochs {
@@ -998,8 +1026,9 @@ fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Opti
     } else if let TrainStart::InitFrom(path) = &start {
         let w = Weights::load(path)?;
         // Growing a model: the file must be the same architecture but for the decoder blocks.
-        if (ModelConfig { decoder_blocks: model_config.decoder_blocks, ..w.config.clone() }) != model_config {
-            bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks may differ)", path.display(), w.config.name);
+        let grown = ModelConfig { decoder_blocks: model_config.decoder_blocks, decoder_from: model_config.decoder_from, generate_keep: model_config.generate_keep, ..w.config.clone() };
+        if grown != model_config || model_config.decoder_from > w.config.decoder_from {
+            bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks, generate_keep and a finer decoder_from may differ)", path.display(), w.config.name);
         }
         let fresh = CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?.to_weights(Default::default())?;
         let (init, copied, new) = ff3d::model::weights::init_from(fresh, &w);
@@ -1015,7 +1044,7 @@ fn train_cmd(config: &str, decoder_blocks: Option<usize>, data: &Path, val: Opti
         Some(v) => load_set(v, &model_config.classes)?,
         None => Vec::new(),
     };
-    let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, quality, ..Default::default() };
+    let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, quality, assign: ff3d::train::assign::AssignParams { every_level: assign_every_level, ..Default::default() }, ..Default::default() };
     provenance.insert("train_scans".into(), train_set.len().to_string());
     provenance.insert("occlusion_loss".into(), (!no_occlusion).to_string());
     provenance.insert("centerness_target".into(), format!("{quality:?}").to_lowercase());

@@ -133,3 +133,66 @@ fn decoder_blocks_start_as_the_identity_when_grown_from_a_trained_file() {
     let moved_diff = a.iter().flatten().zip(c.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
     assert!(moved_diff > 1e-3, "a non-zero block left the head unchanged ({moved_diff})");
 }
+
+/// compact with its heads grown one stage finer (2 and 4 cm), generating 2 cm children of
+/// only the best `keep` 4 cm voxels.
+fn two_cm_heads(keep: usize) -> ModelConfig {
+    ModelConfig { decoder_from: 0, generate_keep: keep, ..ModelConfig::compact() }
+}
+
+#[test]
+fn a_finer_head_level_grown_from_a_trained_file_keeps_the_trained_levels() {
+    let mut base = CpuModel::new(&ModelConfig::compact(), 1).unwrap().to_weights(Default::default()).unwrap();
+    base.tensors.get_mut("head.scale").unwrap().data = vec![0.7, 1.3];
+    let config = two_cm_heads(100_000);
+    assert_eq!(config.head_strides(), vec![2, 4]);
+    let fresh = CpuModel::new(&config, 2).unwrap().to_weights(Default::default()).unwrap();
+    let (grown, copied, new) = ff3d::model::weights::init_from(fresh, &base);
+    // New: the 2 cm level's output block and the 4 cm level's upsampling (the trained file's
+    // 4 cm level was its finest and had none). Reused: everything else but the 8 cm head's
+    // output block, which the grown graph no longer has.
+    assert!(new.iter().all(|n| n.starts_with("decoder.0.") || n.starts_with("decoder.1.up")), "{new:?}");
+    assert!(new.iter().any(|n| n.starts_with("decoder.0.out")) && new.iter().any(|n| n.starts_with("decoder.1.up_conv")), "{new:?}");
+    let unused = base.tensors.keys().filter(|n| n.starts_with("decoder.1.out")).count();
+    assert_eq!(copied, base.tensors.len() - unused);
+    assert_eq!(grown.tensors["decoder.1.out.conv.weight"], base.tensors["decoder.0.out.conv.weight"]);
+    assert_eq!(grown.tensors["decoder.3.up.conv.weight"], base.tensors["decoder.2.up.conv.weight"]);
+    assert_eq!(grown.tensors["head.scale"].data, vec![0.7, 0.7], "each level takes the trained scale at its stride, the new one the finest's");
+    // The grown model's 4 cm head is the trained model's 4 cm head (nothing pruned here).
+    let scan = sim_scan(5);
+    let voxels = ff3d::sparse::voxelize(&scan.xyz, &scan.rgb, 0.01);
+    let a = &CpuModel::from_weights(&base).unwrap().forward(&voxels, false).unwrap()[0];
+    let b = &CpuModel::from_weights(&grown).unwrap().forward(&voxels, false).unwrap()[1];
+    assert_eq!((a.stride, b.stride), (4, 4));
+    assert_eq!(a.coords, b.coords);
+    let (ra, rb) = (a.reg.flatten_all().unwrap().to_vec1::<f32>().unwrap(), b.reg.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+    let diff = ra.iter().zip(&rb).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    assert!(diff <= 1e-6, "the 4 cm head moved by {diff}");
+}
+
+#[test]
+fn generation_pruning_makes_children_of_the_best_scored_voxels_only() {
+    // Brute force: the 2 cm level holds the encoder's 2 cm voxels and the eight children of
+    // each of the `keep` 4 cm voxels with the highest class logit (lower row first on ties).
+    let scan = sim_scan(6);
+    let voxels = ff3d::sparse::voxelize(&scan.xyz, &scan.rgb, 0.01);
+    for keep in [1, 40, 300] {
+        let model = CpuModel::new(&two_cm_heads(keep), 3).unwrap();
+        let heads = model.forward(&voxels, false).unwrap();
+        let (fine, coarse) = (&heads[0], &heads[1]);
+        let logits: Vec<f32> = coarse.cls.flatten_all().unwrap().to_vec1().unwrap();
+        let mut order: Vec<usize> = (0..coarse.coords.len()).collect();
+        order.sort_by(|a, b| logits[*b].total_cmp(&logits[*a]).then(a.cmp(b)));
+        let mut expected: std::collections::BTreeSet<[i32; 3]> = voxels.coords.iter().map(|c| c.map(|v| v.div_euclid(2) * 2)).collect();
+        for &i in order.iter().take(keep) {
+            let p = coarse.coords[i];
+            for d in 0..8 {
+                expected.insert([p[0] + (d & 1) * 2, p[1] + (d >> 1 & 1) * 2, p[2] + (d >> 2 & 1) * 2]);
+            }
+        }
+        let got: std::collections::BTreeSet<[i32; 3]> = fine.coords.iter().copied().collect();
+        assert_eq!(got.len(), fine.coords.len());
+        assert_eq!(got, expected, "generate_keep {keep}");
+        assert!(coarse.coords.len() > 300, "the test scan must have more 4 cm voxels than kept");
+    }
+}

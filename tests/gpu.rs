@@ -114,6 +114,21 @@ fn pruning_on_the_gpu_keeps_the_cpu_executors_voxels() {
     }
 }
 
+#[test]
+fn finer_heads_generating_from_their_best_voxels_match_the_cpu() {
+    // Heads at 2 and 4 cm, the 4 cm level generating children of only its best voxels: a head
+    // prunes twice (its own level before generation, the finer level after the union).
+    let Some(ctx) = context("generate") else { return };
+    for (keep, seed) in [(50, 8), (400, 9)] {
+        let config = ModelConfig { decoder_from: 0, generate_keep: keep, prune_keep: 3_000, ..ModelConfig::compact() };
+        let cpu = CpuModel::new(&config, seed).unwrap();
+        let gpu = GpuModel::from_weights(ctx.clone(), &cpu.to_weights(Default::default()).unwrap()).unwrap();
+        let (xyz, rgb) = random_cloud(seed, 12_000, 0.3);
+        let worst = compare(&cpu, &gpu, &xyz, &rgb, &format!("generate_keep {keep}"));
+        eprintln!("generate_keep {keep}: worst relative head difference {worst:.2e}");
+    }
+}
+
 /// A context of its own with the conv kernel and binding limit given.
 fn fresh(test: &str, tiled: bool, max_binding: Option<u64>) -> Option<Arc<GpuContext>> {
     let mut ctx = Arc::try_unwrap(context(test)?).ok().expect("a fresh context");

@@ -174,3 +174,35 @@ fn loss_gradients_match_finite_differences() {
     let gmax = Tensor::from_slice(&[0.05f32, 0.03, 1.05], (1, 3), &d).unwrap();
     check_gradient(&|r| diou_loss(&loc, r, &unit, &gmin, &gmax).unwrap(), &[0.1, -0.2, 0.3, 0.0, -0.1, 0.2], (1, 6));
 }
+
+#[test]
+fn assignment_takes_one_level_by_fcaf3ds_rule_or_every_level() {
+    use ff3d::train::assign::{assign, AssignParams};
+    // One 8 cm box at the origin; a 2 cm level with 64 locations inside and a 4 cm level
+    // with 8 (the cell centres at ±1, ±3 cm and ±2 cm), plus one outside on each.
+    let grid = |step: f64, n: i32| -> Vec<[f64; 3]> {
+        let v: Vec<f64> = (0..n).map(|i| (i as f64 - (n - 1) as f64 / 2.0) * step).collect();
+        let mut out = vec![[0.2, 0.2, 0.2]];
+        for x in &v {
+            for y in &v {
+                for z in &v {
+                    out.push([*x, *y, *z]);
+                }
+            }
+        }
+        out
+    };
+    let levels = vec![grid(0.02, 4), grid(0.04, 2)];
+    let b = GtBox { center: [0.0; 3], size: [0.08; 3], class: 0, occlusion: 0.0, num_points: 100 };
+    let positives = |t: &ff3d::train::assign::LevelTargets| t.labels.iter().filter(|l| **l >= 0).count();
+    // Both levels have at least 4 inside: FCAF3D's rule takes the coarsest, its 8 locations.
+    let one = assign(&levels, &[b.clone()], &AssignParams::default());
+    assert_eq!((positives(&one[0]), positives(&one[1])), (0, 8));
+    let every = assign(&levels, &[b], &AssignParams { every_level: true, ..Default::default() });
+    assert_eq!((positives(&every[0]), positives(&every[1])), (8, 8));
+    // On the 2 cm level the 8 most central locations: the cell centres at ±1 cm.
+    for (i, l) in every[0].labels.iter().enumerate() {
+        assert_eq!(*l >= 0, levels[0][i].iter().all(|v| (v.abs() - 0.01).abs() < 1e-9), "location {:?}", levels[0][i]);
+    }
+    assert_eq!(every[0].labels[0], -1, "outside the box");
+}

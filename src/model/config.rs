@@ -31,6 +31,12 @@ pub struct ModelConfig {
     pub decoder_blocks: usize,
     /// Voxels kept at most per decoder level after pruning.
     pub prune_keep: usize,
+    /// When non-zero, a head level generates the children of only this many of its voxels,
+    /// those its own head scores highest (GSDN's prune-then-generate), instead of all of them:
+    /// the finer level then convolves the children near fruit, not those of every leaf.
+    /// Files without the field generate from every voxel.
+    #[serde(default)]
+    pub generate_keep: usize,
     pub classes: Vec<String>,
 }
 
@@ -50,6 +56,7 @@ impl ModelConfig {
             head_channels: 128,
             decoder_blocks: 0,
             prune_keep: 100_000,
+            generate_keep: 0,
             classes: vec!["apple".into()],
         }
     }
@@ -73,6 +80,7 @@ impl ModelConfig {
             head_channels: 32,
             decoder_blocks: 0,
             prune_keep: 40_000,
+            generate_keep: 0,
             classes: vec!["apple".into()],
         }
     }

@@ -42,8 +42,9 @@ pub enum Node {
     Add { a: usize, b: usize },
     /// Sum over the union of two coordinate sets (missing rows are 0).
     UnionAdd { a: usize, b: usize },
-    /// Keeps at most `keep` voxels of `x` whose parent in the coarser head output `by` has
-    /// the highest classification logit.
+    /// Keeps at most `keep` voxels of `x` whose parent in the head output `by` (at a coarser
+    /// or the same stride: there a voxel is its own parent) has the highest classification
+    /// logit.
     Prune { x: usize, by: usize, keep: usize },
     /// The shared head (`head.*`) at one level: [cls (classes), centerness, 6 distances,
     /// occlusion] logits, distances scaled by `head.scale` [levels].
@@ -177,7 +178,11 @@ pub fn build_graph(config: &ModelConfig) -> Result<Graph, String> {
         }
         if rank > 0 {
             let c_fine = config.stage_channels[levels[rank - 1]];
-            let u = b.conv_bn(y, &format!("{name}.up"), Kernel::Up2, c, c_fine);
+            let parents = match coarser_head {
+                Some(h) if rank < config.head_levels && config.generate_keep > 0 => b.push(Node::Prune { x: y, by: h, keep: config.generate_keep }),
+                _ => y,
+            };
+            let u = b.conv_bn(parents, &format!("{name}.up"), Kernel::Up2, c, c_fine);
             let u = b.push(Node::Elu { x: u });
             let u = b.conv_bn(u, &format!("{name}.up_conv"), Kernel::Sub3, c_fine, c_fine);
             up = Some(b.push(Node::Elu { x: u }));

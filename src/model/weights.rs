@@ -99,11 +99,34 @@ impl Weights {
 
 /// `fresh` with every tensor that `trained` has under the same name and shape copied over:
 /// the weights, the tensors copied, and the names of those left as initialised.
+///
+/// When `fresh`'s decoder starts at a finer stage (a head level grown below the trained
+/// ones), its decoder levels are matched to the trained ones by stage, not by rank:
+/// `decoder.{r}` takes the trained `decoder.{r - shift}`, and each head level's
+/// `head.scale` the trained level at its stride (the new finest level the trained finest's).
 pub fn init_from(mut fresh: Weights, trained: &Weights) -> (Weights, usize, Vec<String>) {
+    let shift = trained.config.decoder_from as isize - fresh.config.decoder_from as isize;
+    let trained_name = |name: &str| -> Option<String> {
+        let rest = name.strip_prefix("decoder.")?;
+        let (rank, tail) = rest.split_once('.')?;
+        let rank: isize = rank.parse().ok()?;
+        (rank - shift >= 0).then(|| format!("decoder.{}.{tail}", rank - shift))
+    };
     let mut copied = 0;
     let mut new = Vec::new();
     for (name, t) in fresh.tensors.iter_mut() {
-        match trained.tensors.get(name) {
+        if name == "head.scale" && shift != 0 {
+            if let Some(src) = trained.tensors.get(name) {
+                let last = src.data.len() as isize - 1;
+                for (level, v) in t.data.iter_mut().enumerate() {
+                    *v = src.data[(level as isize - shift).clamp(0, last) as usize];
+                }
+                copied += 1;
+                continue;
+            }
+        }
+        let source = if name.starts_with("decoder.") { trained_name(name) } else { Some(name.clone()) };
+        match source.and_then(|n| trained.tensors.get(&n)) {
             Some(src) if src.shape == t.shape => {
                 t.data.clone_from(&src.data);
                 copied += 1;

@@ -6,6 +6,10 @@
 //! the highest centerness are positives. A location claimed by several boxes goes to the
 //! smallest. FCAF3D uses 27 and 18, sized for furniture; a 6–9 cm apple covers only a
 //! handful of 4 cm locations, hence 4 and 8 by default.
+//!
+//! With `every_level`, a box is assigned on every head level instead (its top-k inside
+//! locations on each): a coarse level that prunes the finer one's voxels by its scores must
+//! go on scoring the fruit the finer level detects.
 
 use super::data::GtBox;
 
@@ -13,11 +17,12 @@ use super::data::GtBox;
 pub struct AssignParams {
     pub min_points: usize,
     pub top_k: usize,
+    pub every_level: bool,
 }
 
 impl Default for AssignParams {
     fn default() -> Self {
-        AssignParams { min_points: 4, top_k: 8 }
+        AssignParams { min_points: 4, top_k: 8, every_level: false }
     }
 }
 
@@ -71,15 +76,18 @@ pub fn assign(levels: &[Vec<[f64; 3]>], boxes: &[GtBox], p: &AssignParams) -> Ve
                 break;
             }
         }
-        let mut cands = inside[level].clone();
-        cands.sort_by(|a, b| b.1.total_cmp(&a.1));
-        cands.truncate(p.top_k);
-        for (i, _) in cands {
-            let t = &mut out[level];
-            let current = t.boxes[i];
-            if current < 0 || volume(b) < volume(&boxes[current as usize]) {
-                t.boxes[i] = bi as i64;
-                t.labels[i] = b.class as i64;
+        let chosen: Vec<usize> = if p.every_level { (0..levels.len()).collect() } else { vec![level] };
+        for level in chosen {
+            let mut cands = inside[level].clone();
+            cands.sort_by(|a, b| b.1.total_cmp(&a.1));
+            cands.truncate(p.top_k);
+            for (i, _) in cands {
+                let t = &mut out[level];
+                let current = t.boxes[i];
+                if current < 0 || volume(b) < volume(&boxes[current as usize]) {
+                    t.boxes[i] = bi as i64;
+                    t.labels[i] = b.class as i64;
+                }
             }
         }
     }

@@ -961,7 +961,8 @@ impl GpuModel {
     /// With `survivors: Some(params)`, each head decodes on the GPU and returns only its
     /// candidates over `params.score_threshold` (only those are read back), in site order.
     fn run(&self, voxels: &crate::sparse::Voxels, survivors: Option<&DetectParams>) -> Result<(Vec<HeadResult>, Frame)> {
-        let prune_sources: std::collections::HashSet<usize> = self.graph.nodes.iter().filter_map(|n| if let Node::Prune { by, .. } = n { Some(*by) } else { None }).collect();
+        // Each pruning head and the last prune node that uses it.
+        let last_prune: HashMap<usize, usize> = self.graph.nodes.iter().enumerate().filter_map(|(id, n)| if let Node::Prune { by, .. } = n { Some((*by, id)) } else { None }).collect();
         let ctx = &self.ctx;
         let mut f = Frame { enc: ctx.device.create_command_encoder(&Default::default()), keep: Vec::new(), tables: HashMap::new(), hashes: HashMap::new(), stats: GpuStats::default(), wait: Default::default() };
         let flat: Vec<f32> = voxels.features.iter().flatten().copied().collect();
@@ -1028,14 +1029,16 @@ impl GpuModel {
                 }
                 (Node::Prune { x, by, keep: max_keep }, _) => {
                     let x = get(&values, *x)?;
-                    let head = prune_cls.remove(by).with_context(|| format!("graph node {id} prunes by head {by}, which has not run"))?;
-                    if x.coords.len() <= *max_keep {
-                        f.keep.push(head.2);
+                    let head = prune_cls.get(by).with_context(|| format!("graph node {id} prunes by head {by}, which has not run"))?;
+                    let rows = if x.coords.len() <= *max_keep { None } else { Some(self.prune_rows(&mut f, &x, head, *max_keep)?) };
+                    // A head prunes its own level's generation and the finer level's union.
+                    if last_prune[by] == id {
+                        f.keep.push(prune_cls.remove(by).expect("present above").2);
+                    }
+                    let Some(rows) = rows else {
                         values[id] = Some(x);
                         continue;
-                    }
-                    let rows = self.prune_rows(&mut f, &x, &head, *max_keep)?;
-                    f.keep.push(head.2);
+                    };
                     let coords: Vec<Coord> = rows.iter().map(|r| x.coords[*r as usize]).collect();
                     let ia: Vec<i32> = rows.iter().map(|r| *r as i32).collect();
                     let y = self.gather_add(&mut f, &x.feats, x.coords.len(), &ia, None, x.channels, false)?;
@@ -1070,7 +1073,7 @@ impl GpuModel {
                     };
                     let mut outs = outs.into_iter();
                     let cls_out = outs.next().expect("4 outputs").0;
-                    if prune_sources.contains(&id) {
+                    if last_prune.contains_key(&id) {
                         let cls = Arc::try_unwrap(cls_out.feats).ok().context("the head's class logits are shared")?;
                         prune_cls.insert(id, (x.coords.to_vec(), x.stride, cls));
                     } else if let Ok(b) = Arc::try_unwrap(cls_out.feats) {
