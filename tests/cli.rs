@@ -82,7 +82,12 @@ fn bad_parameters_and_files_are_clear_errors() {
     let out = ff3d().args(["train", "--config", "paper", "--init-from", "models/ff3d_compact.safetensors", "--data", "/nonexistent", "--out", "/nonexistent/w.safetensors"]).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("only decoder_blocks may differ"), "{err}");
+    assert!(err.contains("a 'compact' model with other settings than 'paper'"), "{err}");
+    // A finer decoder start grows a level; a coarser one would drop trained levels: refused.
+    let out = ff3d().args(["train", "--config", "compact", "--decoder-from", "2", "--init-from", "models/ff3d_compact.safetensors", "--data", "/nonexistent", "--out", "/nonexistent/w.safetensors"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("a finer decoder_from may differ"), "{err}");
 }
 
 #[test]
