@@ -151,7 +151,7 @@ enum Command {
         /// learning the fruit.
         #[arg(long)]
         assign_every_level: bool,
-        /// Start from this trained file (same config but for decoder_blocks) instead of random
+        /// Start from this trained file (same config but for the decoder options above) instead of random
         /// weights: every tensor found there with the same shape is copied (new decoder blocks
         /// start as the identity); its commands and history are kept in the new file. Epochs
         /// count from 0.
@@ -983,7 +983,6 @@ fn carry_history(w: &ff3d::model::weights::Weights, this_command: &str, provenan
     provenance.insert("history_before_resume".into(), earlier);
 }
 
-#[allow(clippy::too_many_arguments)]
 /// Decoder settings given on the command line; those not given come from the config, or on
 /// `--resume` from the checkpoint.
 struct ConfigOverrides {
@@ -1000,6 +999,7 @@ impl ConfigOverrides {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<&Path>, out: &Path, epochs: usize, lr: f64, batch: usize, seed: u64, no_occlusion: bool, quality: ff3d::train::loss::QualityTarget, assign_every_level: bool, start: TrainStart, json: bool) -> Result<()> {
     use ff3d::infer::cpu::CpuModel;
     use ff3d::model::weights::Weights;
@@ -1025,7 +1025,8 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
         (CpuModel::from_weights(&w)?, done)
     } else if let TrainStart::InitFrom(path) = &start {
         let w = Weights::load(path)?;
-        // Growing a model: the file must be the same architecture but for the decoder blocks.
+        // Growing a model: the same architecture but for decoder blocks, generation pruning
+        // and finer head levels.
         let grown = ModelConfig { decoder_blocks: model_config.decoder_blocks, decoder_from: model_config.decoder_from, generate_keep: model_config.generate_keep, ..w.config.clone() };
         if grown != model_config || model_config.decoder_from > w.config.decoder_from {
             bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks, generate_keep and a finer decoder_from may differ)", path.display(), w.config.name);
