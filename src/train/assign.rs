@@ -76,7 +76,7 @@ pub fn assign(levels: &[Vec<[f64; 3]>], boxes: &[GtBox], p: &AssignParams) -> Ve
                 break;
             }
         }
-        let chosen: Vec<usize> = if p.every_level { (0..levels.len()).collect() } else { vec![level] };
+        let chosen = if p.every_level { 0..levels.len() } else { level..level + 1 };
         for level in chosen {
             let mut cands = inside[level].clone();
             cands.sort_by(|a, b| b.1.total_cmp(&a.1));
