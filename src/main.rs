@@ -394,6 +394,13 @@ fn main() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
+    // Training runs the scans of a batch on parallel threads (the CPU executor's sparse ops
+    // are single-threaded). candle's own pool for element-wise ops takes one global lock per
+    // op, so two scans calling it at once wait on each other: give training a pool of one
+    // (measured: 1.7x faster steps on 2 cores). Matrix products still use every core.
+    if std::env::args().nth(1).as_deref() == Some("train") && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
     // Output piped into a reader that quits early (`ff3d info … | head`): end quietly with
     // the shell's status for SIGPIPE instead of panicking in println!. `exit` is _exit,
     // async-signal-safe.

@@ -8,7 +8,7 @@ use ff3d::model::{build_graph, ModelConfig};
 use ff3d::params::Params;
 use ff3d::sim::scenario::Session;
 use ff3d::train::data::{GtBox, Scan};
-use ff3d::train::trainer::{batch_loss, TrainOptions};
+use ff3d::train::trainer::{batch_step, scan_loss_of, TrainOptions};
 
 /// A small simulated scan in the training format's terms.
 fn sim_scan(seed: u64) -> Scan {
@@ -70,20 +70,63 @@ fn few_training_steps_drive_the_loss_down_tenfold() {
     let mut last = 0.0;
     let started = std::time::Instant::now();
     for step in 0..200 {
-        let (loss, terms) = batch_loss(&model, &[&scan], &opts, None).unwrap();
-        let v = loss.to_scalar::<f32>().unwrap() as f64;
+        let (v, terms, grads) = batch_step(&model, std::slice::from_ref(&scan), &opts).unwrap();
         if step % 10 == 0 {
             eprintln!("step {step}: {v:.4} {terms:?}, {:.1} s", started.elapsed().as_secs_f64());
         }
         first.get_or_insert(v);
         last = v;
-        opt.backward_step(&loss).unwrap();
+        opt.step(&grads).unwrap();
         if v < first.unwrap() / 10.0 {
             break;
         }
     }
     eprintln!("loss {:.4} -> {last:.4} in {:.1} s", first.unwrap(), started.elapsed().as_secs_f64());
     assert!(last < first.unwrap() / 10.0, "loss {} -> {last}", first.unwrap());
+}
+
+#[test]
+fn a_batch_run_in_parallel_equals_the_serial_loss_gradients_and_running_statistics() {
+    let scans = [sim_scan(3), sim_scan(4)];
+    let opts = TrainOptions::default();
+    let parallel = CpuModel::new(&ModelConfig::compact(), 0).unwrap();
+    let serial = CpuModel::new(&ModelConfig::compact(), 0).unwrap();
+    let (value, _, grads) = batch_step(&parallel, &scans, &opts).unwrap();
+    // The serial reference: one graph, the mean of the two losses, one backward pass, the
+    // statistics folded in batch order.
+    let mut total: Option<candle_core::Tensor> = None;
+    for scan in &scans {
+        let (loss, _, bn) = scan_loss_of(&serial, scan, &opts).unwrap();
+        serial.update_running(&bn).unwrap();
+        let loss = (loss / 2.0).unwrap();
+        total = Some(match total {
+            None => loss,
+            Some(t) => (t + loss).unwrap(),
+        });
+    }
+    let total = total.unwrap();
+    let expected = total.to_scalar::<f32>().unwrap() as f64;
+    assert!((value - expected).abs() <= 1e-5 * expected.abs(), "{value} vs {expected}");
+    let reference = total.backward().unwrap();
+    let mut compared = 0;
+    for (name, var) in &serial.vars {
+        let want = match reference.get(var.as_tensor()) {
+            Some(g) => g.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            None => continue,
+        };
+        let got = grads.get(parallel.vars[name].as_tensor()).unwrap_or_else(|| panic!("no gradient for {name}")).flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let scale = want.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
+        let worst = want.iter().zip(&got).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(worst <= 1e-4 * scale, "{name}: gradient differs by {worst} (largest {scale})");
+        compared += 1;
+    }
+    assert!(compared > 50, "only {compared} gradients compared");
+    let (a, b) = (parallel.to_weights(Default::default()).unwrap(), serial.to_weights(Default::default()).unwrap());
+    for (name, t) in &a.tensors {
+        if name.contains("running_") {
+            assert_eq!(t.data, b.tensors[name].data, "{name}");
+        }
+    }
 }
 
 #[test]

@@ -16,6 +16,9 @@ use crate::sparse::{Coord, Voxels};
 
 pub type Result<T> = std::result::Result<T, candle_core::Error>;
 
+/// One training pass's batch statistics: (batch-norm layer name, mean [c], variance [c]).
+pub type BnStats = Vec<(String, Tensor, Tensor)>;
+
 /// A sparse tensor: coordinates (multiples of `stride`), their hash, features [n, c].
 #[derive(Clone)]
 pub struct Sparse {
@@ -140,6 +143,16 @@ impl CpuModel {
     /// Runs the graph on voxels. `training` uses batch statistics and updates the running
     /// ones; otherwise the running statistics are used (what the GPU executor folds).
     pub fn forward(&self, voxels: &Voxels, training: bool) -> Result<Vec<HeadOut>> {
+        let (heads, stats) = self.forward_deferred(voxels, training)?;
+        self.update_running(&stats)?;
+        Ok(heads)
+    }
+
+    /// `forward`, except that a training pass returns its batch statistics instead of folding
+    /// them into the running ones: scans of a batch can then run in parallel and
+    /// `update_running` applies their statistics in batch order, as serial passes would.
+    pub fn forward_deferred(&self, voxels: &Voxels, training: bool) -> Result<(Vec<HeadOut>, BnStats)> {
+        let mut stats = BnStats::new();
         let n = voxels.coords.len();
         let flat: Vec<f32> = voxels.features.iter().flatten().copied().collect();
         let input = Sparse {
@@ -156,7 +169,7 @@ impl CpuModel {
             let out = match node {
                 Node::Input => input.clone(),
                 Node::Conv { x, name, kernel, c_in, c_out } => self.conv(&get(&values, *x), &format!("{name}.weight"), *kernel, *c_in, *c_out)?,
-                Node::BatchNorm { x, name, .. } => self.batch_norm(&get(&values, *x), name, training)?,
+                Node::BatchNorm { x, name, .. } => self.batch_norm(&get(&values, *x), name, training, &mut stats)?,
                 Node::Relu { x } => {
                     let v = get(&values, *x);
                     Sparse { feats: v.feats.relu()?, ..v }
@@ -181,27 +194,34 @@ impl CpuModel {
             };
             values.push(Some(out));
         }
-        Ok(self.graph.heads.iter().map(|h| heads[h].clone()).collect())
+        Ok((self.graph.heads.iter().map(|h| heads[h].clone()).collect(), stats))
+    }
+
+    /// Folds one training pass's batch statistics into the running ones (momentum `bn_momentum`).
+    pub fn update_running(&self, stats: &BnStats) -> Result<()> {
+        let mut running = self.running.lock().expect("running stats lock");
+        let m = self.bn_momentum;
+        for (name, mean, var) in stats {
+            for (key, batch) in [("running_mean", mean), ("running_var", var)] {
+                let k = format!("{name}.{key}");
+                let old = running.get(&k).cloned().ok_or_else(|| candle_core::Error::msg(format!("no tensor {k}")))?;
+                running.insert(k, ((old * (1.0 - m))? + (batch * m)?)?);
+            }
+        }
+        Ok(())
     }
 
     fn conv(&self, x: &Sparse, weight: &str, kernel: Kernel, c_in: usize, c_out: usize) -> Result<Sparse> {
         conv(x, &self.w(weight)?, kernel, c_in, c_out)
     }
 
-    fn batch_norm(&self, x: &Sparse, name: &str, training: bool) -> Result<Sparse> {
+    fn batch_norm(&self, x: &Sparse, name: &str, training: bool, stats: &mut BnStats) -> Result<Sparse> {
         let gamma = self.w(&format!("{name}.weight"))?;
         let beta = self.w(&format!("{name}.bias"))?;
         let (mean, var) = if training && x.feats.dim(0)? > 1 {
             let mean = x.feats.mean_keepdim(0)?;
             let var = x.feats.broadcast_sub(&mean)?.sqr()?.mean_keepdim(0)?;
-            let mut running = self.running.lock().expect("running stats lock");
-            let m = self.bn_momentum;
-            for (key, batch) in [("running_mean", &mean), ("running_var", &var)] {
-                let k = format!("{name}.{key}");
-                let old = running[&k].clone();
-                let new = ((old * (1.0 - m))? + (batch.detach().squeeze(0)? * m)?)?;
-                running.insert(k, new);
-            }
+            stats.push((name.to_string(), mean.detach().squeeze(0)?, var.detach().squeeze(0)?));
             (mean, var)
         } else {
             let running = self.running.lock().expect("running stats lock");

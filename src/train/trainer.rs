@@ -12,7 +12,7 @@ use super::data::{augment, Augment, Scan};
 use super::loss::{scan_loss, LossTerms, QualityTarget};
 use crate::eval::{evaluate, ScanResult};
 use crate::geometry::boxes::Box3;
-use crate::infer::cpu::CpuModel;
+use crate::infer::cpu::{BnStats, CpuModel};
 use crate::infer::decode::location;
 use crate::infer::DetectParams;
 use crate::sparse::voxelize;
@@ -66,35 +66,61 @@ pub struct EpochRecord {
 
 type Result<T> = std::result::Result<T, candle_core::Error>;
 
-/// One step's loss over a batch of scans (augmented when `rng` is given).
-pub fn batch_loss(model: &CpuModel, scans: &[&Scan], opts: &TrainOptions, rng: Option<&mut rand_chacha::ChaCha8Rng>) -> Result<(candle_core::Tensor, LossTerms)> {
+/// One scan's loss (a tensor, so autograd can run), its terms and its batch-norm statistics.
+pub fn scan_loss_of(model: &CpuModel, scan: &Scan, opts: &TrainOptions) -> Result<(candle_core::Tensor, LossTerms, BnStats)> {
     let cfg = &model.graph.config;
-    let mut total: Option<candle_core::Tensor> = None;
-    let mut terms = LossTerms::default();
-    let mut rng = rng;
-    for scan in scans {
-        let s = match rng.as_deref_mut() {
-            Some(r) => augment(scan, &opts.augment, r),
-            None => (*scan).clone(),
-        };
-        let voxels = voxelize(&s.xyz, &s.rgb, cfg.voxel_size);
-        let heads = model.forward(&voxels, true)?;
-        let locations: Vec<Vec<[f64; 3]>> = heads.iter().map(|h| h.coords.iter().map(|c| location(*c, h.stride, cfg.voxel_size)).collect()).collect();
-        let targets = assign(&locations, &s.boxes, &opts.assign);
-        let (loss, t) = scan_loss(&heads, &targets, &s.boxes, cfg.voxel_size, cfg.classes.len(), opts.with_occlusion, opts.quality)?;
-        let n = scans.len() as f64;
+    let voxels = voxelize(&scan.xyz, &scan.rgb, cfg.voxel_size);
+    let (heads, bn) = model.forward_deferred(&voxels, true)?;
+    let locations: Vec<Vec<[f64; 3]>> = heads.iter().map(|h| h.coords.iter().map(|c| location(*c, h.stride, cfg.voxel_size)).collect()).collect();
+    let targets = assign(&locations, &scan.boxes, &opts.assign);
+    let (loss, terms) = scan_loss(&heads, &targets, &scan.boxes, cfg.voxel_size, cfg.classes.len(), opts.with_occlusion, opts.quality)?;
+    Ok((loss, terms, bn))
+}
+
+/// One optimiser step's work over a batch: the mean loss over the scans, its terms and its
+/// gradients. The scans run in parallel (forward and backward each; the CPU executor's
+/// sparse ops are single-threaded), their gradients are summed and their batch-norm
+/// statistics applied in batch order, so a run does not depend on the thread count.
+pub fn batch_step(model: &CpuModel, scans: &[Scan], opts: &TrainOptions) -> Result<(f64, LossTerms, GradStore)> {
+    use rayon::prelude::*;
+    let n = scans.len() as f64;
+    let parts: Vec<Result<(f64, LossTerms, GradStore, BnStats)>> = scans
+        .par_iter()
+        .map(|scan| {
+            let (loss, terms, bn) = scan_loss_of(model, scan, opts)?;
+            let loss = (loss / n)?;
+            let value = loss.to_scalar::<f32>()? as f64;
+            Ok((value, terms, loss.backward()?, bn))
+        })
+        .collect();
+    let (mut value, mut terms, mut grads) = (0.0, LossTerms::default(), None::<GradStore>);
+    for part in parts {
+        let (v, t, g, bn) = part?;
+        value += v;
         terms.cls += t.cls / n;
         terms.reg += t.reg / n;
         terms.ctr += t.ctr / n;
         terms.occ += t.occ / n;
         terms.positives += t.positives;
-        let loss = (loss / n)?;
-        total = Some(match total {
-            Some(acc) => (acc + loss)?,
-            None => loss,
+        model.update_running(&bn)?;
+        grads = Some(match grads {
+            None => g,
+            Some(mut acc) => {
+                for var in model.vars.values() {
+                    if let Some(b) = g.get(var.as_tensor()) {
+                        let sum = match acc.get(var.as_tensor()) {
+                            Some(a) => (a + b)?,
+                            None => b.clone(),
+                        };
+                        acc.insert(var.as_tensor(), sum);
+                    }
+                }
+                acc
+            }
         });
     }
-    Ok((total.expect("a batch has at least one scan"), terms))
+    let grads = grads.ok_or_else(|| candle_core::Error::msg("a batch has at least one scan"))?;
+    Ok((value, terms, grads))
 }
 
 fn clip(grads: &mut GradStore, vars: &[candle_core::Var], max_norm: f64) -> Result<f64> {
@@ -122,8 +148,9 @@ pub const MIN_EVAL_POINTS: u32 = 10;
 
 /// Detections of every scan against its boxes, as metric input.
 pub fn evaluate_model(model: &CpuModel, scans: &[Scan], params: &DetectParams) -> Result<Vec<ScanResult>> {
+    use rayon::prelude::*;
     scans
-        .iter()
+        .par_iter()
         .map(|s| {
             let dets = model.detect(&s.xyz, &s.rgb, params)?;
             Ok(ScanResult {
@@ -166,13 +193,12 @@ pub fn train(
         rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut rng);
         let (mut sum, mut terms) = (0.0, LossTerms::default());
         for (step, chunk) in order.chunks(opts.batch.max(1)).enumerate() {
-            let scans: Vec<&Scan> = chunk.iter().map(|i| &train_set[*i]).collect();
-            let (loss, t) = batch_loss(model, &scans, opts, Some(&mut rng)).map_err(e)?;
-            let value = loss.to_scalar::<f32>().map_err(e)? as f64;
+            // Augmented here, in order, so the random stream does not depend on threads.
+            let scans: Vec<Scan> = chunk.iter().map(|i| augment(&train_set[*i], &opts.augment, &mut rng)).collect();
+            let (value, t, mut grads) = batch_step(model, &scans, opts).map_err(e)?;
             if !value.is_finite() {
                 return Err(format!("epoch {epoch} step {step}: the loss is not finite ({value}); lower --lr"));
             }
-            let mut grads = loss.backward().map_err(e)?;
             clip(&mut grads, &vars, opts.clip_norm).map_err(e)?;
             opt.step(&grads).map_err(e)?;
             sum += value;
