@@ -394,13 +394,6 @@ fn main() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
-    // Training runs the scans of a batch on parallel threads (the CPU executor's sparse ops
-    // are single-threaded). candle's own pool for element-wise ops takes one global lock per
-    // op, so two scans calling it at once wait on each other: give training a pool of one
-    // (measured: 1.7x faster steps on 2 cores). Matrix products still use every core.
-    if std::env::args().nth(1).as_deref() == Some("train") && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
-        std::env::set_var("CANDLE_NUM_THREADS", "1");
-    }
     // Output piped into a reader that quits early (`ff3d info … | head`): end quietly with
     // the shell's status for SIGPIPE instead of panicking in println!. `exit` is _exit,
     // async-signal-safe.
@@ -442,6 +435,14 @@ fn run() -> Result<()> {
         Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
         Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, decoder_from, generate_keep, assign_every_level, init_from, centerness_target, json } => {
+            // Training runs the scans of a batch on parallel threads (the CPU executor's sparse
+            // ops are single-threaded). candle's own pool for element-wise ops takes one global
+            // lock per op, so two scans calling it at once wait on each other: give training a
+            // pool of one (1.7x faster steps on 2 cores); matrix products still use every core.
+            // Set before the first candle op, while no other thread runs.
+            if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+                std::env::set_var("CANDLE_NUM_THREADS", "1");
+            }
             let start = match (resume, init_from) {
                 (true, _) => TrainStart::Resume,
                 (false, Some(p)) => TrainStart::InitFrom(p),

@@ -113,6 +113,17 @@ pub struct LossTerms {
     pub positives: usize,
 }
 
+impl LossTerms {
+    /// Adds `weight` × `other`'s terms (a batch or epoch mean) and all its positives.
+    pub fn add_weighted(&mut self, other: &LossTerms, weight: f64) {
+        self.cls += other.cls * weight;
+        self.reg += other.reg * weight;
+        self.ctr += other.ctr * weight;
+        self.occ += other.occ * weight;
+        self.positives += other.positives;
+    }
+}
+
 /// The total loss tensor and its terms. `with_occlusion: false` trains plain FCAF3D.
 pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], voxel_size: f32, classes: usize, with_occlusion: bool, quality: QualityTarget) -> Result<(Tensor, LossTerms)> {
     let device = heads[0].cls.device().clone();

@@ -97,30 +97,29 @@ pub fn batch_step(model: &CpuModel, scans: &[Scan], opts: &TrainOptions) -> Resu
     for part in parts {
         let (v, t, g, bn) = part?;
         value += v;
-        terms.cls += t.cls / n;
-        terms.reg += t.reg / n;
-        terms.ctr += t.ctr / n;
-        terms.occ += t.occ / n;
-        terms.positives += t.positives;
+        terms.add_weighted(&t, 1.0 / n);
         model.update_running(&bn)?;
-        grads = Some(match grads {
-            None => g,
-            Some(mut acc) => {
-                for var in model.vars.values() {
-                    if let Some(b) = g.get(var.as_tensor()) {
-                        let sum = match acc.get(var.as_tensor()) {
-                            Some(a) => (a + b)?,
-                            None => b.clone(),
-                        };
-                        acc.insert(var.as_tensor(), sum);
-                    }
-                }
-                acc
-            }
-        });
+        match grads.as_mut() {
+            None => grads = Some(g),
+            Some(acc) => add_grads(acc, &g, model)?,
+        }
     }
     let grads = grads.ok_or_else(|| candle_core::Error::msg("a batch has at least one scan"))?;
     Ok((value, terms, grads))
+}
+
+/// `acc += g`, per trained variable.
+fn add_grads(acc: &mut GradStore, g: &GradStore, model: &CpuModel) -> Result<()> {
+    for var in model.vars.values() {
+        if let Some(b) = g.get(var.as_tensor()) {
+            let sum = match acc.get(var.as_tensor()) {
+                Some(a) => (a + b)?,
+                None => b.clone(),
+            };
+            acc.insert(var.as_tensor(), sum);
+        }
+    }
+    Ok(())
 }
 
 fn clip(grads: &mut GradStore, vars: &[candle_core::Var], max_norm: f64) -> Result<f64> {
@@ -202,11 +201,7 @@ pub fn train(
             clip(&mut grads, &vars, opts.clip_norm).map_err(e)?;
             opt.step(&grads).map_err(e)?;
             sum += value;
-            terms.cls += t.cls / steps as f64;
-            terms.reg += t.reg / steps as f64;
-            terms.ctr += t.ctr / steps as f64;
-            terms.occ += t.occ / steps as f64;
-            terms.positives += t.positives;
+            terms.add_weighted(&t, 1.0 / steps as f64);
             on_step(epoch, step + 1, steps, value);
         }
         let results = evaluate_model(model, val_set, &DetectParams::for_evaluation()).map_err(e)?;
