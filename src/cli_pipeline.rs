@@ -244,8 +244,12 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
     println!("  scans           {} processed ({} detections: {:?} per scan)", r.scans, r.detections, r.detections_per_scan);
     println!("  fruit map       {} fruits, {} obstacle Gaussians, {} NBV plans ({} reachable)", r.fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable);
+    if params.refine.enabled {
+        let (d, m) = (r.refine_detections, r.refine_map);
+        println!("  sphere refine   detections: {} fitted, {} kept as detected; map fruits: {} fitted, {} kept (summed over scans)", d.refined, d.kept, m.refined, m.kept);
+    }
     let t = r.median_ms;
-    println!("  latency (median ms)  decode {:.1}  colorize {:.1}  detect {:.1}  map {:.2}  obstacles {:.1}  nbv {:.1}  total {:.1}", t.decode, t.colorize, t.detect, t.map, t.obstacles, t.nbv, t.total);
+    println!("  latency (median ms)  decode {:.1}  colorize {:.1}  detect {:.1}  refine {:.1}  map {:.2}  obstacles {:.1}  nbv {:.1}  total {:.1}", t.decode, t.colorize, t.detect, t.refine, t.map, t.obstacles, t.nbv, t.total);
     let s = r.inputs.sync;
     println!(
         "  sync            {} matched ({} of them without a pose); dropped: {} without image, {} without pose, {} queue full, {} late; {} time resets",
@@ -333,7 +337,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     let stage = |f: &dyn Fn(&ff3d::node::core::StageTimes) -> f64| med(&stages.iter().map(f).collect::<Vec<_>>());
     let (total, base) = (med(&totals), med(&detect_only));
     let breakdown = serde_json::json!({
-        "decode_ms": stage(&|s| s.decode), "colorize_ms": stage(&|s| s.colorize), "detect_ms": stage(&|s| s.detect),
+        "decode_ms": stage(&|s| s.decode), "colorize_ms": stage(&|s| s.colorize), "detect_ms": stage(&|s| s.detect), "refine_ms": stage(&|s| s.refine),
         "map_ms": stage(&|s| s.map), "obstacles_ms": stage(&|s| s.obstacles), "nbv_ms": stage(&|s| s.nbv), "messages_ms": med(&encode_ms),
     });
     if json {

@@ -238,8 +238,18 @@ params! {
         grid_shifts: u32 = 2, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency (2: held-out AP@0.5 +0.07 at 2x).";
         max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
     }
+    refine => RefineParamsYaml {
+        enabled: bool = true, "Refine each detection's centre and diameter by fitting a sphere to the Lidar returns through and around it (range-noise likelihood, the detection as prior); needs the Lidar origin from the extrinsic.";
+        range_noise_m: f64 = 0.02, "Lidar range noise, standard deviation (m); 0.02 is the Livox Mid-70's specification and the simulator's.";
+        centre_prior_m: f64 = 0.01, "The detector's centre scatter per axis, the fit's prior (m).";
+        diameter_prior_m: f64 = 0.01, "The detector's diameter scatter, the fit's prior (m).";
+        min_red_ratio: f64 = 0.45, "Returns whose colour has R / (R + G) at least this may be the fruit's (red and yellow apples; green leaves are below 0.4); 0 treats every colour alike (green varieties).";
+        min_visible: f64 = 0.8, "Fits where in every view fewer than this share of the rays the sphere covers see fruit-coloured returns on its surface are not trusted (the sphere may have slid under a leaf); the detection stays.";
+        min_points: u32 = 15, "Returns the fitted sphere must explain (within 2 sigma of its surface); with fewer the detection stays as the network gave it.";
+    }
     map => MapParamsYaml {
         merge: String = s("fusion"), "How a detection joins the fruit it matches: 'fusion' averages weighted by score x visibility (0.8-1.4 mm lower centre error after 3 views in 30 trials), 'nms' keeps the more confident (the paper).";
+        refined_weight: f64 = 10.0, "Fusion weight of a sphere-fitted detection (refine.enabled) relative to a network box of the same score and visibility: about the ratio of their precisions (single-view centre scatter about 3 mm against 10 mm).";
         merge_iou: f64 = 0.2, "A detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU.";
     }
     obstacles => ObstacleParamsYaml {
@@ -283,6 +293,12 @@ impl DetectParamsYaml {
     }
 }
 
+impl RefineParamsYaml {
+    pub fn to_refine(&self) -> crate::infer::refine::RefineParams {
+        crate::infer::refine::RefineParams { range_noise_m: self.range_noise_m, centre_prior_m: self.centre_prior_m, diameter_prior_m: self.diameter_prior_m, min_red_ratio: self.min_red_ratio, min_visible: self.min_visible, min_points: self.min_points as usize }
+    }
+}
+
 impl Params {
     /// A topic name with `~/` resolved against the node's namespace and name (`/ff3d/x` by
     /// default) and relative names against the namespace, as rcl does.
@@ -311,7 +327,10 @@ impl MapParamsYaml {
             "fusion" => crate::mapping::MergeMode::Fusion,
             other => return Err(ParamError::Invalid { key: "map.merge".into(), reason: format!("must be 'nms' or 'fusion', got '{other}'") }),
         };
-        Ok(crate::mapping::MapParams { merge, merge_iou: self.merge_iou })
+        if !(self.refined_weight > 0.0 && self.refined_weight.is_finite()) {
+            return Err(ParamError::Invalid { key: "map.refined_weight".into(), reason: format!("must be a finite number > 0, got {}", self.refined_weight) });
+        }
+        Ok(crate::mapping::MapParams { merge, merge_iou: self.merge_iou, refined_weight: self.refined_weight })
     }
 }
 
@@ -415,6 +434,9 @@ impl Params {
             ("nbv.min_step_m", self.nbv.min_step_m),
             ("nbv.reach_max_m", self.nbv.reach_max_m),
             ("nbv.cull_sigma", self.nbv.cull_sigma),
+            ("refine.range_noise_m", self.refine.range_noise_m),
+            ("refine.centre_prior_m", self.refine.centre_prior_m),
+            ("refine.diameter_prior_m", self.refine.diameter_prior_m),
         ] {
             if !(v > 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number > 0, got {v}"));

@@ -4,6 +4,7 @@
 //! exact apples (centre error, diameter error, fraction found).
 
 use crate::geometry::boxes::{iou, Box3};
+use crate::infer::refine::{refine_detections, scan_returns};
 use crate::infer::{cpu::CpuModel, DetectParams, Detection};
 use crate::mapping::{to_base, BaseDetection, FruitMap, MapParams};
 use crate::nbv::gaussian::ObstacleMap;
@@ -93,7 +94,7 @@ fn oracle_detections(view: &View, rng: &mut ChaCha8Rng) -> Vec<Detection> {
         let sigma_c = 0.003 + 0.012 * occ;
         let c = [t.centre_camera[0] + sigma_c * normal(), t.centre_camera[1] + sigma_c * normal(), t.centre_camera[2] + sigma_c * normal()];
         let d = (t.diameter + (0.002 + 0.006 * occ) * normal()).max(0.02);
-        out.push(Detection { class: 0, center: c, size: [d; 3], diameter: d, score: (0.95 - 0.5 * occ).clamp(0.05, 1.0), occlusion: occ });
+        out.push(Detection { class: 0, center: c, size: [d; 3], diameter: d, score: (0.95 - 0.5 * occ).clamp(0.05, 1.0), occlusion: occ, refined: false });
     }
     out
 }
@@ -140,7 +141,14 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         let dets = match detector {
             Detector::Model(model, dp) => {
                 let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
-                model.detect(&colored.xyz, &rgb, dp).map_err(|e| e.to_string())?
+                let mut dets = model.detect(&colored.xyz, &rgb, dp).map_err(|e| e.to_string())?;
+                if params.refine.enabled {
+                    let t_camera_lidar = &session.t_camera_lidar_published;
+                    let (xyz, colour) = scan_returns(&view.lidar.points, t_camera_lidar, &colored, params.refine.min_red_ratio);
+                    let o = t_camera_lidar.translation.vector;
+                    refine_detections(&mut dets, &xyz, &colour, [o.x, o.y, o.z], &params.refine.to_refine());
+                }
+                dets
             }
             Detector::Oracle => oracle_detections(&view, &mut rng),
         };
@@ -152,8 +160,14 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         }
         let stamp = v as f64;
         map.update(&base, stamp);
-        // Obstacles: every Lidar point (published extrinsic, like the robot) off the fruits.
+        // The robot knows the Lidar only by the published extrinsic.
         let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
+        if params.refine.enabled {
+            let (xyz, colour) = scan_returns(&view.lidar.points, &t_base_lidar, &colored, params.refine.min_red_ratio);
+            let o = t_base_lidar.translation.vector;
+            map.refine(&xyz, &colour, [o.x, o.y, o.z], stamp, &params.refine.to_refine());
+        }
+        // Obstacles: every Lidar point off the fruits.
         let points = view.lidar.points.iter().map(|p| (t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords);
         let (pts, _) = crate::mapping::split_scan_points(points, &map, &base, params.obstacles.fruit_margin_m);
         obstacles.add_points(&pts);

@@ -231,7 +231,7 @@ fn planner_falls_back_to_the_current_pose_when_nothing_is_feasible() {
 }
 
 fn det(center: [f64; 3], diameter: f64, score: f64) -> BaseDetection {
-    BaseDetection { class: 0, center: Vector3::from(center), diameter, size: Vector3::repeat(diameter), score, occlusion: 0.2 }
+    BaseDetection { class: 0, center: Vector3::from(center), diameter, size: Vector3::repeat(diameter), score, occlusion: 0.2, refined: false }
 }
 
 #[test]
@@ -271,7 +271,7 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
     assert_eq!((u.rejected, nms.len()), (1, 1));
     // Detections to base_link by the camera pose.
     let t = Isometry3::new(Vector3::new(0.1, 0.2, 0.3), Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2));
-    let d = ff3d::infer::Detection { class: 0, center: [1.0, 0.0, 0.0], size: [0.06, 0.08, 0.07], diameter: 0.07, score: 0.8, occlusion: 0.1 };
+    let d = ff3d::infer::Detection { class: 0, center: [1.0, 0.0, 0.0], size: [0.06, 0.08, 0.07], diameter: 0.07, score: 0.8, occlusion: 0.1, refined: false };
     let b = ff3d::mapping::to_base(&d, &t);
     assert!((b.center - Vector3::new(0.1, 1.2, 0.3)).norm() < 1e-12);
     assert!((b.size - Vector3::new(0.08, 0.06, 0.07)).norm() < 1e-12);

@@ -14,6 +14,9 @@ pub struct Detection {
     pub score: f64,
     /// Predicted occlusion ratio, 0..1.
     pub occlusion: f64,
+    /// Centre and diameter come from the sphere fit to the Lidar rays (`refine.*`), not the
+    /// network's box.
+    pub refined: bool,
 }
 
 impl Detection {
@@ -90,7 +93,7 @@ pub fn box_from_distances(loc: [f64; 3], reg: &[f32], unit: f64) -> Box3 {
 /// One candidate of class `class` from its score, box and occlusion probability.
 pub fn candidate(class: usize, score: f64, b: Box3, occlusion: f64) -> Detection {
     let size = b.size();
-    Detection { class, center: b.center(), size, diameter: (size[0] + size[1] + size[2]) / 3.0, score, occlusion }
+    Detection { class, center: b.center(), size, diameter: (size[0] + size[1] + size[2]) / 3.0, score, occlusion, refined: false }
 }
 
 pub fn decode(levels: &[LevelOutput<'_>], voxel_size: f32, params: &DetectParams) -> Vec<Detection> {

@@ -3,6 +3,7 @@
 pub mod cpu;
 pub mod decode;
 pub mod gpu;
+pub mod refine;
 
 pub use decode::{decode, Detection, DetectParams};
 

@@ -4,8 +4,10 @@
 //! because a later view missed it (a leaf moved, the detector scored it low).
 
 use crate::geometry::boxes::{iou, Box3};
+use crate::infer::refine::{reach, refine_views, RefineParams, RefineStats, ReturnColour, ViewRays};
 use crate::infer::Detection;
 use nalgebra::{Isometry3, Point3, Vector3};
+use std::collections::HashMap;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum MergeMode {
@@ -19,6 +21,9 @@ pub enum MergeMode {
 pub struct MapParams {
     pub merge: MergeMode,
     pub merge_iou: f64,
+    /// Fusion weight of a sphere-fitted detection relative to a network box of the same score
+    /// and visibility (about their precisions' ratio).
+    pub refined_weight: f64,
 }
 
 impl Default for MapParams {
@@ -37,13 +42,15 @@ pub struct BaseDetection {
     pub size: Vector3<f64>,
     pub score: f64,
     pub occlusion: f64,
+    /// Centre and diameter from the sphere fit (`refine.*`).
+    pub refined: bool,
 }
 
 /// A camera-frame detection in `base_link`.
 pub fn to_base(d: &Detection, t_base_camera: &Isometry3<f64>) -> BaseDetection {
     let c = t_base_camera * Point3::from(d.center);
     let r = t_base_camera.rotation.to_rotation_matrix().into_inner().abs();
-    BaseDetection { class: d.class, center: c.coords, diameter: d.diameter, size: r * Vector3::from(d.size), score: d.score, occlusion: d.occlusion }
+    BaseDetection { class: d.class, center: c.coords, diameter: d.diameter, size: r * Vector3::from(d.size), score: d.score, occlusion: d.occlusion, refined: d.refined }
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -64,6 +71,13 @@ pub struct MapFruit {
     pub last_seen: f64,
     /// Fusion weight accumulated so far (Σ score × visibility).
     pub weight: f64,
+    /// The detections' own estimate (fused or kept as `merge` says): what `center` and
+    /// `diameter` are unless the sphere fit replaced them, and that fit's prior.
+    pub detected_center: [f64; 3],
+    pub detected_diameter: f64,
+    /// `center` and `diameter` are the sphere fitted to the returns of every view that
+    /// detected the fruit ([`FruitMap::refine`]).
+    pub sphere_fit: bool,
 }
 
 impl MapFruit {
@@ -71,6 +85,12 @@ impl MapFruit {
     /// base-frame box of a rotated camera box would be inflated).
     pub fn cube(&self) -> Box3 {
         Box3::from_center_size(self.center, [self.diameter; 3])
+    }
+
+    /// The cube of the detections' own estimate: a new detection matches a fruit by this too,
+    /// so a sphere fit that moved the fruit does not split it from its next detections.
+    pub fn detected_cube(&self) -> Box3 {
+        Box3::from_center_size(self.detected_center, [self.detected_diameter; 3])
     }
 }
 
@@ -88,11 +108,17 @@ pub struct FruitMap {
     pub params: MapParams,
     pub fruits: Vec<MapFruit>,
     next_id: u32,
+    /// Per fruit id, the returns near it of the latest views that detected it (base_link).
+    returns: HashMap<u32, Vec<ViewRays>>,
 }
+
+/// Views whose returns a fruit keeps for its sphere fit; older ones are let go so a
+/// long-running node's memory stays bounded.
+pub const SPHERE_FIT_VIEWS: usize = 8;
 
 impl FruitMap {
     pub fn new(params: MapParams) -> Self {
-        FruitMap { params, fruits: Vec::new(), next_id: 1 }
+        FruitMap { params, fruits: Vec::new(), next_id: 1, returns: HashMap::new() }
     }
 
     /// Merges one view's detections (base_link). Detections are taken in score order; each
@@ -114,10 +140,10 @@ impl FruitMap {
             let cube = Box3::from_center_size(d.center.into(), [d.diameter; 3]);
             let best = (0..taken.len())
                 .filter(|j| !taken[*j] && self.fruits[*j].class == d.class)
-                .map(|j| (j, iou(&cube, &self.fruits[j].cube())))
+                .map(|j| (j, iou(&cube, &self.fruits[j].cube()).max(iou(&cube, &self.fruits[j].detected_cube()))))
                 .filter(|(_, v)| *v > self.params.merge_iou)
                 .max_by(|a, b| a.1.total_cmp(&b.1));
-            let w = d.score * (1.0 - d.occlusion.clamp(0.0, 1.0)).max(1e-3);
+            let w = d.score * (1.0 - d.occlusion.clamp(0.0, 1.0)).max(1e-3) * if d.refined { self.params.refined_weight } else { 1.0 };
             match best {
                 Some((j, _)) => {
                     taken[j] = true;
@@ -126,8 +152,8 @@ impl FruitMap {
                     match self.params.merge {
                         MergeMode::Nms => {
                             if d.score > f.score {
-                                f.center = d.center.into();
-                                f.diameter = d.diameter;
+                                f.detected_center = d.center.into();
+                                f.detected_diameter = d.diameter;
                                 f.size = d.size.into();
                                 f.occlusion = d.occlusion;
                             }
@@ -135,11 +161,17 @@ impl FruitMap {
                         MergeMode::Fusion => {
                             let total = f.weight + w;
                             let mix = |a: f64, b: f64| (a * f.weight + b * w) / total;
-                            f.center = [mix(f.center[0], d.center.x), mix(f.center[1], d.center.y), mix(f.center[2], d.center.z)];
-                            f.diameter = mix(f.diameter, d.diameter);
+                            let c = f.detected_center;
+                            f.detected_center = [mix(c[0], d.center.x), mix(c[1], d.center.y), mix(c[2], d.center.z)];
+                            f.detected_diameter = mix(f.detected_diameter, d.diameter);
                             f.size = [mix(f.size[0], d.size.x), mix(f.size[1], d.size.y), mix(f.size[2], d.size.z)];
                             f.occlusion = d.occlusion;
                         }
+                    }
+                    // A sphere fit of earlier views holds until `refine` refits with this one.
+                    if !f.sphere_fit {
+                        f.center = f.detected_center;
+                        f.diameter = f.detected_diameter;
                     }
                     f.score = f.score.max(d.score);
                     f.weight += w;
@@ -160,12 +192,69 @@ impl FruitMap {
                         first_seen: stamp,
                         last_seen: stamp,
                         weight: w,
+                        detected_center: d.center.into(),
+                        detected_diameter: d.diameter,
+                        sphere_fit: false,
                     });
                     self.next_id += 1;
                 }
             }
         }
         out
+    }
+
+    /// Refits every fruit detected in the scan stamped `stamp` to the returns near it of all
+    /// the views (up to [`SPHERE_FIT_VIEWS`]) that detected it: a view that saw a fruit whole
+    /// fixes its size, and the partial views then pin its centre. `xyz`, `colour`: the scan's
+    /// returns in base_link ([`crate::infer::refine::scan_returns`] then transformed);
+    /// `origin`: the Lidar's origin there. A fit that is not trusted leaves the detections'
+    /// estimate.
+    pub fn refine(&mut self, xyz: &[[f32; 3]], colour: &[ReturnColour], origin: [f64; 3], stamp: f64, params: &RefineParams) -> RefineStats {
+        use rayon::prelude::*;
+        let origin = Vector3::from(origin);
+        let seen: Vec<usize> = (0..self.fruits.len()).filter(|i| self.fruits[*i].last_seen == stamp).collect();
+        // Rays a little beyond the fit's reach, so a later prior that moved still has its own.
+        let selections: Vec<ViewRays> = seen
+            .par_iter()
+            .map(|i| {
+                let f = &self.fruits[*i];
+                ViewRays::select(xyz, colour, origin, Vector3::from(f.detected_center), reach(f.detected_diameter) + 0.01, params.range_noise_m)
+            })
+            .collect();
+        for (i, sel) in seen.iter().zip(selections) {
+            let views = self.returns.entry(self.fruits[*i].id).or_default();
+            views.push(sel);
+            if views.len() > SPHERE_FIT_VIEWS {
+                views.remove(0);
+            }
+        }
+        let fits: Vec<_> = seen
+            .par_iter()
+            .map(|i| {
+                let f = &self.fruits[*i];
+                let views = self.returns.get(&f.id).map(|v| v.as_slice()).unwrap_or_default();
+                refine_views(views, Vector3::from(f.detected_center), f.detected_diameter, params)
+            })
+            .collect();
+        let mut stats = RefineStats::default();
+        for (i, fit) in seen.iter().zip(fits) {
+            let f = &mut self.fruits[*i];
+            match fit {
+                Some(fit) => {
+                    f.center = fit.centre;
+                    f.diameter = fit.diameter;
+                    f.sphere_fit = true;
+                    stats.refined += 1;
+                }
+                None => {
+                    f.center = f.detected_center;
+                    f.diameter = f.detected_diameter;
+                    f.sphere_fit = false;
+                    stats.kept += 1;
+                }
+            }
+        }
+        stats
     }
 
     pub fn len(&self) -> usize {

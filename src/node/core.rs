@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::geometry::{pose_to_iso, Iso, StaticTfTree};
+use crate::infer::refine::{scan_returns, RefineParams, RefineStats, ReturnColour};
 use crate::infer::{DetectParams, Detection, Detector};
 use crate::mapping::{to_base, BaseDetection, FruitMap};
 use crate::msgs::{CameraInfo, Image, PointCloud2, PoseStamped, TFMessage};
@@ -228,6 +229,8 @@ pub struct StageTimes {
     pub decode: f64,
     pub colorize: f64,
     pub detect: f64,
+    /// Sphere refinement of the detections and of the map fruits (`refine.enabled`).
+    pub refine: f64,
     pub map: f64,
     pub obstacles: f64,
     pub nbv: f64,
@@ -256,6 +259,10 @@ pub struct ScanOutput {
     pub times: StageTimes,
     /// Set when the cloud had more than `detect.max_points` coloured points.
     pub thinned_from: Option<usize>,
+    /// What the sphere refinement did to this scan's detections and to the map fruits they
+    /// matched (zero when `refine.enabled` is false).
+    pub refine_detections: RefineStats,
+    pub refine_map: RefineStats,
 }
 
 pub struct Perception {
@@ -266,6 +273,7 @@ pub struct Perception {
     /// Which executor runs the detector and why (logged once at start).
     pub executor_line: String,
     detect: DetectParams,
+    refine: RefineParams,
     pub map: FruitMap,
     pub obstacles: ObstacleMap,
     /// Gaussians of the obstacle map as of the last scan (for markers).
@@ -293,6 +301,7 @@ impl Perception {
             detector,
             executor_line,
             detect: params.detect.to_detect(),
+            refine: params.refine.to_refine(),
             map: FruitMap::new(params.map.to_map()?),
             obstacles: ObstacleMap::new(params.obstacles.to_obstacles()),
             field: OcclusionField::new(Vec::new(), params.nbv.cull_sigma),
@@ -322,8 +331,18 @@ impl Perception {
         let step = colored.xyz.len().div_ceil(max).max(1);
         let xyz: Vec<[f32; 3]> = colored.xyz.iter().step_by(step).copied().collect();
         let rgb: Vec<[f32; 3]> = colored.rgb.iter().step_by(step).map(|c| c.map(|x| x as f32 / 255.0)).collect();
-        let detections = self.detector.detect(&xyz, &rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
+        let mut detections = self.detector.detect(&xyz, &rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
         times.detect = ms(t);
+        // Every return, coloured or not, in the camera frame, for the sphere fits.
+        let t = Instant::now();
+        let mut refine_detections = RefineStats::default();
+        let returns = self.params.refine.enabled.then(|| {
+            let (ret_xyz, colour) = scan_returns(&points.xyz, &scan.extrinsic, &colored, self.params.refine.min_red_ratio);
+            let o = scan.extrinsic.translation.vector;
+            refine_detections = crate::infer::refine::refine_detections(&mut detections, &ret_xyz, &colour, [o.x, o.y, o.z], &self.refine);
+            colour
+        });
+        times.refine = ms(t);
         self.scans += 1;
 
         let mut out = ScanOutput {
@@ -339,6 +358,8 @@ impl Perception {
             nbv: None,
             fruit_points: HashMap::new(),
             times,
+            refine_detections,
+            refine_map: RefineStats::default(),
         };
         match (&scan.pose, self.params.colorize.output_frame.as_str()) {
             (Some(pose), "base") => {
@@ -348,14 +369,15 @@ impl Perception {
             _ => out.colored_xyz = colored.xyz.clone(),
         }
         if let Some(t_base_camera) = scan.pose {
-            self.update_world(&mut out, &points.xyz, &scan.extrinsic, &t_base_camera);
+            self.update_world(&mut out, &points.xyz, returns.as_deref(), &scan.extrinsic, &t_base_camera);
         }
         out.times.total = scan.received.elapsed().as_secs_f64() * 1e3;
         Ok(out)
     }
 
     /// Map, obstacles and NBV for a scan with a camera pose.
-    fn update_world(&mut self, out: &mut ScanOutput, lidar_xyz: &[[f32; 3]], t_camera_lidar: &Iso, t_base_camera: &Iso) {
+    /// `colour`: what each Lidar return's colour says, when `refine.enabled`.
+    fn update_world(&mut self, out: &mut ScanOutput, lidar_xyz: &[[f32; 3]], colour: Option<&[ReturnColour]>, t_camera_lidar: &Iso, t_base_camera: &Iso) {
         let stamp_s = out.stamp.as_secs_f64();
         let t = Instant::now();
         let base: Vec<BaseDetection> = out.detections.iter().map(|d| to_base(d, t_base_camera)).collect();
@@ -363,9 +385,17 @@ impl Perception {
         out.map_updated = true;
         out.times.map = ms(t);
 
-        let t = Instant::now();
         let t_base_lidar = t_base_camera * t_camera_lidar;
-        let points = transform_points(lidar_xyz, &t_base_lidar).into_iter().map(|p| nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        let base_xyz = transform_points(lidar_xyz, &t_base_lidar);
+        if let Some(colour) = colour {
+            let t = Instant::now();
+            let o = t_base_lidar.translation.vector;
+            out.refine_map = self.map.refine(&base_xyz, colour, [o.x, o.y, o.z], stamp_s, &self.refine);
+            out.times.refine += ms(t);
+        }
+
+        let t = Instant::now();
+        let points = base_xyz.into_iter().map(|p| nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
         let (obstacle_points, fruit_points) = crate::mapping::split_scan_points(points, &self.map, &base, self.params.obstacles.fruit_margin_m);
         self.obstacles.add_points(&obstacle_points);
         self.field = OcclusionField::new(self.obstacles.gaussians(), self.nbv.cull_sigma);

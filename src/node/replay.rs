@@ -12,6 +12,7 @@ use crate::trial::{score_map, MapScore};
 
 use super::convert::{diagnostics_msg, output_messages};
 use super::core::{InputCounters, InputStage, Perception, StageTimes};
+use crate::infer::refine::RefineStats;
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct ReplayReport {
@@ -30,6 +31,10 @@ pub struct ReplayReport {
     pub nbv_plans: u64,
     /// Scans thinned to detect.max_points before detection.
     pub thinned_scans: u64,
+    /// Sphere refinement (`refine.enabled`), summed over the scans: of the detections, and of
+    /// the map fruits each scan detected.
+    pub refine_detections: RefineStats,
+    pub refine_map: RefineStats,
     pub nbv_reachable: u64,
     /// Median milliseconds per stage over the scans.
     pub median_ms: StageTimes,
@@ -51,6 +56,7 @@ fn median_times(all: &[StageTimes]) -> StageTimes {
         decode: med(&|t| t.decode),
         colorize: med(&|t| t.colorize),
         detect: med(&|t| t.detect),
+        refine: med(&|t| t.refine),
         map: med(&|t| t.map),
         obstacles: med(&|t| t.obstacles),
         nbv: med(&|t| t.nbv),
@@ -83,6 +89,8 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                     report.detections += out.detections.len() as u64;
                     report.detections_per_scan.push(out.detections.len());
                     report.thinned_scans += u64::from(out.thinned_from.is_some());
+                    report.refine_detections.add(&out.refine_detections);
+                    report.refine_map.add(&out.refine_map);
                     times.push(out.times);
                     // Outputs are stamped as the cloud; logged just after the input that completed the scan.
                     let t = log_ns + 1;
@@ -104,6 +112,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                         ("latency_ms.decode", out.times.decode),
                         ("latency_ms.colorize", out.times.colorize),
                         ("latency_ms.detect", out.times.detect),
+                        ("latency_ms.refine", out.times.refine),
                         ("latency_ms.map", out.times.map),
                         ("latency_ms.obstacles", out.times.obstacles),
                         ("latency_ms.nbv", out.times.nbv),

@@ -1,0 +1,344 @@
+//! Sphere refinement of detections from their Lidar rays.
+//!
+//! The network's boxes scatter by about a centimetre. The Lidar measures each return's
+//! direction exactly and its range with a known noise, and fruit are near-spherical, so a
+//! sphere fitted to the rays through and around a detection pins the fruit down better. Each
+//! ray near a detection is explained either by the sphere (its first hit, Gaussian range
+//! noise) or by something else (a leaf in front of it, the background beside it); a ray the
+//! sphere covers whose return lies well behind the sphere's surface is evidence against the
+//! sphere there, because fruit are opaque. The centre and diameter maximise this likelihood
+//! with the detection as a Gaussian prior, by Nelder–Mead over (centre, radius): four
+//! unknowns and a cheap objective, where a general optimisation crate would add more
+//! than it saves.
+
+use super::Detection;
+use nalgebra::{Vector3, Vector4};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefineParams {
+    /// Lidar range noise, standard deviation (m).
+    pub range_noise_m: f64,
+    /// The detector's scatter, the prior's standard deviations: centre per axis, diameter (m).
+    pub centre_prior_m: f64,
+    pub diameter_prior_m: f64,
+    /// Returns whose colour has R / (R + G) at least this may be the fruit's (red and
+    /// yellow apples: 0.45 and more; green leaves: 0.35–0.40); 0 treats every colour alike
+    /// (green varieties).
+    pub min_red_ratio: f64,
+    /// Fits whose visible fraction (supporting returns over covered rays) is below this are
+    /// not trusted: the sphere may have slid under an occluder.
+    pub min_visible: f64,
+    /// Returns the fitted sphere must explain (within 2σ of its surface); with fewer the
+    /// detection is kept as the network gave it.
+    pub min_points: usize,
+}
+
+/// What refinement did to one scan's detections.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RefineStats {
+    pub refined: usize,
+    /// Kept as detected: too few returns on the fitted sphere.
+    pub kept: usize,
+}
+
+/// What a return's colour says: it may be the fruit's, it cannot be, or the camera did not
+/// see the point (outside the image, or hidden from the camera by parallax).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReturnColour {
+    Fruit,
+    Other,
+    Unknown,
+}
+
+/// Every Lidar return of a scan in the camera frame, with what its colour says. All returns,
+/// not only the coloured ones: the parallax test hides the returns with the largest range
+/// noise, so the coloured ones alone lie in front of the surface on average.
+pub fn scan_returns(lidar_xyz: &[[f32; 3]], t_camera_lidar: &crate::geometry::Iso, colored: &crate::sensor::colorize::ColoredPoints, min_red_ratio: f64) -> (Vec<[f32; 3]>, Vec<ReturnColour>) {
+    let xyz = lidar_xyz
+        .iter()
+        .map(|p| {
+            let q = t_camera_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect();
+    let mut colour = vec![ReturnColour::Unknown; lidar_xyz.len()];
+    for (i, c) in colored.source_index.iter().zip(&colored.rgb) {
+        if let Some(slot) = colour.get_mut(*i as usize) {
+            *slot = if c[0] as f64 >= min_red_ratio * (c[0] as f64 + c[1] as f64) { ReturnColour::Fruit } else { ReturnColour::Other };
+        }
+    }
+    (xyz, colour)
+}
+
+impl RefineStats {
+    pub fn add(&mut self, other: &RefineStats) {
+        self.refined += other.refined;
+        self.kept += other.kept;
+    }
+}
+
+/// One Lidar return seen from the sensor origin: unit direction and measured range.
+#[derive(Debug, Clone)]
+struct Ray {
+    dir: Vector3<f64>,
+    range: f64,
+    colour: ReturnColour,
+}
+
+/// Density (1/m) of a return from anything but the fruit: uniform over half a metre.
+const OTHER_DENSITY: f64 = 2.0;
+/// Density floor (1/m) of a return behind the surface of a sphere that covers its ray (mixed
+/// pixels at edges, a fruit that is not quite a sphere): the penalty stays finite.
+const BEHIND_DENSITY: f64 = 0.02;
+/// Width (m) of the soft silhouette edge, about the spacing of neighbouring returns' feet;
+/// keeps the objective continuous as rays enter and leave the sphere.
+const EDGE_SOFTNESS_M: f64 = 0.001;
+/// −ln of a return's density when no sphere covers its ray.
+const UNCOVERED_NLL: f64 = -std::f64::consts::LN_2; // −ln(OTHER_DENSITY)
+/// Rays one view gives a fit at most (evenly thinned beyond): the range noise averages down
+/// as 1/√n, so more add little precision and cost time.
+const MAX_RAYS_PER_VIEW: usize = 800;
+/// Rays farther than this from the detection's sphere (beyond its radius) are not looked at.
+const RAY_MARGIN_M: f64 = 0.025;
+
+/// Negative log-likelihood of one return given the sphere (centre `q` relative to the
+/// sensor origin, radius `r`).
+fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, sigma: f64) -> f64 {
+    let along = ray.dir.dot(q);
+    let perp2 = (q.norm_squared() - along * along).max(0.0);
+    let edge = (perp2.sqrt() - r) / EDGE_SOFTNESS_M;
+    if edge > 30.0 {
+        return UNCOVERED_NLL; // well outside the silhouette: the sphere does not explain it
+    }
+    let cover = 1.0 / (1.0 + edge.exp());
+    // First hit; at and beyond the silhouette, the tangent point.
+    let t = along - (r * r - perp2).max(0.0).sqrt();
+    let z = (ray.range - t) / sigma;
+    // A fruit-coloured return on a covered ray is the fruit's (range noise both ways); any
+    // other colour is something in front of it; an unseen colour, either, evenly.
+    let fruit = || (-0.5 * z * z).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+    let in_front = || if z < -6.0 { OTHER_DENSITY } else { OTHER_DENSITY * 0.5 * libm::erfc(z / std::f64::consts::SQRT_2) };
+    let covered = match ray.colour {
+        ReturnColour::Fruit => fruit(),
+        ReturnColour::Other => in_front(),
+        ReturnColour::Unknown => 0.5 * (fruit() + in_front()),
+    };
+    let p = cover * (covered + BEHIND_DENSITY) + (1.0 - cover) * OTHER_DENSITY;
+    -p.ln()
+}
+
+/// A sphere fitted to the rays of one or more views.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SphereFit {
+    pub centre: [f64; 3],
+    pub diameter: f64,
+    /// Returns on the fitted sphere's surface (not `Other`-coloured, within 2σ), all views.
+    pub support: usize,
+    /// Per view, the share of the rays the fitted sphere covers that see it (supporting
+    /// returns over covered rays); the rest show something in front of it.
+    pub visible: Vec<f64>,
+}
+
+impl SphereFit {
+    /// The best view's visible share: how well some view saw the fitted sphere whole.
+    pub fn best_visible(&self) -> f64 {
+        self.visible.iter().copied().fold(0.0, f64::max)
+    }
+
+    /// Whether the fit is trusted under `params` (enough returns, some view saw it whole).
+    pub fn accepted(&self, params: &RefineParams) -> bool {
+        self.support >= params.min_points && self.best_visible() >= params.min_visible
+    }
+}
+
+/// One view's returns near a fruit: the sensor origin and the rays from it, in one frame.
+#[derive(Debug, Clone)]
+pub struct ViewRays {
+    origin: Vector3<f64>,
+    rays: Vec<Ray>,
+}
+
+impl ViewRays {
+    /// The returns whose rays pass within `reach` of `centre` (the sphere the fit may use),
+    /// less the `Other`-coloured ones far in front of it: those are explained alike by every
+    /// sphere within reach (`sigma`: the range noise).
+    pub fn select(xyz: &[[f32; 3]], colour: &[ReturnColour], origin: Vector3<f64>, centre: Vector3<f64>, reach: f64, sigma: f64) -> ViewRays {
+        let q0 = centre - origin;
+        let nearest_surface = q0.norm() - reach - 4.0 * sigma;
+        let rays: Vec<Ray> = xyz
+            .iter()
+            .zip(colour)
+            .filter_map(|(p, c)| {
+                let v = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - origin;
+                let range = v.norm();
+                if !(range > 1e-6) {
+                    return None;
+                }
+                let dir = v / range;
+                let along = dir.dot(&q0);
+                let in_front = *c == ReturnColour::Other && range < nearest_surface;
+                (along > 0.0 && !in_front && q0.norm_squared() - along * along < reach * reach).then_some(Ray { dir, range, colour: *c })
+            })
+            .collect();
+        let step = rays.len().div_ceil(MAX_RAYS_PER_VIEW).max(1);
+        ViewRays { origin, rays: rays.into_iter().step_by(step).collect() }
+    }
+
+    pub fn len(&self) -> usize {
+        self.rays.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rays.is_empty()
+    }
+}
+
+/// The sphere fit when it is trusted (enough returns, some view saw it whole enough).
+pub fn refine_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_diameter: f64, params: &RefineParams) -> Option<SphereFit> {
+    fit_sphere_views(views, prior_centre, prior_diameter, params).filter(|f| f.accepted(params))
+}
+
+/// How far beyond the prior's radius a fit may use rays (and so reach): the rays looked at.
+pub fn reach(prior_diameter: f64) -> f64 {
+    prior_diameter / 2.0 + RAY_MARGIN_M
+}
+
+/// Refines each detection's centre and diameter in place (`xyz`, `colour`: the scan's returns
+/// in the detections' frame, from [`scan_returns`]; `sensor_origin`: the Lidar's origin in
+/// that frame). The box becomes the cube of the new diameter; score, class and occlusion stay.
+pub fn refine_detections(detections: &mut [Detection], xyz: &[[f32; 3]], colour: &[ReturnColour], sensor_origin: [f64; 3], params: &RefineParams) -> RefineStats {
+    use rayon::prelude::*;
+    let fits: Vec<Option<SphereFit>> = detections
+        .par_iter()
+        .map(|d| {
+            let centre = Vector3::from(d.center);
+            let view = ViewRays::select(xyz, colour, Vector3::from(sensor_origin), centre, reach(d.diameter), params.range_noise_m);
+            refine_views(&[view], centre, d.diameter, params)
+        })
+        .collect();
+    let mut stats = RefineStats::default();
+    for (d, fit) in detections.iter_mut().zip(fits) {
+        match fit {
+            Some(f) => {
+                d.center = f.centre;
+                d.diameter = f.diameter;
+                d.size = [f.diameter; 3];
+                d.refined = true;
+                stats.refined += 1;
+            }
+            None => stats.kept += 1,
+        }
+    }
+    stats
+}
+
+/// The sphere that best explains one scan's rays through and around a detection.
+pub fn fit_sphere(d: &Detection, xyz: &[[f32; 3]], colour: &[ReturnColour], sensor_origin: [f64; 3], params: &RefineParams) -> Option<SphereFit> {
+    let centre = Vector3::from(d.center);
+    let view = ViewRays::select(xyz, colour, Vector3::from(sensor_origin), centre, reach(d.diameter), params.range_noise_m);
+    fit_sphere_views(&[view], centre, d.diameter, params)
+}
+
+/// The sphere that best explains the rays of every view given, with the prior (centre,
+/// diameter) from the detections; None when fewer than `min_points` rays were given or the
+/// prior is degenerate. The rays should come from [`ViewRays::select`] about the same prior.
+pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_diameter: f64, params: &RefineParams) -> Option<SphereFit> {
+    let total: usize = views.iter().map(|v| v.rays.len()).sum();
+    if total < params.min_points || !(prior_diameter > 0.0) || !prior_centre.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let reach = reach(prior_diameter);
+    let sigma = params.range_noise_m;
+    let objective = |x: &Vector4<f64>| -> f64 {
+        let c = Vector3::new(x[0], x[1], x[2]);
+        let r = x[3];
+        // The sphere stays inside the rays looked at, so every ray it covers is counted.
+        if !(r > 0.005) || (c - prior_centre).norm() + r > reach - 3.0 * EDGE_SOFTNESS_M {
+            return f64::INFINITY;
+        }
+        let data: f64 = views
+            .iter()
+            .map(|v| {
+                let q = c - v.origin;
+                v.rays.iter().map(|ray| ray_nll(&q, r, ray, sigma)).sum::<f64>()
+            })
+            .sum();
+        let prior = (c - prior_centre).norm_squared() / (2.0 * params.centre_prior_m.powi(2)) + (2.0 * r - prior_diameter).powi(2) / (2.0 * params.diameter_prior_m.powi(2));
+        data + prior
+    };
+    let start = Vector4::new(prior_centre.x, prior_centre.y, prior_centre.z, prior_diameter / 2.0);
+    let steps = Vector4::new(0.005, 0.005, 0.005, 0.003);
+    // A restart from the first optimum escapes a collapsed simplex.
+    let first = nelder_mead(&objective, start, steps, 300, 1e-3);
+    let best = nelder_mead(&objective, first, steps * 0.5, 300, 1e-3);
+    if !best.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let (c, r) = (Vector3::new(best[0], best[1], best[2]), best[3]);
+    let mut support = 0;
+    let mut visible = Vec::with_capacity(views.len());
+    for v in views {
+        let q = c - v.origin;
+        let (mut covered, mut seen) = (0usize, 0usize);
+        for ray in &v.rays {
+            let along = ray.dir.dot(&q);
+            let perp2 = q.norm_squared() - along * along;
+            if perp2 < r * r {
+                covered += 1;
+                if ray.colour != ReturnColour::Other && (ray.range - (along - (r * r - perp2).sqrt())).abs() < 2.0 * sigma {
+                    seen += 1;
+                }
+            }
+        }
+        support += seen;
+        visible.push(if covered == 0 { 0.0 } else { seen as f64 / covered as f64 });
+    }
+    Some(SphereFit { centre: [c.x, c.y, c.z], diameter: 2.0 * r, support, visible })
+}
+
+/// Nelder–Mead minimisation from `start` with an axis simplex of `steps`; stops after
+/// `max_evals` evaluations or when the simplex's objective spread falls below `tol`.
+fn nelder_mead(f: &impl Fn(&Vector4<f64>) -> f64, start: Vector4<f64>, steps: Vector4<f64>, max_evals: usize, tol: f64) -> Vector4<f64> {
+    let mut simplex: Vec<(Vector4<f64>, f64)> = vec![(start, f(&start))];
+    for i in 0..4 {
+        let mut x = start;
+        x[i] += steps[i];
+        simplex.push((x, f(&x)));
+    }
+    let mut evals = 5;
+    while evals < max_evals {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        if (simplex[4].1 - simplex[0].1).abs() < tol {
+            break;
+        }
+        let centroid = simplex[..4].iter().map(|s| s.0).sum::<Vector4<f64>>() / 4.0;
+        let worst = simplex[4];
+        let at = |k: f64| centroid + (worst.0 - centroid) * k;
+        let reflected = at(-1.0);
+        let fr = f(&reflected);
+        evals += 1;
+        if fr < simplex[0].1 {
+            let expanded = at(-2.0);
+            let fe = f(&expanded);
+            evals += 1;
+            simplex[4] = if fe < fr { (expanded, fe) } else { (reflected, fr) };
+        } else if fr < simplex[3].1 {
+            simplex[4] = (reflected, fr);
+        } else {
+            let contracted = if fr < worst.1 { at(-0.5) } else { at(0.5) };
+            let fc = f(&contracted);
+            evals += 1;
+            if fc < worst.1.min(fr) {
+                simplex[4] = (contracted, fc);
+            } else {
+                let best = simplex[0].0;
+                for s in simplex.iter_mut().skip(1) {
+                    s.0 = best + (s.0 - best) * 0.5;
+                    s.1 = f(&s.0);
+                }
+                evals += 4;
+            }
+        }
+    }
+    simplex.iter().min_by(|a, b| a.1.total_cmp(&b.1)).map(|s| s.0).unwrap_or(start)
+}
