@@ -45,8 +45,17 @@ ff3d:
       pre_nms: 1000                         # candidates kept per head level before NMS
       grid_shifts: 2                        # test-time grid shifts: passes over each scan (1, 2, 4 or 8), the points shifted by half the finest head spacing, boxes fused; N passes cost N times the latency
       max_points: 1000000                   # clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory)
+    refine:
+      enabled: true                         # fit a sphere to the Lidar returns through and around each detection and each map fruit (all views that detected it); the fit replaces the network's centre and diameter where some view saw the fruit whole enough
+      range_noise_m: 0.02                   # Lidar range noise, standard deviation, m (Livox Mid-70 specification)
+      centre_prior_m: 0.01                  # the detector's centre scatter per axis: the fit's prior, m
+      diameter_prior_m: 0.01                # the detector's diameter scatter: the fit's prior, m
+      min_red_ratio: 0.45                   # returns with R / (R + G) at least this may be fruit (red and yellow apples; green leaves are below 0.4); 0: every colour alike
+      min_visible: 0.8                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
+      min_points: 15                        # returns the fitted sphere must explain; with fewer the detection stays as the network gave it
     map:
       merge: fusion                         # how a detection joins its map fruit: fusion averages, weighted by score x visibility (lower centre error in the trials); nms keeps the more confident (the paper)
+      refined_weight: 10.0                  # fusion weight of a sphere-fitted detection against a network box of the same score and visibility (about their precisions' ratio)
       merge_iou: 0.2                        # a detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU
     obstacles:
       voxel_size_m: 0.04                    # obstacle voxel edge: one Gaussian per voxel of non-fruit points, m

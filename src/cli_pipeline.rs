@@ -74,6 +74,17 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
         let v: Vec<f64> = results.iter().filter(|r| r.planner == p).map(f).filter(|x| x.is_finite()).collect();
         if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
     };
+    // Pooled over every found apple of a planner's trials: (sphere-fitted share, their mean
+    // centre and diameter errors, the others' mean centre and diameter errors).
+    let fitted_split = |p: Planner| {
+        let rs: Vec<&TrialResult> = results.iter().filter(|r| r.planner == p).collect();
+        let (found, fitted) = (rs.iter().map(|r| r.found).sum::<usize>(), rs.iter().map(|r| r.sphere_fitted).sum::<usize>());
+        let sum = |f: &dyn Fn(&TrialResult) -> f64| rs.iter().map(|r| f(r)).filter(|x| x.is_finite()).sum::<f64>();
+        let (fc, fd) = (sum(&|r| r.sphere_fitted as f64 * r.sphere_fitted_centre_error_mm), sum(&|r| r.sphere_fitted as f64 * r.sphere_fitted_diameter_error_mm));
+        let (ac, ad) = (sum(&|r| r.found as f64 * r.centre_error_mm), sum(&|r| r.found as f64 * r.diameter_error_mm));
+        let div = |a: f64, n: usize| if n == 0 { f64::NAN } else { a / n as f64 };
+        (div(fitted as f64, found), div(fc, fitted), div(fd, fitted), div(ac - fc, found - fitted), div(ad - fd, found - fitted))
+    };
     let png = png.map(Path::to_path_buf).unwrap_or_else(|| Path::new("out/trial.png").to_path_buf());
     if let Some(dir) = png.parent() {
         std::fs::create_dir_all(dir).ok();
@@ -86,6 +97,8 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
         let summary: serde_json::Map<String, serde_json::Value> = planners
             .iter()
             .map(|p| {
+                let (share, fc, fd, oc, od) = fitted_split(*p);
+                let fitted = serde_json::json!({ "share_of_found": share, "centre_error_mm": fc, "diameter_error_mm": fd, "others_centre_error_mm": oc, "others_diameter_error_mm": od });
                 (p.name().to_string(), serde_json::json!({
                     "centre_error_mm": mean_of(*p, &|r| r.centre_error_mm),
                     "diameter_error_mm": mean_of(*p, &|r| r.diameter_error_mm),
@@ -94,6 +107,7 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
                     "detected_fraction": mean_of(*p, &|r| r.detected as f64 / r.apples.max(1) as f64),
                     "false_positives": mean_of(*p, &|r| r.false_positives as f64),
                     "plan_ms": mean_of(*p, &|r| r.plan_ms),
+                    "sphere_fitted": fitted,
                 }))
             })
             .collect();
@@ -132,6 +146,16 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
             .collect::<Vec<_>>()
             .join(", ")
     );
+    if params.refine.enabled {
+        let parts: Vec<String> = planners
+            .iter()
+            .map(|p| {
+                let (share, fc, fd, oc, od) = fitted_split(*p);
+                format!("{} {:.0}% ({fc:.1} / {fd:.1} mm; the rest {oc:.1} / {od:.1} mm)", p.name(), 100.0 * share)
+            })
+            .collect();
+        println!("sphere-fitted share of the found apples (their centre / diameter error, pooled): {}", parts.join(", "));
+    }
     if planners.contains(&Planner::Nbv) {
         println!("NBV planning: {:.1} ms per view (mean); false positives per trial: {}", mean_of(Planner::Nbv, &|r| r.plan_ms), planners.iter().map(|p| format!("{} {:.1}", p.name(), mean_of(*p, &|r| r.false_positives as f64))).collect::<Vec<_>>().join(", "));
     }

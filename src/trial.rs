@@ -65,6 +65,10 @@ pub struct TrialResult {
     pub false_positives: usize,
     pub centre_error_mm: f64,
     pub diameter_error_mm: f64,
+    /// Found apples whose map fruit carries a sphere fit, and their mean errors (mm).
+    pub sphere_fitted: usize,
+    pub sphere_fitted_centre_error_mm: f64,
+    pub sphere_fitted_diameter_error_mm: f64,
     /// Views taken (a planner's view the IK could not reach falls back to the current one).
     pub views: usize,
     pub unreachable_views: usize,
@@ -217,6 +221,9 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         false_positives: score.false_positives,
         centre_error_mm: score.centre_error_mm,
         diameter_error_mm: score.diameter_error_mm,
+        sphere_fitted: score.sphere_fitted,
+        sphere_fitted_centre_error_mm: score.sphere_fitted_centre_error_mm,
+        sphere_fitted_diameter_error_mm: score.sphere_fitted_diameter_error_mm,
         views,
         unreachable_views: unreachable,
         obstacle_gaussians: obstacles.len(),
@@ -235,6 +242,11 @@ pub struct MapScore {
     /// Means over the found apples (mm); NaN when none was found.
     pub centre_error_mm: f64,
     pub diameter_error_mm: f64,
+    /// Found apples whose map fruit carries a sphere fit (`refine.*`), and the means over
+    /// those (mm; NaN when none).
+    pub sphere_fitted: usize,
+    pub sphere_fitted_centre_error_mm: f64,
+    pub sphere_fitted_diameter_error_mm: f64,
 }
 
 /// A fruit found by an estimate: IoU of their diameter cubes at least this (the detection
@@ -261,6 +273,7 @@ pub fn score_map(truth: &[([f64; 3], f64)], fruits: &[crate::mapping::MapFruit])
     pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
     let (mut used_t, mut used_f) = (vec![false; truth.len()], vec![false; fruits.len()]);
     let (mut ce, mut de, mut found) = (0.0, 0.0, 0);
+    let (mut fitted_ce, mut fitted_de, mut fitted) = (0.0, 0.0, 0);
     for (_, i, j) in pairs {
         if used_t[i] || used_f[j] {
             continue;
@@ -269,10 +282,17 @@ pub fn score_map(truth: &[([f64; 3], f64)], fruits: &[crate::mapping::MapFruit])
         used_f[j] = true;
         found += 1;
         let (t, f) = (&truth[i], &fruits[j]);
-        ce += (0..3).map(|k| (t.0[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() * 1e3;
-        de += (t.1 - f.diameter).abs() * 1e3;
+        let (c, d) = ((0..3).map(|k| (t.0[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() * 1e3, (t.1 - f.diameter).abs() * 1e3);
+        ce += c;
+        de += d;
+        if f.sphere_fit {
+            fitted += 1;
+            fitted_ce += c;
+            fitted_de += d;
+        }
     }
     let mean = |s: f64| if found == 0 { f64::NAN } else { s / found as f64 };
+    let fitted_mean = |s: f64| if fitted == 0 { f64::NAN } else { s / fitted as f64 };
     MapScore {
         apples: truth.len(),
         found,
@@ -280,5 +300,8 @@ pub fn score_map(truth: &[([f64; 3], f64)], fruits: &[crate::mapping::MapFruit])
         false_positives: used_f.iter().filter(|u| !**u).count(),
         centre_error_mm: mean(ce),
         diameter_error_mm: mean(de),
+        sphere_fitted: fitted,
+        sphere_fitted_centre_error_mm: fitted_mean(fitted_ce),
+        sphere_fitted_diameter_error_mm: fitted_mean(fitted_de),
     }
 }

@@ -1,0 +1,193 @@
+//! Sphere refinement against exact geometry: synthetic scans ray-cast here onto a known sphere
+//! (with the Lidar's range noise, a leaf in front and a background behind), and the
+//! simulator's closed-loop trials scored against its exact apples.
+
+use ff3d::infer::refine::{fit_sphere, refine_detections, RefineParams, ReturnColour};
+use ff3d::infer::Detection;
+use ff3d::mapping::{to_base, FruitMap, MapParams};
+use nalgebra::{Isometry3, Vector3};
+use rand::{Rng, SeedableRng};
+
+fn params() -> RefineParams {
+    ff3d::params::Params::default().refine.to_refine()
+}
+
+/// First hit of the ray `origin + t dir` with a sphere, if any.
+fn hit_sphere(origin: Vector3<f64>, dir: Vector3<f64>, centre: Vector3<f64>, r: f64) -> Option<f64> {
+    let q = centre - origin;
+    let along = dir.dot(&q);
+    let disc = r * r - (q.norm_squared() - along * along);
+    (disc >= 0.0 && along > 0.0).then(|| along - disc.sqrt())
+}
+
+fn normal(rng: &mut impl Rng) -> f64 {
+    let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A scan from `origin` of an apple (`centre`, `r`) before a background wall at z = 1.2 m,
+/// with `leaf` (an occluding disc: centre, radius) in front when given. Rays on a regular
+/// angular grid about the apple's direction; ranges with `sigma` Gaussian noise. Returns
+/// points and what their colour says (apple: fruit; leaf, wall: other).
+fn synthetic_scan(origin: Vector3<f64>, centre: Vector3<f64>, r: f64, leaf: Option<(Vector3<f64>, f64)>, sigma: f64, seed: u64) -> (Vec<[f32; 3]>, Vec<ReturnColour>) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let axis = (centre - origin).normalize();
+    let u = axis.cross(&Vector3::y()).normalize();
+    let v = axis.cross(&u);
+    let (mut xyz, mut colour) = (Vec::new(), Vec::new());
+    let n = 90;
+    for i in 0..n {
+        for j in 0..n {
+            // ±0.12 rad around the apple: its disc and a wide ring of background.
+            let (a, b) = (-0.12 + 0.24 * i as f64 / (n - 1) as f64, -0.12 + 0.24 * j as f64 / (n - 1) as f64);
+            let dir = (axis + u * a + v * b).normalize();
+            let wall = (1.2 - origin.z) / dir.z;
+            let mut best = (wall, ReturnColour::Other);
+            if let Some(t) = hit_sphere(origin, dir, centre, r) {
+                best = (t, ReturnColour::Fruit);
+            }
+            if let Some((lc, lr)) = leaf {
+                // A flat leaf facing the sensor.
+                let t = (lc - origin).dot(&axis) / dir.dot(&axis);
+                if t < best.0 && (origin + dir * t - lc).norm() < lr {
+                    best = (t, ReturnColour::Other);
+                }
+            }
+            let p = origin + dir * (best.0 + sigma * normal(&mut rng));
+            xyz.push([p.x as f32, p.y as f32, p.z as f32]);
+            colour.push(best.1);
+        }
+    }
+    (xyz, colour)
+}
+
+fn detection(centre: Vector3<f64>, diameter: f64) -> Detection {
+    Detection { class: 0, center: centre.into(), size: [diameter; 3], diameter, score: 0.8, occlusion: 0.1, refined: false }
+}
+
+#[test]
+fn a_whole_apple_is_fitted_within_two_millimetres_from_a_centimetre_off_detection() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.02, -0.01, 0.6), 0.037);
+    let origin = Vector3::new(0.07, -0.02, 0.0);
+    for seed in 0..4 {
+        let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, seed);
+        // The detector's typical miss: 1 cm off the centre, 8 mm off the diameter.
+        let off = Vector3::new(0.006, -0.005, 0.0065);
+        let d = detection(centre + off, 2.0 * r + 0.008);
+        let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+        let centre_err = (Vector3::from(fit.centre) - centre).norm();
+        let diameter_err = (fit.diameter - 2.0 * r).abs();
+        assert!(centre_err < 0.002, "seed {seed}: centre off by {:.2} mm", centre_err * 1e3);
+        assert!(diameter_err < 0.002, "seed {seed}: diameter off by {:.2} mm", diameter_err * 1e3);
+        assert!(fit.accepted(&p), "seed {seed}: a whole apple is trusted ({:?})", fit.visible);
+        assert!(fit.best_visible() > 0.9, "{:?}", fit.visible);
+    }
+}
+
+#[test]
+fn refine_detections_replaces_the_box_and_counts_what_it_did() {
+    let p = params();
+    let (centre, r) = (Vector3::new(-0.03, 0.02, 0.55), 0.04);
+    let origin = Vector3::zeros();
+    let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, 11);
+    // One detection on the apple, one in empty space beside it (no returns of its own).
+    let mut dets = vec![detection(centre + Vector3::new(0.008, 0.0, -0.006), 0.072), detection(Vector3::new(0.5, 0.5, 0.55), 0.07)];
+    let before = dets[1].clone();
+    let stats = refine_detections(&mut dets, &xyz, &colour, origin.into(), &p);
+    assert_eq!((stats.refined, stats.kept), (1, 1), "{stats:?}");
+    assert!(dets[0].refined && !dets[1].refined);
+    assert_eq!(dets[1], before, "an unsupported detection stays as the network gave it");
+    assert!((Vector3::from(dets[0].center) - centre).norm() < 0.002);
+    assert_eq!(dets[0].size, [dets[0].diameter; 3]);
+}
+
+#[test]
+fn a_mostly_hidden_apple_keeps_the_detectors_estimate() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.0, 0.0, 0.6), 0.037);
+    let origin = Vector3::zeros();
+    // A leaf 4 cm in front covers the whole apple but a rim.
+    let leaf = (Vector3::new(0.0, 0.0, 0.52), 0.036);
+    let (xyz, colour) = synthetic_scan(origin, centre, r, Some(leaf), p.range_noise_m, 5);
+    let mut dets = vec![detection(centre + Vector3::new(0.01, 0.0, 0.0), 0.08)];
+    let before = dets.clone();
+    let stats = refine_detections(&mut dets, &xyz, &colour, origin.into(), &p);
+    assert_eq!(stats.kept, 1, "{stats:?}");
+    assert_eq!(dets, before);
+}
+
+#[test]
+fn bad_input_is_refused_without_a_panic() {
+    let p = params();
+    let origin = [0.0; 3];
+    let (xyz, colour) = synthetic_scan(Vector3::zeros(), Vector3::new(0.0, 0.0, 0.6), 0.037, None, p.range_noise_m, 2);
+    // Non-finite and degenerate detections, non-finite returns, and no returns at all.
+    let mut dets = vec![detection(Vector3::new(f64::NAN, 0.0, 0.6), 0.07), detection(Vector3::new(0.0, 0.0, 0.6), 0.0), detection(Vector3::new(0.0, 0.0, 0.6), f64::INFINITY)];
+    let stats = refine_detections(&mut dets, &xyz, &colour, origin, &p);
+    assert_eq!(stats.kept, 3, "{stats:?}");
+    let mut nan_xyz = xyz.clone();
+    for p in nan_xyz.iter_mut().step_by(3) {
+        *p = [f32::NAN, 0.0, f32::INFINITY];
+    }
+    let mut one = vec![detection(Vector3::new(0.005, 0.0, 0.605), 0.08)];
+    refine_detections(&mut one, &nan_xyz, &colour, origin, &p);
+    assert!(one[0].center.iter().all(|v| v.is_finite()) && one[0].diameter.is_finite());
+    let mut none = vec![detection(Vector3::new(0.0, 0.0, 0.6), 0.07)];
+    assert_eq!(refine_detections(&mut none, &[], &[], origin, &p).kept, 1);
+}
+
+#[test]
+fn the_map_fits_each_fruit_to_every_view_that_detected_it() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.8, 0.1, 0.4), 0.036);
+    let mut map = FruitMap::new(MapParams::default());
+    // Two views from either side; each sees the apple with a leaf over part of its rim.
+    for (k, eye) in [Vector3::new(0.3, -0.1, 0.4), Vector3::new(0.35, 0.35, 0.45)].into_iter().enumerate() {
+        let t_base_camera = Isometry3::face_towards(&eye.into(), &centre.into(), &Vector3::z());
+        let inv = t_base_camera.inverse();
+        let c_cam = inv * nalgebra::Point3::from(centre);
+        // Scan in the camera frame (sensor at its origin), then the map gets it in base.
+        let leaf_cam = c_cam.coords + Vector3::new(0.03, 0.0, -0.06);
+        let (xyz_cam, colour) = synthetic_scan(Vector3::zeros(), c_cam.coords, r, Some((leaf_cam, 0.012)), p.range_noise_m, 20 + k as u64);
+        let d = detection(c_cam.coords + Vector3::new(-0.007, 0.006, 0.008), 2.0 * r - 0.009);
+        map.update(&[to_base(&d, &t_base_camera)], k as f64);
+        let xyz_base: Vec<[f32; 3]> = xyz_cam
+            .iter()
+            .map(|q| {
+                let b = t_base_camera * nalgebra::Point3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+                [b.x as f32, b.y as f32, b.z as f32]
+            })
+            .collect();
+        let o = t_base_camera.translation.vector;
+        let stats = map.refine(&xyz_base, &colour, [o.x, o.y, o.z], k as f64, &p);
+        assert_eq!(stats.refined + stats.kept, 1);
+    }
+    assert_eq!(map.len(), 1, "one apple seen twice stays one fruit");
+    let f = &map.fruits[0];
+    assert_eq!(f.observations, 2);
+    assert!(f.sphere_fit, "the views fix the sphere");
+    let (centre_err, diameter_err) = ((Vector3::from(f.center) - centre).norm(), (f.diameter - 2.0 * r).abs());
+    assert!(centre_err < 0.003 && diameter_err < 0.003, "centre {:.2} mm, diameter {:.2} mm off", centre_err * 1e3, diameter_err * 1e3);
+    // The detections' own estimate is kept beside the fit (it is the fit's prior).
+    assert!((Vector3::from(f.detected_center) - centre).norm() > 0.005);
+}
+
+#[test]
+fn refinement_lowers_the_oracles_map_error_in_closed_loop_trials() {
+    use ff3d::trial::{run_trial, Detector, Planner};
+    let config = ff3d::sim::scenario::SimConfig::default();
+    let mut on = ff3d::params::Params::default();
+    on.refine.enabled = true;
+    let mut off = on.clone();
+    off.refine.enabled = false;
+    let (mut err_on, mut err_off) = (0.0, 0.0);
+    for (k, seed) in [7100u64, 7101].into_iter().enumerate() {
+        let a = run_trial(k, seed, &config, Planner::Sweep, 3, &Detector::Oracle, &on).unwrap();
+        let b = run_trial(k, seed, &config, Planner::Sweep, 3, &Detector::Oracle, &off).unwrap();
+        assert_eq!(a.found, b.found, "seed {seed}: refinement neither loses nor invents apples");
+        err_on += a.centre_error_mm;
+        err_off += b.centre_error_mm;
+    }
+    assert!(err_on < err_off, "mean centre error with refinement {:.1} mm, without {:.1} mm", err_on / 2.0, err_off / 2.0);
+}
