@@ -237,7 +237,7 @@ fn det(center: [f64; 3], diameter: f64, score: f64) -> BaseDetection {
 #[test]
 fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
     for merge in [MergeMode::Nms, MergeMode::Fusion] {
-        let mut map = FruitMap::new(MapParams { merge, merge_iou: 0.2 });
+        let mut map = FruitMap::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0 });
         // Two touching 7 cm apples and one more, seen from three views with 1 cm noise.
         let truth = [[1.0, 0.0, 0.3], [1.0, 0.07, 0.3], [1.1, -0.2, 0.4]];
         let noise = [[0.006, -0.004, 0.003], [-0.005, 0.006, -0.004], [0.003, 0.002, -0.006]];
@@ -258,8 +258,8 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
         }
     }
     // NMS keeps the most confident estimate; fusion averages.
-    let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2 });
-    let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2 });
+    let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2, refined_weight: 10.0 });
+    let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2, refined_weight: 10.0 });
     for (c, s) in [([1.0, 0.0, 0.3], 0.9), ([1.01, 0.0, 0.3], 0.5)] {
         nms.update(&[det(c, 0.07, s)], 0.0);
         fusion.update(&[det(c, 0.07, s)], 0.0);
