@@ -416,6 +416,11 @@ impl Params {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }
         }
+        for (key, v) in [("refine.min_red_ratio", self.refine.min_red_ratio), ("refine.min_visible", self.refine.min_visible)] {
+            if !(0.0..=1.0).contains(&v) {
+                return invalid(key, format!("must be within 0..1, got {v}"));
+            }
+        }
         if !(0.0..=1.0).contains(&self.detect.score_threshold) || !(0.0..=1.0).contains(&self.detect.iou_threshold) {
             return invalid("detect.score_threshold", "detect.score_threshold and detect.iou_threshold must be within 0..1".into());
         }

@@ -25,8 +25,8 @@ pub struct RefineParams {
     /// yellow apples: 0.45 and more; green leaves: 0.35–0.40); 0 treats every colour alike
     /// (green varieties).
     pub min_red_ratio: f64,
-    /// Fits whose visible fraction (supporting returns over covered rays) is below this are
-    /// not trusted: the sphere may have slid under an occluder.
+    /// Fits whose visible fraction (supporting returns over covered rays) is below this in
+    /// every view are not trusted: the sphere may have slid under an occluder.
     pub min_visible: f64,
     /// Returns the fitted sphere must explain (within 2σ of its surface); with fewer the
     /// detection is kept as the network gave it.
@@ -37,8 +37,15 @@ pub struct RefineParams {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RefineStats {
     pub refined: usize,
-    /// Kept as detected: too few returns on the fitted sphere.
+    /// Kept as detected: too few returns near it, or no view saw enough of the fitted sphere.
     pub kept: usize,
+}
+
+impl RefineStats {
+    pub fn add(&mut self, other: &RefineStats) {
+        self.refined += other.refined;
+        self.kept += other.kept;
+    }
 }
 
 /// What a return's colour says: it may be the fruit's, it cannot be, or the camera did not
@@ -50,14 +57,16 @@ pub enum ReturnColour {
     Unknown,
 }
 
-/// Every Lidar return of a scan in the camera frame, with what its colour says. All returns,
-/// not only the coloured ones: the parallax test hides the returns with the largest range
-/// noise, so the coloured ones alone lie in front of the surface on average.
-pub fn scan_returns(lidar_xyz: &[[f32; 3]], t_camera_lidar: &crate::geometry::Iso, colored: &crate::sensor::colorize::ColoredPoints, min_red_ratio: f64) -> (Vec<[f32; 3]>, Vec<ReturnColour>) {
+/// Every Lidar return of a scan moved by `t_frame_lidar` (to the camera frame for the
+/// detections, to base_link for the map), with what its colour says (`colored`: the
+/// colouriser's output for the same returns). All returns, not only the coloured ones: the
+/// parallax test hides the returns with the largest range noise, so the coloured ones alone
+/// lie in front of the surface on average.
+pub fn scan_returns(lidar_xyz: &[[f32; 3]], t_frame_lidar: &crate::geometry::Iso, colored: &crate::sensor::colorize::ColoredPoints, min_red_ratio: f64) -> (Vec<[f32; 3]>, Vec<ReturnColour>) {
     let xyz = lidar_xyz
         .iter()
         .map(|p| {
-            let q = t_camera_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let q = t_frame_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             [q.x as f32, q.y as f32, q.z as f32]
         })
         .collect();
@@ -68,13 +77,6 @@ pub fn scan_returns(lidar_xyz: &[[f32; 3]], t_camera_lidar: &crate::geometry::Is
         }
     }
     (xyz, colour)
-}
-
-impl RefineStats {
-    pub fn add(&mut self, other: &RefineStats) {
-        self.refined += other.refined;
-        self.kept += other.kept;
-    }
 }
 
 /// One Lidar return seen from the sensor origin: unit direction and measured range.
