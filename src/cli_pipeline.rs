@@ -31,9 +31,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 #[allow(clippy::too_many_arguments)]
-pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: bool, planners: &str, scene: Option<&Path>, png: Option<&Path>, params: &Params, json: bool) -> Result<()> {
-    if trials == 0 || views == 0 {
-        bail!("--trials and --views must be at least 1");
+pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usize, seed: u64, oracle: bool, planners: &str, scene: Option<&Path>, png: Option<&Path>, params: &Params, json: bool) -> Result<()> {
+    if trials == 0 || views == 0 || scans_per_view == 0 {
+        bail!("--trials, --views and --scans-per-view must be at least 1");
     }
     let planners: Vec<Planner> = planners
         .split(',')
@@ -65,7 +65,7 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
     let mut results: Vec<TrialResult> = Vec::new();
     for t in 0..trials {
         for p in &planners {
-            results.push(run_trial(t + 1, seed + t as u64, &config, *p, views, &detector, params).map_err(|e| anyhow::anyhow!("trial {} ({}): {e}", t + 1, p.name()))?);
+            results.push(run_trial(t + 1, seed + t as u64, &config, *p, views, scans_per_view, &detector, params).map_err(|e| anyhow::anyhow!("trial {} ({}): {e}", t + 1, p.name()))?);
             bar.inc(1);
         }
     }
@@ -111,10 +111,10 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, seed: u64, oracle: 
                 }))
             })
             .collect();
-        println!("{}", serde_json::json!({ "detector": detector_name, "trials": trials, "apples": apples, "views": views, "seed": seed, "mean": summary, "results": results, "png": chart.is_ok().then(|| png.display().to_string()) }));
+        println!("{}", serde_json::json!({ "detector": detector_name, "trials": trials, "apples": apples, "views": views, "scans_per_view": scans_per_view, "seed": seed, "mean": summary, "results": results, "png": chart.is_ok().then(|| png.display().to_string()) }));
         return Ok(());
     }
-    println!("{trials} trials, {apples} apples, {views} views, detector {detector_name}, seeds {seed}..{}", seed + trials as u64);
+    println!("{trials} trials, {apples} apples, {views} views of {scans_per_view} scan(s), detector {detector_name}, seeds {seed}..{}", seed + trials as u64);
     let mut header = format!("{:>5}", "trial");
     for p in &planners {
         header += &format!(" | {:>8} {:>8} {:>6}", format!("{} pos", p.name()), "diam", "found");

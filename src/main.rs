@@ -246,6 +246,10 @@ enum Command {
         apples: usize,
         #[arg(long, default_value_t = 3)]
         views: usize,
+        /// Lidar scans the arm holds each view for, each detected and mapped like the node does
+        /// (the rosette's coverage grows with each scan).
+        #[arg(long, default_value_t = 1)]
+        scans_per_view: usize,
         /// Scene seed of the first trial (trial k uses seed + k).
         #[arg(long, default_value_t = 5000)]
         seed: u64,
@@ -456,8 +460,8 @@ fn run() -> Result<()> {
         Command::Node { .. } | Command::Play { .. } | Command::Echo { .. } => unreachable!("handled before the parameters load"),
         Command::Replay { bag, out, outputs_only, json } => cli_pipeline::replay_cmd(&bag, out.as_deref(), !outputs_only, &params, json),
         Command::Nbv { input } => cli_pipeline::nbv_cmd(&input, &params),
-        Command::Trial { trials, apples, views, seed, oracle_detections, planners, scene, png, json } => {
-            cli_pipeline::trial_cmd(trials, apples, views, seed, oracle_detections, &planners, scene.as_deref(), png.as_deref(), &params, json)
+        Command::Trial { trials, apples, views, scans_per_view, seed, oracle_detections, planners, scene, png, json } => {
+            cli_pipeline::trial_cmd(trials, apples, views, scans_per_view, seed, oracle_detections, &planners, scene.as_deref(), png.as_deref(), &params, json)
         }
         Command::Bench(Bench::Node { bag, passes, json }) => cli_pipeline::bench_node(&bag, passes, &params, json),
         Command::Bench(Bench::Nbv { gaussians, fruits, iterations, json }) => cli_pipeline::bench_nbv(gaussians, fruits, iterations, &params, json),

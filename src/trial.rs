@@ -119,7 +119,13 @@ fn random_view(session: &Session, current: &Joints, rng: &mut ChaCha8Rng) -> Opt
 }
 
 /// Runs one trial with one planner.
-pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, views: usize, detector: &Detector<'_>, params: &Params) -> Result<TrialResult, String> {
+/// `views` poses; at each the arm holds still for `scans_per_view` Lidar scans (at least one),
+/// each detected and mapped like the node does.
+#[allow(clippy::too_many_arguments)]
+pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, views: usize, scans_per_view: usize, detector: &Detector<'_>, params: &Params) -> Result<TrialResult, String> {
+    if scans_per_view == 0 {
+        return Err("scans per view must be at least 1".into());
+    }
     let session = Session::new(config, seed)?;
     let nbv: NbvParams = params.nbv.to_nbv().map_err(|e| e.to_string())?;
     let map_params: MapParams = params.map.to_map().map_err(|e| e.to_string())?;
@@ -137,52 +143,58 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let mut seen = std::collections::HashSet::new();
     let mut detected = std::collections::HashSet::new();
     for v in 0..views {
-        let view = session.simulate_view(v, joints)?;
-        seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
-        let c = view.t_base_camera.translation.vector;
+        let c = session.camera_at(&joints).translation.vector;
         camera_path.push([c.x, c.y, c.z]);
-        let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
-        let dets = match detector {
-            Detector::Model(model, dp) => {
-                let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
-                let mut dets = model.detect(&colored.xyz, &rgb, dp).map_err(|e| e.to_string())?;
-                if params.refine.enabled {
-                    let t_camera_lidar = &session.t_camera_lidar_published;
-                    let (xyz, colour) = scan_returns(&view.lidar.points, t_camera_lidar, &colored, params.refine.min_red_ratio);
-                    let o = t_camera_lidar.translation.vector;
-                    refine_detections(&mut dets, &xyz, &colour, [o.x, o.y, o.z], &params.refine.to_refine());
+        // The arm holds each pose for `scans_per_view` Lidar scans (the rosette's phase moves on).
+        let mut last = None;
+        for scan in v * scans_per_view..(v + 1) * scans_per_view {
+            let view = session.simulate_view(scan, joints)?;
+            seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
+            let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
+            let dets = match detector {
+                Detector::Model(model, dp) => {
+                    let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
+                    let mut dets = model.detect(&colored.xyz, &rgb, dp).map_err(|e| e.to_string())?;
+                    if params.refine.enabled {
+                        let t_camera_lidar = &session.t_camera_lidar_published;
+                        let (xyz, colour) = scan_returns(&view.lidar.points, t_camera_lidar, &colored, params.refine.min_red_ratio);
+                        let o = t_camera_lidar.translation.vector;
+                        refine_detections(&mut dets, &xyz, &colour, [o.x, o.y, o.z], &params.refine.to_refine());
+                    }
+                    dets
                 }
-                dets
+                Detector::Oracle => oracle_detections(&view, &mut rng),
+            };
+            let base: Vec<BaseDetection> = dets.iter().map(|d| to_base(d, &view.t_base_camera)).collect();
+            for t in &view.truth {
+                if base.iter().any(|b| iou(&diameter_cube(b.center.into(), b.diameter), &diameter_cube(t.centre_base, t.diameter)) >= MATCH_IOU) {
+                    detected.insert(t.id);
+                }
             }
-            Detector::Oracle => oracle_detections(&view, &mut rng),
-        };
-        let base: Vec<BaseDetection> = dets.iter().map(|d| to_base(d, &view.t_base_camera)).collect();
-        for t in &view.truth {
-            if base.iter().any(|b| iou(&diameter_cube(b.center.into(), b.diameter), &diameter_cube(t.centre_base, t.diameter)) >= MATCH_IOU) {
-                detected.insert(t.id);
+            let stamp = scan as f64;
+            map.update(&base, stamp);
+            // The robot knows the Lidar only by the published extrinsic.
+            let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
+            if params.refine.enabled {
+                let (xyz, colour) = scan_returns(&view.lidar.points, &t_base_lidar, &colored, params.refine.min_red_ratio);
+                let o = t_base_lidar.translation.vector;
+                map.refine(&xyz, &colour, [o.x, o.y, o.z], stamp, &params.refine.to_refine());
             }
+            // Obstacles: every Lidar point off the fruits.
+            let points = view.lidar.points.iter().map(|p| (t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords);
+            let (pts, _) = crate::mapping::split_scan_points(points, &map, &base, params.obstacles.fruit_margin_m);
+            obstacles.add_points(&pts);
+            let new_field = OcclusionField::new(obstacles.gaussians(), nbv.cull_sigma);
+            let cam = view.t_base_camera.translation.vector;
+            for f in map.fruits.iter().filter(|f| f.last_seen == stamp) {
+                let raw = new_field.raw_occlusion(&cam, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
+                let e = seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
+                *e = e.min(raw);
+            }
+            truth = view.truth.clone();
+            last = Some((new_field, view.t_base_camera));
         }
-        let stamp = v as f64;
-        map.update(&base, stamp);
-        // The robot knows the Lidar only by the published extrinsic.
-        let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
-        if params.refine.enabled {
-            let (xyz, colour) = scan_returns(&view.lidar.points, &t_base_lidar, &colored, params.refine.min_red_ratio);
-            let o = t_base_lidar.translation.vector;
-            map.refine(&xyz, &colour, [o.x, o.y, o.z], stamp, &params.refine.to_refine());
-        }
-        // Obstacles: every Lidar point off the fruits.
-        let points = view.lidar.points.iter().map(|p| (t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords);
-        let (pts, _) = crate::mapping::split_scan_points(points, &map, &base, params.obstacles.fruit_margin_m);
-        obstacles.add_points(&pts);
-        let field = OcclusionField::new(obstacles.gaussians(), nbv.cull_sigma);
-        let cam = view.t_base_camera.translation.vector;
-        for f in map.fruits.iter().filter(|f| f.last_seen == stamp) {
-            let raw = field.raw_occlusion(&cam, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
-            let e = seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
-            *e = e.min(raw);
-        }
-        truth = view.truth.clone();
+        let (field, t_base_camera) = last.expect("scans_per_view is at least 1");
         if v + 1 == views {
             break;
         }
@@ -196,7 +208,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                     .map(|f| PlannerFruit { id: f.id, target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 }, seen_occlusion_m: seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY) })
                     .collect();
                 let t = std::time::Instant::now();
-                let r = plan(&field, &fruits, &view.t_base_camera, &joints, &robot, &nbv);
+                let r = plan(&field, &fruits, &t_base_camera, &joints, &robot, &nbv);
                 plan_ms += t.elapsed().as_secs_f64() * 1e3;
                 plans += 1;
                 (r.status != NbvStatus::FallbackCurrent).then_some(r.joints)

@@ -183,8 +183,8 @@ fn refinement_lowers_the_oracles_map_error_in_closed_loop_trials() {
     off.refine.enabled = false;
     let (mut err_on, mut err_off) = (0.0, 0.0);
     for (k, seed) in [7100u64, 7101].into_iter().enumerate() {
-        let a = run_trial(k, seed, &config, Planner::Sweep, 3, &Detector::Oracle, &on).unwrap();
-        let b = run_trial(k, seed, &config, Planner::Sweep, 3, &Detector::Oracle, &off).unwrap();
+        let a = run_trial(k, seed, &config, Planner::Sweep, 3, 1, &Detector::Oracle, &on).unwrap();
+        let b = run_trial(k, seed, &config, Planner::Sweep, 3, 1, &Detector::Oracle, &off).unwrap();
         assert_eq!(a.found, b.found, "seed {seed}: refinement neither loses nor invents apples");
         err_on += a.centre_error_mm;
         err_off += b.centre_error_mm;
