@@ -97,3 +97,19 @@ fn trial_runs_the_closed_loop_and_reports_json() {
     assert_ne!(nbv["camera_path"][0], nbv["camera_path"][1]);
     assert!(std::path::Path::new(concat!(env!("CARGO_TARGET_TMPDIR"), "/trial.png")).exists());
 }
+
+#[test]
+fn trial_holds_each_view_for_several_scans() {
+    let png = concat!(env!("CARGO_TARGET_TMPDIR"), "/trial_scans.png");
+    let out = ff3d().args(["trial", "--trials", "1", "--views", "2", "--scans-per-view", "2", "--planners", "sweep", "--oracle-detections", "--json", "--png", png]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["scans_per_view"], 2);
+    let r = &v["results"][0];
+    // One camera position per view, however many scans it held.
+    assert_eq!(r["camera_path"].as_array().unwrap().len(), 2);
+    assert!(r["found"].as_u64().unwrap() <= r["seen"].as_u64().unwrap());
+    let bad = ff3d().args(["trial", "--scans-per-view", "0", "--oracle-detections"]).output().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--scans-per-view"), "{}", String::from_utf8_lossy(&bad.stderr));
+}
