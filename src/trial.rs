@@ -4,7 +4,8 @@
 //! exact apples (centre error, diameter error, fraction found).
 
 use crate::geometry::boxes::{iou, Box3};
-use crate::infer::refine::{refine_detections, scan_returns};
+use crate::infer::refine::{refine_detections, return_colours};
+use crate::sensor::colorize::transform_points;
 use crate::infer::{cpu::CpuModel, DetectParams, Detection};
 use crate::mapping::{to_base, BaseDetection, FruitMap, MapParams};
 use crate::nbv::gaussian::ObstacleMap;
@@ -13,7 +14,7 @@ use crate::nbv::planner::{plan, NbvParams, NbvStatus, PlannerFruit, Robot};
 use crate::nbv::ur5::{JointLimits, Joints, HOME};
 use crate::params::Params;
 use crate::sim::scenario::{look_at, Session, SimConfig, View};
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::HashMap;
@@ -151,13 +152,14 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             let view = session.simulate_view(scan, joints)?;
             seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
             let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
+            let colour = return_colours(view.lidar.points.len(), &colored, params.refine.min_red_ratio);
             let dets = match detector {
                 Detector::Model(model, dp) => {
                     let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
                     let mut dets = model.detect(&colored.xyz, &rgb, dp).map_err(|e| e.to_string())?;
                     if params.refine.enabled {
                         let t_camera_lidar = &session.t_camera_lidar_published;
-                        let (xyz, colour) = scan_returns(&view.lidar.points, t_camera_lidar, &colored, params.refine.min_red_ratio);
+                        let xyz = transform_points(&view.lidar.points, t_camera_lidar);
                         let o = t_camera_lidar.translation.vector;
                         refine_detections(&mut dets, &xyz, &colour, [o.x, o.y, o.z], &params.refine.to_refine());
                     }
@@ -175,13 +177,13 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             map.update(&base, stamp);
             // The robot knows the Lidar only by the published extrinsic.
             let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
+            let base_xyz = transform_points(&view.lidar.points, &t_base_lidar);
             if params.refine.enabled {
-                let (xyz, colour) = scan_returns(&view.lidar.points, &t_base_lidar, &colored, params.refine.min_red_ratio);
                 let o = t_base_lidar.translation.vector;
-                map.refine(&xyz, &colour, [o.x, o.y, o.z], stamp, &params.refine.to_refine());
+                map.refine(&base_xyz, &colour, [o.x, o.y, o.z], stamp, &params.refine.to_refine());
             }
             // Obstacles: every Lidar point off the fruits.
-            let points = view.lidar.points.iter().map(|p| (t_base_lidar * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords);
+            let points = base_xyz.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
             let (pts, _) = crate::mapping::split_scan_points(points, &map, &base, params.obstacles.fruit_margin_m);
             obstacles.add_points(&pts);
             let new_field = OcclusionField::new(obstacles.gaussians(), nbv.cull_sigma);

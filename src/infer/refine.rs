@@ -57,26 +57,18 @@ pub enum ReturnColour {
     Unknown,
 }
 
-/// Every Lidar return of a scan moved by `t_frame_lidar` (to the camera frame for the
-/// detections, to base_link for the map), with what its colour says (`colored`: the
-/// colouriser's output for the same returns). All returns, not only the coloured ones: the
-/// parallax test hides the returns with the largest range noise, so the coloured ones alone
-/// lie in front of the surface on average.
-pub fn scan_returns(lidar_xyz: &[[f32; 3]], t_frame_lidar: &crate::geometry::Iso, colored: &crate::sensor::colorize::ColoredPoints, min_red_ratio: f64) -> (Vec<[f32; 3]>, Vec<ReturnColour>) {
-    let xyz = lidar_xyz
-        .iter()
-        .map(|p| {
-            let q = t_frame_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            [q.x as f32, q.y as f32, q.z as f32]
-        })
-        .collect();
-    let mut colour = vec![ReturnColour::Unknown; lidar_xyz.len()];
+/// What each of a scan's `returns` Lidar returns' colour says (`colored`: the colouriser's
+/// output for them; the uncoloured ones are `Unknown`). The fits take every return, not only
+/// the coloured ones: the parallax test hides the returns with the largest range noise, so
+/// the coloured ones alone lie in front of the surface on average.
+pub fn return_colours(returns: usize, colored: &crate::sensor::colorize::ColoredPoints, min_red_ratio: f64) -> Vec<ReturnColour> {
+    let mut colour = vec![ReturnColour::Unknown; returns];
     for (i, c) in colored.source_index.iter().zip(&colored.rgb) {
         if let Some(slot) = colour.get_mut(*i as usize) {
             *slot = if c[0] as f64 >= min_red_ratio * (c[0] as f64 + c[1] as f64) { ReturnColour::Fruit } else { ReturnColour::Other };
         }
     }
-    (xyz, colour)
+    colour
 }
 
 /// One Lidar return seen from the sensor origin: unit direction and measured range.
@@ -206,7 +198,7 @@ pub fn reach(prior_diameter: f64) -> f64 {
 }
 
 /// Refines each detection's centre and diameter in place (`xyz`, `colour`: the scan's returns
-/// in the detections' frame, from [`scan_returns`]; `sensor_origin`: the Lidar's origin in
+/// in the detections' frame, colours from [`return_colours`]; `sensor_origin`: the Lidar's origin in
 /// that frame). The box becomes the cube of the new diameter; score, class and occlusion stay.
 pub fn refine_detections(detections: &mut [Detection], xyz: &[[f32; 3]], colour: &[ReturnColour], sensor_origin: [f64; 3], params: &RefineParams) -> RefineStats {
     use rayon::prelude::*;

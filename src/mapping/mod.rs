@@ -206,7 +206,7 @@ impl FruitMap {
     /// Refits every fruit detected in the scan stamped `stamp` to the returns near it of all
     /// the views (up to [`SPHERE_FIT_VIEWS`]) that detected it: a view that saw a fruit whole
     /// fixes its size, and the partial views then pin its centre. `xyz`, `colour`: the scan's
-    /// returns in base_link ([`crate::infer::refine::scan_returns`] then transformed);
+    /// returns in base_link, colours from [`crate::infer::refine::return_colours`];
     /// `origin`: the Lidar's origin there. A fit that is not trusted leaves the detections'
     /// estimate.
     pub fn refine(&mut self, xyz: &[[f32; 3]], colour: &[ReturnColour], origin: [f64; 3], stamp: f64, params: &RefineParams) -> RefineStats {

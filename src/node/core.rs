@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::geometry::{pose_to_iso, Iso, StaticTfTree};
-use crate::infer::refine::{scan_returns, RefineParams, RefineStats, ReturnColour};
+use crate::infer::refine::{return_colours, RefineParams, RefineStats, ReturnColour};
 use crate::infer::{DetectParams, Detection, Detector};
 use crate::mapping::{to_base, BaseDetection, FruitMap};
 use crate::msgs::{CameraInfo, Image, PointCloud2, PoseStamped, TFMessage};
@@ -337,7 +337,8 @@ impl Perception {
         let t = Instant::now();
         let mut refine_detections = RefineStats::default();
         let returns = self.params.refine.enabled.then(|| {
-            let (ret_xyz, colour) = scan_returns(&points.xyz, &scan.extrinsic, &colored, self.params.refine.min_red_ratio);
+            let colour = return_colours(points.xyz.len(), &colored, self.params.refine.min_red_ratio);
+            let ret_xyz = transform_points(&points.xyz, &scan.extrinsic);
             let o = scan.extrinsic.translation.vector;
             refine_detections = crate::infer::refine::refine_detections(&mut detections, &ret_xyz, &colour, [o.x, o.y, o.z], &self.refine);
             colour
