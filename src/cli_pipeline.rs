@@ -106,6 +106,7 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
                     "seen_fraction": mean_of(*p, &|r| r.seen as f64 / r.apples.max(1) as f64),
                     "detected_fraction": mean_of(*p, &|r| r.detected as f64 / r.apples.max(1) as f64),
                     "false_positives": mean_of(*p, &|r| r.false_positives as f64),
+                    "false_positives_near_apples": mean_of(*p, &|r| r.false_positives_near_apples as f64),
                     "plan_ms": mean_of(*p, &|r| r.plan_ms),
                     "sphere_fitted": fitted,
                 }))
@@ -157,8 +158,12 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
         println!("sphere-fitted share of the found apples (their centre / diameter error, pooled): {}", parts.join(", "));
     }
     if planners.contains(&Planner::Nbv) {
-        println!("NBV planning: {:.1} ms per view (mean); false positives per trial: {}", mean_of(Planner::Nbv, &|r| r.plan_ms), planners.iter().map(|p| format!("{} {:.1}", p.name(), mean_of(*p, &|r| r.false_positives as f64))).collect::<Vec<_>>().join(", "));
+        println!("NBV planning: {:.1} ms per view (mean)", mean_of(Planner::Nbv, &|r| r.plan_ms));
     }
+    println!(
+        "false positives per trial (of them within a diameter of an apple): {}",
+        planners.iter().map(|p| format!("{} {:.1} ({:.1})", p.name(), mean_of(*p, &|r| r.false_positives as f64), mean_of(*p, &|r| r.false_positives_near_apples as f64))).collect::<Vec<_>>().join(", ")
+    );
     match chart {
         Ok(()) => println!("chart {}", png.display()),
         Err(e) => eprintln!("warning: no chart: {e}"),

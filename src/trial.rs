@@ -64,6 +64,9 @@ pub struct TrialResult {
     pub detected: usize,
     /// Map fruits matching no apple.
     pub false_positives: usize,
+    /// Of those, the ones whose centre lies within a diameter of some apple's: a second map
+    /// fruit for an apple, or one placed badly (the rest were seen where no apple is).
+    pub false_positives_near_apples: usize,
     pub centre_error_mm: f64,
     pub diameter_error_mm: f64,
     /// Found apples whose map fruit carries a sphere fit, and their mean errors (mm).
@@ -233,6 +236,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         seen: seen.len(),
         detected: detected.len(),
         false_positives: score.false_positives,
+        false_positives_near_apples: score.false_positives_near_apples,
         centre_error_mm: score.centre_error_mm,
         diameter_error_mm: score.diameter_error_mm,
         sphere_fitted: score.sphere_fitted,
@@ -253,6 +257,8 @@ pub struct MapScore {
     pub found: usize,
     pub found_fraction: f64,
     pub false_positives: usize,
+    /// False positives whose centre lies within one diameter of an apple's centre.
+    pub false_positives_near_apples: usize,
     /// Means over the found apples (mm); NaN when none was found.
     pub centre_error_mm: f64,
     pub diameter_error_mm: f64,
@@ -307,11 +313,13 @@ pub fn score_map(truth: &[([f64; 3], f64)], fruits: &[crate::mapping::MapFruit])
     }
     let mean = |s: f64| if found == 0 { f64::NAN } else { s / found as f64 };
     let fitted_mean = |s: f64| if fitted == 0 { f64::NAN } else { s / fitted as f64 };
+    let near_apple = |f: &crate::mapping::MapFruit| truth.iter().any(|t| (0..3).map(|k| (t.0[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() < t.1);
     MapScore {
         apples: truth.len(),
         found,
         found_fraction: if truth.is_empty() { 0.0 } else { found as f64 / truth.len() as f64 },
         false_positives: used_f.iter().filter(|u| !**u).count(),
+        false_positives_near_apples: fruits.iter().zip(&used_f).filter(|(f, u)| !**u && near_apple(f)).count(),
         centre_error_mm: mean(ce),
         diameter_error_mm: mean(de),
         sphere_fitted: fitted,

@@ -92,6 +92,10 @@ const UNCOVERED_NLL: f64 = -std::f64::consts::LN_2; // −ln(OTHER_DENSITY)
 /// Rays one view gives a fit at most (evenly thinned beyond): the range noise averages down
 /// as 1/√n, so more add little precision and cost time.
 const MAX_RAYS_PER_VIEW: usize = 800;
+/// Rays one pose (several scans merged by [`ViewRays::merge`]) gives a fit at most.
+const MAX_RAYS_PER_POSE: usize = 4 * MAX_RAYS_PER_VIEW;
+/// Sensor origins this close (m) are one pose: an arm holding still, its joint noise.
+const SAME_POSE_M: f64 = 0.002;
 /// Rays farther than this from the detection's sphere (beyond its radius) are not looked at.
 const RAY_MARGIN_M: f64 = 0.025;
 
@@ -176,6 +180,29 @@ impl ViewRays {
             .collect();
         let step = rays.len().div_ceil(MAX_RAYS_PER_VIEW).max(1);
         ViewRays { origin, rays: rays.into_iter().step_by(step).collect() }
+    }
+
+    /// Whether `other` was taken from the same sensor pose (the arm held still between the
+    /// scans), so the two are one view of the fruit.
+    pub fn same_pose(&self, other: &ViewRays) -> bool {
+        (self.origin - other.origin).norm() <= SAME_POSE_M
+    }
+
+    /// Adds the rays of another scan from (about) the same pose: each scan of the rosette
+    /// covers a different part of the fruit's disc, so together they show whether the fitted
+    /// sphere is seen whole. The new returns are re-expressed from this view's origin (their
+    /// points exactly); beyond [`MAX_RAYS_PER_POSE`] the union is thinned evenly.
+    pub fn merge(&mut self, other: ViewRays) {
+        let shift = other.origin - self.origin;
+        self.rays.extend(other.rays.into_iter().filter_map(|ray| {
+            let v = shift + ray.dir * ray.range;
+            let range = v.norm();
+            (range > 1e-6).then(|| Ray { dir: v / range, range, colour: ray.colour })
+        }));
+        let step = self.rays.len().div_ceil(MAX_RAYS_PER_POSE).max(1);
+        if step > 1 {
+            self.rays = std::mem::take(&mut self.rays).into_iter().step_by(step).collect();
+        }
     }
 
     pub fn len(&self) -> usize {

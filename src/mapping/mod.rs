@@ -112,8 +112,8 @@ pub struct FruitMap {
     returns: HashMap<u32, Vec<ViewRays>>,
 }
 
-/// Views whose returns a fruit keeps for its sphere fit; older ones are let go so a
-/// long-running node's memory stays bounded.
+/// Views (sensor poses; the scans of one pose are merged) whose returns a fruit keeps for
+/// its sphere fit; older ones are let go so a long-running node's memory stays bounded.
 pub const SPHERE_FIT_VIEWS: usize = 8;
 
 impl FruitMap {
@@ -223,7 +223,10 @@ impl FruitMap {
             .collect();
         for (i, sel) in seen.iter().zip(selections) {
             let views = self.returns.entry(self.fruits[*i].id).or_default();
-            views.push(sel);
+            match views.last_mut() {
+                Some(last) if last.same_pose(&sel) => last.merge(sel),
+                _ => views.push(sel),
+            }
             if views.len() > SPHERE_FIT_VIEWS {
                 views.remove(0);
             }
