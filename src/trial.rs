@@ -7,17 +7,15 @@ use crate::geometry::boxes::{iou, Box3};
 use crate::infer::refine::{refine_detections, return_colours};
 use crate::sensor::colorize::transform_points;
 use crate::infer::{cpu::CpuModel, DetectParams, Detection};
-use crate::mapping::{to_base, BaseDetection, FruitMap, MapParams};
-use crate::nbv::gaussian::ObstacleMap;
-use crate::nbv::occlusion::{FruitTarget, OcclusionField};
-use crate::nbv::planner::{plan, NbvParams, NbvStatus, PlannerFruit, Robot};
+use crate::mapping::world::{ScanReturns, World};
+use crate::mapping::{to_base, BaseDetection, MapParams};
+use crate::nbv::planner::{plan, NbvParams, NbvStatus, Robot};
 use crate::nbv::ur5::{JointLimits, Joints, HOME};
 use crate::params::Params;
 use crate::sim::scenario::{look_at, Session, SimConfig, View};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::collections::HashMap;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -135,9 +133,8 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let map_params: MapParams = params.map.to_map().map_err(|e| e.to_string())?;
     let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: JointLimits::default() };
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7121A1 ^ (planner as u64) << 32);
-    let mut map = FruitMap::new(map_params);
-    let mut obstacles = ObstacleMap::new(params.obstacles.to_obstacles());
-    let mut seen_occlusion: HashMap<u32, f64> = HashMap::new();
+    let mut world = World::new(map_params, params.obstacles.to_obstacles(), nbv.cull_sigma, params.obstacles.fruit_margin_m);
+    let refine = params.refine.to_refine();
     let sweep = session.scan_path(views);
     let first = if planner == Planner::Sweep { sweep[0] } else { session.scan_path(1)[0] };
     let mut joints = session.reach(&first, &HOME).ok_or("the initial view is unreachable")?;
@@ -164,7 +161,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                         let t_camera_lidar = &session.t_camera_lidar_published;
                         let xyz = transform_points(&view.lidar.points, t_camera_lidar);
                         let o = t_camera_lidar.translation.vector;
-                        refine_detections(&mut dets, &xyz, &colour, [o.x, o.y, o.z], &params.refine.to_refine());
+                        refine_detections(&mut dets, &xyz, &colour, [o.x, o.y, o.z], &refine);
                     }
                     dets
                 }
@@ -177,29 +174,16 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                 }
             }
             let stamp = scan as f64;
-            map.update(&base, stamp);
             // The robot knows the Lidar only by the published extrinsic.
             let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
             let base_xyz = transform_points(&view.lidar.points, &t_base_lidar);
-            if params.refine.enabled {
-                let o = t_base_lidar.translation.vector;
-                map.refine(&base_xyz, &colour, [o.x, o.y, o.z], stamp, &params.refine.to_refine());
-            }
-            // Obstacles: every Lidar point off the fruits.
-            let points = base_xyz.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-            let (pts, _) = crate::mapping::split_scan_points(points, &map, &base, params.obstacles.fruit_margin_m);
-            obstacles.add_points(&pts);
-            let new_field = OcclusionField::new(obstacles.gaussians(), nbv.cull_sigma);
-            let cam = view.t_base_camera.translation.vector;
-            for f in map.fruits.iter().filter(|f| f.last_seen == stamp) {
-                let raw = new_field.raw_occlusion(&cam, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
-                let e = seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
-                *e = e.min(raw);
-            }
+            let o = t_base_lidar.translation.vector;
+            let returns = ScanReturns { xyz: &base_xyz, colour: params.refine.enabled.then_some(colour.as_slice()), origin: [o.x, o.y, o.z] };
+            world.observe(&base, &returns, &view.t_base_camera.translation.vector, stamp, &refine);
             truth = view.truth.clone();
-            last = Some((new_field, view.t_base_camera));
+            last = Some(view.t_base_camera);
         }
-        let (field, t_base_camera) = last.expect("scans_per_view is at least 1");
+        let t_base_camera = last.expect("scans_per_view is at least 1");
         if v + 1 == views {
             break;
         }
@@ -207,13 +191,9 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             Planner::Sweep => session.reach(&sweep[v + 1], &joints),
             Planner::Random => random_view(&session, &joints, &mut rng),
             Planner::Nbv => {
-                let fruits: Vec<PlannerFruit> = map
-                    .fruits
-                    .iter()
-                    .map(|f| PlannerFruit { id: f.id, target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 }, seen_occlusion_m: seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY) })
-                    .collect();
+                let fruits = world.planner_fruits();
                 let t = std::time::Instant::now();
-                let r = plan(&field, &fruits, &t_base_camera, &joints, &robot, &nbv);
+                let r = plan(&world.field, &fruits, &t_base_camera, &joints, &robot, &nbv);
                 plan_ms += t.elapsed().as_secs_f64() * 1e3;
                 plans += 1;
                 (r.status != NbvStatus::FallbackCurrent).then_some(r.joints)
@@ -225,7 +205,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         }
     }
     let truth: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
-    let score = score_map(&truth, &map.fruits);
+    let score = score_map(&truth, &world.map.fruits);
     Ok(TrialResult {
         trial,
         seed,
@@ -244,7 +224,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         sphere_fitted_diameter_error_mm: score.sphere_fitted_diameter_error_mm,
         views,
         unreachable_views: unreachable,
-        obstacle_gaussians: obstacles.len(),
+        obstacle_gaussians: world.obstacles.len(),
         plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
         camera_path,
     })

@@ -276,3 +276,35 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
     assert!((b.center - Vector3::new(0.1, 1.2, 0.3)).norm() < 1e-12);
     assert!((b.size - Vector3::new(0.08, 0.06, 0.07)).norm() < 1e-12);
 }
+
+#[test]
+fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
+    use ff3d::mapping::world::{ScanReturns, World};
+    let refine = ff3d::params::Params::default().refine.to_refine();
+    for merge in [MergeMode::Nms, MergeMode::Fusion] {
+        let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0 }, Default::default(), 5.0, 0.01);
+        let none = ScanReturns { xyz: &[], colour: None, origin: [0.0; 3] };
+        // One scan boxes one apple twice, 2 cm apart (a map fruit takes one detection a scan).
+        let seen = world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.02, 0.0, 0.3], 0.07, 0.6)], &none, &Vector3::zeros(), 0.0, &refine);
+        assert_eq!((seen.map.added, seen.merged, world.map.len()), (2, 1, 1), "{merge:?}");
+        let f = &world.map.fruits[0];
+        assert_eq!((f.id, f.observations, f.score), (1, 2, 0.8));
+        let expect = if merge == MergeMode::Nms { 1.0 } else { (0.8 * 1.0 + 0.6 * 1.02) / 1.4 };
+        assert!((f.center[0] - expect).abs() < 1e-12, "{merge:?}: {}", f.center[0]);
+        // Two touching 7 cm apples, each estimate 1.5 cm toward the other, stay two; so do
+        // fruits of different classes at one place.
+        let mut other = det([1.2, 0.3, 0.3], 0.07, 0.7);
+        other.class = 1;
+        let seen = world.observe(&[det([1.2, 0.015, 0.3], 0.07, 0.7), det([1.2, 0.055, 0.3], 0.07, 0.7), other], &none, &Vector3::zeros(), 1.0, &refine);
+        assert_eq!(seen.merged, 0);
+        assert_eq!(world.map.len(), 4);
+        let mut twin = det([1.2, 0.3, 0.3], 0.07, 0.7);
+        twin.class = 0;
+        world.observe(&[twin], &none, &Vector3::zeros(), 2.0, &refine);
+        assert_eq!(world.map.len(), 5);
+        assert_eq!(world.map.merge_overlapping(), 0);
+        // The planner sees every map fruit, by id.
+        let ids: Vec<u32> = world.planner_fruits().iter().map(|f| f.id).collect();
+        assert_eq!(ids, world.map.fruits.iter().map(|f| f.id).collect::<Vec<_>>());
+    }
+}

@@ -2,7 +2,7 @@
 //! (with the Lidar's range noise, a leaf in front and a background behind), and the
 //! simulator's closed-loop trials scored against its exact apples.
 
-use ff3d::infer::refine::{fit_sphere, refine_detections, RefineParams, ReturnColour};
+use ff3d::infer::refine::{fit_sphere, fit_sphere_views, reach, refine_detections, RefineParams, ReturnColour, ViewRays};
 use ff3d::infer::Detection;
 use ff3d::mapping::{to_base, FruitMap, MapParams};
 use nalgebra::{Isometry3, Vector3};
@@ -135,6 +135,34 @@ fn bad_input_is_refused_without_a_panic() {
     assert!(one[0].center.iter().all(|v| v.is_finite()) && one[0].diameter.is_finite());
     let mut none = vec![detection(Vector3::new(0.0, 0.0, 0.6), 0.07)];
     assert_eq!(refine_detections(&mut none, &[], &[], origin, &p).kept, 1);
+}
+
+#[test]
+fn scans_from_one_pose_merge_into_one_view_with_the_same_returns() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.02, -0.01, 0.5), 0.036);
+    let prior = centre + Vector3::new(0.006, -0.005, 0.007);
+    let select = |origin: Vector3<f64>, seed: u64| {
+        let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, seed);
+        ViewRays::select(&xyz, &colour, origin, prior, reach(0.07), p.range_noise_m)
+    };
+    for shift in [0.0, 0.0015] {
+        let (a, b) = (select(Vector3::zeros(), 31), select(Vector3::new(shift, 0.0, 0.0), 32));
+        assert!(a.same_pose(&b));
+        let separate = fit_sphere_views(&[a.clone(), b.clone()], prior, 0.07, &p).unwrap();
+        let mut merged = a.clone();
+        merged.merge(b.clone());
+        assert_eq!(merged.len(), a.len() + b.len());
+        let one = fit_sphere_views(&[merged], prior, 0.07, &p).unwrap();
+        assert_eq!(one.visible.len(), 1);
+        // The same returns: from the same origin the same fit. 1.5 mm apart, the rays'
+        // directions from the one origin differ a little from the Lidar's (0.4 mm here).
+        let tol = if shift == 0.0 { 1e-5 } else { 5e-4 };
+        let gap = (Vector3::from(one.centre) - Vector3::from(separate.centre)).norm();
+        assert!(gap < tol && (one.diameter - separate.diameter).abs() < tol, "shift {shift}: {:.3} mm apart", gap * 1e3);
+        assert!((Vector3::from(one.centre) - centre).norm() < 0.002);
+    }
+    assert!(!select(Vector3::zeros(), 1).same_pose(&select(Vector3::new(0.0, 0.005, 0.0), 2)), "5 mm apart is another view");
 }
 
 #[test]

@@ -1,13 +1,16 @@
 //! The global fruit map (paper section 3, Algorithm 1 lines 1–2): each view's detections go
 //! to `base_link` by the camera pose and merge with the map by global 3D NMS. Map fruits
-//! keep their ids across views and are never removed, so a fruit once seen is not lost
-//! because a later view missed it (a leaf moved, the detector scored it low).
+//! keep their ids across views and are never removed (only merged into an older entry of the
+//! same fruit), so a fruit once seen is not lost because a later view missed it (a leaf
+//! moved, the detector scored it low).
 
 use crate::geometry::boxes::{iou, Box3};
 use crate::infer::refine::{reach, refine_views, RefineParams, RefineStats, ReturnColour, ViewRays};
 use crate::infer::Detection;
 use nalgebra::{Isometry3, Point3, Vector3};
 use std::collections::HashMap;
+
+pub mod world;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum MergeMode {
@@ -260,6 +263,40 @@ impl FruitMap {
         stats
     }
 
+    /// Merges map fruits that overlap more than two real fruits can: same class, centres
+    /// closer than [`DUPLICATE_OVERLAP`] × the sum of their radii. Such pairs come from two
+    /// boxes one scan gave one fruit, or from a fit that moved a fruit onto another entry of
+    /// it. The older fruit (lower id) takes the other's observations, returns and weight;
+    /// their detections' estimates are fused by weight; a sphere fit of either holds until the
+    /// next refit. Returns how many fruits were merged away.
+    pub fn merge_overlapping(&mut self) -> usize {
+        let mut merged = 0;
+        'again: loop {
+            for i in 0..self.fruits.len() {
+                for j in i + 1..self.fruits.len() {
+                    let (a, b) = (&self.fruits[i], &self.fruits[j]);
+                    let gap = (Vector3::from(a.center) - Vector3::from(b.center)).norm();
+                    if a.class == b.class && gap < DUPLICATE_OVERLAP * (a.diameter + b.diameter) / 2.0 {
+                        let other = self.fruits.remove(j);
+                        let views = self.returns.remove(&other.id).unwrap_or_default();
+                        let keep = &mut self.fruits[i];
+                        absorb(keep, &other, self.params.merge);
+                        // A pose both saw is kept once (its rays would count twice).
+                        let kept = self.returns.entry(keep.id).or_default();
+                        let fresh: Vec<ViewRays> = views.into_iter().filter(|v| !kept.iter().any(|k| k.same_pose(v))).collect();
+                        kept.extend(fresh);
+                        if kept.len() > SPHERE_FIT_VIEWS {
+                            kept.drain(..kept.len() - SPHERE_FIT_VIEWS);
+                        }
+                        merged += 1;
+                        continue 'again;
+                    }
+                }
+            }
+            return merged;
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.fruits.len()
     }
@@ -267,6 +304,43 @@ impl FruitMap {
     pub fn is_empty(&self) -> bool {
         self.fruits.is_empty()
     }
+}
+
+/// Two map fruits whose centres are closer than this share of the sum of their radii are
+/// one fruit: real fruits touch at most (distance = the sum), and even with a centimetre's
+/// error each two touching apples stay well above half of it.
+pub const DUPLICATE_OVERLAP: f64 = 0.5;
+
+/// `keep` takes `other`'s evidence (ids lower first, so `keep` is the older entry); their
+/// detections' estimates combine as `merge` combines a fruit's detections.
+fn absorb(keep: &mut MapFruit, other: &MapFruit, merge: MergeMode) {
+    let total = keep.weight + other.weight;
+    match merge {
+        MergeMode::Nms if other.score > keep.score => {
+            (keep.detected_center, keep.detected_diameter, keep.size) = (other.detected_center, other.detected_diameter, other.size);
+        }
+        MergeMode::Nms => {}
+        MergeMode::Fusion => {
+            let mix = |a: f64, b: f64| (a * keep.weight + b * other.weight) / total;
+            let (c, o) = (keep.detected_center, other.detected_center);
+            keep.detected_center = [mix(c[0], o[0]), mix(c[1], o[1]), mix(c[2], o[2])];
+            keep.detected_diameter = mix(keep.detected_diameter, other.detected_diameter);
+            keep.size = [mix(keep.size[0], other.size[0]), mix(keep.size[1], other.size[1]), mix(keep.size[2], other.size[2])];
+        }
+    }
+    if !keep.sphere_fit && other.sphere_fit {
+        (keep.center, keep.diameter, keep.sphere_fit) = (other.center, other.diameter, true);
+    } else if !keep.sphere_fit {
+        (keep.center, keep.diameter) = (keep.detected_center, keep.detected_diameter);
+    }
+    if other.last_seen > keep.last_seen {
+        keep.occlusion = other.occlusion;
+    }
+    keep.score = keep.score.max(other.score);
+    keep.weight = total;
+    keep.observations += other.observations;
+    keep.first_seen = keep.first_seen.min(other.first_seen);
+    keep.last_seen = keep.last_seen.max(other.last_seen);
 }
 
 /// Whether a base-frame point lies within `margin` of any detected fruit's sphere: such points

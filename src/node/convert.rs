@@ -53,6 +53,7 @@ pub fn fruits_msg(p: &Perception, out: &ScanOutput) -> FruitArray {
     FruitArray {
         header: Header::new(out.stamp, &p.params.frames.base),
         fruits: p
+            .world
             .map
             .fruits
             .iter()
@@ -82,7 +83,7 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
     let header = Header::new(out.stamp, &p.params.frames.base);
     let base = Marker { header: header.clone(), pose: identity_pose([0.0; 3]), ..Default::default() };
     let mut markers = vec![Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() }];
-    for f in &p.map.fruits {
+    for f in &p.world.map.fruits {
         markers.push(Marker {
             ns: "fruits".into(),
             id: f.id as i32,
@@ -94,7 +95,7 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
             ..base.clone()
         });
     }
-    for (i, g) in p.field.gaussians.iter().enumerate() {
+    for (i, g) in p.world.field.gaussians.iter().enumerate() {
         markers.push(Marker {
             ns: "obstacles".into(),
             id: i as i32,

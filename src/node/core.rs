@@ -10,11 +10,10 @@ use std::time::Instant;
 use crate::geometry::{pose_to_iso, Iso, StaticTfTree};
 use crate::infer::refine::{return_colours, RefineParams, RefineStats, ReturnColour};
 use crate::infer::{DetectParams, Detection, Detector};
-use crate::mapping::{to_base, BaseDetection, FruitMap};
+use crate::mapping::world::{ScanReturns, World};
+use crate::mapping::{to_base, BaseDetection};
 use crate::msgs::{CameraInfo, Image, PointCloud2, PoseStamped, TFMessage};
-use crate::nbv::gaussian::ObstacleMap;
-use crate::nbv::occlusion::{FruitTarget, OcclusionField};
-use crate::nbv::planner::{plan, NbvParams, NbvResult, PlannerFruit, Robot};
+use crate::nbv::planner::{plan, NbvParams, NbvResult, Robot};
 use crate::nbv::ur5::{self, JointLimits};
 use crate::params::Params;
 use crate::sensor::camera::CameraModel;
@@ -263,6 +262,8 @@ pub struct ScanOutput {
     /// matched (zero when `refine.enabled` is false).
     pub refine_detections: RefineStats,
     pub refine_map: RefineStats,
+    /// Map fruits merged into an older entry of the same fruit after this scan.
+    pub merged_fruits: usize,
 }
 
 pub struct Perception {
@@ -274,13 +275,11 @@ pub struct Perception {
     pub executor_line: String,
     detect: DetectParams,
     refine: RefineParams,
-    pub map: FruitMap,
-    pub obstacles: ObstacleMap,
-    /// Gaussians of the obstacle map as of the last scan (for markers).
-    pub field: OcclusionField,
+    /// The fruit map, the obstacle Gaussians (`world.field`: as of the last scan, for
+    /// markers) and what the planner needs of them.
+    pub world: World,
     nbv: NbvParams,
     robot: Robot,
-    seen_occlusion: HashMap<u32, f64>,
     pub scans: u64,
     /// The detector's class names (from the weight file).
     pub classes: Vec<String>,
@@ -302,12 +301,9 @@ impl Perception {
             executor_line,
             detect: params.detect.to_detect(),
             refine: params.refine.to_refine(),
-            map: FruitMap::new(params.map.to_map()?),
-            obstacles: ObstacleMap::new(params.obstacles.to_obstacles()),
-            field: OcclusionField::new(Vec::new(), params.nbv.cull_sigma),
+            world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.fruit_margin_m),
             nbv: params.nbv.to_nbv()?,
             robot: Robot { t_tool0_camera: params.nbv.t_tool0_camera()?, limits: JointLimits::default() },
-            seen_occlusion: HashMap::new(),
             scans: 0,
             classes: weights.config.classes.clone(),
         })
@@ -361,6 +357,7 @@ impl Perception {
             times,
             refine_detections,
             refine_map: RefineStats::default(),
+            merged_fruits: 0,
         };
         match (&scan.pose, self.params.colorize.output_frame.as_str()) {
             (Some(pose), "base") => {
@@ -380,49 +377,29 @@ impl Perception {
     /// `colour`: what each Lidar return's colour says, when `refine.enabled`.
     fn update_world(&mut self, out: &mut ScanOutput, lidar_xyz: &[[f32; 3]], colour: Option<&[ReturnColour]>, t_camera_lidar: &Iso, t_base_camera: &Iso) {
         let stamp_s = out.stamp.as_secs_f64();
-        let t = Instant::now();
         let base: Vec<BaseDetection> = out.detections.iter().map(|d| to_base(d, t_base_camera)).collect();
-        self.map.update(&base, stamp_s);
-        out.map_updated = true;
-        out.times.map = ms(t);
-
         let t_base_lidar = t_base_camera * t_camera_lidar;
         let base_xyz = transform_points(lidar_xyz, &t_base_lidar);
-        if let Some(colour) = colour {
-            let t = Instant::now();
-            let o = t_base_lidar.translation.vector;
-            out.refine_map = self.map.refine(&base_xyz, colour, [o.x, o.y, o.z], stamp_s, &self.refine);
-            out.times.refine += ms(t);
-        }
+        let o = t_base_lidar.translation.vector;
+        let returns = ScanReturns { xyz: &base_xyz, colour, origin: [o.x, o.y, o.z] };
+        let seen = self.world.observe(&base, &returns, &t_base_camera.translation.vector, stamp_s, &self.refine);
+        out.map_updated = true;
+        out.refine_map = seen.refine;
+        out.merged_fruits = seen.merged;
+        out.fruit_points = seen.fruit_points;
+        out.times.map = seen.map_ms;
+        out.times.refine += seen.refine_ms;
+        out.times.obstacles = seen.obstacles_ms;
 
         let t = Instant::now();
-        let points = base_xyz.into_iter().map(|p| nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-        let (obstacle_points, fruit_points) = crate::mapping::split_scan_points(points, &self.map, &base, self.params.obstacles.fruit_margin_m);
-        self.obstacles.add_points(&obstacle_points);
-        self.field = OcclusionField::new(self.obstacles.gaussians(), self.nbv.cull_sigma);
-        out.fruit_points = fruit_points;
-        out.times.obstacles = ms(t);
-
-        let t = Instant::now();
-        let cam = t_base_camera.translation.vector;
-        for f in self.map.fruits.iter().filter(|f| f.last_seen == stamp_s) {
-            let raw = self.field.raw_occlusion(&cam, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
-            let e = self.seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
-            *e = e.min(raw);
-        }
-        let fruits: Vec<PlannerFruit> = self
-            .map
-            .fruits
-            .iter()
-            .map(|f| PlannerFruit { id: f.id, target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 }, seen_occlusion_m: self.seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY) })
-            .collect();
+        let fruits = self.world.planner_fruits();
         // The arm's joints are not an input: the IK solution of this camera pose nearest HOME
         // seeds the planner's IK (and is the fallback when nothing else is reachable).
         let tool0 = t_base_camera * self.robot.t_tool0_camera.inverse();
         let current = ur5::nearest_solution(&tool0, &ur5::HOME, &self.robot.limits);
         let joints = current.unwrap_or(ur5::HOME);
         out.nbv = (!fruits.is_empty()).then(|| {
-            let mut r = plan(&self.field, &fruits, t_base_camera, &joints, &self.robot, &self.nbv);
+            let mut r = plan(&self.world.field, &fruits, t_base_camera, &joints, &self.robot, &self.nbv);
             if current.is_none() && r.status == crate::nbv::planner::NbvStatus::FallbackCurrent {
                 r.reachable = false; // the arm cannot hold the current pose either
             }
@@ -433,7 +410,7 @@ impl Perception {
 
     /// Ids of the map fruits, in map order (the planner's result indexes these).
     pub fn fruit_ids(&self) -> Vec<u32> {
-        self.map.fruits.iter().map(|f| f.id).collect()
+        self.world.map.fruits.iter().map(|f| f.id).collect()
     }
 }
 

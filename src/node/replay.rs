@@ -35,6 +35,8 @@ pub struct ReplayReport {
     /// the map fruits each scan detected.
     pub refine_detections: RefineStats,
     pub refine_map: RefineStats,
+    /// Map fruits merged into an older entry of the same fruit (summed over the scans).
+    pub merged_fruits: u64,
     pub nbv_reachable: u64,
     /// Median milliseconds per stage over the scans.
     pub median_ms: StageTimes,
@@ -91,6 +93,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                     report.thinned_scans += u64::from(out.thinned_from.is_some());
                     report.refine_detections.add(&out.refine_detections);
                     report.refine_map.add(&out.refine_map);
+                    report.merged_fruits += out.merged_fruits as u64;
                     times.push(out.times);
                     // Outputs are stamped as the cloud; logged just after the input that completed the scan.
                     let t = log_ns + 1;
@@ -157,12 +160,12 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let scans = inputs.flush();
     handle(scans, last_log_ns, &mut perception, &mut writer, &mut report, &mut times)?;
     report.inputs = inputs.counters_now();
-    report.fruits = perception.map.len();
-    report.obstacle_gaussians = perception.obstacles.len();
+    report.fruits = perception.world.map.len();
+    report.obstacle_gaussians = perception.world.obstacles.len();
     report.median_ms = median_times(&times);
     report.accuracy = truth.map(|t| {
         let truth: Vec<([f64; 3], f64)> = t.fruits.iter().map(|f| ([f.center.x, f.center.y, f.center.z], f.diameter)).collect();
-        score_map(&truth, &perception.map.fruits)
+        score_map(&truth, &perception.world.map.fruits)
     });
     report.messages_out = writer.message_count();
     writer.finish()?;

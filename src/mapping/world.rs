@@ -1,0 +1,97 @@
+//! What the robot knows of the canopy after each scan, and how one scan updates it: the fruit
+//! map, its sphere refits, the obstacle Gaussians and each fruit's clearest view so far. The
+//! node and the closed-loop trials both run a scan through [`World::observe`], so the trials
+//! measure exactly what the node does.
+
+use super::{split_scan_points, BaseDetection, FruitMap, MapParams, MapUpdate};
+use crate::infer::refine::{RefineParams, RefineStats, ReturnColour};
+use crate::nbv::gaussian::{ObstacleMap, ObstacleParams};
+use crate::nbv::occlusion::{FruitTarget, OcclusionField};
+use crate::nbv::planner::PlannerFruit;
+use nalgebra::Vector3;
+use std::collections::HashMap;
+use std::time::Instant;
+
+/// One scan's Lidar returns in base_link, with what their colours say (None: no sphere
+/// refinement) and the Lidar's origin there.
+pub struct ScanReturns<'a> {
+    pub xyz: &'a [[f32; 3]],
+    pub colour: Option<&'a [ReturnColour]>,
+    pub origin: [f64; 3],
+}
+
+/// What one scan changed, and what each stage took (ms).
+#[derive(Debug, Clone, Default)]
+pub struct Observation {
+    pub map: MapUpdate,
+    /// The map fruits this scan detected, refitted (zero without colours).
+    pub refine: RefineStats,
+    /// Map fruits merged into an older entry of the same fruit ([`FruitMap::merge_overlapping`]).
+    pub merged: usize,
+    /// Lidar points in each map fruit in this scan (by fruit id).
+    pub fruit_points: HashMap<u32, u32>,
+    pub map_ms: f64,
+    pub refine_ms: f64,
+    pub obstacles_ms: f64,
+}
+
+pub struct World {
+    pub map: FruitMap,
+    pub obstacles: ObstacleMap,
+    /// The obstacle Gaussians as of the last scan, ready for occlusion queries.
+    pub field: OcclusionField,
+    /// Per fruit id, the smallest un-normalised occlusion of any view that detected it.
+    seen_occlusion: HashMap<u32, f64>,
+    cull_sigma: f64,
+    /// Points within a fruit's radius plus this belong to it, not to the obstacles (m).
+    fruit_margin_m: f64,
+}
+
+impl World {
+    pub fn new(map: MapParams, obstacles: ObstacleParams, cull_sigma: f64, fruit_margin_m: f64) -> Self {
+        World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), cull_sigma, fruit_margin_m }
+    }
+
+    /// One scan: its detections (base_link) join the map, the fruits they matched are refitted
+    /// to the returns when `returns.colour` is given, overlapping entries merge, the points off
+    /// the fruits grow the obstacle Gaussians, and each detected fruit's occlusion from
+    /// `camera` (base_link) is remembered for the planner.
+    pub fn observe(&mut self, detections: &[BaseDetection], returns: &ScanReturns<'_>, camera: &Vector3<f64>, stamp: f64, refine: &RefineParams) -> Observation {
+        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        let mut out = Observation::default();
+        let t = Instant::now();
+        out.map = self.map.update(detections, stamp);
+        out.map_ms = ms(t);
+        if let Some(colour) = returns.colour {
+            let t = Instant::now();
+            out.refine = self.map.refine(returns.xyz, colour, returns.origin, stamp, refine);
+            out.refine_ms = ms(t);
+        }
+        let t = Instant::now();
+        out.merged = self.map.merge_overlapping();
+        out.map_ms += ms(t);
+
+        let t = Instant::now();
+        let points = returns.xyz.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        let (obstacle_points, fruit_points) = split_scan_points(points, &self.map, detections, self.fruit_margin_m);
+        self.obstacles.add_points(&obstacle_points);
+        self.field = OcclusionField::new(self.obstacles.gaussians(), self.cull_sigma);
+        out.fruit_points = fruit_points;
+        for f in self.map.fruits.iter().filter(|f| f.last_seen == stamp) {
+            let raw = self.field.raw_occlusion(camera, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
+            let e = self.seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
+            *e = e.min(raw);
+        }
+        out.obstacles_ms = ms(t);
+        out
+    }
+
+    /// The map's fruits as the planner takes them, each with its clearest view so far.
+    pub fn planner_fruits(&self) -> Vec<PlannerFruit> {
+        self.map
+            .fruits
+            .iter()
+            .map(|f| PlannerFruit { id: f.id, target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 }, seen_occlusion_m: self.seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY) })
+            .collect()
+    }
+}
