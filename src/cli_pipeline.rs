@@ -272,7 +272,10 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     println!("  {}", r.executor);
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
     println!("  scans           {} processed ({} detections: {:?} per scan)", r.scans, r.detections, r.detections_per_scan);
-    println!("  fruit map       {} fruits ({} merged into another entry of the same fruit), {} obstacle Gaussians, {} NBV plans ({} reachable)", r.fruits, r.merged_fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable);
+    println!(
+        "  fruit map       {} fruits ({} candidates below map.min_observations; {} merged into another entry of the same fruit), {} obstacle Gaussians, {} NBV plans ({} reachable)",
+        r.fruits, r.candidate_fruits, r.merged_fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable
+    );
     if params.refine.enabled {
         let (d, m) = (r.refine_detections, r.refine_map);
         println!("  sphere refine   detections: {} fitted, {} kept as detected; map fruits: {} fitted, {} kept (summed over scans)", d.refined, d.kept, m.refined, m.kept);

@@ -205,7 +205,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         }
     }
     let truth: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
-    let score = score_map(&truth, &world.map.fruits);
+    let score = score_map(&truth, &world.map.confirmed().cloned().collect::<Vec<_>>());
     Ok(TrialResult {
         trial,
         seed,

@@ -237,7 +237,7 @@ fn det(center: [f64; 3], diameter: f64, score: f64) -> BaseDetection {
 #[test]
 fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
     for merge in [MergeMode::Nms, MergeMode::Fusion] {
-        let mut map = FruitMap::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0 });
+        let mut map = FruitMap::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 });
         // Two touching 7 cm apples and one more, seen from three views with 1 cm noise.
         let truth = [[1.0, 0.0, 0.3], [1.0, 0.07, 0.3], [1.1, -0.2, 0.4]];
         let noise = [[0.006, -0.004, 0.003], [-0.005, 0.006, -0.004], [0.003, 0.002, -0.006]];
@@ -258,8 +258,8 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
         }
     }
     // NMS keeps the most confident estimate; fusion averages.
-    let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2, refined_weight: 10.0 });
-    let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2, refined_weight: 10.0 });
+    let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 });
+    let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 });
     for (c, s) in [([1.0, 0.0, 0.3], 0.9), ([1.01, 0.0, 0.3], 0.5)] {
         nms.update(&[det(c, 0.07, s)], 0.0);
         fusion.update(&[det(c, 0.07, s)], 0.0);
@@ -282,7 +282,7 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
     use ff3d::mapping::world::{ScanReturns, World};
     let refine = ff3d::params::Params::default().refine.to_refine();
     for merge in [MergeMode::Nms, MergeMode::Fusion] {
-        let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0 }, Default::default(), 5.0, 0.01);
+        let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 }, Default::default(), 5.0, 0.01);
         let none = ScanReturns { xyz: &[], colour: None, origin: [0.0; 3] };
         // One scan boxes one apple twice, 2 cm apart (a map fruit takes one detection a scan).
         let seen = world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.02, 0.0, 0.3], 0.07, 0.6)], &none, &Vector3::zeros(), 0.0, &refine);
@@ -307,4 +307,14 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
         let ids: Vec<u32> = world.planner_fruits().iter().map(|f| f.id).collect();
         assert_eq!(ids, world.map.fruits.iter().map(|f| f.id).collect::<Vec<_>>());
     }
+}
+
+#[test]
+fn a_fruit_is_reported_once_min_observations_scans_detected_it() {
+    let mut map = FruitMap::new(MapParams { min_observations: 2, ..MapParams::default() });
+    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.1, -0.2, 0.4], 0.07, 0.3)], 0.0);
+    assert_eq!((map.len(), map.confirmed().count()), (2, 0), "one scan: two candidates");
+    map.update(&[det([1.002, 0.0, 0.3], 0.07, 0.8)], 1.0);
+    let confirmed: Vec<u32> = map.confirmed().map(|f| f.id).collect();
+    assert_eq!((map.len(), confirmed), (2, vec![1]), "the fruit seen twice is reported, the other stays a candidate");
 }

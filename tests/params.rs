@@ -52,6 +52,7 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("refine.min_visible:=1.5").contains("refine.min_visible"));
     assert!(bad("refine.range_noise_m:=0").contains("refine.range_noise_m"));
     assert!(bad("map.refined_weight:=-1").contains("map.refined_weight"));
+    assert!(bad("map.min_observations:=0").contains("map.min_observations"));
 }
 
 #[test]

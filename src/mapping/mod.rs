@@ -27,6 +27,8 @@ pub struct MapParams {
     /// Fusion weight of a sphere-fitted detection relative to a network box of the same score
     /// and visibility (about their precisions' ratio).
     pub refined_weight: f64,
+    /// Scans that must detect a fruit before it is reported ([`FruitMap::confirmed`]).
+    pub min_observations: u32,
 }
 
 impl Default for MapParams {
@@ -295,6 +297,12 @@ impl FruitMap {
             }
             return merged;
         }
+    }
+
+    /// The fruits detected in at least `min_observations` scans: what the map reports. The
+    /// others are candidates, kept (and planned for) until more scans confirm them.
+    pub fn confirmed(&self) -> impl Iterator<Item = &MapFruit> {
+        self.fruits.iter().filter(|f| f.observations >= self.params.min_observations)
     }
 
     pub fn len(&self) -> usize {

@@ -55,8 +55,7 @@ pub fn fruits_msg(p: &Perception, out: &ScanOutput) -> FruitArray {
         fruits: p
             .world
             .map
-            .fruits
-            .iter()
+            .confirmed()
             .map(|f| Fruit {
                 id: f.id,
                 class_id: classes.get(f.class).cloned().unwrap_or_else(|| f.class.to_string()),
@@ -83,7 +82,7 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
     let header = Header::new(out.stamp, &p.params.frames.base);
     let base = Marker { header: header.clone(), pose: identity_pose([0.0; 3]), ..Default::default() };
     let mut markers = vec![Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() }];
-    for f in &p.world.map.fruits {
+    for f in p.world.map.confirmed() {
         markers.push(Marker {
             ns: "fruits".into(),
             id: f.id as i32,

@@ -26,7 +26,9 @@ pub struct ReplayReport {
     pub detections: u64,
     /// Detections per scan, in order.
     pub detections_per_scan: Vec<usize>,
+    /// Map fruits reported (`map.min_observations` reached) and the candidates besides.
     pub fruits: usize,
+    pub candidate_fruits: usize,
     pub obstacle_gaussians: usize,
     pub nbv_plans: u64,
     /// Scans thinned to detect.max_points before detection.
@@ -160,12 +162,13 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let scans = inputs.flush();
     handle(scans, last_log_ns, &mut perception, &mut writer, &mut report, &mut times)?;
     report.inputs = inputs.counters_now();
-    report.fruits = perception.world.map.len();
+    report.fruits = perception.world.map.confirmed().count();
+    report.candidate_fruits = perception.world.map.len() - report.fruits;
     report.obstacle_gaussians = perception.world.obstacles.len();
     report.median_ms = median_times(&times);
     report.accuracy = truth.map(|t| {
         let truth: Vec<([f64; 3], f64)> = t.fruits.iter().map(|f| ([f.center.x, f.center.y, f.center.z], f.diameter)).collect();
-        score_map(&truth, &perception.world.map.fruits)
+        score_map(&truth, &perception.world.map.confirmed().cloned().collect::<Vec<_>>())
     });
     report.messages_out = writer.message_count();
     writer.finish()?;
