@@ -288,9 +288,14 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
         let seen = world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.02, 0.0, 0.3], 0.07, 0.6)], &none, &Vector3::zeros(), 0.0, &refine);
         assert_eq!((seen.map.added, seen.merged, world.map.len()), (2, 1, 1), "{merge:?}");
         let f = &world.map.fruits[0];
-        assert_eq!((f.id, f.observations, f.score), (1, 2, 0.8));
+        // One scan, so one observation.
+        assert_eq!((f.id, f.observations, f.score), (1, 1, 0.8));
         let expect = if merge == MergeMode::Nms { 1.0 } else { (0.8 * 1.0 + 0.6 * 1.02) / 1.4 };
         assert!((f.center[0] - expect).abs() < 1e-12, "{merge:?}: {}", f.center[0]);
+        // A small box inside it in a later scan matches no fruit (IoU 0.08), and merges: a
+        // second scan.
+        let seen = world.observe(&[det([1.005, 0.0, 0.3], 0.03, 0.5)], &none, &Vector3::zeros(), 0.5, &refine);
+        assert_eq!((seen.map.added, seen.merged, world.map.fruits[0].observations), (1, 1, 2), "{merge:?}");
         // Two touching 7 cm apples, each estimate 1.5 cm toward the other, stay two; so do
         // fruits of different classes at one place.
         let mut other = det([1.2, 0.3, 0.3], 0.07, 0.7);
@@ -302,7 +307,7 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
         twin.class = 0;
         world.observe(&[twin], &none, &Vector3::zeros(), 2.0, &refine);
         assert_eq!(world.map.len(), 5);
-        assert_eq!(world.map.merge_overlapping(), 0);
+        assert!(world.map.merge_overlapping().is_empty());
         // The planner sees every map fruit, by id.
         let ids: Vec<u32> = world.planner_fruits().iter().map(|f| f.id).collect();
         assert_eq!(ids, world.map.fruits.iter().map(|f| f.id).collect::<Vec<_>>());

@@ -69,8 +69,12 @@ pub struct MapFruit {
     pub score: f64,
     /// Predicted occlusion of the estimate kept (NMS) or of the latest view (fusion).
     pub occlusion: f64,
-    /// Views that detected it.
+    /// Scans that detected it.
     pub observations: u32,
+    /// Stamps of the latest scans that detected it (at most [`RECENT_STAMPS`]): when two
+    /// entries of one fruit merge, a scan both were detected in counts once.
+    #[serde(skip)]
+    pub recent_stamps: Vec<f64>,
     /// Stamp (s) of the first and latest views that detected it.
     pub first_seen: f64,
     pub last_seen: f64,
@@ -181,6 +185,7 @@ impl FruitMap {
                     f.score = f.score.max(d.score);
                     f.weight += w;
                     f.observations += 1;
+                    note_stamp(&mut f.recent_stamps, stamp);
                     f.last_seen = stamp;
                 }
                 None => {
@@ -194,6 +199,7 @@ impl FruitMap {
                         score: d.score,
                         occlusion: d.occlusion,
                         observations: 1,
+                        recent_stamps: vec![stamp],
                         first_seen: stamp,
                         last_seen: stamp,
                         weight: w,
@@ -270,9 +276,9 @@ impl FruitMap {
     /// boxes one scan gave one fruit, or from a fit that moved a fruit onto another entry of
     /// it. The older fruit (lower id) takes the other's observations, returns and weight;
     /// their detections' estimates are fused by weight; a sphere fit of either holds until the
-    /// next refit. Returns how many fruits were merged away.
-    pub fn merge_overlapping(&mut self) -> usize {
-        let mut merged = 0;
+    /// next refit. Returns the pairs (kept id, merged-away id).
+    pub fn merge_overlapping(&mut self) -> Vec<(u32, u32)> {
+        let mut merged = Vec::new();
         'again: loop {
             for i in 0..self.fruits.len() {
                 for j in i + 1..self.fruits.len() {
@@ -290,7 +296,7 @@ impl FruitMap {
                         if kept.len() > SPHERE_FIT_VIEWS {
                             kept.drain(..kept.len() - SPHERE_FIT_VIEWS);
                         }
-                        merged += 1;
+                        merged.push((keep.id, other.id));
                         continue 'again;
                     }
                 }
@@ -319,6 +325,19 @@ impl FruitMap {
 /// error each two touching apples stay well above half of it.
 pub const DUPLICATE_OVERLAP: f64 = 0.5;
 
+/// Scan stamps a map fruit remembers, to count a scan once when two entries merge (entries
+/// of one fruit come from the same or nearby scans).
+pub const RECENT_STAMPS: usize = 32;
+
+fn note_stamp(stamps: &mut Vec<f64>, stamp: f64) {
+    if !stamps.contains(&stamp) {
+        stamps.push(stamp);
+    }
+    if stamps.len() > RECENT_STAMPS {
+        stamps.remove(0);
+    }
+}
+
 /// `keep` takes `other`'s evidence (ids lower first, so `keep` is the older entry); their
 /// detections' estimates combine as `merge` combines a fruit's detections.
 fn absorb(keep: &mut MapFruit, other: &MapFruit, merge: MergeMode) {
@@ -346,7 +365,13 @@ fn absorb(keep: &mut MapFruit, other: &MapFruit, merge: MergeMode) {
     }
     keep.score = keep.score.max(other.score);
     keep.weight = total;
-    keep.observations += other.observations;
+    let shared = other.recent_stamps.iter().filter(|s| keep.recent_stamps.contains(s)).count() as u32;
+    keep.observations = (keep.observations + other.observations).saturating_sub(shared).max(keep.observations.max(other.observations));
+    let mut stamps = keep.recent_stamps.clone();
+    stamps.extend(other.recent_stamps.iter().filter(|s| !keep.recent_stamps.contains(s)));
+    stamps.sort_by(f64::total_cmp);
+    stamps.drain(..stamps.len().saturating_sub(RECENT_STAMPS));
+    keep.recent_stamps = stamps;
     keep.first_seen = keep.first_seen.min(other.first_seen);
     keep.last_seen = keep.last_seen.max(other.last_seen);
 }

@@ -68,7 +68,15 @@ impl World {
             out.refine_ms = ms(t);
         }
         let t = Instant::now();
-        out.merged = self.map.merge_overlapping();
+        let merged = self.map.merge_overlapping();
+        // The kept entry has had the clearer of the two views.
+        for (kept, gone) in &merged {
+            if let Some(o) = self.seen_occlusion.remove(gone) {
+                let e = self.seen_occlusion.entry(*kept).or_insert(f64::INFINITY);
+                *e = e.min(o);
+            }
+        }
+        out.merged = merged.len();
         out.map_ms += ms(t);
 
         let t = Instant::now();
