@@ -144,24 +144,24 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let mut seen = std::collections::HashSet::new();
     let mut detected = std::collections::HashSet::new();
     for v in 0..views {
-        let c = session.camera_at(&joints).translation.vector;
+        let t_base_camera = session.camera_at(&joints);
+        let c = t_base_camera.translation.vector;
         camera_path.push([c.x, c.y, c.z]);
         // The arm holds each pose for `scans_per_view` Lidar scans (the rosette's phase moves on).
-        let mut last = None;
         for scan in v * scans_per_view..(v + 1) * scans_per_view {
             let view = session.simulate_view(scan, joints)?;
             seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
             let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
-            let colour = return_colours(view.lidar.points.len(), &colored, params.refine.min_red_ratio);
+            let colour = params.refine.enabled.then(|| return_colours(view.lidar.points.len(), &colored, params.refine.min_red_ratio));
             let dets = match detector {
                 Detector::Model(model, dp) => {
                     let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
                     let mut dets = model.detect(&colored.xyz, &rgb, dp).map_err(|e| e.to_string())?;
-                    if params.refine.enabled {
+                    if let Some(colour) = &colour {
                         let t_camera_lidar = &session.t_camera_lidar_published;
                         let xyz = transform_points(&view.lidar.points, t_camera_lidar);
                         let o = t_camera_lidar.translation.vector;
-                        refine_detections(&mut dets, &xyz, &colour, [o.x, o.y, o.z], &refine);
+                        refine_detections(&mut dets, &xyz, colour, [o.x, o.y, o.z], &refine);
                     }
                     dets
                 }
@@ -178,12 +178,10 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
             let base_xyz = transform_points(&view.lidar.points, &t_base_lidar);
             let o = t_base_lidar.translation.vector;
-            let returns = ScanReturns { xyz: &base_xyz, colour: params.refine.enabled.then_some(colour.as_slice()), origin: [o.x, o.y, o.z] };
+            let returns = ScanReturns { xyz: &base_xyz, colour: colour.as_deref(), origin: [o.x, o.y, o.z] };
             world.observe(&base, &returns, &view.t_base_camera.translation.vector, stamp, &refine);
             truth = view.truth.clone();
-            last = Some(view.t_base_camera);
         }
-        let t_base_camera = last.expect("scans_per_view is at least 1");
         if v + 1 == views {
             break;
         }
@@ -205,7 +203,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         }
     }
     let truth: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
-    let score = score_map(&truth, &world.map.confirmed().cloned().collect::<Vec<_>>());
+    let score = score_map(&truth, world.map.confirmed());
     Ok(TrialResult {
         trial,
         seed,
@@ -260,7 +258,8 @@ fn diameter_cube(centre: [f64; 3], diameter: f64) -> Box3 {
 
 /// Greedy one-to-one matching by IoU of the diameter cubes (at least 0.25, the detection
 /// protocol's threshold): each true fruit (centre, diameter) is found by at most one map fruit.
-pub fn score_map(truth: &[([f64; 3], f64)], fruits: &[crate::mapping::MapFruit]) -> MapScore {
+pub fn score_map<'a>(truth: &[([f64; 3], f64)], fruits: impl IntoIterator<Item = &'a crate::mapping::MapFruit>) -> MapScore {
+    let fruits: Vec<&crate::mapping::MapFruit> = fruits.into_iter().collect();
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, t) in truth.iter().enumerate() {
         for (j, f) in fruits.iter().enumerate() {

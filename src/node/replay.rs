@@ -168,7 +168,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     report.median_ms = median_times(&times);
     report.accuracy = truth.map(|t| {
         let truth: Vec<([f64; 3], f64)> = t.fruits.iter().map(|f| ([f.center.x, f.center.y, f.center.z], f.diameter)).collect();
-        score_map(&truth, &perception.world.map.confirmed().cloned().collect::<Vec<_>>())
+        score_map(&truth, perception.world.map.confirmed())
     });
     report.messages_out = writer.message_count();
     writer.finish()?;
