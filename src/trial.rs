@@ -152,7 +152,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             let view = session.simulate_view(scan, joints)?;
             seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
             let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
-            let colour = params.refine.enabled.then(|| return_colours(view.lidar.points.len(), &colored, params.refine.min_red_ratio));
+            let colour = params.refine.enabled.then(|| return_colours(view.lidar.points.len(), &colored, &refine));
             let dets = match detector {
                 Detector::Model(model, dp) => {
                     let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();

@@ -219,3 +219,54 @@ fn refinement_lowers_the_oracles_map_error_in_closed_loop_trials() {
     }
     assert!(err_on < err_off, "mean centre error with refinement {:.1} mm, without {:.1} mm", err_on / 2.0, err_off / 2.0);
 }
+
+/// The fruit-colour test against the simulator's truth of what each Lidar return hit, for
+/// the coloured returns within 4 cm of an apple's surface (the ones a fit looks at): apples
+/// pass, and bark, stems and leaves mostly do not. Bark and stems lean red, so the red ratio
+/// alone passes them; the saturation test is what rejects them.
+#[test]
+fn the_fruit_colour_test_passes_apples_and_rejects_bark_near_them() {
+    use ff3d::infer::refine::may_be_fruit;
+    use ff3d::sim::world::Kind;
+    let sim = ff3d::params::Params::default();
+    let with = params();
+    let without = RefineParams { min_saturation: 0.0, ..params() };
+    // (returns, passed with the saturation test, passed without) per kind.
+    let mut counts: std::collections::BTreeMap<&str, [usize; 3]> = Default::default();
+    for seed in [7100u64, 7101] {
+        let session = ff3d::sim::scenario::Session::new(&ff3d::sim::scenario::SimConfig::default(), seed).unwrap();
+        for pose in session.scan_path(2) {
+            let joints = session.reach(&pose, &ff3d::nbv::ur5::HOME).expect("the scan path is reachable");
+            let view = session.simulate_view(0, joints).unwrap();
+            let (colored, _) = ff3d::sim::output::colorize_view(&session, &view, &sim);
+            let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
+            for (i, rgb) in colored.source_index.iter().zip(&colored.rgb) {
+                let p = view.lidar.points[*i as usize];
+                let p = t_base_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                if !session.scene.apples.iter().any(|a| (a.centre - p).norm() < a.radius + 0.04) {
+                    continue;
+                }
+                let kind = match view.lidar.primitive[*i as usize].map(|k| session.scene.world.primitives[k as usize].kind) {
+                    Some(Kind::Apple(_)) => "apple",
+                    Some(Kind::Bark) | Some(Kind::Stem) => "bark and stems",
+                    Some(Kind::Leaf { .. }) => "leaves",
+                    _ => "other",
+                };
+                let c = counts.entry(kind).or_default();
+                c[0] += 1;
+                c[1] += may_be_fruit(*rgb, &with) as usize;
+                c[2] += may_be_fruit(*rgb, &without) as usize;
+            }
+        }
+    }
+    let share = |kind: &str, k: usize| {
+        let c = counts[kind];
+        assert!(c[0] > 200, "{kind}: only {} returns near the apples", c[0]);
+        c[k] as f64 / c[0] as f64
+    };
+    assert!(share("apple", 1) > 0.93, "apples passed: {:.3} ({counts:?})", share("apple", 1));
+    assert!(share("apple", 2) - share("apple", 1) < 0.01, "the saturation test rejects apples ({counts:?})");
+    assert!(share("bark and stems", 2) > 0.5, "bark passes the red ratio alone ({counts:?})");
+    assert!(share("bark and stems", 1) < 0.15, "bark and stems passed: {:.3} ({counts:?})", share("bark and stems", 1));
+    assert!(share("leaves", 1) < 0.05, "leaves passed: {:.3} ({counts:?})", share("leaves", 1));
+}

@@ -25,6 +25,10 @@ pub struct RefineParams {
     /// yellow apples: 0.45 and more; green leaves: 0.35–0.40); 0 treats every colour alike
     /// (green varieties).
     pub min_red_ratio: f64,
+    /// Returns whose colour has HSV saturation (max − min) / max below this are not the
+    /// fruit's: bark, stems and soil are brown but dull (about 0.37), ripe apples vivid
+    /// (yellow-green 0.46, red 0.7); 0 turns the test off.
+    pub min_saturation: f64,
     /// Fits whose visible fraction (supporting returns over covered rays) is below this in
     /// every view are not trusted: the sphere may have slid under an occluder.
     pub min_visible: f64,
@@ -58,17 +62,27 @@ pub enum ReturnColour {
 }
 
 /// What each of a scan's `returns` Lidar returns' colour says (`colored`: the colouriser's
-/// output for them; the uncoloured ones are `Unknown`). The fits take every return, not only
-/// the coloured ones: the parallax test hides the returns with the largest range noise, so
-/// the coloured ones alone lie in front of the surface on average.
-pub fn return_colours(returns: usize, colored: &crate::sensor::colorize::ColoredPoints, min_red_ratio: f64) -> Vec<ReturnColour> {
+/// output for them; the uncoloured ones are `Unknown`), by `params.min_red_ratio` and
+/// `params.min_saturation`. The fits take every return, not only the coloured ones: the
+/// parallax test hides the returns with the largest range noise, so the coloured ones alone
+/// lie in front of the surface on average.
+pub fn return_colours(returns: usize, colored: &crate::sensor::colorize::ColoredPoints, params: &RefineParams) -> Vec<ReturnColour> {
     let mut colour = vec![ReturnColour::Unknown; returns];
     for (i, c) in colored.source_index.iter().zip(&colored.rgb) {
         if let Some(slot) = colour.get_mut(*i as usize) {
-            *slot = if c[0] as f64 >= min_red_ratio * (c[0] as f64 + c[1] as f64) { ReturnColour::Fruit } else { ReturnColour::Other };
+            *slot = if may_be_fruit(*c, params) { ReturnColour::Fruit } else { ReturnColour::Other };
         }
     }
     colour
+}
+
+/// Whether an sRGB colour may be the fruit's: red enough against green (not a leaf) and
+/// saturated enough (not bark, a stem or soil, whose browns also lean red).
+pub fn may_be_fruit(rgb: [u8; 3], params: &RefineParams) -> bool {
+    let [r, g, b] = rgb.map(f64::from);
+    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+    let saturation = if max > 0.0 { (max - min) / max } else { 0.0 };
+    r >= params.min_red_ratio * (r + g) && saturation >= params.min_saturation
 }
 
 /// One Lidar return seen from the sensor origin: unit direction and measured range.
