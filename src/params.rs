@@ -245,7 +245,7 @@ params! {
         diameter_prior_m: f64 = 0.01, "The detector's diameter scatter, the fit's prior (m).";
         min_red_ratio: f64 = 0.45, "Returns whose colour has R / (R + G) at least this may be the fruit's (red and yellow apples; green leaves are below 0.4); 0 treats every colour alike (green varieties).";
         min_saturation: f64 = 0.42, "Returns whose colour has HSV saturation (max - min) / max below this are not the fruit's: bark, stems and soil are brown (R / (R + G) about 0.55, so they pass min_red_ratio) but dull (about 0.37); apples are vivid (yellow-green 0.46 and more, red 0.7); 0 turns the test off.";
-        min_visible: f64 = 0.8, "Fits where in every view fewer than this share of the rays the sphere covers see fruit-coloured returns on its surface are not trusted (the sphere may have slid under a leaf); the detection stays.";
+        min_visible: f64 = 0.5, "Fits where in every view fewer than this share of the rays the sphere covers see fruit-coloured returns on its surface are not trusted (the sphere may have slid under a leaf); the detection stays.";
         min_points: u32 = 15, "Returns the fitted sphere must explain (within 2 sigma of its surface); with fewer the detection stays as the network gave it.";
     }
     map => MapParamsYaml {

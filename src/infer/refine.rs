@@ -101,8 +101,6 @@ const BEHIND_DENSITY: f64 = 0.02;
 /// Width (m) of the soft silhouette edge, about the spacing of neighbouring returns' feet;
 /// keeps the objective continuous as rays enter and leave the sphere.
 const EDGE_SOFTNESS_M: f64 = 0.001;
-/// −ln of a return's density when no sphere covers its ray.
-const UNCOVERED_NLL: f64 = -std::f64::consts::LN_2; // −ln(OTHER_DENSITY)
 /// Rays one view gives a fit at most (evenly thinned beyond): the range noise averages down
 /// as 1/√n, so more add little precision and cost time.
 const MAX_RAYS_PER_VIEW: usize = 800;
@@ -113,18 +111,21 @@ const SAME_POSE_M: f64 = 0.002;
 /// Rays farther than this from the detection's sphere (beyond its radius) are not looked at.
 const RAY_MARGIN_M: f64 = 0.025;
 
-/// Negative log-likelihood of one return given the sphere (centre `q` relative to the
-/// sensor origin, radius `r`).
-fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, sigma: f64) -> f64 {
+/// Where a sphere (centre `q` relative to the sensor origin, radius `r`) meets a ray: how
+/// much its soft silhouette covers the ray (0..1) and the first hit (at and beyond the
+/// silhouette, the tangent point); None well outside the silhouette.
+fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray) -> Option<(f64, f64)> {
     let along = ray.dir.dot(q);
     let perp2 = (q.norm_squared() - along * along).max(0.0);
     let edge = (perp2.sqrt() - r) / EDGE_SOFTNESS_M;
     if edge > 30.0 {
-        return UNCOVERED_NLL; // well outside the silhouette: the sphere does not explain it
+        return None;
     }
-    let cover = 1.0 / (1.0 + edge.exp());
-    // First hit; at and beyond the silhouette, the tangent point.
-    let t = along - (r * r - perp2).max(0.0).sqrt();
+    Some((1.0 / (1.0 + edge.exp()), along - (r * r - perp2).max(0.0).sqrt()))
+}
+
+/// Density (1/m) of a ray's return given a sphere that covers the ray, first hit at `t`.
+fn covered_density(ray: &Ray, t: f64, sigma: f64) -> f64 {
     let z = (ray.range - t) / sigma;
     // A fruit-coloured return on a covered ray is the fruit's (range noise both ways); any
     // other colour is something in front of it; an unseen colour, either, evenly.
@@ -135,8 +136,44 @@ fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, sigma: f64) -> f64 {
         ReturnColour::Other => in_front(),
         ReturnColour::Unknown => 0.5 * (fruit() + in_front()),
     };
-    let p = cover * (covered + BEHIND_DENSITY) + (1.0 - cover) * OTHER_DENSITY;
-    -p.ln()
+    covered + BEHIND_DENSITY
+}
+
+/// How a ray's return is explained where the fitted sphere does not: by the neighbouring
+/// fruit that covers the ray (its density; `hit`, where it is first hit when it covers the
+/// ray), or by the background.
+#[derive(Debug, Clone, Copy)]
+struct Elsewhere {
+    density: f64,
+    hit: f64,
+}
+
+const BACKGROUND: Elsewhere = Elsewhere { density: OTHER_DENSITY, hit: f64::INFINITY };
+
+impl Elsewhere {
+    /// The explanation of `ray` (from `origin`) by the first of `neighbours` it meets.
+    fn of(ray: &Ray, origin: &Vector3<f64>, neighbours: &[Neighbour], sigma: f64) -> Elsewhere {
+        let mut best = BACKGROUND;
+        for n in neighbours {
+            if let Some((cover, t)) = silhouette(&(n.centre - origin), n.radius, ray) {
+                let candidate = Elsewhere { density: cover * covered_density(ray, t, sigma) + (1.0 - cover) * OTHER_DENSITY, hit: if cover > 0.5 { t } else { f64::INFINITY } };
+                if candidate.hit < best.hit || (best.hit.is_infinite() && candidate.density > best.density) {
+                    best = candidate;
+                }
+            }
+        }
+        best
+    }
+}
+
+/// Negative log-likelihood of one return given the sphere (centre `q` relative to the
+/// sensor origin, radius `r`) and what explains it elsewhere. A neighbour in front of the
+/// sphere on the ray hides the sphere there.
+fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, sigma: f64, elsewhere: &Elsewhere) -> f64 {
+    match silhouette(q, r, ray) {
+        Some((cover, t)) if elsewhere.hit >= t => -(cover * covered_density(ray, t, sigma) + (1.0 - cover) * elsewhere.density).ln(),
+        _ => -elsewhere.density.ln(),
+    }
 }
 
 /// A sphere fitted to the rays of one or more views.
@@ -228,9 +265,32 @@ impl ViewRays {
     }
 }
 
+/// Another fruit near the one fitted, as currently estimated: the rays it covers are its to
+/// explain, so a fit neither grows onto a neighbour's returns nor counts a ray the
+/// neighbour hides it on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbour {
+    pub centre: Vector3<f64>,
+    pub radius: f64,
+}
+
+impl Neighbour {
+    /// The fruits (centre, diameter) whose spheres reach within `reach` of `centre`, bar the
+    /// one at `index` itself.
+    pub fn near(fruits: impl IntoIterator<Item = ([f64; 3], f64)>, index: usize, centre: Vector3<f64>, reach: f64) -> Vec<Neighbour> {
+        fruits
+            .into_iter()
+            .enumerate()
+            .filter(|(j, _)| *j != index)
+            .map(|(_, (c, d))| Neighbour { centre: Vector3::from(c), radius: d / 2.0 })
+            .filter(|n| n.radius > 0.0 && (n.centre - centre).norm() < reach + n.radius)
+            .collect()
+    }
+}
+
 /// The sphere fit when it is trusted (enough returns, some view saw it whole enough).
-pub fn refine_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_diameter: f64, params: &RefineParams) -> Option<SphereFit> {
-    fit_sphere_views(views, prior_centre, prior_diameter, params).filter(|f| f.accepted(params))
+pub fn refine_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_diameter: f64, neighbours: &[Neighbour], params: &RefineParams) -> Option<SphereFit> {
+    fit_sphere_views(views, prior_centre, prior_diameter, neighbours, params).filter(|f| f.accepted(params))
 }
 
 /// How far beyond the prior's radius a fit may use rays (and so reach): the rays looked at.
@@ -241,14 +301,18 @@ pub fn reach(prior_diameter: f64) -> f64 {
 /// Refines each detection's centre and diameter in place (`xyz`, `colour`: the scan's returns
 /// in the detections' frame, colours from [`return_colours`]; `sensor_origin`: the Lidar's origin in
 /// that frame). The box becomes the cube of the new diameter; score, class and occlusion stay.
+/// The scan's other detections are each fit's neighbours.
 pub fn refine_detections(detections: &mut [Detection], xyz: &[[f32; 3]], colour: &[ReturnColour], sensor_origin: [f64; 3], params: &RefineParams) -> RefineStats {
     use rayon::prelude::*;
     let fits: Vec<Option<SphereFit>> = detections
         .par_iter()
-        .map(|d| {
+        .enumerate()
+        .map(|(i, d)| {
             let centre = Vector3::from(d.center);
-            let view = ViewRays::select(xyz, colour, Vector3::from(sensor_origin), centre, reach(d.diameter), params.range_noise_m);
-            refine_views(&[view], centre, d.diameter, params)
+            let reach = reach(d.diameter);
+            let view = ViewRays::select(xyz, colour, Vector3::from(sensor_origin), centre, reach, params.range_noise_m);
+            let neighbours = Neighbour::near(detections.iter().map(|o| (o.center, o.diameter)), i, centre, reach);
+            refine_views(&[view], centre, d.diameter, &neighbours, params)
         })
         .collect();
     let mut stats = RefineStats::default();
@@ -271,19 +335,22 @@ pub fn refine_detections(detections: &mut [Detection], xyz: &[[f32; 3]], colour:
 pub fn fit_sphere(d: &Detection, xyz: &[[f32; 3]], colour: &[ReturnColour], sensor_origin: [f64; 3], params: &RefineParams) -> Option<SphereFit> {
     let centre = Vector3::from(d.center);
     let view = ViewRays::select(xyz, colour, Vector3::from(sensor_origin), centre, reach(d.diameter), params.range_noise_m);
-    fit_sphere_views(&[view], centre, d.diameter, params)
+    fit_sphere_views(&[view], centre, d.diameter, &[], params)
 }
 
 /// The sphere that best explains the rays of every view given, with the prior (centre,
 /// diameter) from the detections; None when fewer than `min_points` rays were given or the
-/// prior is degenerate. The rays should come from [`ViewRays::select`] about the same prior.
-pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_diameter: f64, params: &RefineParams) -> Option<SphereFit> {
+/// prior is degenerate. The rays should come from [`ViewRays::select`] about the same prior;
+/// the rays `neighbours` cover are theirs to explain.
+pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_diameter: f64, neighbours: &[Neighbour], params: &RefineParams) -> Option<SphereFit> {
     let total: usize = views.iter().map(|v| v.rays.len()).sum();
     if total < params.min_points || !(prior_diameter > 0.0) || !prior_centre.iter().all(|v| v.is_finite()) {
         return None;
     }
     let reach = reach(prior_diameter);
     let sigma = params.range_noise_m;
+    // What explains each ray where the sphere does not: fixed during the fit.
+    let elsewhere: Vec<Vec<Elsewhere>> = views.iter().map(|v| v.rays.iter().map(|ray| if neighbours.is_empty() { BACKGROUND } else { Elsewhere::of(ray, &v.origin, neighbours, sigma) }).collect()).collect();
     let objective = |x: &Vector4<f64>| -> f64 {
         let c = Vector3::new(x[0], x[1], x[2]);
         let r = x[3];
@@ -293,9 +360,10 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
         }
         let data: f64 = views
             .iter()
-            .map(|v| {
+            .zip(&elsewhere)
+            .map(|(v, e)| {
                 let q = c - v.origin;
-                v.rays.iter().map(|ray| ray_nll(&q, r, ray, sigma)).sum::<f64>()
+                v.rays.iter().zip(e).map(|(ray, e)| ray_nll(&q, r, ray, sigma, e)).sum::<f64>()
             })
             .sum();
         let prior = (c - prior_centre).norm_squared() / (2.0 * params.centre_prior_m.powi(2)) + (2.0 * r - prior_diameter).powi(2) / (2.0 * params.diameter_prior_m.powi(2));

@@ -5,7 +5,7 @@
 //! moved, the detector scored it low).
 
 use crate::geometry::boxes::{iou, Box3};
-use crate::infer::refine::{reach, refine_views, RefineParams, RefineStats, ReturnColour, ViewRays};
+use crate::infer::refine::{reach, refine_views, Neighbour, RefineParams, RefineStats, ReturnColour, ViewRays};
 use crate::infer::Detection;
 use nalgebra::{Isometry3, Point3, Vector3};
 use std::collections::HashMap;
@@ -247,7 +247,9 @@ impl FruitMap {
             .map(|i| {
                 let f = &self.fruits[*i];
                 let views = self.returns.get(&f.id).map(|v| v.as_slice()).unwrap_or_default();
-                refine_views(views, Vector3::from(f.detected_center), f.detected_diameter, params)
+                let prior = Vector3::from(f.detected_center);
+                let neighbours = Neighbour::near(self.fruits.iter().map(|o| (o.center, o.diameter)), *i, prior, reach(f.detected_diameter));
+                refine_views(views, prior, f.detected_diameter, &neighbours, params)
             })
             .collect();
         let mut stats = RefineStats::default();
