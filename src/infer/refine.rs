@@ -4,12 +4,12 @@
 //! direction exactly and its range with a known noise, and fruit are near-spherical, so a
 //! sphere fitted to the rays through and around a detection pins the fruit down better. Each
 //! ray near a detection is explained either by the sphere (its first hit, Gaussian range
-//! noise) or by something else (a leaf in front of it, the background beside it); a ray the
-//! sphere covers whose return lies well behind the sphere's surface is evidence against the
-//! sphere there, because fruit are opaque. The centre and diameter maximise this likelihood
-//! with the detection as a Gaussian prior, by Nelder–Mead over (centre, radius): four
-//! unknowns and a cheap objective, where a general optimisation crate would add more
-//! than it saves.
+//! noise) or by something else (a leaf in front of it, the background beside it, a
+//! neighbouring fruit); a ray the sphere covers whose return lies well behind the sphere's
+//! surface is evidence against the sphere there, because fruit are opaque. The centre and
+//! diameter maximise this likelihood with the detection as a Gaussian prior, by Nelder–Mead
+//! over (centre, radius): four unknowns and a cheap objective, where a general optimisation
+//! crate would add more than it saves.
 
 use super::Detection;
 use nalgebra::{Vector3, Vector4};
