@@ -350,7 +350,7 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
     let reach = reach(prior_diameter);
     let sigma = params.range_noise_m;
     // What explains each ray where the sphere does not: fixed during the fit.
-    let elsewhere: Vec<Vec<Elsewhere>> = views.iter().map(|v| v.rays.iter().map(|ray| if neighbours.is_empty() { BACKGROUND } else { Elsewhere::of(ray, &v.origin, neighbours, sigma) }).collect()).collect();
+    let elsewhere: Vec<Vec<Elsewhere>> = views.iter().map(|v| v.rays.iter().map(|ray| Elsewhere::of(ray, &v.origin, neighbours, sigma)).collect()).collect();
     let objective = |x: &Vector4<f64>| -> f64 {
         let c = Vector3::new(x[0], x[1], x[2]);
         let r = x[3];
