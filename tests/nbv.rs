@@ -165,6 +165,7 @@ fn canopy(seed: u64, n: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
             id: i,
             target: FruitTarget { center: Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 },
             seen_occlusion_m: f64::INFINITY,
+            sphere_fit: false,
         })
         .collect();
     (gaussians, fruits)
@@ -187,7 +188,7 @@ fn planner_returns_only_constrained_poses_the_ik_accepts() {
         let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
         assert_eq!(r.status, NbvStatus::Optimised, "seed {seed}");
         assert!(r.reachable && r.starts >= 2 && r.iterations > 0);
-        let targets: Vec<FruitTarget> = r.under_observed.iter().map(|i| fruits[*i].target).collect();
+        let targets: Vec<FruitTarget> = r.targets.iter().map(|i| fruits[*i].target).collect();
         let centroid = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
         let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
         let cons = Constraints::new(&params, &field, &all, Some(centroid));
@@ -197,8 +198,42 @@ fn planner_returns_only_constrained_poses_the_ik_accepts() {
         let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
         assert!((held.translation.vector - p).norm() < 1e-7 && held.rotation.angle_to(&r.camera_pose.rotation) < 1e-7);
         assert!(r.ig_after.is_finite() && r.ig_before.is_finite());
-        assert_eq!(r.occlusion_after.len(), r.under_observed.len());
+        assert_eq!(r.occlusion_after.len(), r.targets.len());
     }
+}
+
+#[test]
+fn a_sphere_fitted_fruit_is_no_target_unless_skip_fitted_is_off() {
+    let robot = robot();
+    let joints = ur5::HOME;
+    let camera = ur5::forward(&joints) * robot.t_tool0_camera;
+    let (gaussians, mut fruits) = canopy(11, 600);
+    let mut params = NbvParams::default();
+    // Low, so that most fruits of this sparse canopy count as hidden.
+    params.occlusion_threshold_m = 1e-4;
+    let field = OcclusionField::new(gaussians, params.cull_sigma);
+    let before = plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed;
+    assert!(before.len() >= 4 && before.len() < fruits.len(), "the canopy hides too few or all fruits: {before:?}");
+    // Half the hidden fruits have a trusted fit, and one fruit already seen clearly has too.
+    let fitted: Vec<usize> = before.iter().copied().step_by(2).collect();
+    for i in &fitted {
+        fruits[*i].sphere_fit = true;
+    }
+    if let Some(clear) = (0..fruits.len()).find(|i| !before.contains(i)) {
+        fruits[clear].sphere_fit = true;
+    }
+    let after = plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed;
+    let expected: Vec<usize> = before.iter().copied().filter(|i| !fitted.contains(i)).collect();
+    assert_eq!(after, expected);
+    params.skip_fitted = false;
+    assert_eq!(plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed, before, "the paper's occlusion test alone");
+    // Every hidden fruit fitted: nothing left to observe, and the view is planned for all.
+    params.skip_fitted = true;
+    for i in &before {
+        fruits[*i].sphere_fit = true;
+    }
+    let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
+    assert_eq!((r.status, r.under_observed.len(), r.targets.len()), (NbvStatus::NothingToObserve, 0, fruits.len()));
 }
 
 #[test]

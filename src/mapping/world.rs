@@ -99,7 +99,12 @@ impl World {
         self.map
             .fruits
             .iter()
-            .map(|f| PlannerFruit { id: f.id, target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 }, seen_occlusion_m: self.seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY) })
+            .map(|f| PlannerFruit {
+                id: f.id,
+                target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 },
+                seen_occlusion_m: self.seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY),
+                sphere_fit: f.sphere_fit,
+            })
             .collect()
     }
 }

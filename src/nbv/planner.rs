@@ -17,6 +17,9 @@ pub struct NbvParams {
     /// A fruit leaves the under-observed set once some view saw it with an un-normalised
     /// occlusion (Σ∫g, m) below this. Un-normalised so it does not drift as the map grows.
     pub occlusion_threshold_m: f64,
+    /// A fruit whose returns gave a trusted sphere fit ([`PlannerFruit::sphere_fit`]) leaves the
+    /// under-observed set too: its centre and size are measured, so a view spent on it is lost.
+    pub skip_fitted: bool,
     /// Gradient-ascent iterations per start (Algorithm 1's iteration threshold).
     pub iterations: u32,
     /// Starts sampled on the view sphere (plus the current camera position).
@@ -62,6 +65,9 @@ pub struct PlannerFruit {
     pub id: u32,
     pub target: FruitTarget,
     pub seen_occlusion_m: f64,
+    /// The map's centre and diameter of it come from a trusted sphere fit to its returns
+    /// (`refine.*`): some view saw it whole enough.
+    pub sphere_fit: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -84,6 +90,9 @@ pub struct NbvResult {
     pub ig_after: f64,
     /// Indices (into the input fruits) of the under-observed set.
     pub under_observed: Vec<usize>,
+    /// The fruits the view was planned for (`occlusion_before` / `_after` are theirs): the
+    /// under-observed set, or every fruit when it is empty (`NothingToObserve`).
+    pub targets: Vec<usize>,
     pub occlusion_before: Vec<f64>,
     pub occlusion_after: Vec<f64>,
     pub iterations: u32,
@@ -252,8 +261,10 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
     let p0 = camera.translation.vector;
     let n = field.len();
     let raw_now: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&p0, &f.target)).collect();
-    // A fruit leaves the set once a view (this one included) saw it clearly enough.
-    let under: Vec<usize> = (0..fruits.len()).filter(|i| fruits[*i].seen_occlusion_m.min(raw_now[*i]) >= params.occlusion_threshold_m).collect();
+    // A fruit leaves the set once a view (this one included) saw it clearly enough, or (with
+    // `skip_fitted`) once its returns fixed its centre and size.
+    let observed = |i: usize| fruits[i].seen_occlusion_m.min(raw_now[i]) < params.occlusion_threshold_m || (params.skip_fitted && fruits[i].sphere_fit);
+    let under: Vec<usize> = (0..fruits.len()).filter(|i| !observed(*i)).collect();
     let status_if_found = if under.is_empty() { NbvStatus::NothingToObserve } else { NbvStatus::Optimised };
     let chosen: Vec<usize> = if under.is_empty() { (0..fruits.len()).collect() } else { under.clone() };
     let targets: Vec<FruitTarget> = chosen.iter().map(|i| fruits[*i].target).collect();
@@ -266,7 +277,8 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
         reachable: true,
         ig_before,
         ig_after: ig_before,
-        under_observed: chosen.clone(),
+        under_observed: under,
+        targets: chosen,
         occlusion_before: occ(&p0),
         occlusion_after: occ(&p0),
         iterations: 0,

@@ -28,6 +28,10 @@ struct FruitIn {
     id: Option<u32>,
     /// Smallest un-normalised occlusion a past view saw it with (m); absent: never measured.
     seen_occlusion: Option<f64>,
+    /// Its centre and size come from a trusted sphere fit (with `nbv.skip_fitted` it is not a
+    /// target); absent: false.
+    #[serde(default)]
+    sphere_fit: bool,
 }
 
 #[derive(Deserialize)]
@@ -100,6 +104,7 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
             id: f.id.unwrap_or(i as u32),
             target: FruitTarget { center: Vector3::from(f.center), radius: f.radius },
             seen_occlusion_m: f.seen_occlusion.unwrap_or(f64::INFINITY),
+            sphere_fit: f.sphere_fit,
         });
     }
     if !scene.camera.position.iter().all(|v| v.is_finite()) {
@@ -137,6 +142,7 @@ fn result_json(r: &NbvResult, fruits: &[PlannerFruit], occlusion: Vec<f64>, raw:
         "occlusion": occlusion,
         "occlusion_unnormalised_m": raw,
         "under_observed": r.under_observed.iter().map(|i| fruits[*i].id).collect::<Vec<_>>(),
+        "targets": r.targets.iter().map(|i| fruits[*i].id).collect::<Vec<_>>(),
         "best_view": best,
         "information_gain": { "before": r.ig_before, "after": r.ig_after },
         "occlusion_after": r.occlusion_after,

@@ -134,7 +134,7 @@ pub fn nbv_msgs(p: &Perception, out: &ScanOutput, r: &NbvResult) -> (PoseStamped
             camera_pose: pose,
             information_gain_before: r.ig_before,
             information_gain_after: r.ig_after,
-            fruit_ids: r.under_observed.iter().map(|i| ids[*i]).collect(),
+            fruit_ids: r.targets.iter().map(|i| ids[*i]).collect(),
             occlusion_before: r.occlusion_before.clone(),
             occlusion_after: r.occlusion_after.clone(),
             reachable: r.reachable,
