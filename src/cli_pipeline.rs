@@ -105,6 +105,7 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
                     "found_fraction": mean_of(*p, &|r| r.found_fraction),
                     "seen_fraction": mean_of(*p, &|r| r.seen as f64 / r.apples.max(1) as f64),
                     "detected_fraction": mean_of(*p, &|r| r.detected as f64 / r.apples.max(1) as f64),
+                    "unconfirmed_fraction": mean_of(*p, &|r| r.unconfirmed as f64 / r.apples.max(1) as f64),
                     "false_positives": mean_of(*p, &|r| r.false_positives as f64),
                     "false_positives_near_apples": mean_of(*p, &|r| r.false_positives_near_apples as f64),
                     "plan_ms": mean_of(*p, &|r| r.plan_ms),
@@ -136,13 +137,13 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
     println!("{line}");
     println!("(pos, diam: mean centre and diameter error of found apples, mm; found: apples matched at IoU 0.25)");
     println!(
-        "seen (apples with >= {} Lidar points in some view, the most a detector could find) / detected (by some view's detections) / found (in the map): {}",
+        "seen (apples with >= {} Lidar points in some view, the most a detector could find) / detected (by some view's detections) / found (in the map) / unconfirmed (only a candidate below map.min_observations matches): {}",
         ff3d::train::trainer::MIN_EVAL_POINTS,
         planners
             .iter()
             .map(|p| {
                 let frac = |f: &dyn Fn(&TrialResult) -> usize| 100.0 * mean_of(*p, &|r| f(r) as f64 / r.apples.max(1) as f64);
-                format!("{} {:.0} / {:.0} / {:.0}%", p.name(), frac(&|r| r.seen), frac(&|r| r.detected), frac(&|r| r.found))
+                format!("{} {:.0} / {:.0} / {:.0} / {:.0}%", p.name(), frac(&|r| r.seen), frac(&|r| r.detected), frac(&|r| r.found), frac(&|r| r.unconfirmed))
             })
             .collect::<Vec<_>>()
             .join(", ")

@@ -60,6 +60,9 @@ pub struct TrialResult {
     /// map is scored): with `seen` and `found`, where apples are lost (unseen, undetected, or
     /// lost in the map).
     pub detected: usize,
+    /// Apples no reported map fruit matches but a candidate does (a fruit detected in fewer
+    /// than `map.min_observations` scans): lost to the confirmation rule, not the detector.
+    pub unconfirmed: usize,
     /// Map fruits matching no apple.
     pub false_positives: usize,
     /// Of those, the ones whose centre lies within a diameter of some apple's: a second map
@@ -204,6 +207,9 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     }
     let truth: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
     let score = score_map(&truth, world.map.confirmed());
+    let matches = |t: &([f64; 3], f64), f: &crate::mapping::MapFruit| iou(&diameter_cube(t.0, t.1), &f.cube()) >= MATCH_IOU;
+    let min_obs = world.map.params.min_observations;
+    let unconfirmed = truth.iter().filter(|t| !world.map.confirmed().any(|f| matches(t, f)) && world.map.fruits.iter().any(|f| f.observations < min_obs && matches(t, f))).count();
     Ok(TrialResult {
         trial,
         seed,
@@ -213,6 +219,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         found_fraction: score.found_fraction,
         seen: seen.len(),
         detected: detected.len(),
+        unconfirmed,
         false_positives: score.false_positives,
         false_positives_near_apples: score.false_positives_near_apples,
         centre_error_mm: score.centre_error_mm,

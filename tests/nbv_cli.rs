@@ -120,6 +120,14 @@ fn trial_holds_each_view_for_several_scans() {
     // One camera position per view, however many scans it held.
     assert_eq!(r["camera_path"].as_array().unwrap().len(), 2);
     assert!(r["found"].as_u64().unwrap() <= r["seen"].as_u64().unwrap());
+    assert_eq!(r["unconfirmed"], 0, "map.min_observations 1 confirms every candidate");
+    // No fruit seen by 100 scans: every apple the map holds is a candidate, none reported.
+    let out = ff3d().args(["trial", "--trials", "1", "--views", "2", "--scans-per-view", "2", "--planners", "sweep", "--oracle-detections", "--json", "--png", png, "-p", "map.min_observations:=100"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let strict: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = &strict["results"][0];
+    assert_eq!(s["found"], 0);
+    assert!(s["unconfirmed"].as_u64().unwrap() >= r["found"].as_u64().unwrap() && r["found"].as_u64().unwrap() > 0, "{s} against {r}");
     let bad = ff3d().args(["trial", "--scans-per-view", "0", "--oracle-detections"]).output().unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--scans-per-view"), "{}", String::from_utf8_lossy(&bad.stderr));
