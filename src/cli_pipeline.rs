@@ -78,10 +78,10 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
     // centre and diameter errors, the others' mean centre and diameter errors).
     let fitted_split = |p: Planner| {
         let rs: Vec<&TrialResult> = results.iter().filter(|r| r.planner == p).collect();
-        let (found, fitted) = (rs.iter().map(|r| r.found).sum::<usize>(), rs.iter().map(|r| r.sphere_fitted).sum::<usize>());
+        let (found, fitted) = (rs.iter().map(|r| r.score.found).sum::<usize>(), rs.iter().map(|r| r.score.sphere_fitted).sum::<usize>());
         let sum = |f: &dyn Fn(&TrialResult) -> f64| rs.iter().map(|r| f(r)).filter(|x| x.is_finite()).sum::<f64>();
-        let (fc, fd) = (sum(&|r| r.sphere_fitted as f64 * r.sphere_fitted_centre_error_mm), sum(&|r| r.sphere_fitted as f64 * r.sphere_fitted_diameter_error_mm));
-        let (ac, ad) = (sum(&|r| r.found as f64 * r.centre_error_mm), sum(&|r| r.found as f64 * r.diameter_error_mm));
+        let (fc, fd) = (sum(&|r| r.score.sphere_fitted as f64 * r.score.sphere_fitted_centre_error_mm), sum(&|r| r.score.sphere_fitted as f64 * r.score.sphere_fitted_diameter_error_mm));
+        let (ac, ad) = (sum(&|r| r.score.found as f64 * r.score.centre_error_mm), sum(&|r| r.score.found as f64 * r.score.diameter_error_mm));
         let div = |a: f64, n: usize| if n == 0 { f64::NAN } else { a / n as f64 };
         (div(fitted as f64, found), div(fc, fitted), div(fd, fitted), div(ac - fc, found - fitted), div(ad - fd, found - fitted))
     };
@@ -89,7 +89,7 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
     if let Some(dir) = png.parent() {
         std::fs::create_dir_all(dir).ok();
     }
-    let series: Vec<(String, Vec<(f64, f64)>)> = planners.iter().map(|p| (format!("{} centre error (mm)", p.name()), results.iter().filter(|r| r.planner == *p).map(|r| (r.trial as f64, r.centre_error_mm)).collect())).collect();
+    let series: Vec<(String, Vec<(f64, f64)>)> = planners.iter().map(|p| (format!("{} centre error (mm)", p.name()), results.iter().filter(|r| r.planner == *p).map(|r| (r.trial as f64, r.score.centre_error_mm)).collect())).collect();
     let series_ref: Vec<(&str, Vec<(f64, f64)>)> = series.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
     let chart = ff3d::plot::line_chart(&png, "mean fruit centre error after the last view", "trial", "mm", &series_ref);
     let detector_name = if oracle { "oracle (truth + noise)".to_string() } else { weights.display().to_string() };
@@ -100,14 +100,14 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
                 let (share, fc, fd, oc, od) = fitted_split(*p);
                 let fitted = serde_json::json!({ "share_of_found": share, "centre_error_mm": fc, "diameter_error_mm": fd, "others_centre_error_mm": oc, "others_diameter_error_mm": od });
                 (p.name().to_string(), serde_json::json!({
-                    "centre_error_mm": mean_of(*p, &|r| r.centre_error_mm),
-                    "diameter_error_mm": mean_of(*p, &|r| r.diameter_error_mm),
-                    "found_fraction": mean_of(*p, &|r| r.found_fraction),
-                    "seen_fraction": mean_of(*p, &|r| r.seen as f64 / r.apples.max(1) as f64),
-                    "detected_fraction": mean_of(*p, &|r| r.detected as f64 / r.apples.max(1) as f64),
-                    "unconfirmed_fraction": mean_of(*p, &|r| r.unconfirmed as f64 / r.apples.max(1) as f64),
-                    "false_positives": mean_of(*p, &|r| r.false_positives as f64),
-                    "false_positives_near_apples": mean_of(*p, &|r| r.false_positives_near_apples as f64),
+                    "centre_error_mm": mean_of(*p, &|r| r.score.centre_error_mm),
+                    "diameter_error_mm": mean_of(*p, &|r| r.score.diameter_error_mm),
+                    "found_fraction": mean_of(*p, &|r| r.score.found_fraction),
+                    "seen_fraction": mean_of(*p, &|r| r.seen as f64 / r.score.apples.max(1) as f64),
+                    "detected_fraction": mean_of(*p, &|r| r.detected as f64 / r.score.apples.max(1) as f64),
+                    "unconfirmed_fraction": mean_of(*p, &|r| r.unconfirmed as f64 / r.score.apples.max(1) as f64),
+                    "false_positives": mean_of(*p, &|r| r.score.false_positives as f64),
+                    "false_positives_near_apples": mean_of(*p, &|r| r.score.false_positives_near_apples as f64),
                     "plan_ms": mean_of(*p, &|r| r.plan_ms),
                     "sphere_fitted": fitted,
                 }))
@@ -126,13 +126,13 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
         let mut line = format!("{t:>5}");
         for p in &planners {
             let r = results.iter().find(|r| r.trial == t && r.planner == *p).expect("every trial ran every planner");
-            line += &format!(" | {:>8.1} {:>8.1} {:>5.0}%", r.centre_error_mm, r.diameter_error_mm, 100.0 * r.found_fraction);
+            line += &format!(" | {:>8.1} {:>8.1} {:>5.0}%", r.score.centre_error_mm, r.score.diameter_error_mm, 100.0 * r.score.found_fraction);
         }
         println!("{line}");
     }
     let mut line = format!("{:>5}", "mean");
     for p in &planners {
-        line += &format!(" | {:>8.1} {:>8.1} {:>5.0}%", mean_of(*p, &|r| r.centre_error_mm), mean_of(*p, &|r| r.diameter_error_mm), 100.0 * mean_of(*p, &|r| r.found_fraction));
+        line += &format!(" | {:>8.1} {:>8.1} {:>5.0}%", mean_of(*p, &|r| r.score.centre_error_mm), mean_of(*p, &|r| r.score.diameter_error_mm), 100.0 * mean_of(*p, &|r| r.score.found_fraction));
     }
     println!("{line}");
     println!("(pos, diam: mean centre and diameter error of found apples, mm; found: apples matched at IoU 0.25)");
@@ -142,8 +142,8 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
         planners
             .iter()
             .map(|p| {
-                let frac = |f: &dyn Fn(&TrialResult) -> usize| 100.0 * mean_of(*p, &|r| f(r) as f64 / r.apples.max(1) as f64);
-                format!("{} {:.0} / {:.0} / {:.0} / {:.0}%", p.name(), frac(&|r| r.seen), frac(&|r| r.detected), frac(&|r| r.found), frac(&|r| r.unconfirmed))
+                let frac = |f: &dyn Fn(&TrialResult) -> usize| 100.0 * mean_of(*p, &|r| f(r) as f64 / r.score.apples.max(1) as f64);
+                format!("{} {:.0} / {:.0} / {:.0} / {:.0}%", p.name(), frac(&|r| r.seen), frac(&|r| r.detected), frac(&|r| r.score.found), frac(&|r| r.unconfirmed))
             })
             .collect::<Vec<_>>()
             .join(", ")
@@ -163,7 +163,7 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
     }
     println!(
         "false positives per trial (of them within a diameter of an apple): {}",
-        planners.iter().map(|p| format!("{} {:.1} ({:.1})", p.name(), mean_of(*p, &|r| r.false_positives as f64), mean_of(*p, &|r| r.false_positives_near_apples as f64))).collect::<Vec<_>>().join(", ")
+        planners.iter().map(|p| format!("{} {:.1} ({:.1})", p.name(), mean_of(*p, &|r| r.score.false_positives as f64), mean_of(*p, &|r| r.score.false_positives_near_apples as f64))).collect::<Vec<_>>().join(", ")
     );
     match chart {
         Ok(()) => println!("chart {}", png.display()),

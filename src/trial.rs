@@ -50,9 +50,9 @@ pub struct TrialResult {
     pub trial: usize,
     pub seed: u64,
     pub planner: Planner,
-    pub apples: usize,
-    pub found: usize,
-    pub found_fraction: f64,
+    /// The map after the last view against the scene's apples.
+    #[serde(flatten)]
+    pub score: MapScore,
     /// Apples with at least `MIN_EVAL_POINTS` Lidar points in some view taken: those a
     /// detector could have found (the rest no view saw).
     pub seen: usize,
@@ -63,17 +63,6 @@ pub struct TrialResult {
     /// Apples no reported map fruit matches but a candidate does (a fruit detected in fewer
     /// than `map.min_observations` scans): lost to the confirmation rule, not the detector.
     pub unconfirmed: usize,
-    /// Map fruits matching no apple.
-    pub false_positives: usize,
-    /// Of those, the ones whose centre lies within a diameter of some apple's: a second map
-    /// fruit for an apple, or one placed badly (the rest were seen where no apple is).
-    pub false_positives_near_apples: usize,
-    pub centre_error_mm: f64,
-    pub diameter_error_mm: f64,
-    /// Found apples whose map fruit carries a sphere fit, and their mean errors (mm).
-    pub sphere_fitted: usize,
-    pub sphere_fitted_centre_error_mm: f64,
-    pub sphere_fitted_diameter_error_mm: f64,
     /// Views taken (a planner's view the IK could not reach falls back to the current one).
     pub views: usize,
     pub unreachable_views: usize,
@@ -214,19 +203,10 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         trial,
         seed,
         planner,
-        apples: score.apples,
-        found: score.found,
-        found_fraction: score.found_fraction,
+        score,
         seen: seen.len(),
         detected: detected.len(),
         unconfirmed,
-        false_positives: score.false_positives,
-        false_positives_near_apples: score.false_positives_near_apples,
-        centre_error_mm: score.centre_error_mm,
-        diameter_error_mm: score.diameter_error_mm,
-        sphere_fitted: score.sphere_fitted,
-        sphere_fitted_centre_error_mm: score.sphere_fitted_centre_error_mm,
-        sphere_fitted_diameter_error_mm: score.sphere_fitted_diameter_error_mm,
         views,
         unreachable_views: unreachable,
         obstacle_gaussians: world.obstacles.len(),
@@ -241,8 +221,10 @@ pub struct MapScore {
     pub apples: usize,
     pub found: usize,
     pub found_fraction: f64,
+    /// Map fruits matching no apple.
     pub false_positives: usize,
-    /// False positives whose centre lies within one diameter of an apple's centre.
+    /// Of those, the ones whose centre lies within a diameter of some apple's: a second map
+    /// fruit for an apple, or one placed badly (the rest were seen where no apple is).
     pub false_positives_near_apples: usize,
     /// Means over the found apples (mm); NaN when none was found.
     pub centre_error_mm: f64,
