@@ -264,7 +264,7 @@ params! {
         model: String = s("paper"), "Information gain: 'paper' (IG = sum of 1 - I, I normalised by the Gaussian count) or 'beer_lambert' (IG = sum of exp(-k * un-normalised I)).";
         extinction_per_m: f64 = 100.0, "Beer-Lambert k: extinction per metre at a Gaussian's centre (1/m).";
         occlusion_threshold_m: f64 = 0.01, "A fruit stays under-observed until a view saw it with an un-normalised occlusion (sum of integrals, m) below this.";
-        skip_fitted: bool = true, "A fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too: its returns already fixed its centre and size. false: the occlusion test alone (the paper).";
+        skip_fitted: bool = false, "true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level).";
         iterations: u32 = 12, "Gradient-ascent iterations per start (Algorithm 1's iteration threshold).";
         starts: u32 = 5, "Starts sampled on the view sphere, besides the current camera position.";
         view_distance_m: f64 = 0.65, "Radius of the start sphere around the under-observed fruits (m).";

@@ -211,6 +211,7 @@ fn a_sphere_fitted_fruit_is_no_target_unless_skip_fitted_is_off() {
     let mut params = NbvParams::default();
     // Low, so that most fruits of this sparse canopy count as hidden.
     params.occlusion_threshold_m = 1e-4;
+    params.skip_fitted = true;
     let field = OcclusionField::new(gaussians, params.cull_sigma);
     let before = plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed;
     assert!(before.len() >= 4 && before.len() < fruits.len(), "the canopy hides too few or all fruits: {before:?}");

@@ -55,12 +55,12 @@ fn nbv_plans_a_reachable_view_that_sees_the_hidden_apple_better() {
     }
     // The hidden apple with a trusted sphere fit is no target (nbv.skip_fitted), unless the
     // parameter is off.
-    let fitted = scene("").replace(r#""id": 7}"#, r#""id": 7, "sphere_fit": true}"#);
+    let fitted = scene(r#""skip_fitted": true"#).replace(r#""id": 7}"#, r#""id": 7, "sphere_fit": true}"#);
     let (ok, out, err) = nbv(&fitted);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!((v["under_observed"].clone(), v["targets"].clone(), v["status"].clone()), (serde_json::json!([]), serde_json::json!([7, 1]), serde_json::json!("NothingToObserve")), "{out}");
-    let (ok, out, err) = nbv(&fitted.replace(r#""params": {}"#, r#""params": {"skip_fitted": false}"#));
+    let (ok, out, err) = nbv(&fitted.replace(r#""skip_fitted": true"#, r#""skip_fitted": false"#));
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!((v["under_observed"].clone(), v["targets"].clone()), (serde_json::json!([7]), serde_json::json!([7])), "{out}");
