@@ -18,7 +18,8 @@ pub struct NbvParams {
     /// occlusion (Σ∫g, m) below this. Un-normalised so it does not drift as the map grows.
     pub occlusion_threshold_m: f64,
     /// A fruit whose returns gave a trusted sphere fit ([`PlannerFruit::sphere_fit`]) leaves the
-    /// under-observed set too: its centre and size are measured, so a view spent on it is lost.
+    /// under-observed set too: its centre and size are measured already. Not in the paper, and
+    /// level with the occlusion test alone in the trials, so off by default.
     pub skip_fitted: bool,
     /// Gradient-ascent iterations per start (Algorithm 1's iteration threshold).
     pub iterations: u32,
