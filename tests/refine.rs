@@ -255,9 +255,9 @@ fn refinement_lowers_the_oracles_map_error_in_closed_loop_trials() {
     for (k, seed) in [7100u64, 7101].into_iter().enumerate() {
         let a = run_trial(k, seed, &config, Planner::Sweep, 3, 1, &Detector::Oracle, &on).unwrap();
         let b = run_trial(k, seed, &config, Planner::Sweep, 3, 1, &Detector::Oracle, &off).unwrap();
-        assert_eq!(a.found, b.found, "seed {seed}: refinement neither loses nor invents apples");
-        err_on += a.centre_error_mm;
-        err_off += b.centre_error_mm;
+        assert_eq!(a.score.found, b.score.found, "seed {seed}: refinement neither loses nor invents apples");
+        err_on += a.score.centre_error_mm;
+        err_off += b.score.centre_error_mm;
     }
     assert!(err_on < err_off, "mean centre error with refinement {:.1} mm, without {:.1} mm", err_on / 2.0, err_off / 2.0);
 }
