@@ -197,8 +197,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let truth: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
     let score = score_map(&truth, world.map.confirmed());
     let matches = |t: &([f64; 3], f64), f: &crate::mapping::MapFruit| iou(&diameter_cube(t.0, t.1), &f.cube()) >= MATCH_IOU;
-    let min_obs = world.map.params.min_observations;
-    let unconfirmed = truth.iter().filter(|t| !world.map.confirmed().any(|f| matches(t, f)) && world.map.fruits.iter().any(|f| f.observations < min_obs && matches(t, f))).count();
+    let unconfirmed = truth.iter().filter(|t| !world.map.confirmed().any(|f| matches(t, f)) && world.map.candidates().any(|f| matches(t, f))).count();
     Ok(TrialResult {
         trial,
         seed,

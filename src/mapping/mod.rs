@@ -313,6 +313,11 @@ impl FruitMap {
         self.fruits.iter().filter(|f| f.observations >= self.params.min_observations)
     }
 
+    /// The fruits not yet [`confirmed`](Self::confirmed): detected in fewer scans.
+    pub fn candidates(&self) -> impl Iterator<Item = &MapFruit> {
+        self.fruits.iter().filter(|f| f.observations < self.params.min_observations)
+    }
+
     pub fn len(&self) -> usize {
         self.fruits.len()
     }
