@@ -9,7 +9,7 @@ use ff3d::nbv::gaussian::Gaussian;
 use ff3d::nbv::occlusion::{FruitTarget, OcclusionField};
 use ff3d::nbv::planner::{plan, PlannerFruit, Robot};
 use ff3d::params::Params;
-use ff3d::trial::{run_trial, Detector, Planner, TrialResult};
+use ff3d::trial::{run_trial, Coverage, Detector, Planner, TrialResult};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 
@@ -30,8 +30,21 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-#[allow(clippy::too_many_arguments)]
-pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usize, seed: u64, oracle: bool, planners: &str, scene: Option<&Path>, png: Option<&Path>, params: &Params, json: bool) -> Result<()> {
+/// What `ff3d trial` runs (its command-line options).
+pub struct TrialRun<'a> {
+    pub trials: usize,
+    pub apples: usize,
+    pub views: usize,
+    pub scans_per_view: usize,
+    pub seed: u64,
+    pub oracle: bool,
+    pub planners: &'a str,
+    /// Random reachable views sampled per scene for its coverage (0: none).
+    pub coverage_views: usize,
+}
+
+pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, params: &Params, json: bool) -> Result<()> {
+    let TrialRun { trials, apples, views, scans_per_view, seed, oracle, planners, coverage_views } = *run;
     if trials == 0 || views == 0 || scans_per_view == 0 {
         bail!("--trials, --views and --scans-per-view must be at least 1");
     }
@@ -58,18 +71,25 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
         Some(m) => Detector::Model(m, params.detect.to_detect()),
         None => Detector::Oracle,
     };
-    let bar = crate::count_bar((trials * planners.len()) as u64, "trials");
+    let bar = crate::count_bar((trials * (planners.len() + usize::from(coverage_views > 0))) as u64, "trials");
     if json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let mut results: Vec<TrialResult> = Vec::new();
+    let mut coverage: Vec<Coverage> = Vec::new();
     for t in 0..trials {
         for p in &planners {
             results.push(run_trial(t + 1, seed + t as u64, &config, *p, views, scans_per_view, &detector, params).map_err(|e| anyhow::anyhow!("trial {} ({}): {e}", t + 1, p.name()))?);
             bar.inc(1);
         }
+        if coverage_views > 0 {
+            coverage.push(ff3d::trial::coverage(t + 1, seed + t as u64, &config, coverage_views, views).map_err(|e| anyhow::anyhow!("trial {} (coverage): {e}", t + 1))?);
+            bar.inc(1);
+        }
     }
     bar.finish_and_clear();
+    let coverage_mean = |f: &dyn Fn(&Coverage) -> usize| (!coverage.is_empty()).then(|| coverage.iter().map(|c| f(c) as f64 / c.apples.max(1) as f64).sum::<f64>() / coverage.len() as f64);
+    let (seeable_fraction, seeable_in_views_fraction) = (coverage_mean(&|c| c.seeable), coverage_mean(&|c| c.seeable_in_views));
     let mean_of = |p: Planner, f: &dyn Fn(&TrialResult) -> f64| {
         let v: Vec<f64> = results.iter().filter(|r| r.planner == p).map(f).filter(|x| x.is_finite()).collect();
         if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
@@ -113,7 +133,8 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
                 }))
             })
             .collect();
-        println!("{}", serde_json::json!({ "detector": detector_name, "trials": trials, "apples": apples, "views": views, "scans_per_view": scans_per_view, "seed": seed, "mean": summary, "results": results, "png": chart.is_ok().then(|| png.display().to_string()) }));
+        let coverage = (coverage_views > 0).then(|| serde_json::json!({ "views": coverage_views, "seeable_fraction": seeable_fraction, "seeable_in_views_fraction": seeable_in_views_fraction, "scenes": coverage }));
+        println!("{}", serde_json::json!({ "detector": detector_name, "trials": trials, "apples": apples, "views": views, "scans_per_view": scans_per_view, "seed": seed, "mean": summary, "results": results, "coverage": coverage, "png": chart.is_ok().then(|| png.display().to_string()) }));
         return Ok(());
     }
     println!("{trials} trials, {apples} apples, {views} views of {scans_per_view} scan(s), detector {detector_name}, seeds {seed}..{}", seed + trials as u64);
@@ -148,6 +169,16 @@ pub fn trial_cmd(trials: usize, apples: usize, views: usize, scans_per_view: usi
             .collect::<Vec<_>>()
             .join(", ")
     );
+    if let (Some(f), Some(g)) = (seeable_fraction, seeable_in_views_fraction) {
+        let reached = coverage.iter().map(|c| c.views).sum::<usize>() as f64 / coverage.len() as f64;
+        println!(
+            "seeable (>= {} Lidar points in one scan from some of {coverage_views} random reachable views, {reached:.0} reached on average; the ceiling of seen): {:.0}%; by the initial view and the best {} of them: {:.0}%",
+            ff3d::train::trainer::MIN_EVAL_POINTS,
+            100.0 * f,
+            views - 1,
+            100.0 * g
+        );
+    }
     if params.refine.enabled {
         let parts: Vec<String> = planners
             .iter()

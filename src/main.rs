@@ -259,6 +259,11 @@ enum Command {
         /// Planners to compare (comma-separated): nbv, random, sweep.
         #[arg(long, default_value = "nbv,random,sweep")]
         planners: String,
+        /// Also sample this many random reachable views per scene (Lidar only) and count the
+        /// apples some single scan of them sees with 10 or more returns: the ceiling of
+        /// `seen` for any planner (0: off).
+        #[arg(long, default_value_t = 0)]
+        coverage_views: usize,
         /// Simulation config (JSON; any subset of `ff3d sim-config` output).
         #[arg(long)]
         scene: Option<PathBuf>,
@@ -460,8 +465,9 @@ fn run() -> Result<()> {
         Command::Node { .. } | Command::Play { .. } | Command::Echo { .. } => unreachable!("handled before the parameters load"),
         Command::Replay { bag, out, outputs_only, json } => cli_pipeline::replay_cmd(&bag, out.as_deref(), !outputs_only, &params, json),
         Command::Nbv { input } => cli_pipeline::nbv_cmd(&input, &params),
-        Command::Trial { trials, apples, views, scans_per_view, seed, oracle_detections, planners, scene, png, json } => {
-            cli_pipeline::trial_cmd(trials, apples, views, scans_per_view, seed, oracle_detections, &planners, scene.as_deref(), png.as_deref(), &params, json)
+        Command::Trial { trials, apples, views, scans_per_view, seed, oracle_detections, planners, coverage_views, scene, png, json } => {
+            let run = cli_pipeline::TrialRun { trials, apples, views, scans_per_view, seed, oracle: oracle_detections, planners: &planners, coverage_views };
+            cli_pipeline::trial_cmd(&run, scene.as_deref(), png.as_deref(), &params, json)
         }
         Command::Bench(Bench::Node { bag, passes, json }) => cli_pipeline::bench_node(&bag, passes, &params, json),
         Command::Bench(Bench::Nbv { gaussians, fruits, iterations, json }) => cli_pipeline::bench_nbv(gaussians, fruits, iterations, &params, json),
@@ -881,8 +887,12 @@ fn bench_sim(seed: u64, json: bool) -> Result<()> {
     let t2 = Instant::now();
     let mut agree = 0;
     for d in &dirs {
-        let brute = session.scene.world.cast_brute_force(origin, *d, 30.0).map(|h| h.primitive);
-        agree += usize::from(brute == session.scene.world.cast(origin, *d, 30.0).map(|h| h.primitive));
+        let (brute, bvh) = (session.scene.world.cast_brute_force(origin, *d, 30.0), session.scene.world.cast(origin, *d, 30.0));
+        // Two surfaces at the same distance (touching leaves) may resolve either way.
+        agree += usize::from(match (brute, bvh) {
+            (Some(a), Some(b)) => a.primitive == b.primitive || (a.t - b.t).abs() < 1e-5,
+            (a, b) => a.is_none() && b.is_none(),
+        });
     }
     let per_ray_brute = t2.elapsed().as_secs_f64() / sample as f64;
     let brute_s = per_ray_brute * rays;
@@ -891,13 +901,13 @@ fn bench_sim(seed: u64, json: bool) -> Result<()> {
         println!("{}", serde_json::json!({ "bench": "sim", "seed": seed, "primitives": session.scene.world.primitives.len(),
             "lidar_points": view.lidar.points.len(), "image": [session.camera.width, session.camera.height], "threads": threads,
             "scene_build_s": build_s, "scan_s": scan_s, "baseline": "brute-force ray casting (no BVH), extrapolated from 2000 rays",
-            "baseline_scan_s": brute_s, "ratio_vs_baseline": scan_s / brute_s, "bvh_agrees_with_brute_force": agree == sample }));
+            "baseline_scan_s": brute_s, "ratio_vs_baseline": scan_s / brute_s, "bvh_agrees_with_brute_force": agree == sample, "rays_agreeing": agree }));
     } else {
         println!("sim: seed {seed}, {} primitives, {} Lidar points + {}x{} image, {threads} threads", session.scene.world.primitives.len(),
             view.lidar.points.len(), session.camera.width, session.camera.height);
         println!("  scene build:                 {build_s:8.3} s");
         println!("  one scan (BVH, rayon):       {scan_s:8.3} s");
-        println!("  baseline (brute force, est): {brute_s:8.3} s  (one thread, from {sample} rays; {agree}/{sample} same hits)");
+        println!("  baseline (brute force, est): {brute_s:8.3} s  (one thread, from {sample} rays; {agree}/{sample} same hits or hits at the same distance)");
         println!("  ratio scan / baseline:       {:8.4}", scan_s / brute_s);
     }
     Ok(())

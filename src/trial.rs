@@ -112,6 +112,62 @@ fn random_view(session: &Session, current: &Joints, rng: &mut ChaCha8Rng) -> Opt
     None
 }
 
+/// How many of a scene's apples some view could show the detector at all.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Coverage {
+    pub trial: usize,
+    pub seed: u64,
+    pub apples: usize,
+    /// Apples with at least `MIN_EVAL_POINTS` Lidar returns in one scan from some sampled view.
+    pub seeable: usize,
+    /// Apples the initial view and the best `views - 1` sampled views (chosen greedily, each
+    /// adding the most apples; one scan each) see so: what a planner that knew the scene
+    /// could reach with the trial's views.
+    pub seeable_in_views: usize,
+    /// Sampled views the UR5 reached (of those asked for).
+    pub views: usize,
+    /// Per apple (the scene's order), the most Lidar returns any one sampled scan put on it.
+    pub max_points: Vec<u32>,
+}
+
+/// The ceiling of `seen` on a scene: the apples some single scan from `samples` random
+/// reachable views sees with at least `MIN_EVAL_POINTS` Lidar returns, and those the initial
+/// view plus the `views - 1` best of them see. The views are drawn as the random planner
+/// draws them (the sphere around the canopy), reached from HOME; sample i is scan i + 1 (the
+/// initial view scan 0), so the rosette's phase varies. Only the Lidar is simulated.
+pub fn coverage(trial: usize, seed: u64, config: &SimConfig, samples: usize, views: usize) -> Result<Coverage, String> {
+    let session = Session::new(config, seed)?;
+    let min = crate::train::trainer::MIN_EVAL_POINTS;
+    let initial = session.reach(&session.scan_path(1)[0], &HOME).ok_or("the initial view is unreachable")?;
+    let sees = |counts: Vec<u32>| -> Vec<bool> { counts.iter().map(|n| *n >= min).collect() };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xC0_7E4A6E);
+    let mut max_points = vec![0u32; session.scene.apples.len()];
+    let mut sampled: Vec<Vec<bool>> = Vec::new();
+    for i in 0..samples {
+        let Some(q) = random_view(&session, &HOME, &mut rng) else { continue };
+        let counts = session.lidar_apple_points(i + 1, q)?;
+        for (m, n) in max_points.iter_mut().zip(&counts) {
+            *m = (*m).max(*n);
+        }
+        sampled.push(sees(counts));
+    }
+    let mut seen = sees(session.lidar_apple_points(0, initial)?);
+    for _ in 1..views {
+        let gain = |v: &Vec<bool>| v.iter().zip(&seen).filter(|(a, b)| **a && !**b).count();
+        let Some(best) = sampled.iter().max_by_key(|v| gain(v)) else { break };
+        seen = seen.iter().zip(best).map(|(a, b)| *a || *b).collect();
+    }
+    Ok(Coverage {
+        trial,
+        seed,
+        apples: max_points.len(),
+        seeable: max_points.iter().filter(|n| **n >= min).count(),
+        seeable_in_views: seen.iter().filter(|s| **s).count(),
+        views: sampled.len(),
+        max_points,
+    })
+}
+
 /// Runs one trial with one planner.
 /// `views` poses; at each the arm holds still for `scans_per_view` Lidar scans (at least one),
 /// each detected and mapped like the node does.

@@ -87,9 +87,17 @@ fn nbv_rejects_bad_scenes_naming_the_field() {
 
 #[test]
 fn trial_runs_the_closed_loop_and_reports_json() {
-    let out = ff3d().args(["trial", "--trials", "1", "--views", "2", "--oracle-detections", "--json", "--png", concat!(env!("CARGO_TARGET_TMPDIR"), "/trial.png")]).output().unwrap();
+    let out = ff3d().args(["trial", "--trials", "1", "--views", "2", "--oracle-detections", "--coverage-views", "6", "--json", "--png", concat!(env!("CARGO_TARGET_TMPDIR"), "/trial.png")]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // The scene's coverage: per apple the most returns of any sampled scan.
+    let c = &v["coverage"]["scenes"][0];
+    let max_points: Vec<u64> = c["max_points"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
+    assert_eq!(max_points.len(), 9);
+    assert!(c["views"].as_u64().unwrap() <= 6);
+    let seeable = max_points.iter().filter(|n| **n >= 10).count();
+    assert_eq!(c["seeable"].as_u64().unwrap() as usize, seeable);
+    assert!((v["coverage"]["seeable_fraction"].as_f64().unwrap() - seeable as f64 / 9.0).abs() < 1e-12);
     let results = v["results"].as_array().unwrap();
     assert_eq!(results.len(), 3, "one result per planner");
     for r in results {
@@ -116,6 +124,7 @@ fn trial_holds_each_view_for_several_scans() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["scans_per_view"], 2);
+    assert!(v["coverage"].is_null(), "no coverage without --coverage-views");
     let r = &v["results"][0];
     // One camera position per view, however many scans it held.
     assert_eq!(r["camera_path"].as_array().unwrap().len(), 2);

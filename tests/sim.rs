@@ -67,6 +67,35 @@ fn lidar_points_on_apples_lie_on_their_spheres() {
 }
 
 #[test]
+fn lidar_only_apple_counts_match_the_views_truth_and_coverage_grows_with_views() {
+    let s = Session::new(&small_config(), 11).unwrap();
+    let views = s.run_scan_path(3, |_| {}).unwrap();
+    let mut on_apples = 0;
+    for v in &views {
+        let counts = s.lidar_apple_points(v.index, v.joints).unwrap();
+        let truth: Vec<u32> = v.truth.iter().map(|t| t.lidar_points).collect();
+        assert_eq!(counts, truth, "view {}", v.index);
+        on_apples += counts.iter().sum::<u32>();
+    }
+    assert!(on_apples > 100, "only {on_apples} returns on apples");
+    // More sampled views never see less: the first views of a longer sample are the same.
+    let few = ff3d::trial::coverage(1, 11, &small_config(), 4, 3).unwrap();
+    let many = ff3d::trial::coverage(1, 11, &small_config(), 16, 3).unwrap();
+    assert_eq!((few.apples, many.apples), (s.scene.apples.len(), s.scene.apples.len()));
+    assert!(few.views > 0 && few.views <= 4 && many.views >= few.views);
+    assert!(few.max_points.iter().zip(&many.max_points).all(|(a, b)| a <= b), "{:?} against {:?}", few.max_points, many.max_points);
+    assert!(many.seeable >= few.seeable && many.seeable > 0);
+    assert_eq!(many.seeable, many.max_points.iter().filter(|n| **n >= ff3d::train::trainer::MIN_EVAL_POINTS).count());
+    let none = ff3d::trial::coverage(1, 11, &small_config(), 0, 3).unwrap();
+    assert_eq!((none.views, none.seeable), (0, 0));
+    // With nothing sampled, the views are the initial one alone; more views add apples.
+    let initial = s.reach(&s.scan_path(1)[0], &ff3d::nbv::ur5::HOME).unwrap();
+    let by_initial = s.lidar_apple_points(0, initial).unwrap().iter().filter(|n| **n >= ff3d::train::trainer::MIN_EVAL_POINTS).count();
+    assert_eq!(none.seeable_in_views, by_initial);
+    assert!(many.seeable_in_views >= by_initial && many.seeable_in_views <= many.apples);
+}
+
+#[test]
 fn occlusion_ratio_agrees_with_rays_to_silhouette_samples() {
     let s = Session::new(&small_config(), 5).unwrap();
     let views = s.run_scan_path(2, |_| {}).unwrap();

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::scene::{Scene, SceneConfig};
-use super::sensors::{ground_truth, lidar_scan, render, AppleTruth, LidarConfig, LidarScan, Render};
+use super::sensors::{apple_lidar_counts, ground_truth, lidar_scan, render, AppleTruth, LidarConfig, LidarScan, Render};
 use crate::nbv::ur5::{self, JointLimits, Joints};
 use crate::sensor::camera::{CameraModel, Distortion};
 
@@ -189,14 +189,30 @@ impl Session {
     /// Renders, scans and labels one view with the arm at `joints`.
     pub fn simulate_view(&self, index: usize, joints: Joints) -> Result<View, String> {
         let t_base_camera = self.camera_at(&joints);
+        let (exposure, lidar_noise_seed) = self.scan_draws(index);
+        let render = render(&self.scene, &self.camera, &t_base_camera, exposure);
+        let t_base_lidar = t_base_camera * self.t_camera_lidar_true;
+        let lidar = lidar_scan(&self.scene, &t_base_lidar, &self.config.lidar, self.seed * 64 + index as u64, lidar_noise_seed)?;
+        let truth = ground_truth(&self.scene, &self.camera, &t_base_camera, &render, &lidar.primitive);
+        Ok(View { index, joints, t_base_camera, exposure, render, lidar, truth })
+    }
+
+    /// The Lidar returns on each apple (indexed as `scene.apples`) of scan `index` from
+    /// `joints`: the counts [`simulate_view`](Self::simulate_view) puts in its truth, without
+    /// rendering the image (about a tenth of the time).
+    pub fn lidar_apple_points(&self, index: usize, joints: Joints) -> Result<Vec<u32>, String> {
+        let t_base_lidar = self.camera_at(&joints) * self.t_camera_lidar_true;
+        let (_, lidar_noise_seed) = self.scan_draws(index);
+        let lidar = lidar_scan(&self.scene, &t_base_lidar, &self.config.lidar, self.seed * 64 + index as u64, lidar_noise_seed)?;
+        Ok(apple_lidar_counts(&self.scene, &lidar.primitive))
+    }
+
+    /// Scan `index`'s exposure and Lidar noise seed, fixed per session and index.
+    fn scan_draws(&self, index: usize) -> (f64, u64) {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_mul(1_000_003).wrapping_add(index as u64));
         let j = self.config.scene.exposure_jitter;
         let exposure = 1.0 + if j > 0.0 { rng.random_range(-j..=j) } else { 0.0 };
-        let render = render(&self.scene, &self.camera, &t_base_camera, exposure);
-        let t_base_lidar = t_base_camera * self.t_camera_lidar_true;
-        let lidar = lidar_scan(&self.scene, &t_base_lidar, &self.config.lidar, self.seed * 64 + index as u64, rng.random())?;
-        let truth = ground_truth(&self.scene, &self.camera, &t_base_camera, &render, &lidar.primitive);
-        Ok(View { index, joints, t_base_camera, exposure, render, lidar, truth })
+        (exposure, rng.random())
     }
 
     /// The scan path, each view reached by IK from the previous joints (starting at HOME).

@@ -315,13 +315,19 @@ fn ray_hits_sphere(d: &Vector3<f64>, c: &Vector3<f64>, r: f64) -> bool {
 }
 
 /// Ground truth of every apple: pixel-exact occlusion from the render, Lidar point counts.
-pub fn ground_truth(scene: &Scene, camera: &CameraModel, t_base_camera: &Isometry3<f64>, render: &Render, lidar_primitives: &[Option<u32>]) -> Vec<AppleTruth> {
-    let mut lidar_counts = vec![0u32; scene.apples.len()];
+/// Lidar returns on each apple (indexed as `scene.apples`), from the primitive each return hit.
+pub fn apple_lidar_counts(scene: &Scene, lidar_primitives: &[Option<u32>]) -> Vec<u32> {
+    let mut counts = vec![0u32; scene.apples.len()];
     for prim in lidar_primitives.iter().flatten() {
         if let Kind::Apple(i) = scene.world.primitives[*prim as usize].kind {
-            lidar_counts[i as usize] += 1;
+            counts[i as usize] += 1;
         }
     }
+    counts
+}
+
+pub fn ground_truth(scene: &Scene, camera: &CameraModel, t_base_camera: &Isometry3<f64>, render: &Render, lidar_primitives: &[Option<u32>]) -> Vec<AppleTruth> {
+    let lidar_counts = apple_lidar_counts(scene, lidar_primitives);
     let apple_prim: std::collections::HashMap<u32, u32> = scene
         .world
         .primitives
