@@ -170,7 +170,7 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
             .join(", ")
     );
     if let (Some(f), Some(g)) = (seeable_fraction, seeable_in_views_fraction) {
-        let reached = coverage.iter().map(|c| c.views).sum::<usize>() as f64 / coverage.len() as f64;
+        let reached = coverage.iter().map(|c| c.views_reached).sum::<usize>() as f64 / coverage.len() as f64;
         println!(
             "seeable (>= {} Lidar points in one scan from some of {coverage_views} random reachable views, {reached:.0} reached on average; the ceiling of seen): {:.0}%; by the initial view and the best {} of them: {:.0}%",
             ff3d::train::trainer::MIN_EVAL_POINTS,

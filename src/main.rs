@@ -260,8 +260,9 @@ enum Command {
         #[arg(long, default_value = "nbv,random,sweep")]
         planners: String,
         /// Also sample this many random reachable views per scene (Lidar only) and count the
-        /// apples some single scan of them sees with 10 or more returns: the ceiling of
-        /// `seen` for any planner (0: off).
+        /// apples some single scan of them sees with 10 or more returns (the ceiling of
+        /// `seen` for any planner), and those the initial view plus the best `views - 1` of
+        /// them see (0: off).
         #[arg(long, default_value_t = 0)]
         coverage_views: usize,
         /// Simulation config (JSON; any subset of `ff3d sim-config` output).

@@ -125,7 +125,7 @@ pub struct Coverage {
     /// could reach with the trial's views.
     pub seeable_in_views: usize,
     /// Sampled views the UR5 reached (of those asked for).
-    pub views: usize,
+    pub views_reached: usize,
     /// Per apple (the scene's order), the most Lidar returns any one sampled scan put on it.
     pub max_points: Vec<u32>,
 }
@@ -163,7 +163,7 @@ pub fn coverage(trial: usize, seed: u64, config: &SimConfig, samples: usize, vie
         apples: max_points.len(),
         seeable: max_points.iter().filter(|n| **n >= min).count(),
         seeable_in_views: seen.iter().filter(|s| **s).count(),
-        views: sampled.len(),
+        views_reached: sampled.len(),
         max_points,
     })
 }

@@ -94,7 +94,7 @@ fn trial_runs_the_closed_loop_and_reports_json() {
     let c = &v["coverage"]["scenes"][0];
     let max_points: Vec<u64> = c["max_points"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
     assert_eq!(max_points.len(), 9);
-    assert!(c["views"].as_u64().unwrap() <= 6);
+    assert!(c["views_reached"].as_u64().unwrap() <= 6);
     let seeable = max_points.iter().filter(|n| **n >= 10).count();
     assert_eq!(c["seeable"].as_u64().unwrap() as usize, seeable);
     assert!((v["coverage"]["seeable_fraction"].as_f64().unwrap() - seeable as f64 / 9.0).abs() < 1e-12);

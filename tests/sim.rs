@@ -82,12 +82,12 @@ fn lidar_only_apple_counts_match_the_views_truth_and_coverage_grows_with_views()
     let few = ff3d::trial::coverage(1, 11, &small_config(), 4, 3).unwrap();
     let many = ff3d::trial::coverage(1, 11, &small_config(), 16, 3).unwrap();
     assert_eq!((few.apples, many.apples), (s.scene.apples.len(), s.scene.apples.len()));
-    assert!(few.views > 0 && few.views <= 4 && many.views >= few.views);
+    assert!(few.views_reached > 0 && few.views_reached <= 4 && many.views_reached >= few.views_reached);
     assert!(few.max_points.iter().zip(&many.max_points).all(|(a, b)| a <= b), "{:?} against {:?}", few.max_points, many.max_points);
     assert!(many.seeable >= few.seeable && many.seeable > 0);
     assert_eq!(many.seeable, many.max_points.iter().filter(|n| **n >= ff3d::train::trainer::MIN_EVAL_POINTS).count());
     let none = ff3d::trial::coverage(1, 11, &small_config(), 0, 3).unwrap();
-    assert_eq!((none.views, none.seeable), (0, 0));
+    assert_eq!((none.views_reached, none.seeable), (0, 0));
     // With nothing sampled, the views are the initial one alone; more views add apples.
     let initial = s.reach(&s.scan_path(1)[0], &ff3d::nbv::ur5::HOME).unwrap();
     let by_initial = s.lidar_apple_points(0, initial).unwrap().iter().filter(|n| **n >= ff3d::train::trainer::MIN_EVAL_POINTS).count();
