@@ -189,10 +189,9 @@ impl Session {
     /// Renders, scans and labels one view with the arm at `joints`.
     pub fn simulate_view(&self, index: usize, joints: Joints) -> Result<View, String> {
         let t_base_camera = self.camera_at(&joints);
-        let (exposure, lidar_noise_seed) = self.scan_draws(index);
+        let (exposure, _) = self.scan_draws(index);
         let render = render(&self.scene, &self.camera, &t_base_camera, exposure);
-        let t_base_lidar = t_base_camera * self.t_camera_lidar_true;
-        let lidar = lidar_scan(&self.scene, &t_base_lidar, &self.config.lidar, self.seed * 64 + index as u64, lidar_noise_seed)?;
+        let lidar = self.lidar_scan_at(index, &t_base_camera)?;
         let truth = ground_truth(&self.scene, &self.camera, &t_base_camera, &render, &lidar.primitive);
         Ok(View { index, joints, t_base_camera, exposure, render, lidar, truth })
     }
@@ -201,10 +200,15 @@ impl Session {
     /// `joints`: the counts [`simulate_view`](Self::simulate_view) puts in its truth, without
     /// rendering the image (about a tenth of the time).
     pub fn lidar_apple_points(&self, index: usize, joints: Joints) -> Result<Vec<u32>, String> {
-        let t_base_lidar = self.camera_at(&joints) * self.t_camera_lidar_true;
-        let (_, lidar_noise_seed) = self.scan_draws(index);
-        let lidar = lidar_scan(&self.scene, &t_base_lidar, &self.config.lidar, self.seed * 64 + index as u64, lidar_noise_seed)?;
+        let lidar = self.lidar_scan_at(index, &self.camera_at(&joints))?;
         Ok(apple_lidar_counts(&self.scene, &lidar.primitive))
+    }
+
+    /// Scan `index`'s Lidar scan with the camera at `t_base_camera`.
+    fn lidar_scan_at(&self, index: usize, t_base_camera: &Isometry3<f64>) -> Result<LidarScan, String> {
+        let (_, lidar_noise_seed) = self.scan_draws(index);
+        let t_base_lidar = t_base_camera * self.t_camera_lidar_true;
+        lidar_scan(&self.scene, &t_base_lidar, &self.config.lidar, self.seed * 64 + index as u64, lidar_noise_seed)
     }
 
     /// Scan `index`'s exposure and Lidar noise seed, fixed per session and index.
