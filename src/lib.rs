@@ -3,6 +3,10 @@
 //! Every stage is a plain function over plain data; ROS messages and bags are converted at
 //! the edges ([`msgs`], [`bag`], [`sensor`]).
 
+// `!(x > 0.0)` is how this code rejects NaN along with the out-of-range values; the
+// `partial_cmp` spelling clippy suggests hides that.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bag;
 pub mod eval;
 pub mod geometry;

@@ -28,7 +28,7 @@ fn average_precision_and_recall_by_hand() {
         detections: vec![(unit_box(0.0), 0.9, 1.0), (unit_box(5.0), 0.8, 1.0), (unit_box(10.05), 0.7, 1.1)],
         truth: vec![(unit_box(0.0), 1.0, false), (unit_box(10.0), 1.0, false)],
     };
-    let m = evaluate(&[r.clone()], 0.5);
+    let m = evaluate(std::slice::from_ref(&r), 0.5);
     // Envelope: precision 1 up to recall 0.5, 2/3 up to recall 1.
     assert!((m.ap - (0.5 + 0.5 * 2.0 / 3.0)).abs() < 1e-12, "{}", m.ap);
     assert_eq!((m.ar, m.true_positives, m.ground_truth), (1.0, 2, 2));
@@ -196,7 +196,7 @@ fn assignment_takes_one_level_by_fcaf3ds_rule_or_every_level() {
     let b = GtBox { center: [0.0; 3], size: [0.08; 3], class: 0, occlusion: 0.0, num_points: 100 };
     let positives = |t: &ff3d::train::assign::LevelTargets| t.labels.iter().filter(|l| **l >= 0).count();
     // Both levels have at least 4 inside: FCAF3D's rule takes the coarsest, its 8 locations.
-    let one = assign(&levels, &[b.clone()], &AssignParams::default());
+    let one = assign(&levels, std::slice::from_ref(&b), &AssignParams::default());
     assert_eq!((positives(&one[0]), positives(&one[1])), (0, 8));
     let every = assign(&levels, &[b], &AssignParams { every_level: true, ..Default::default() });
     assert_eq!((positives(&every[0]), positives(&every[1])), (8, 8));

@@ -208,10 +208,8 @@ fn a_sphere_fitted_fruit_is_no_target_unless_skip_fitted_is_off() {
     let joints = ur5::HOME;
     let camera = ur5::forward(&joints) * robot.t_tool0_camera;
     let (gaussians, mut fruits) = canopy(11, 600);
-    let mut params = NbvParams::default();
-    // Low, so that most fruits of this sparse canopy count as hidden.
-    params.occlusion_threshold_m = 1e-4;
-    params.skip_fitted = true;
+    // A low threshold, so that most fruits of this sparse canopy count as hidden.
+    let mut params = NbvParams { occlusion_threshold_m: 1e-4, skip_fitted: true, ..Default::default() };
     let field = OcclusionField::new(gaussians, params.cull_sigma);
     let before = plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed;
     assert!(before.len() >= 4 && before.len() < fruits.len(), "the canopy hides too few or all fruits: {before:?}");
@@ -245,9 +243,7 @@ fn planner_falls_back_to_the_current_pose_when_nothing_is_feasible() {
     let (gaussians, fruits) = canopy(7, 200);
     let field = OcclusionField::new(gaussians, 5.0);
     // A reach shell thinner than anything the view sphere or the current pose satisfies.
-    let mut params = NbvParams::default();
-    params.height_min_m = 5.0;
-    params.height_max_m = 6.0;
+    let params = NbvParams { height_min_m: 5.0, height_max_m: 6.0, ..Default::default() };
     let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
     assert_eq!(r.status, NbvStatus::FallbackCurrent);
     assert_eq!(r.joints, joints);

@@ -128,7 +128,7 @@ pub fn nbv_msgs(p: &Perception, out: &ScanOutput, r: &NbvResult) -> (PoseStamped
     let pose = iso_to_pose(&r.camera_pose);
     let ids = p.fruit_ids();
     (
-        PoseStamped { header: header.clone(), pose: pose.clone() },
+        PoseStamped { header: header.clone(), pose },
         NextBestView {
             header,
             camera_pose: pose,

@@ -19,6 +19,7 @@
 //!   selection of the sites over the score threshold; only those are read back, and the
 //!   host adds their locations and runs the per-level top-k and 3D NMS;
 //! - `max_pool.wgsl`: k2 s2 max pool.
+//!
 //! Every dispatch over rows is split into chunks whose row-indexed bindings fit the
 //! adapter's `max_storage_buffer_binding_size` (buffers themselves may be larger, up to
 //! `max_buffer_size`); a buffer a shader reads anywhere (gathered features) must fit one
