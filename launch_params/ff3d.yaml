@@ -54,7 +54,6 @@ ff3d:
       min_saturation: 0.42                  # returns with HSV saturation (max - min) / max below this are not fruit: bark, stems and soil are brown but dull (~0.37), apples vivid (0.46 and more); 0: off
       min_visible: 0.5                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
       min_points: 15                        # returns the fitted sphere must explain; with fewer the detection stays as the network gave it
-      untrusted_centre: false               # true: a map fruit whose fit is not trusted still takes the fit's centre (not its diameter) when the fit explains min_points returns
     map:
       merge: fusion                         # how a detection joins its map fruit: fusion averages, weighted by score x visibility (lower centre error in the trials); nms keeps the more confident (the paper)
       refined_weight: 10.0                  # fusion weight of a sphere-fitted detection against a network box of the same score and visibility (about their precisions' ratio)

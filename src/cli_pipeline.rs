@@ -311,7 +311,7 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     );
     if params.refine.enabled {
         let (d, m) = (r.refine_detections, r.refine_map);
-        println!("  sphere refine   detections: {} fitted, {} kept as detected; map fruits: {} fitted, {} kept, {} centre only (summed over scans)", d.refined, d.kept, m.refined, m.kept, m.centre_only);
+        println!("  sphere refine   detections: {} fitted, {} kept as detected; map fruits: {} fitted, {} kept (summed over scans)", d.refined, d.kept, m.refined, m.kept);
     }
     let t = r.median_ms;
     println!("  latency (median ms)  decode {:.1}  colorize {:.1}  detect {:.1}  refine {:.1}  map {:.2}  obstacles {:.1}  nbv {:.1}  total {:.1}", t.decode, t.colorize, t.detect, t.refine, t.map, t.obstacles, t.nbv, t.total);

@@ -247,7 +247,6 @@ params! {
         min_saturation: f64 = 0.42, "Returns whose colour has HSV saturation (max - min) / max below this are not the fruit's: bark, stems and soil are brown (R / (R + G) about 0.55, so they pass min_red_ratio) but dull (about 0.37); apples are vivid (yellow-green 0.46 and more, red 0.7); 0 turns the test off.";
         min_visible: f64 = 0.5, "Fits where in every view fewer than this share of the rays the sphere covers see fruit-coloured returns on its surface are not trusted (the sphere may have slid under a leaf); the detection stays.";
         min_points: u32 = 15, "Returns the fitted sphere must explain (within 2 sigma of its surface); with fewer the detection stays as the network gave it.";
-        untrusted_centre: bool = false, "true: a map fruit whose sphere fit is not trusted (min_visible) still takes the fit's centre, not its diameter, when the fit explains min_points returns (in the trials those fruits' centres came 2.5-3.5 mm nearer the truth, the means 0.6 +- 0.5 mm lower, with more false positives); false: it keeps the detections' estimate.";
     }
     map => MapParamsYaml {
         merge: String = s("fusion"), "How a detection joins the fruit it matches: 'fusion' averages weighted by score x visibility (0.8-1.4 mm lower centre error after 3 views in 30 trials), 'nms' keeps the more confident (the paper).";
@@ -299,7 +298,7 @@ impl DetectParamsYaml {
 
 impl RefineParamsYaml {
     pub fn to_refine(&self) -> crate::infer::refine::RefineParams {
-        crate::infer::refine::RefineParams { range_noise_m: self.range_noise_m, centre_prior_m: self.centre_prior_m, diameter_prior_m: self.diameter_prior_m, min_red_ratio: self.min_red_ratio, min_saturation: self.min_saturation, min_visible: self.min_visible, min_points: self.min_points as usize, untrusted_centre: self.untrusted_centre }
+        crate::infer::refine::RefineParams { range_noise_m: self.range_noise_m, centre_prior_m: self.centre_prior_m, diameter_prior_m: self.diameter_prior_m, min_red_ratio: self.min_red_ratio, min_saturation: self.min_saturation, min_visible: self.min_visible, min_points: self.min_points as usize }
     }
 }
 

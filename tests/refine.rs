@@ -244,38 +244,6 @@ fn the_map_fits_each_fruit_to_every_view_that_detected_it() {
 }
 
 #[test]
-fn with_untrusted_centre_a_mostly_hidden_apple_takes_the_fits_centre_not_its_size() {
-    let (centre, r) = (Vector3::new(0.0, 0.0, 0.6), 0.037);
-    // A leaf 5 cm in front hides most of the apple's disc; its uncovered side is seen.
-    let leaf = (Vector3::new(0.012, 0.0, 0.55), 0.03);
-    let off = Vector3::new(-0.012, 0.006, 0.0);
-    for seed in 0..3 {
-        let (xyz, colour) = synthetic_scan(Vector3::zeros(), centre, r, Some(leaf), 0.02, 40 + seed);
-        let d = detection(centre + off, 0.08);
-        let run = |untrusted_centre: bool| {
-            let p = RefineParams { untrusted_centre, ..params() };
-            let mut map = FruitMap::new(MapParams::default());
-            map.update(&[to_base(&d, &Isometry3::identity())], 0.0);
-            let stats = map.refine(&xyz, &colour, [0.0; 3], 0.0, &p);
-            (stats, map.fruits[0].clone())
-        };
-        let (stats, kept) = run(false);
-        assert_eq!((stats.refined, stats.kept, stats.centre_only), (0, 1, 0), "seed {seed}: the fit is not trusted");
-        assert_eq!((kept.center, kept.diameter), (d.center, d.diameter), "seed {seed}: off, the detection stays");
-        let (stats, moved) = run(true);
-        assert_eq!((stats.refined, stats.kept, stats.centre_only), (0, 0, 1), "seed {seed}");
-        assert!(!moved.sphere_fit, "seed {seed}: an untrusted fit is no sphere fit");
-        assert_eq!(moved.diameter, d.diameter, "seed {seed}: the size stays the detection's");
-        // The seen side pins the centre across the line of sight; along it (here z) the
-        // fit's size, which leaves may hide, sets the depth.
-        let across = |c: [f64; 3]| (Vector3::from(c) - centre).xy().norm();
-        let (before, after) = ((Vector3::from(d.center) - centre).norm(), (Vector3::from(moved.center) - centre).norm());
-        assert!(across(moved.center) < 0.3 * across(d.center), "seed {seed}: {:.1} mm off across the line of sight, the detection {:.1} mm", across(moved.center) * 1e3, across(d.center) * 1e3);
-        assert!(after < before, "seed {seed}: centre {:.1} mm off, the detection {:.1} mm", after * 1e3, before * 1e3);
-    }
-}
-
-#[test]
 fn refinement_lowers_the_oracles_map_error_in_closed_loop_trials() {
     use ff3d::trial::{run_trial, Detector, Planner};
     let config = ff3d::sim::scenario::SimConfig::default();

@@ -35,10 +35,6 @@ pub struct RefineParams {
     /// Returns the fitted sphere must explain (within 2σ of its surface); with fewer the
     /// detection is kept as the network gave it.
     pub min_points: usize,
-    /// The map's refit of a fruit whose fit is not trusted (no view saw enough of it) still
-    /// moves the fruit's centre to the fit's, when the fit explains `min_points` returns; the
-    /// diameter stays the detections'. Off: such a fruit keeps its detections' estimate.
-    pub untrusted_centre: bool,
 }
 
 /// What refinement did to one scan's detections.
@@ -47,15 +43,12 @@ pub struct RefineStats {
     pub refined: usize,
     /// Kept as detected: too few returns near it, or no view saw enough of the fitted sphere.
     pub kept: usize,
-    /// Map fruits whose untrusted fit moved only their centre (`untrusted_centre`).
-    pub centre_only: usize,
 }
 
 impl RefineStats {
     pub fn add(&mut self, other: &RefineStats) {
         self.refined += other.refined;
         self.kept += other.kept;
-        self.centre_only += other.centre_only;
     }
 }
 
@@ -204,12 +197,6 @@ impl SphereFit {
     /// Whether the fit is trusted under `params` (enough returns, some view saw it whole).
     pub fn accepted(&self, params: &RefineParams) -> bool {
         self.support >= params.min_points && self.best_visible() >= params.min_visible
-    }
-
-    /// Whether the fit may move the fruit's centre though it is not trusted: with
-    /// `params.untrusted_centre`, when it explains enough returns.
-    pub fn centre_usable(&self, params: &RefineParams) -> bool {
-        params.untrusted_centre && self.support >= params.min_points
     }
 }
 

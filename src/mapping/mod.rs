@@ -5,7 +5,7 @@
 //! moved, the detector scored it low).
 
 use crate::geometry::boxes::{iou, Box3};
-use crate::infer::refine::{fit_sphere_views, reach, Neighbour, RefineParams, RefineStats, ReturnColour, ViewRays};
+use crate::infer::refine::{reach, refine_views, Neighbour, RefineParams, RefineStats, ReturnColour, ViewRays};
 use crate::infer::Detection;
 use nalgebra::{Isometry3, Point3, Vector3};
 use std::collections::HashMap;
@@ -249,24 +249,18 @@ impl FruitMap {
                 let views = self.returns.get(&f.id).map(|v| v.as_slice()).unwrap_or_default();
                 let prior = Vector3::from(f.detected_center);
                 let neighbours = Neighbour::near(self.fruits.iter().map(|o| (o.center, o.diameter)), *i, prior, reach(f.detected_diameter));
-                fit_sphere_views(views, prior, f.detected_diameter, &neighbours, params).map(|fit| (fit.accepted(params), fit)).filter(|(trusted, fit)| *trusted || fit.centre_usable(params))
+                refine_views(views, prior, f.detected_diameter, &neighbours, params)
             })
             .collect();
         let mut stats = RefineStats::default();
         for (i, fit) in seen.iter().zip(fits) {
             let f = &mut self.fruits[*i];
             match fit {
-                Some((true, fit)) => {
+                Some(fit) => {
                     f.center = fit.centre;
                     f.diameter = fit.diameter;
                     f.sphere_fit = true;
                     stats.refined += 1;
-                }
-                Some((false, fit)) => {
-                    f.center = fit.centre;
-                    f.diameter = f.detected_diameter;
-                    f.sphere_fit = false;
-                    stats.centre_only += 1;
                 }
                 None => {
                     f.center = f.detected_center;
