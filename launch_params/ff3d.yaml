@@ -52,6 +52,7 @@ ff3d:
       diameter_prior_m: 0.01                # the detector's diameter scatter: the fit's prior, m
       min_red_ratio: 0.45                   # returns with R / (R + G) at least this may be fruit (red and yellow apples; green leaves are below 0.4); 0: every colour alike
       min_saturation: 0.42                  # returns with HSV saturation (max - min) / max below this are not fruit: bark, stems and soil are brown but dull (~0.37), apples vivid (0.46 and more); 0: off
+      uncoloured_fruit_prior: 0.25          # chance that a return the camera did not see, on a ray the fitted sphere covers, is the fruit's rather than something in front (at 0.5 fits grew onto leaves the fruit hides from the camera)
       min_visible: 0.5                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
       min_points: 15                        # returns the fitted sphere must explain; with fewer the detection stays as the network gave it
     map:

@@ -51,6 +51,7 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("detect.grid_shifts:=3").contains("detect.grid_shifts"));
     assert!(bad("refine.min_visible:=1.5").contains("refine.min_visible"));
     assert!(bad("refine.min_saturation:=-0.1").contains("refine.min_saturation"));
+    assert!(bad("refine.uncoloured_fruit_prior:=1.5").contains("refine.uncoloured_fruit_prior"));
     assert!(bad("refine.range_noise_m:=0").contains("refine.range_noise_m"));
     assert!(bad("map.refined_weight:=-1").contains("map.refined_weight"));
     assert!(bad("map.min_observations:=0").contains("map.min_observations"));

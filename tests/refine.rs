@@ -35,6 +35,14 @@ fn synthetic_scan(origin: Vector3<f64>, centre: Vector3<f64>, r: f64, leaf: Opti
 
 /// [`synthetic_scan`] of several apples (centre, radius), the grid about the first.
 fn synthetic_scan_of(origin: Vector3<f64>, apples: &[(Vector3<f64>, f64)], leaf: Option<(Vector3<f64>, f64)>, sigma: f64, seed: u64) -> (Vec<[f32; 3]>, Vec<ReturnColour>) {
+    let discs: Vec<_> = leaf.into_iter().map(|(c, r)| (c, r, ReturnColour::Other)).collect();
+    synthetic_scan_with(origin, apples, &discs, sigma, seed)
+}
+
+/// [`synthetic_scan_of`] with any number of flat discs facing the sensor (centre, radius, and
+/// what their returns' colour says: a leaf the camera sees is `Other`, one it cannot see
+/// `Unknown`).
+fn synthetic_scan_with(origin: Vector3<f64>, apples: &[(Vector3<f64>, f64)], discs: &[(Vector3<f64>, f64, ReturnColour)], sigma: f64, seed: u64) -> (Vec<[f32; 3]>, Vec<ReturnColour>) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let axis = (apples[0].0 - origin).normalize();
     let u = axis.cross(&Vector3::y()).normalize();
@@ -53,11 +61,10 @@ fn synthetic_scan_of(origin: Vector3<f64>, apples: &[(Vector3<f64>, f64)], leaf:
                     best = (t, ReturnColour::Fruit);
                 }
             }
-            if let Some((lc, lr)) = leaf {
-                // A flat leaf facing the sensor.
-                let t = (lc - origin).dot(&axis) / dir.dot(&axis);
-                if t < best.0 && (origin + dir * t - lc).norm() < lr {
-                    best = (t, ReturnColour::Other);
+            for (dc, dr, dcolour) in discs {
+                let t = (dc - origin).dot(&axis) / dir.dot(&axis);
+                if t < best.0 && (origin + dir * t - dc).norm() < *dr {
+                    best = (t, *dcolour);
                 }
             }
             let p = origin + dir * (best.0 + sigma * normal(&mut rng));
@@ -312,4 +319,39 @@ fn the_fruit_colour_test_passes_apples_and_rejects_bark_near_them() {
     assert!(share("bark and stems", 2) > 0.5, "bark passes the red ratio alone ({counts:?})");
     assert!(share("bark and stems", 1) < 0.15, "bark and stems passed: {:.3} ({counts:?})", share("bark and stems", 1));
     assert!(share("leaves", 1) < 0.05, "leaves passed: {:.3} ({counts:?})", share("leaves", 1));
+}
+
+/// Leaves just beside an apple at about its depth, hidden from the camera by the apple
+/// itself (parallax: their returns are uncoloured), with a seen leaf in front of the apple's
+/// other side, so no background bounds the sphere there. Within the range noise the hidden
+/// leaves lie where a shifted, bigger sphere's surface would be: taken as the fruit's at even
+/// odds they pull the fit onto them; at `refine.uncoloured_fruit_prior` (0.25) it stays near.
+#[test]
+fn a_fit_does_not_slide_onto_uncoloured_leaves_beside_the_apple() {
+    let origin = Vector3::zeros();
+    let (centre, r) = (Vector3::new(0.0, 0.0, 0.6), 0.037);
+    let discs = [
+        // Hidden leaves 1 cm in front of the apple's centre, reaching 5 cm beyond its rim on +x.
+        (Vector3::new(0.05, 0.0, 0.59), 0.04, ReturnColour::Unknown),
+        (Vector3::new(-0.05, 0.0, 0.54), 0.035, ReturnColour::Other),
+    ];
+    // The worst centre and diameter errors (mm) over four noisy scans.
+    let worst_errors = |prior: f64| -> (f64, f64) {
+        let p = RefineParams { uncoloured_fruit_prior: prior, ..params() };
+        let (mut centre_err, mut diameter_err) = (0.0f64, 0.0f64);
+        for seed in 0..4 {
+            let (xyz, colour) = synthetic_scan_with(origin, &[(centre, r)], &discs, p.range_noise_m, 40 + seed);
+            let d = detection(centre + Vector3::new(0.004, 0.003, 0.0), 2.0 * r + 0.006);
+            let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+            centre_err = centre_err.max((Vector3::from(fit.centre) - centre).norm() * 1e3);
+            diameter_err = diameter_err.max((fit.diameter - 2.0 * r).abs() * 1e3);
+        }
+        (centre_err, diameter_err)
+    };
+    let (even_centre, even_diameter) = worst_errors(0.5);
+    let (centre_err, diameter_err) = worst_errors(params().uncoloured_fruit_prior);
+    let report = format!("even odds: {even_centre:.1} / {even_diameter:.1} mm; shipped prior: {centre_err:.1} / {diameter_err:.1} mm");
+    assert!(even_centre > 9.0, "the scene does pull a fit at even odds: {report}");
+    assert!(centre_err < 7.0 && diameter_err < 3.0, "{report}");
+    assert!(centre_err < 0.6 * even_centre && diameter_err < 0.5 * even_diameter, "{report}");
 }

@@ -29,6 +29,11 @@ pub struct RefineParams {
     /// fruit's: bark, stems and soil are brown but dull (about 0.37), ripe apples vivid
     /// (yellow-green 0.46, red 0.7); 0 turns the test off.
     pub min_saturation: f64,
+    /// The chance that a return the camera did not see (`Unknown` colour) on a ray the
+    /// sphere covers is the fruit's rather than something in front of it. Many such returns
+    /// beside a fruit are leaves the fruit itself hides from the camera, near its depth
+    /// within the range noise, so an even chance lets a fit grow onto them.
+    pub uncoloured_fruit_prior: f64,
     /// Fits whose visible fraction (supporting returns over covered rays) is below this in
     /// every view are not trusted: the sphere may have slid under an occluder.
     pub min_visible: f64,
@@ -124,17 +129,26 @@ fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray) -> Option<(f64, f64)> {
     Some((1.0 / (1.0 + edge.exp()), along - (r * r - perp2).max(0.0).sqrt()))
 }
 
+/// What a return says about the surface it came from: the range noise (standard deviation,
+/// m) and [`RefineParams::uncoloured_fruit_prior`].
+#[derive(Debug, Clone, Copy)]
+struct ReturnModel {
+    sigma: f64,
+    uncoloured_fruit: f64,
+}
+
 /// Density (1/m) of a ray's return given a sphere that covers the ray, first hit at `t`.
-fn covered_density(ray: &Ray, t: f64, sigma: f64) -> f64 {
+fn covered_density(ray: &Ray, t: f64, model: ReturnModel) -> f64 {
+    let (sigma, uncoloured_fruit) = (model.sigma, model.uncoloured_fruit);
     let z = (ray.range - t) / sigma;
     // A fruit-coloured return on a covered ray is the fruit's (range noise both ways); any
-    // other colour is something in front of it; an unseen colour, either, evenly.
+    // other colour is something in front of it; an unseen colour, either, by the prior.
     let fruit = || (-0.5 * z * z).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt());
     let in_front = || if z < -6.0 { OTHER_DENSITY } else { OTHER_DENSITY * 0.5 * libm::erfc(z / std::f64::consts::SQRT_2) };
     let covered = match ray.colour {
         ReturnColour::Fruit => fruit(),
         ReturnColour::Other => in_front(),
-        ReturnColour::Unknown => 0.5 * (fruit() + in_front()),
+        ReturnColour::Unknown => uncoloured_fruit * fruit() + (1.0 - uncoloured_fruit) * in_front(),
     };
     covered + BEHIND_DENSITY
 }
@@ -152,11 +166,11 @@ const BACKGROUND: Elsewhere = Elsewhere { density: OTHER_DENSITY, hit: f64::INFI
 
 impl Elsewhere {
     /// The explanation of `ray` (from `origin`) by the first of `neighbours` it meets.
-    fn of(ray: &Ray, origin: &Vector3<f64>, neighbours: &[Neighbour], sigma: f64) -> Elsewhere {
+    fn of(ray: &Ray, origin: &Vector3<f64>, neighbours: &[Neighbour], model: ReturnModel) -> Elsewhere {
         let mut best = BACKGROUND;
         for n in neighbours {
             if let Some((cover, t)) = silhouette(&(n.centre - origin), n.radius, ray) {
-                let candidate = Elsewhere { density: cover * covered_density(ray, t, sigma) + (1.0 - cover) * OTHER_DENSITY, hit: if cover > 0.5 { t } else { f64::INFINITY } };
+                let candidate = Elsewhere { density: cover * covered_density(ray, t, model) + (1.0 - cover) * OTHER_DENSITY, hit: if cover > 0.5 { t } else { f64::INFINITY } };
                 if candidate.hit < best.hit || (best.hit.is_infinite() && candidate.density > best.density) {
                     best = candidate;
                 }
@@ -169,9 +183,9 @@ impl Elsewhere {
 /// Negative log-likelihood of one return given the sphere (centre `q` relative to the
 /// sensor origin, radius `r`) and what explains it elsewhere. A neighbour in front of the
 /// sphere on the ray hides the sphere there.
-fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, sigma: f64, elsewhere: &Elsewhere) -> f64 {
+fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, model: ReturnModel, elsewhere: &Elsewhere) -> f64 {
     match silhouette(q, r, ray) {
-        Some((cover, t)) if elsewhere.hit >= t => -(cover * covered_density(ray, t, sigma) + (1.0 - cover) * elsewhere.density).ln(),
+        Some((cover, t)) if elsewhere.hit >= t => -(cover * covered_density(ray, t, model) + (1.0 - cover) * elsewhere.density).ln(),
         _ => -elsewhere.density.ln(),
     }
 }
@@ -349,8 +363,9 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
     }
     let reach = reach(prior_diameter);
     let sigma = params.range_noise_m;
+    let model = ReturnModel { sigma, uncoloured_fruit: params.uncoloured_fruit_prior };
     // What explains each ray where the sphere does not: fixed during the fit.
-    let elsewhere: Vec<Vec<Elsewhere>> = views.iter().map(|v| v.rays.iter().map(|ray| Elsewhere::of(ray, &v.origin, neighbours, sigma)).collect()).collect();
+    let elsewhere: Vec<Vec<Elsewhere>> = views.iter().map(|v| v.rays.iter().map(|ray| Elsewhere::of(ray, &v.origin, neighbours, model)).collect()).collect();
     let objective = |x: &Vector4<f64>| -> f64 {
         let c = Vector3::new(x[0], x[1], x[2]);
         let r = x[3];
@@ -363,7 +378,7 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
             .zip(&elsewhere)
             .map(|(v, e)| {
                 let q = c - v.origin;
-                v.rays.iter().zip(e).map(|(ray, e)| ray_nll(&q, r, ray, sigma, e)).sum::<f64>()
+                v.rays.iter().zip(e).map(|(ray, e)| ray_nll(&q, r, ray, model, e)).sum::<f64>()
             })
             .sum();
         let prior = (c - prior_centre).norm_squared() / (2.0 * params.centre_prior_m.powi(2)) + (2.0 * r - prior_diameter).powi(2) / (2.0 * params.diameter_prior_m.powi(2));
