@@ -151,6 +151,11 @@ enum Command {
         /// learning the fruit.
         #[arg(long)]
         assign_every_level: bool,
+        /// Also feed the model the points inside the image that the camera could not see
+        /// (hidden by parallax), in the config's `hidden_points_rgb` colour (pure blue): it
+        /// can then find fruit from their shape where a leaf hides them from the camera.
+        #[arg(long)]
+        hidden_points: bool,
         /// Start from this trained file (same config but for the decoder options above) instead of random
         /// weights: every tensor found there with the same shape is copied (new decoder blocks
         /// start as the identity); its commands and history are kept in the new file. Epochs
@@ -444,7 +449,7 @@ fn run() -> Result<()> {
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
         Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
-        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, decoder_from, generate_keep, assign_every_level, init_from, centerness_target, json } => {
+        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, decoder_from, generate_keep, assign_every_level, hidden_points, init_from, centerness_target, json } => {
             // Training runs the scans of a batch on parallel threads (the CPU executor's sparse
             // ops are single-threaded). candle's own pool for element-wise ops takes one global
             // lock per op, so two scans calling it at once wait on each other: give training a
@@ -458,7 +463,7 @@ fn run() -> Result<()> {
                 (false, Some(p)) => TrainStart::InitFrom(p),
                 (false, None) => TrainStart::Fresh,
             };
-            train_cmd(&config, ConfigOverrides { decoder_blocks, decoder_from, generate_keep }, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, centerness_target, assign_every_level, start, json)
+            train_cmd(&config, ConfigOverrides { decoder_blocks, decoder_from, generate_keep, hidden_points }, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, centerness_target, assign_every_level, start, json)
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Weights { weights, png, json } => weights_cmd(&weights, png.as_deref(), json),
@@ -853,7 +858,8 @@ fn dataset_cmd(seeds: &str, views: usize, out: &Path, scene: Option<&Path>, para
         "format": "ff3d-dataset-1",
         "frame": params.frames.camera,
         "point_layout": "float32 little-endian x, y, z, r, g, b per point; xyz in m in the camera optical frame; rgb in 0..1",
-        "label_layout": "NAME.json: boxes [{class, center [x,y,z], size [dx,dy,dz], diameter, occlusion, num_points}] in the same frame",
+        "label_layout": "NAME.json: boxes [{class, center [x,y,z], size [dx,dy,dz], diameter, occlusion, num_points, hidden_points}] in the same frame",
+        "hidden_layout": "NAME.hidden.bin: float32 little-endian x, y, z per point (camera optical frame) of the returns inside the image the camera could not see; read by models trained with train --hidden-points",
         "seeds": [range.start, range.end],
         "views_per_seed": views,
         "sim_config": config,
@@ -972,14 +978,15 @@ fn colorize_eval(seed: u64, views: usize, scene: Option<&Path>, params: &Params,
     Ok(())
 }
 
-fn load_set(dir: &Path, classes: &[String]) -> Result<Vec<ff3d::train::data::Scan>> {
+/// A dataset as `config`'s model takes it (its classes; the hidden points when it takes them).
+fn load_set(dir: &Path, config: &ff3d::model::ModelConfig) -> Result<Vec<ff3d::train::data::Scan>> {
     let names = ff3d::train::data::list_scans(dir).map_err(anyhow::Error::msg)?;
     let bar = count_bar(names.len() as u64, &format!("loading {}", dir.display()));
     let scans = names
         .iter()
         .map(|n| {
             bar.inc(1);
-            ff3d::train::data::load_scan(dir, n, classes).map_err(anyhow::Error::msg)
+            ff3d::train::data::load_scan(dir, n, &config.classes, config.hidden_points_rgb).map_err(anyhow::Error::msg)
         })
         .collect::<Result<Vec<_>>>()?;
     bar.finish_and_clear();
@@ -1012,6 +1019,7 @@ struct ConfigOverrides {
     decoder_blocks: Option<usize>,
     decoder_from: Option<usize>,
     generate_keep: Option<usize>,
+    hidden_points: bool,
 }
 
 impl ConfigOverrides {
@@ -1019,6 +1027,7 @@ impl ConfigOverrides {
         config.decoder_blocks = self.decoder_blocks.unwrap_or(base.decoder_blocks);
         config.decoder_from = self.decoder_from.unwrap_or(base.decoder_from);
         config.generate_keep = self.generate_keep.unwrap_or(base.generate_keep);
+        config.hidden_points_rgb = if self.hidden_points { Some(ff3d::model::config::HIDDEN_POINT_RGB) } else { base.hidden_points_rgb };
     }
 }
 
@@ -1050,9 +1059,13 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
         let w = Weights::load(path)?;
         // Growing a model: the same architecture but for decoder blocks, generation pruning
         // and finer head levels.
-        let grown = ModelConfig { decoder_blocks: model_config.decoder_blocks, decoder_from: model_config.decoder_from, generate_keep: model_config.generate_keep, ..w.config.clone() };
+        // Growing a model, or teaching it the hidden points: the input layer is the same.
+        if !overrides.hidden_points {
+            model_config.hidden_points_rgb = w.config.hidden_points_rgb;
+        }
+        let grown = ModelConfig { decoder_blocks: model_config.decoder_blocks, decoder_from: model_config.decoder_from, generate_keep: model_config.generate_keep, hidden_points_rgb: model_config.hidden_points_rgb, ..w.config.clone() };
         if grown != model_config || model_config.decoder_from > w.config.decoder_from {
-            bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks, generate_keep and a finer decoder_from may differ)", path.display(), w.config.name);
+            bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks, generate_keep, the hidden points and a finer decoder_from may differ)", path.display(), w.config.name);
         }
         let fresh = CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?.to_weights(Default::default())?;
         let (init, copied, new) = ff3d::model::weights::init_from(fresh, &w);
@@ -1063,9 +1076,9 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
         provenance.insert("command".into(), this_command);
         (CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?, 0)
     };
-    let train_set = load_set(data, &model_config.classes)?;
+    let train_set = load_set(data, &model_config)?;
     let val_set = match val {
-        Some(v) => load_set(v, &model_config.classes)?,
+        Some(v) => load_set(v, &model_config)?,
         None => Vec::new(),
     };
     let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, quality, assign: ff3d::train::assign::AssignParams { every_level: assign_every_level, ..Default::default() }, ..Default::default() };
@@ -1181,7 +1194,7 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
     use ff3d::model::weights::Weights;
     let w = Weights::load(weights)?;
     let model = ff3d::infer::cpu::CpuModel::from_weights(&w)?;
-    let scans = load_set(data, &w.config.classes)?;
+    let scans = load_set(data, &w.config)?;
     // The detect.* parameters, with every candidate down to 0.01 so AP integrates the whole curve.
     let params = ff3d::infer::DetectParams { score_threshold: 0.01, ..all_params.detect.to_detect() };
     let bar = count_bar(scans.len() as u64, "detecting");

@@ -43,6 +43,10 @@ fn parallax_hidden_points_never_take_the_foreground_colour() {
     assert!(hidden_truth > 500, "the scene must have parallax-hidden points ({hidden_truth})");
     assert_eq!(wrong, 0, "points coloured with another surface's colour");
     assert!(stats.occluded >= hidden_truth, "every hidden point is dropped");
+    // The hidden points are kept apart, for a detector that takes them, and none is also coloured.
+    assert_eq!(colored.hidden_xyz.len(), stats.occluded);
+    let coloured_bits: std::collections::HashSet<[u32; 3]> = colored.xyz.iter().map(|p| p.map(f32::to_bits)).collect();
+    assert!(colored.hidden_xyz.iter().all(|p| !coloured_bits.contains(&p.map(f32::to_bits))), "a point is both hidden and coloured");
     // Conservative at the board's silhouette only: few visible points are lost.
     assert!((visible_dropped as f64) < 0.02 * stats.colored as f64, "{visible_dropped} visible points dropped");
 
@@ -69,4 +73,28 @@ fn image_size_must_match_camera_info() {
     let scene = BoardScene::new(320, 180);
     let other = BoardScene::new(160, 90).render();
     assert!(colorize(&[[0.0, 0.0, 1.0]], &Iso::identity(), &scene.camera, &other, &ColorizeParams::default()).is_err());
+}
+
+#[test]
+fn the_detector_takes_hidden_points_only_when_its_model_was_trained_with_them() {
+    use ff3d::infer::detector_input;
+    use ff3d::sensor::colorize::ColoredPoints;
+    let colored = ColoredPoints {
+        xyz: vec![[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.2, 0.0, 1.0]],
+        rgb: vec![[255, 0, 0], [0, 255, 0], [0, 0, 0]],
+        source_index: vec![0, 1, 2],
+        hidden_xyz: vec![[0.0, 0.1, 1.5], [0.1, 0.1, 1.5]],
+    };
+    let (xyz, rgb) = detector_input(&colored, None, usize::MAX);
+    assert_eq!(xyz, colored.xyz);
+    assert_eq!(rgb, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]);
+    let blue = ff3d::model::config::HIDDEN_POINT_RGB;
+    let (xyz, rgb) = detector_input(&colored, Some(blue), usize::MAX);
+    assert_eq!(xyz.len(), 5);
+    assert_eq!(&xyz[3..], &colored.hidden_xyz[..]);
+    assert_eq!(&rgb[3..], &[blue, blue]);
+    // Thinning spans both kinds of point and keeps at most max_points.
+    let (xyz, rgb) = detector_input(&colored, Some(blue), 3);
+    assert_eq!((xyz.len(), rgb.len()), (3, 3));
+    assert_eq!(xyz, [colored.xyz[0], colored.xyz[2], colored.hidden_xyz[1]]);
 }

@@ -49,6 +49,15 @@ fn weight_files_round_trip_and_wrong_files_name_the_tensor() {
     wrong_config.config = ModelConfig::paper();
     wrong_config.save(&p).unwrap();
     assert!(Weights::load(&p).is_err());
+    // A model trained with the hidden points says so in its file; a colour outside 0..1 is refused.
+    let mut hidden = w.clone();
+    hidden.config.hidden_points_rgb = Some(ff3d::model::config::HIDDEN_POINT_RGB);
+    hidden.save(&p).unwrap();
+    assert_eq!(Weights::load(&p).unwrap().config.hidden_points_rgb, Some([0.0, 0.0, 1.0]));
+    hidden.config.hidden_points_rgb = Some([0.0, 0.0, 2.0]);
+    hidden.save(&p).unwrap();
+    let e = Weights::load(&p).unwrap_err().to_string();
+    assert!(e.contains("hidden_points_rgb"), "{e}");
     std::fs::write(&p, b"not a model").unwrap();
     assert!(Weights::load(&p).unwrap_err().to_string().contains("not a safetensors file"));
     // Every weight of the graph has a documented name.

@@ -222,6 +222,29 @@ fn dataset_scan_round_trips() {
     }
     let f = |i: usize| f32::from_le_bytes(bin[i * 4..i * 4 + 4].try_into().unwrap());
     assert!((0..6).all(|k| f(k).is_finite()) && (3..6).all(|k| (0.0..=1.0).contains(&f(k))));
+
+    // The hidden points travel beside the coloured ones; only a model that takes them loads them.
+    let hidden = labels["hidden_points"].as_u64().unwrap() as usize;
+    assert!(hidden > 0, "the scene has points hidden from the camera");
+    assert_eq!(std::fs::read(dir.join("scan.hidden.bin")).unwrap().len(), hidden * 12);
+    let classes = ["apple".to_string()];
+    let set = common::scratch_dir("dataset_loaded");
+    std::fs::create_dir_all(set.join("scans")).unwrap();
+    for ext in ["bin", "json", "hidden.bin"] {
+        std::fs::copy(dir.join(format!("scan.{ext}")), set.join(format!("scans/scan.{ext}"))).unwrap();
+    }
+    let plain = ff3d::train::data::load_scan(&set, "scan", &classes, None).unwrap();
+    assert_eq!(plain.xyz.len(), n);
+    let blue = ff3d::model::config::HIDDEN_POINT_RGB;
+    let with = ff3d::train::data::load_scan(&set, "scan", &classes, Some(blue)).unwrap();
+    assert_eq!(with.xyz.len(), n + hidden);
+    assert!(with.rgb[n..].iter().all(|c| *c == blue));
+    let added: u32 = with.boxes.iter().zip(&plain.boxes).map(|(a, b)| a.num_points - b.num_points).sum();
+    let labelled: u64 = boxes.iter().map(|b| b["hidden_points"].as_u64().unwrap()).sum();
+    assert_eq!(added as u64, labelled);
+    std::fs::remove_file(set.join("scans/scan.hidden.bin")).unwrap();
+    let err = ff3d::train::data::load_scan(&set, "scan", &classes, Some(blue)).unwrap_err();
+    assert!(err.contains("scan.hidden.bin"), "{err}");
 }
 
 #[test]

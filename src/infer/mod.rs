@@ -8,6 +8,18 @@ pub mod refine;
 pub use decode::{decode, Detection, DetectParams};
 
 use crate::model::weights::Weights;
+use crate::sensor::colorize::ColoredPoints;
+
+/// The detector's input from one colourised scan: the coloured points (rgb in 0..1) and, for a
+/// model trained with them (`hidden_points_rgb`), the hidden ones in that colour; thinned
+/// evenly (every k-th point) to at most `max_points`.
+pub fn detector_input(colored: &ColoredPoints, hidden_points_rgb: Option<[f32; 3]>, max_points: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    let hidden: &[[f32; 3]] = if hidden_points_rgb.is_some() { &colored.hidden_xyz } else { &[] };
+    let hidden_rgb = hidden_points_rgb.unwrap_or_default();
+    let points = colored.xyz.iter().zip(colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0))).chain(hidden.iter().map(|p| (p, hidden_rgb)));
+    let step = (colored.xyz.len() + hidden.len()).div_ceil(max_points.max(1)).max(1);
+    points.step_by(step).map(|(p, c)| (*p, c)).unzip()
+}
 
 /// The detector behind one call site: the CPU (candle) or the GPU (wgpu) executor of the
 /// same weight file.
@@ -46,6 +58,13 @@ impl Detector {
         match self {
             Detector::Cpu(m) => Ok(m.detect(xyz, rgb, params)?),
             Detector::Gpu(m) => m.detect(xyz, rgb, params),
+        }
+    }
+
+    pub fn config(&self) -> &crate::model::config::ModelConfig {
+        match self {
+            Detector::Cpu(m) => &m.graph.config,
+            Detector::Gpu(m) => &m.graph.config,
         }
     }
 

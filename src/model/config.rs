@@ -37,8 +37,19 @@ pub struct ModelConfig {
     /// Files without the field generate from every voxel.
     #[serde(default)]
     pub generate_keep: usize,
+    /// When set, the model also takes the Lidar points inside the image that the camera could
+    /// not see (hidden by parallax, see `sensor::colorize`), with this colour in place of one
+    /// they do not have: an apple behind a leaf from the camera's side is still a sphere of
+    /// returns. The training loader and every call site feed them the same way
+    /// (`infer::detector_input`). Files without the field take coloured points only (the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hidden_points_rgb: Option<[f32; 3]>,
     pub classes: Vec<String>,
 }
+
+/// The colour `train --hidden-points` gives the hidden points: pure blue, far from the red of
+/// fruit and the green of leaves, and absent from a canopy's Lidar returns (sky gives none).
+pub const HIDDEN_POINT_RGB: [f32; 3] = [0.0, 0.0, 1.0];
 
 impl ModelConfig {
     /// FCAF3D's encoder (64/128/256/512, blocks 3-4-6-3, stem stride 4) with heads on the two
@@ -57,6 +68,7 @@ impl ModelConfig {
             decoder_blocks: 0,
             prune_keep: 100_000,
             generate_keep: 0,
+            hidden_points_rgb: None,
             classes: vec!["apple".into()],
         }
     }
@@ -81,6 +93,7 @@ impl ModelConfig {
             decoder_blocks: 0,
             prune_keep: 40_000,
             generate_keep: 0,
+            hidden_points_rgb: None,
             classes: vec!["apple".into()],
         }
     }
@@ -119,6 +132,11 @@ impl ModelConfig {
         }
         if !(self.voxel_size > 0.0) || self.classes.is_empty() {
             return Err("voxel_size must be positive and classes non-empty".into());
+        }
+        if let Some(c) = self.hidden_points_rgb {
+            if !c.iter().all(|v| (0.0..=1.0).contains(v)) {
+                return Err(format!("hidden_points_rgb {c:?} must lie in 0..1"));
+            }
         }
         Ok(())
     }

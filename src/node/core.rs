@@ -256,7 +256,8 @@ pub struct ScanOutput {
     /// Lidar points in each map fruit in this scan (by fruit id).
     pub fruit_points: HashMap<u32, u32>,
     pub times: StageTimes,
-    /// Set when the cloud had more than `detect.max_points` coloured points.
+    /// Set when the cloud had more than `detect.max_points` detector input points (coloured,
+    /// plus hidden ones for a model that takes them): how many there were.
     pub thinned_from: Option<usize>,
     /// What the sphere refinement did to this scan's detections and to the map fruits they
     /// matched (zero when `refine.enabled` is false).
@@ -322,11 +323,8 @@ impl Perception {
         let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
         times.colorize = ms(t);
         let t = Instant::now();
-        // Thinned evenly (every k-th point) when the cloud is larger than detect.max_points.
-        let max = (self.params.detect.max_points as usize).max(1);
-        let step = colored.xyz.len().div_ceil(max).max(1);
-        let xyz: Vec<[f32; 3]> = colored.xyz.iter().step_by(step).copied().collect();
-        let rgb: Vec<[f32; 3]> = colored.rgb.iter().step_by(step).map(|c| c.map(|x| x as f32 / 255.0)).collect();
+        let (xyz, rgb) = crate::infer::detector_input(&colored, self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
+        let input_points = colored.xyz.len() + if self.detector.config().hidden_points_rgb.is_some() { colored.hidden_xyz.len() } else { 0 };
         let mut detections = self.detector.detect(&xyz, &rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
         times.detect = ms(t);
         // Every return, coloured or not, in the camera frame, for the sphere fits.
@@ -343,7 +341,7 @@ impl Perception {
         self.scans += 1;
 
         let mut out = ScanOutput {
-            thinned_from: if step > 1 { Some(colored.xyz.len()) } else { None },
+            thinned_from: (xyz.len() < input_points).then_some(input_points),
             stamp,
             detections,
             colored_xyz: Vec::new(),

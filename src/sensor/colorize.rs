@@ -40,6 +40,10 @@ pub struct ColoredPoints {
     pub rgb: Vec<[u8; 3]>,
     /// Index of each point in the input.
     pub source_index: Vec<u32>,
+    /// The points inside the image that the occlusion test hid (camera frame, no colour):
+    /// surfaces the Lidar sees past the camera's nearer ones. A detector trained with them
+    /// takes them too (`hidden_points_rgb` in its config).
+    pub hidden_xyz: Vec<[f32; 3]>,
 }
 
 /// Where the input points went. `input = colored + behind + outside + occluded`.
@@ -253,12 +257,14 @@ impl Colorizer {
         out.xyz.clear();
         out.rgb.clear();
         out.source_index.clear();
+        out.hidden_xyz.clear();
         out.xyz.reserve(projected.len());
         out.rgb.reserve(projected.len());
         out.source_index.reserve(projected.len());
         for p in projected.iter() {
             if p.xyz[2] > limit[p.cell as usize] {
                 stats.occluded += 1;
+                out.hidden_xyz.push(p.xyz);
                 continue;
             }
             let o = p.pixel as usize * 3;

@@ -100,6 +100,8 @@ pub struct LabelBox {
     pub occlusion_voxel_estimate: Option<f64>,
     /// Coloured points inside the fruit (radius + 1 cm).
     pub num_points: u32,
+    /// Hidden (uncoloured) points inside it, from `NAME.hidden.bin`.
+    pub hidden_points: u32,
 }
 
 /// Writes one scan of the training format: `NAME.bin` (f32 little-endian x y z r g b per
@@ -116,6 +118,9 @@ pub fn write_training_scan(dir: &Path, name: &str, session: &Session, view: &Vie
         }
     }
     std::fs::write(dir.join(format!("{name}.bin")), bin)?;
+    // The returns the camera could not see, for a detector trained with them (`hidden_points_rgb`).
+    let hidden: Vec<u8> = colored.hidden_xyz.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(dir.join(format!("{name}.hidden.bin")), hidden)?;
     let boxes: Vec<LabelBox> = view
         .truth
         .iter()
@@ -123,15 +128,18 @@ pub fn write_training_scan(dir: &Path, name: &str, session: &Session, view: &Vie
         .map(|t| {
             let c = t.centre_camera;
             let r2 = (t.diameter / 2.0 + 0.01).powi(2);
-            let inside = colored.xyz.iter().filter(|p| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>() <= r2).count();
+            let is_inside = |p: &&[f32; 3]| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>() <= r2;
+            let inside = colored.xyz.iter().filter(is_inside).count();
+            let hidden_inside = colored.hidden_xyz.iter().filter(is_inside).count();
             let estimate = crate::train::occlusion::estimate_occlusion(&colored.xyz, c, t.diameter / 2.0, &session.camera, 0.01, OCCLUSION_MARGIN_M);
-            LabelBox { class: "apple".into(), center: c, size: [t.diameter; 3], diameter: t.diameter, occlusion: t.occlusion, occlusion_voxel_estimate: estimate, num_points: inside as u32 }
+            LabelBox { class: "apple".into(), center: c, size: [t.diameter; 3], diameter: t.diameter, occlusion: t.occlusion, occlusion_voxel_estimate: estimate, num_points: inside as u32, hidden_points: hidden_inside as u32 }
         })
         .collect();
     let m = &session.camera;
     let labels = serde_json::json!({
         "frame": params.frames.camera,
         "points": colored.xyz.len(),
+        "hidden_points": colored.hidden_xyz.len(),
         "boxes": boxes,
         "camera": { "width": m.width, "height": m.height, "k": [m.fx, 0.0, m.cx, 0.0, m.fy, m.cy, 0.0, 0.0, 1.0] },
         "t_base_camera": view.t_base_camera.to_homogeneous().transpose().as_slice().chunks(4).map(|r| r.to_vec()).collect::<Vec<_>>(),

@@ -1,5 +1,6 @@
 //! Training data in ff3d's dataset format (see the README): per scan `NAME.bin` (f32 x y z
-//! r g b, camera optical frame) and `NAME.json` (boxes), listed in `index.json`.
+//! r g b, camera optical frame), `NAME.json` (boxes) and, for models that take them,
+//! `NAME.hidden.bin` (f32 x y z of the points the camera could not see), listed in `index.json`.
 
 use std::path::{Path, PathBuf};
 
@@ -43,6 +44,8 @@ struct LabelBox {
     occlusion: f64,
     #[serde(default = "unknown_points")]
     num_points: u32,
+    #[serde(default)]
+    hidden_points: u32,
 }
 
 fn unknown_points() -> u32 {
@@ -66,23 +69,39 @@ fn scan_path(dir: &Path, name: &str, ext: &str) -> PathBuf {
     dir.join("scans").join(format!("{name}.{ext}"))
 }
 
-/// Loads one scan; boxes of classes not in `classes` are an error naming the class.
-pub fn load_scan(dir: &Path, name: &str, classes: &[String]) -> Result<Scan, String> {
+/// Loads one scan; boxes of classes not in `classes` are an error naming the class. With
+/// `hidden_points_rgb` (a model that takes the hidden points) the scan's `NAME.hidden.bin` is
+/// appended in that colour, and a box's point count includes its hidden points.
+pub fn load_scan(dir: &Path, name: &str, classes: &[String], hidden_points_rgb: Option<[f32; 3]>) -> Result<Scan, String> {
     let bin_path = scan_path(dir, name, "bin");
     let bin = std::fs::read(&bin_path).map_err(|e| format!("{}: {e}", bin_path.display()))?;
     if bin.len() % 24 != 0 {
         return Err(format!("{}: {} bytes is not a whole number of 24-byte points", bin_path.display(), bin.len()));
     }
-    let f = |i: usize| f32::from_le_bytes([bin[i], bin[i + 1], bin[i + 2], bin[i + 3]]);
+    let f = |bin: &[u8], i: usize| f32::from_le_bytes([bin[i], bin[i + 1], bin[i + 2], bin[i + 3]]);
     let n = bin.len() / 24;
     let mut xyz = Vec::with_capacity(n);
     let mut rgb = Vec::with_capacity(n);
     for p in 0..n {
         let o = p * 24;
-        let (a, b) = ([f(o), f(o + 4), f(o + 8)], [f(o + 12), f(o + 16), f(o + 20)]);
+        let (a, b) = ([f(&bin, o), f(&bin, o + 4), f(&bin, o + 8)], [f(&bin, o + 12), f(&bin, o + 16), f(&bin, o + 20)]);
         if a.iter().chain(&b).all(|v| v.is_finite()) {
             xyz.push(a);
             rgb.push(b.map(|v| v.clamp(0.0, 1.0)));
+        }
+    }
+    if let Some(colour) = hidden_points_rgb {
+        let path = scan_path(dir, name, "hidden.bin");
+        let bin = std::fs::read(&path).map_err(|e| format!("{}: {e} (the model takes the points the camera could not see; datasets written by ff3d dataset have them)", path.display()))?;
+        if bin.len() % 12 != 0 {
+            return Err(format!("{}: {} bytes is not a whole number of 12-byte points", path.display(), bin.len()));
+        }
+        for o in (0..bin.len()).step_by(12) {
+            let a = [f(&bin, o), f(&bin, o + 4), f(&bin, o + 8)];
+            if a.iter().all(|v| v.is_finite()) {
+                xyz.push(a);
+                rgb.push(colour);
+            }
         }
     }
     let json_path = scan_path(dir, name, "json");
@@ -96,7 +115,7 @@ pub fn load_scan(dir: &Path, name: &str, classes: &[String]) -> Result<Scan, Str
             if !b.size.iter().all(|s| *s > 0.0 && s.is_finite()) || !b.center.iter().all(|c| c.is_finite()) {
                 return Err(format!("{}: a box has a non-positive or non-finite size or centre", json_path.display()));
             }
-            Ok(GtBox { center: b.center, size: b.size, class, occlusion: b.occlusion.clamp(0.0, 1.0), num_points: b.num_points })
+            Ok(GtBox { center: b.center, size: b.size, class, occlusion: b.occlusion.clamp(0.0, 1.0), num_points: if hidden_points_rgb.is_some() { b.num_points.saturating_add(b.hidden_points) } else { b.num_points } })
         })
         .collect::<Result<_, String>>()?;
     Ok(Scan { name: name.to_string(), xyz, rgb, boxes })
