@@ -1058,8 +1058,8 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
     } else if let TrainStart::InitFrom(path) = &start {
         let w = Weights::load(path)?;
         // Growing a model: the same architecture but for decoder blocks, generation pruning
-        // and finer head levels.
-        // Growing a model, or teaching it the hidden points: the input layer is the same.
+        // and finer head levels. The hidden points may be added too (the input layer is the
+        // same); without --hidden-points the file's setting is kept.
         if !overrides.hidden_points {
             model_config.hidden_points_rgb = w.config.hidden_points_rgb;
         }

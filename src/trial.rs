@@ -203,8 +203,8 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             let colour = params.refine.enabled.then(|| return_colours(view.lidar.points.len(), &colored, &refine));
             let dets = match detector {
                 Detector::Model(model, dp) => {
-                    let (xyz, rgb) = crate::infer::detector_input(&colored, model.graph.config.hidden_points_rgb, params.detect.max_points as usize);
-                    let mut dets = model.detect(&xyz, &rgb, dp).map_err(|e| e.to_string())?;
+                    let input = crate::infer::detector_input(&colored, model.graph.config.hidden_points_rgb, params.detect.max_points as usize);
+                    let mut dets = model.detect(&input.xyz, &input.rgb, dp).map_err(|e| e.to_string())?;
                     if let Some(colour) = &colour {
                         let t_camera_lidar = &session.t_camera_lidar_published;
                         let xyz = transform_points(&view.lidar.points, t_camera_lidar);

@@ -85,16 +85,16 @@ fn the_detector_takes_hidden_points_only_when_its_model_was_trained_with_them() 
         source_index: vec![0, 1, 2],
         hidden_xyz: vec![[0.0, 0.1, 1.5], [0.1, 0.1, 1.5]],
     };
-    let (xyz, rgb) = detector_input(&colored, None, usize::MAX);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, None, usize::MAX);
     assert_eq!(xyz, colored.xyz);
     assert_eq!(rgb, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]);
     let blue = ff3d::model::config::HIDDEN_POINT_RGB;
-    let (xyz, rgb) = detector_input(&colored, Some(blue), usize::MAX);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, Some(blue), usize::MAX);
     assert_eq!(xyz.len(), 5);
     assert_eq!(&xyz[3..], &colored.hidden_xyz[..]);
     assert_eq!(&rgb[3..], &[blue, blue]);
     // Thinning spans both kinds of point and keeps at most max_points.
-    let (xyz, rgb) = detector_input(&colored, Some(blue), 3);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, Some(blue), 3);
     assert_eq!((xyz.len(), rgb.len()), (3, 3));
     assert_eq!(xyz, [colored.xyz[0], colored.xyz[2], colored.hidden_xyz[1]]);
 }

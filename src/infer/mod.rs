@@ -10,15 +10,25 @@ pub use decode::{decode, Detection, DetectParams};
 use crate::model::weights::Weights;
 use crate::sensor::colorize::ColoredPoints;
 
-/// The detector's input from one colourised scan: the coloured points (rgb in 0..1) and, for a
-/// model trained with them (`hidden_points_rgb`), the hidden ones in that colour; thinned
-/// evenly (every k-th point) to at most `max_points`.
-pub fn detector_input(colored: &ColoredPoints, hidden_points_rgb: Option<[f32; 3]>, max_points: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+/// The detector's input from one colourised scan.
+pub struct DetectorInput {
+    pub xyz: Vec<[f32; 3]>,
+    /// 0..1.
+    pub rgb: Vec<[f32; 3]>,
+    /// Points before thinning (more than `xyz.len()` when the scan was thinned).
+    pub before_thinning: usize,
+}
+
+/// The coloured points and, for a model trained with them (`hidden_points_rgb`), the hidden
+/// ones in that colour; thinned evenly (every k-th point) to at most `max_points`.
+pub fn detector_input(colored: &ColoredPoints, hidden_points_rgb: Option<[f32; 3]>, max_points: usize) -> DetectorInput {
     let hidden: &[[f32; 3]] = if hidden_points_rgb.is_some() { &colored.hidden_xyz } else { &[] };
     let hidden_rgb = hidden_points_rgb.unwrap_or_default();
     let points = colored.xyz.iter().zip(colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0))).chain(hidden.iter().map(|p| (p, hidden_rgb)));
-    let step = (colored.xyz.len() + hidden.len()).div_ceil(max_points.max(1)).max(1);
-    points.step_by(step).map(|(p, c)| (*p, c)).unzip()
+    let before_thinning = colored.xyz.len() + hidden.len();
+    let step = before_thinning.div_ceil(max_points.max(1)).max(1);
+    let (xyz, rgb) = points.step_by(step).map(|(p, c)| (*p, c)).unzip();
+    DetectorInput { xyz, rgb, before_thinning }
 }
 
 /// The detector behind one call site: the CPU (candle) or the GPU (wgpu) executor of the

@@ -323,9 +323,8 @@ impl Perception {
         let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
         times.colorize = ms(t);
         let t = Instant::now();
-        let (xyz, rgb) = crate::infer::detector_input(&colored, self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
-        let input_points = colored.xyz.len() + if self.detector.config().hidden_points_rgb.is_some() { colored.hidden_xyz.len() } else { 0 };
-        let mut detections = self.detector.detect(&xyz, &rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
+        let input = crate::infer::detector_input(&colored, self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
+        let mut detections = self.detector.detect(&input.xyz, &input.rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
         times.detect = ms(t);
         // Every return, coloured or not, in the camera frame, for the sphere fits.
         let t = Instant::now();
@@ -341,7 +340,7 @@ impl Perception {
         self.scans += 1;
 
         let mut out = ScanOutput {
-            thinned_from: (xyz.len() < input_points).then_some(input_points),
+            thinned_from: (input.xyz.len() < input.before_thinning).then_some(input.before_thinning),
             stamp,
             detections,
             colored_xyz: Vec::new(),
