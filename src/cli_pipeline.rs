@@ -105,6 +105,12 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
         let div = |a: f64, n: usize| if n == 0 { f64::NAN } else { a / n as f64 };
         (div(fitted as f64, found), div(fc, fitted), div(fd, fitted), div(ac - fc, found - fitted), div(ad - fd, found - fitted))
     };
+    // Of the fruits the NBV plans were made for, the share outside the image at the chosen pose.
+    let outside_share = |p: Planner| {
+        let rs = results.iter().filter(|r| r.planner == p);
+        let (out, all) = rs.fold((0, 0), |(o, a), r| (o + r.planned_targets_outside_frame, a + r.planned_targets));
+        if all == 0 { f64::NAN } else { out as f64 / all as f64 }
+    };
     let png = png.map(Path::to_path_buf).unwrap_or_else(|| Path::new("out/trial.png").to_path_buf());
     if let Some(dir) = png.parent() {
         std::fs::create_dir_all(dir).ok();
@@ -129,6 +135,7 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
                     "false_positives": mean_of(*p, &|r| r.score.false_positives as f64),
                     "false_positives_near_apples": mean_of(*p, &|r| r.score.false_positives_near_apples as f64),
                     "plan_ms": mean_of(*p, &|r| r.plan_ms),
+                    "planned_targets_outside_frame": outside_share(*p),
                     "sphere_fitted": fitted,
                 }))
             })
@@ -190,7 +197,7 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
         println!("sphere-fitted share of the found apples (their centre / diameter error, pooled): {}", parts.join(", "));
     }
     if planners.contains(&Planner::Nbv) {
-        println!("NBV planning: {:.1} ms per view (mean)", mean_of(Planner::Nbv, &|r| r.plan_ms));
+        println!("NBV planning: {:.1} ms per view (mean); {:.0}% of the fruits planned for lay outside the image at the chosen pose", mean_of(Planner::Nbv, &|r| r.plan_ms), 100.0 * outside_share(Planner::Nbv));
     }
     println!(
         "false positives per trial (of them within a diameter of an apple): {}",
@@ -250,7 +257,7 @@ pub fn bench_nbv(n: usize, m: usize, iterations: u32, params: &Params, json: boo
     let (culled_ms, a) = time(&|| targets.iter().map(|t| field.raw_occlusion(&p, t)).sum(), iterations);
     let (all_ms, b) = time(&|| targets.iter().map(|t| field.raw_occlusion_all(&p, t)).sum(), iterations.div_ceil(4).max(3));
     let (grad_ms, _) = time(&|| targets.iter().map(|t| field.raw_occlusion_grad(&p, t).0).sum(), iterations);
-    let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: ff3d::nbv::ur5::JointLimits::default() };
+    let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: ff3d::nbv::ur5::JointLimits::default(), fov: Some(ff3d::nbv::frame::FieldOfView::from_camera(&session.camera)) };
     let mut plans = Vec::new();
     let mut last = None;
     for _ in 0..iterations.div_ceil(10).max(5) {

@@ -278,6 +278,8 @@ params! {
         height_min_m: f64 = 0.0, "Lowest camera height in base_link (m).";
         height_max_m: f64 = 0.9, "Highest camera height in base_link (m).";
         cull_sigma: f64 = 5.0, "Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each).";
+        frame_term: bool = false, "true: each target's gain counts only as far as the target lies inside the camera's frame at the candidate pose (needs the camera's intrinsics); false: the paper's gain, blind to the frame.";
+        frame_edge: f64 = 0.85, "With frame_term: a target's gain is halved at this fraction of the way from the image centre to its edge (1 = on the edge).";
         camera_in_tool0_translation: Vec<f64> = vec![0.0, -0.06, 0.03], "T_tool0_camera translation (m): where the camera optical frame sits on the UR5 flange.";
         camera_in_tool0_rotation: Vec<f64> = vec![0.0, 0.0, 0.0, 1.0], "T_tool0_camera rotation as a unit quaternion [x, y, z, w].";
     }
@@ -374,6 +376,7 @@ impl NbvParamsYaml {
             height_min_m: self.height_min_m,
             height_max_m: self.height_max_m,
             cull_sigma: self.cull_sigma,
+            frame_edge: self.frame_term.then_some(self.frame_edge),
         })
     }
 }
@@ -447,6 +450,7 @@ impl Params {
             ("nbv.min_step_m", self.nbv.min_step_m),
             ("nbv.reach_max_m", self.nbv.reach_max_m),
             ("nbv.cull_sigma", self.nbv.cull_sigma),
+            ("nbv.frame_edge", self.nbv.frame_edge),
             ("refine.range_noise_m", self.refine.range_noise_m),
             ("refine.centre_prior_m", self.refine.centre_prior_m),
             ("refine.diameter_prior_m", self.refine.diameter_prior_m),

@@ -69,6 +69,10 @@ pub struct TrialResult {
     pub obstacle_gaussians: usize,
     /// NBV planning time per view (ms; NBV only).
     pub plan_ms: f64,
+    /// Over the NBV plans: the fruits each was planned for, and how many of them lay outside
+    /// the image at the pose it chose (the paper's gain does not look at the frame).
+    pub planned_targets: usize,
+    pub planned_targets_outside_frame: usize,
     /// Camera positions of the views taken (base_link, m).
     pub camera_path: Vec<[f64; 3]>,
 }
@@ -179,7 +183,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let session = Session::new(config, seed)?;
     let nbv: NbvParams = params.nbv.to_nbv().map_err(|e| e.to_string())?;
     let map_params: MapParams = params.map.to_map().map_err(|e| e.to_string())?;
-    let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: JointLimits::default() };
+    let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: JointLimits::default(), fov: Some(crate::nbv::frame::FieldOfView::from_camera(&session.camera)) };
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7121A1 ^ (planner as u64) << 32);
     let mut world = World::new(map_params, params.obstacles.to_obstacles(), nbv.cull_sigma, params.obstacles.fruit_margin_m);
     let refine = params.refine.to_refine();
@@ -187,6 +191,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let first = if planner == Planner::Sweep { sweep[0] } else { session.scan_path(1)[0] };
     let mut joints = session.reach(&first, &HOME).ok_or("the initial view is unreachable")?;
     let (mut unreachable, mut plan_ms, mut plans) = (0, 0.0, 0);
+    let (mut planned_targets, mut planned_targets_outside_frame) = (0, 0);
     let mut truth = Vec::new();
     let mut camera_path = Vec::new();
     let mut seen = std::collections::HashSet::new();
@@ -242,6 +247,10 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                 let r = plan(&world.field, &fruits, &t_base_camera, &joints, &robot, &nbv);
                 plan_ms += t.elapsed().as_secs_f64() * 1e3;
                 plans += 1;
+                if r.status == NbvStatus::Optimised {
+                    planned_targets += r.targets.len();
+                    planned_targets_outside_frame += r.targets_outside_frame.unwrap_or(0);
+                }
                 (r.status != NbvStatus::FallbackCurrent).then_some(r.joints)
             }
         };
@@ -266,6 +275,8 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         unreachable_views: unreachable,
         obstacle_gaussians: world.obstacles.len(),
         plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
+        planned_targets,
+        planned_targets_outside_frame,
         camera_path,
     })
 }

@@ -4,9 +4,13 @@
 use ff3d::mapping::{BaseDetection, FruitMap, MapParams, MergeMode};
 use ff3d::nbv::gaussian::{collision_index, fit_gaussians, Gaussian, ObstacleMap, ObstacleParams};
 use ff3d::nbv::occlusion::{line_integral, segment_integral_grad, FruitTarget, OcclusionField};
-use ff3d::nbv::planner::{plan, shoulder, Constraints, NbvParams, NbvStatus, PlannerFruit, Robot};
+use ff3d::geometry::look_at;
+use ff3d::nbv::frame::{FieldOfView, FrameTerm};
+use ff3d::nbv::occlusion::VisibilityModel;
+use ff3d::nbv::planner::{information_gain, plan, shoulder, Constraints, Framing, NbvParams, NbvStatus, PlannerFruit, Robot};
+use ff3d::sensor::camera::CameraModel;
 use ff3d::nbv::ur5;
-use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 
 fn random_gaussian(rng: &mut impl Rng, centre: Vector3<f64>, spread: f64) -> Gaussian {
@@ -147,7 +151,7 @@ fn gaussian_fit_recovers_a_known_covariance_and_merges_incrementally() {
 
 fn robot() -> Robot {
     let cfg = ff3d::sim::scenario::SimConfig::default();
-    Robot { t_tool0_camera: ff3d::sim::scenario::t_tool0_camera(&cfg.rig), limits: ur5::JointLimits::default() }
+    Robot { t_tool0_camera: ff3d::sim::scenario::t_tool0_camera(&cfg.rig), limits: ur5::JointLimits::default(), fov: None }
 }
 
 /// A canopy of Gaussians in front of the robot with fruits inside it.
@@ -233,6 +237,125 @@ fn a_sphere_fitted_fruit_is_no_target_unless_skip_fitted_is_off() {
     }
     let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
     assert_eq!((r.status, r.under_observed.len(), r.targets.len()), (NbvStatus::NothingToObserve, 0, fruits.len()));
+}
+
+/// The simulator's camera (1280x720, f 910 px) and its field of view.
+fn sim_camera() -> (CameraModel, FieldOfView) {
+    let m = CameraModel::pinhole(1280, 720, 910.0, 910.0, 639.5, 359.5);
+    (m.clone(), FieldOfView::from_camera(&m))
+}
+
+#[test]
+fn the_edge_ratio_agrees_with_the_pinhole_projection_of_the_look_at_pose() {
+    let (m, fov) = sim_camera();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(21);
+    let (mut inside, mut outside) = (0, 0);
+    for _ in 0..2000 {
+        let eye = Vector3::new(rng.random_range(0.2..0.6), rng.random_range(-0.4..0.4), rng.random_range(0.1..0.8));
+        let look = Vector3::new(rng.random_range(0.9..1.2), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.6));
+        let target = look + Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
+        let pose = look_at(Point3::from(eye), Point3::from(look));
+        let c = (pose.inverse() * Point3::from(target)).coords;
+        let r = fov.edge_ratio_looking_at(&eye, &look, &target);
+        assert!((r - fov.edge_ratio(&c)).abs() < 1e-9 * r.max(1.0) || r == fov.edge_ratio(&c));
+        // Within the rounded rectangle the target projects into the image; on the image's
+        // axes the ratio is the pixel's distance from the centre over the half-size.
+        match m.project([c.x, c.y, c.z], 1e-9) {
+            Some((u, v)) => {
+                let in_image = m.pixel_of(u, v).is_some();
+                if r < 1.0 {
+                    assert!(in_image, "ratio {r} but pixel ({u:.1}, {v:.1}) is outside the image");
+                    inside += 1;
+                } else {
+                    outside += 1;
+                }
+                let (du, dv) = ((u - m.cx).abs() / 640.0, (v - m.cy).abs() / 360.0);
+                assert!(r >= du.max(dv) - 1e-9 && r <= du.max(dv) * 2f64.powf(0.125) + 1e-9, "ratio {r}, pixel ({u:.1}, {v:.1})");
+            }
+            None => assert!(r.is_infinite(), "a point behind the camera has ratio {r}"),
+        }
+    }
+    assert!(inside > 200 && outside > 200, "{inside} inside, {outside} outside");
+    // The look-at point is the image centre; the middle of the right edge is exactly 1.
+    let (eye, look) = (Vector3::new(0.3, 0.1, 0.4), Vector3::new(1.0, -0.1, 0.3));
+    assert!(fov.edge_ratio_looking_at(&eye, &look, &look) < 1e-12);
+    assert!((fov.edge_ratio(&Vector3::new(640.0 / 910.0 * 0.7, 0.0, 0.7)) - 1.0).abs() < 1e-12);
+    assert!((fov.edge_ratio(&Vector3::new(0.0, -360.0 / 910.0 * 0.7, 0.7)) - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn the_framed_information_gain_gradient_matches_finite_differences() {
+    let (_, fov) = sim_camera();
+    let (gaussians, fruits) = canopy(5, 400);
+    let field = OcclusionField::new(gaussians, 5.0);
+    let targets: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+    let look = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
+    let framing = Framing { term: FrameTerm { fov, edge: 0.85 }, look_at: look };
+    let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+    let mut tested = 0;
+    for model in [VisibilityModel::Paper, VisibilityModel::BeerLambert { extinction_per_m: 100.0 }] {
+        for _ in 0..40 {
+            let p = look + Vector3::new(rng.random_range(-0.55..-0.35), rng.random_range(-0.3..0.3), rng.random_range(-0.2..0.3));
+            let (ig, grad) = information_gain(&field, &model, &targets, &p, Some(&framing));
+            let (plain, _) = information_gain(&field, &model, &targets, &p, None);
+            assert!(ig <= plain + 1e-12, "the weights are at most 1");
+            let h = 1e-4;
+            let numeric = Vector3::from_fn(|k, _| {
+                let mut e = Vector3::zeros();
+                e[k] = h;
+                (information_gain(&field, &model, &targets, &(p + e), Some(&framing)).0 - information_gain(&field, &model, &targets, &(p - e), Some(&framing)).0) / (2.0 * h)
+            });
+            if numeric.norm() > 1e-3 {
+                tested += 1;
+                assert!((grad - numeric).norm() <= 1e-3 * numeric.norm() + 1e-6, "at {p:?}: analytic {grad:?}, numeric {numeric:?}");
+            }
+        }
+    }
+    assert!(tested > 40, "only {tested} positions with a gradient");
+}
+
+#[test]
+fn the_frame_term_keeps_the_targets_in_the_image() {
+    let (_, fov) = sim_camera();
+    let framed_robot = Robot { fov: Some(fov), ..robot() };
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
+    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
+    let camera = session.camera_at(&joints);
+    let mut planned = (0, 0, 0);
+    for seed in 1..=6 {
+        // Fruits spread taller than the frame is high at the nearest allowed distance.
+        let (gaussians, mut fruits) = canopy(seed, 600);
+        for (i, f) in fruits.iter_mut().enumerate() {
+            f.target.center.z = 0.05 + 0.6 * i as f64 / 8.0;
+        }
+        let field = OcclusionField::new(gaussians, 5.0);
+        // A low threshold, so that most fruits of this sparse canopy are targets.
+        let params = NbvParams { occlusion_threshold_m: 1e-4, ..Default::default() };
+        let blind = plan(&field, &fruits, &camera, &joints, &framed_robot, &params);
+        let framed = plan(&field, &fruits, &camera, &joints, &framed_robot, &NbvParams { frame_edge: Some(0.85), ..params.clone() });
+        assert_eq!(blind.status, NbvStatus::Optimised, "seed {seed}: {} starts, {} iterations, {} failures, ig {} {}", blind.starts, blind.iterations, blind.solver_failures, blind.ig_before, blind.ig_after);
+        assert_eq!(framed.status, NbvStatus::Optimised, "seed {seed}: {} starts, {} iterations, {} failures, ig {} {} at {:?}", framed.starts, framed.iterations, framed.solver_failures, framed.ig_before, framed.ig_after, framed.camera_pose.translation);
+        // It counts the targets outside the image at the pose it returns, as projected.
+        let outside = |r: &ff3d::nbv::planner::NbvResult| {
+            let n = r.targets.iter().filter(|i| fov.edge_ratio(&(r.camera_pose.inverse() * Point3::from(fruits[**i].target.center)).coords) > 1.0).count();
+            assert_eq!(r.targets_outside_frame, Some(n));
+            n
+        };
+        planned.0 += framed.targets.len();
+        planned.1 += outside(&blind);
+        planned.2 += outside(&framed);
+        let held = ur5::forward(&framed.joints) * framed_robot.t_tool0_camera;
+        assert!((held.translation.vector - framed.camera_pose.translation.vector).norm() < 1e-7);
+    }
+    // The canopy is wider than the frame at the nearest allowed distance: the paper's gain
+    // leaves targets outside; the frame term brings (nearly) all of them in.
+    assert!(planned.1 > planned.2 && planned.2 * 20 <= planned.0, "targets {}, outside blind {}, framed {}", planned.0, planned.1, planned.2);
+    // Without a known field of view there is neither a term nor a count.
+    let (gaussians, fruits) = canopy(1, 600);
+    let field = OcclusionField::new(gaussians, 5.0);
+    let r = plan(&field, &fruits, &camera, &joints, &robot(), &NbvParams { frame_edge: Some(0.85), ..Default::default() });
+    assert_eq!(r.targets_outside_frame, None);
 }
 
 #[test]

@@ -67,6 +67,25 @@ fn nbv_plans_a_reachable_view_that_sees_the_hidden_apple_better() {
 }
 
 #[test]
+fn nbv_counts_the_targets_outside_the_image_when_given_the_intrinsics() {
+    let image = r#""orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [910, 0, 639.5, 0, 910, 359.5, 0, 0, 1]}"#;
+    for (params, framed) in [("", false), (r#""frame_term": true"#, true)] {
+        let with_image = scene(params).replace(r#""orientation": [-0.5, 0.5, -0.5, 0.5]"#, image);
+        let (ok, out, err) = nbv(&with_image);
+        assert!(ok, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(v["status"], "Optimised", "{out}");
+        // One target, and the camera looks at it.
+        assert_eq!(v["targets_outside_frame"], 0, "frame term {framed}: {out}");
+    }
+    // Without the intrinsics the field of view is not known.
+    let (ok, out, err) = nbv(&scene(r#""frame_term": true"#));
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["targets_outside_frame"], serde_json::Value::Null, "{out}");
+}
+
+#[test]
 fn nbv_rejects_bad_scenes_naming_the_field() {
     let cases = [
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [0, 0, 0, 2]}}"#, "camera.orientation"),
@@ -77,6 +96,8 @@ fn nbv_rejects_bad_scenes_naming_the_field() {
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}, "params": {"no_such": 1}}"#, "params.no_such"),
         (r#"{"fruits": [], "camera": {"position": [5, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "camera"),
         (r#"{"fruits": [], "camera": "#, "scene JSON"),
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [0, 0, 640, 0, 910, 360, 0, 0, 1]}}}"#, "camera.image.k"),
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 0, "height": 720, "k": [910, 0, 640, 0, 910, 360, 0, 0, 1]}}}"#, "camera.image"),
     ];
     for (input, field) in cases {
         let (ok, _, err) = nbv(input);

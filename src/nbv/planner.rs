@@ -5,6 +5,7 @@
 //! obstacle and fruit, and height bounds. The camera always looks at the under-observed
 //! fruits' centroid. Multi-start from a view sphere; the best pose the UR5 IK accepts wins.
 
+use super::frame::{FieldOfView, FrameTerm};
 use super::occlusion::{FruitTarget, OcclusionField, VisibilityModel};
 use super::ur5::{self, JointLimits, Joints};
 use clarabel::algebra::CscMatrix;
@@ -43,6 +44,10 @@ pub struct NbvParams {
     pub height_max_m: f64,
     /// Gaussians farther than this many standard deviations from a ray are culled.
     pub cull_sigma: f64,
+    /// With the camera's field of view known ([`Robot::fov`]), each target's gain counts only
+    /// as far as the target is inside the frame: halved at this edge ratio
+    /// ([`FieldOfView::edge_ratio`], 1 = on the edge). None: the paper's gain, blind to the frame.
+    pub frame_edge: Option<f64>,
 }
 
 impl Default for NbvParams {
@@ -57,6 +62,8 @@ pub struct Robot {
     /// The camera optical frame in tool0.
     pub t_tool0_camera: Isometry3<f64>,
     pub limits: JointLimits,
+    /// The camera's field of view, when known (the frame term and `targets_outside_frame`).
+    pub fov: Option<FieldOfView>,
 }
 
 /// A fruit of the map with its history: `seen_occlusion_m` is the smallest un-normalised
@@ -100,20 +107,45 @@ pub struct NbvResult {
     /// Conic steps whose solver status was not Solved/AlmostSolved (the step was rejected).
     pub solver_failures: u32,
     pub starts: u32,
+    /// Targets whose centre lies outside the image at the returned pose (None: the field of
+    /// view is not known).
+    pub targets_outside_frame: Option<usize>,
 }
 
-/// IG at camera position `p` over `targets` and its gradient.
-pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets: &[FruitTarget], p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+/// The frame term of a plan: the camera looks at `look_at` from wherever it goes.
+#[derive(Debug, Clone, Copy)]
+pub struct Framing {
+    pub term: FrameTerm,
+    pub look_at: Vector3<f64>,
+}
+
+/// IG at camera position `p` over `targets` and its gradient; with `framing`, each target's
+/// gain weighted by how far inside the frame it is.
+pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets: &[FruitTarget], p: &Vector3<f64>, framing: Option<&Framing>) -> (f64, Vector3<f64>) {
     let n = field.len();
     let mut ig = 0.0;
     let mut grad = Vector3::zeros();
     for t in targets {
         let (raw, g) = field.raw_occlusion_grad(p, t);
         let (gain, d) = model.gain(raw, n);
-        ig += gain;
-        grad += g * d;
+        match framing {
+            None => {
+                ig += gain;
+                grad += g * d;
+            }
+            Some(f) => {
+                let (w, dw) = f.term.weight_grad(p, &f.look_at, &t.center);
+                ig += w * gain;
+                grad += g * (d * w) + dw * gain;
+            }
+        }
     }
     (ig, grad)
+}
+
+/// How many of `targets` lie outside the image of a camera at `pose`.
+pub fn outside_frame(fov: &FieldOfView, pose: &Isometry3<f64>, targets: &[FruitTarget]) -> usize {
+    targets.iter().filter(|t| fov.edge_ratio(&(pose.inverse() * Point3::from(t.center)).coords) > 1.0).count()
 }
 
 /// The constraints every returned camera position satisfies (checked exactly).
@@ -270,7 +302,13 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
     let chosen: Vec<usize> = if under.is_empty() { (0..fruits.len()).collect() } else { under.clone() };
     let targets: Vec<FruitTarget> = chosen.iter().map(|i| fruits[*i].target).collect();
     let occ = |p: &Vector3<f64>| -> Vec<f64> { targets.iter().map(|t| params.model.occlusion(field.raw_occlusion(p, t), n)).collect() };
-    let ig_before = information_gain(field, &params.model, &targets, &p0).0;
+    let centroid = if targets.is_empty() { p0 } else { targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64 };
+    let framing = match (params.frame_edge, robot.fov) {
+        (Some(edge), Some(fov)) => Some(Framing { term: FrameTerm { fov, edge }, look_at: centroid }),
+        _ => None,
+    };
+    let outside = |pose: &Isometry3<f64>| robot.fov.map(|fov| outside_frame(&fov, pose, &targets));
+    let ig_before = information_gain(field, &params.model, &targets, &p0, framing.as_ref()).0;
     let mut result = NbvResult {
         status: NbvStatus::FallbackCurrent,
         camera_pose: *camera,
@@ -285,11 +323,11 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
         iterations: 0,
         solver_failures: 0,
         starts: 0,
+        targets_outside_frame: outside(camera),
     };
     if targets.is_empty() {
         return result;
     }
-    let centroid = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
     let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
     let cons = Constraints::new(params, field, &all, Some(centroid));
 
@@ -299,14 +337,17 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
     starts[1..].sort_by(|a, b| (a - shoulder()).norm().total_cmp(&(b - shoulder()).norm()));
     starts.truncate(params.starts as usize + 1);
 
-    let mut finals: Vec<(f64, Vector3<f64>)> = Vec::new();
+    // Each start's accepted iterates, IG rising: when the IK rejects where a start ended, its
+    // latest iterate the IK accepts still competes.
+    let mut paths: Vec<Vec<(f64, Vector3<f64>)>> = Vec::new();
     for s in starts.iter() {
         if cons.violation(s).is_some() {
             continue;
         }
         result.starts += 1;
         let mut p = *s;
-        let (mut ig, mut grad) = information_gain(field, &params.model, &targets, &p);
+        let (mut ig, mut grad) = information_gain(field, &params.model, &targets, &p, framing.as_ref());
+        let mut path = vec![(ig, p)];
         let mut rho = params.trust_region_m;
         for _ in 0..params.iterations {
             if grad.norm() < 1e-15 || rho < params.min_step_m {
@@ -315,9 +356,10 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
             result.iterations += 1;
             match cons.step(&p, &grad, rho) {
                 Ok(x) if cons.violation(&x).is_none() => {
-                    let (ig_x, grad_x) = information_gain(field, &params.model, &targets, &x);
+                    let (ig_x, grad_x) = information_gain(field, &params.model, &targets, &x, framing.as_ref());
                     if ig_x > ig {
                         (p, ig, grad) = (x, ig_x, grad_x);
+                        path.push((ig, p));
                         rho = (rho * 1.5).min(4.0 * params.trust_region_m);
                     } else {
                         rho *= 0.5;
@@ -329,18 +371,20 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
                 }
             }
         }
-        finals.push((ig, p));
+        paths.push(path);
     }
-    finals.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for (ig, p) in finals {
-        if let (pose, Some(q)) = reachable_pose(&p, &centroid, robot, joints) {
-            result.status = status_if_found;
-            result.camera_pose = pose;
-            result.joints = q;
-            result.ig_after = ig;
-            result.occlusion_after = occ(&p);
-            return result;
-        }
+    let reachable = paths.iter().filter_map(|path| path.iter().rev().find_map(|(ig, p)| match reachable_pose(p, &centroid, robot, joints) {
+        (pose, Some(q)) => Some((*ig, *p, pose, q)),
+        _ => None,
+    }));
+    // The highest IG wins; the earlier start on a tie.
+    if let Some((ig, p, pose, q)) = reachable.reduce(|best, c| if c.0.total_cmp(&best.0).is_gt() { c } else { best }) {
+        result.status = status_if_found;
+        result.camera_pose = pose;
+        result.joints = q;
+        result.ig_after = ig;
+        result.occlusion_after = occ(&p);
+        result.targets_outside_frame = outside(&pose);
     }
     result
 }

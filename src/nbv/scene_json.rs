@@ -1,11 +1,13 @@
 //! `ff3d nbv`: a planning problem as JSON in, the plan as JSON out (schema in the README).
 //! Everything is in `base_link` with the UR5 base at the origin.
 
+use super::frame::FieldOfView;
 use super::gaussian::Gaussian;
 use super::occlusion::{FruitTarget, OcclusionField};
 use super::planner::{plan, NbvResult, PlannerFruit, Robot};
 use super::ur5::{self, JointLimits};
 use crate::params::{ParamValue, Params};
+use crate::sensor::camera::CameraModel;
 use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -39,6 +41,29 @@ struct FruitIn {
 struct CameraIn {
     position: [f64; 3],
     orientation: [f64; 4],
+    /// The image size and pinhole matrix (as in CameraInfo); absent: the field of view is not
+    /// known (no frame term, no `targets_outside_frame`).
+    image: Option<ImageIn>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImageIn {
+    width: u32,
+    height: u32,
+    /// Row-major 3x3 intrinsic matrix [fx, 0, cx, 0, fy, cy, 0, 0, 1].
+    k: [f64; 9],
+}
+
+fn field_of_view(image: &ImageIn) -> Result<FieldOfView, String> {
+    let [fx, _, cx, _, fy, cy, ..] = image.k;
+    if image.width == 0 || image.height == 0 {
+        return Err(format!("camera.image: size must be positive, got {}x{}", image.width, image.height));
+    }
+    if !(fx > 0.0 && fy > 0.0 && fx.is_finite() && fy.is_finite() && cx.is_finite() && cy.is_finite()) {
+        return Err(format!("camera.image.k: focal lengths must be finite and positive and the principal point finite, got fx {fx}, fy {fy}, cx {cx}, cy {cy}"));
+    }
+    Ok(FieldOfView::from_camera(&CameraModel::pinhole(image.width, image.height, fx, fy, cx, cy)))
 }
 
 #[derive(Deserialize)]
@@ -112,7 +137,8 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
     }
     let rotation = unit_quaternion(scene.camera.orientation, "camera.orientation")?;
     let camera = Isometry3::from_parts(Translation3::from(Vector3::from(scene.camera.position)), rotation);
-    let robot = Robot { t_tool0_camera: params.nbv.t_tool0_camera().map_err(|e| e.to_string())?, limits: JointLimits::default() };
+    let fov = scene.camera.image.as_ref().map(field_of_view).transpose()?;
+    let robot = Robot { t_tool0_camera: params.nbv.t_tool0_camera().map_err(|e| e.to_string())?, limits: JointLimits::default(), fov };
     let joints = match scene.joints {
         Some(j) if j.iter().all(|v| v.is_finite()) => j,
         Some(_) => return Err("joints must be finite".into()),
@@ -150,6 +176,7 @@ fn result_json(r: &NbvResult, fruits: &[PlannerFruit], occlusion: Vec<f64>, raw:
         "iterations": r.iterations,
         "starts": r.starts,
         "solver_failures": r.solver_failures,
+        "targets_outside_frame": r.targets_outside_frame,
         "time_ms": ms,
     })
 }

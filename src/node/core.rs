@@ -304,7 +304,7 @@ impl Perception {
             refine: params.refine.to_refine(),
             world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.fruit_margin_m),
             nbv: params.nbv.to_nbv()?,
-            robot: Robot { t_tool0_camera: params.nbv.t_tool0_camera()?, limits: JointLimits::default() },
+            robot: Robot { t_tool0_camera: params.nbv.t_tool0_camera()?, limits: JointLimits::default(), fov: None },
             scans: 0,
             classes: weights.config.classes.clone(),
         })
@@ -364,6 +364,8 @@ impl Perception {
             _ => out.colored_xyz = colored.xyz.clone(),
         }
         if let Some(t_base_camera) = scan.pose {
+            // The planner's frame is this scan's camera.
+            self.robot.fov = Some(crate::nbv::frame::FieldOfView::from_camera(&scan.camera));
             self.update_world(&mut out, &points.xyz, returns.as_deref(), &scan.extrinsic, &t_base_camera);
         }
         out.times.total = scan.received.elapsed().as_secs_f64() * 1e3;
