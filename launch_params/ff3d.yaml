@@ -83,7 +83,7 @@ ff3d:
       height_max_m: 0.9                     # highest camera height in base_link, m
       cull_sigma: 5.0                       # Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each)
       frame_term: false                     # true: a target's gain counts only as far as it lies inside the camera frame at the candidate pose (needs CameraInfo); false: the paper's gain, blind to the frame
-      frame_edge: 0.85                      # with frame_term: a target's gain is halved this fraction of the way from the image centre to its edge (1 = on the edge)
+      frame_edge: 0.9                       # with frame_term: a target's gain is halved this fraction of the way from the image centre to its edge (1 = on the edge); full up to 0.1 less, none from 0.1 more
       camera_in_tool0_translation: [0.0, -0.06, 0.03]  # T_tool0_camera translation, m: where the camera optical frame sits on the UR5 flange
       camera_in_tool0_rotation: [0.0, 0.0, 0.0, 1.0]   # T_tool0_camera rotation, unit quaternion [x, y, z, w]
     colorize:

@@ -279,7 +279,7 @@ params! {
         height_max_m: f64 = 0.9, "Highest camera height in base_link (m).";
         cull_sigma: f64 = 5.0, "Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each).";
         frame_term: bool = false, "true: each target's gain counts only as far as the target lies inside the camera's frame at the candidate pose (needs the camera's intrinsics); false: the paper's gain, blind to the frame.";
-        frame_edge: f64 = 0.85, "With frame_term: a target's gain is halved at this fraction of the way from the image centre to its edge (1 = on the edge).";
+        frame_edge: f64 = 0.9, "With frame_term: a target's gain is halved at this fraction of the way from the image centre to its edge (1 = on the edge); it counts fully up to 0.1 less and not at all from 0.1 more.";
         camera_in_tool0_translation: Vec<f64> = vec![0.0, -0.06, 0.03], "T_tool0_camera translation (m): where the camera optical frame sits on the UR5 flange.";
         camera_in_tool0_rotation: Vec<f64> = vec![0.0, 0.0, 0.0, 1.0], "T_tool0_camera rotation as a unit quaternion [x, y, z, w].";
     }

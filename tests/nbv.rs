@@ -290,7 +290,7 @@ fn the_framed_information_gain_gradient_matches_finite_differences() {
     let field = OcclusionField::new(gaussians, 5.0);
     let targets: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
     let look = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
-    let framing = Framing { term: FrameTerm { fov, edge: 0.85 }, look_at: look };
+    let framing = Framing { term: FrameTerm { fov, edge: 0.9 }, look_at: look };
     let mut rng = rand::rngs::StdRng::seed_from_u64(8);
     let mut tested = 0;
     for model in [VisibilityModel::Paper, VisibilityModel::BeerLambert { extinction_per_m: 100.0 }] {
@@ -333,7 +333,7 @@ fn the_frame_term_keeps_the_targets_in_the_image() {
         // A low threshold, so that most fruits of this sparse canopy are targets.
         let params = NbvParams { occlusion_threshold_m: 1e-4, ..Default::default() };
         let blind = plan(&field, &fruits, &camera, &joints, &framed_robot, &params);
-        let framed = plan(&field, &fruits, &camera, &joints, &framed_robot, &NbvParams { frame_edge: Some(0.85), ..params.clone() });
+        let framed = plan(&field, &fruits, &camera, &joints, &framed_robot, &NbvParams { frame_edge: Some(0.9), ..params.clone() });
         assert_eq!(blind.status, NbvStatus::Optimised, "seed {seed}: {} starts, {} iterations, {} failures, ig {} {}", blind.starts, blind.iterations, blind.solver_failures, blind.ig_before, blind.ig_after);
         assert_eq!(framed.status, NbvStatus::Optimised, "seed {seed}: {} starts, {} iterations, {} failures, ig {} {} at {:?}", framed.starts, framed.iterations, framed.solver_failures, framed.ig_before, framed.ig_after, framed.camera_pose.translation);
         // It counts the targets outside the image at the pose it returns, as projected.
@@ -354,7 +354,7 @@ fn the_frame_term_keeps_the_targets_in_the_image() {
     // Without a known field of view there is neither a term nor a count.
     let (gaussians, fruits) = canopy(1, 600);
     let field = OcclusionField::new(gaussians, 5.0);
-    let r = plan(&field, &fruits, &camera, &joints, &robot(), &NbvParams { frame_edge: Some(0.85), ..Default::default() });
+    let r = plan(&field, &fruits, &camera, &joints, &robot(), &NbvParams { frame_edge: Some(0.9), ..Default::default() });
     assert_eq!(r.targets_outside_frame, None);
 }
 

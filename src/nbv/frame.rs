@@ -51,16 +51,17 @@ impl FieldOfView {
     }
 }
 
-/// The planner's frame term: a target's gain is weighted by a logistic step in its edge ratio,
-/// one half at `edge` and 0.05 wide (so about 1 well inside the frame, 0 past its edge).
+/// The planner's frame term: a target's gain is weighted by its edge ratio, fully up to
+/// `edge` − 0.1, not at all from `edge` + 0.1, by a half cosine between (one half at `edge`).
+/// Flat inside, so targets well within the frame pull the camera nowhere.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameTerm {
     pub fov: FieldOfView,
     pub edge: f64,
 }
 
-/// Width of the logistic step of [`FrameTerm::weight`] in edge ratio.
-const STEP_WIDTH: f64 = 0.05;
+/// Half the width of [`FrameTerm::weight`]'s fall, in edge ratio.
+const HALF_FALL: f64 = 0.1;
 /// Central-difference step of the weight's gradient (m).
 const GRADIENT_STEP_M: f64 = 1e-5;
 
@@ -68,10 +69,14 @@ impl FrameTerm {
     /// The weight of `target`'s gain for a camera at `eye` looking at `look_at`.
     pub fn weight(&self, eye: &Vector3<f64>, look_at: &Vector3<f64>, target: &Vector3<f64>) -> f64 {
         let r = self.fov.edge_ratio_looking_at(eye, look_at, target);
-        if !r.is_finite() {
-            return 0.0;
+        let t = (r - (self.edge - HALF_FALL)) / (2.0 * HALF_FALL);
+        if t <= 0.0 {
+            1.0
+        } else if t >= 1.0 || !t.is_finite() {
+            0.0
+        } else {
+            0.5 * (1.0 + (std::f64::consts::PI * t).cos())
         }
-        1.0 / (1.0 + ((r - self.edge) / STEP_WIDTH).exp())
     }
 
     /// The weight and its gradient in the camera position (the look-at point held fixed), by
