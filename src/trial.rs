@@ -69,8 +69,9 @@ pub struct TrialResult {
     pub obstacle_gaussians: usize,
     /// NBV planning time per view (ms; NBV only).
     pub plan_ms: f64,
-    /// Over the NBV plans: the fruits each was planned for, and how many of them lay outside
-    /// the image at the pose it chose (the paper's gain does not look at the frame).
+    /// Over the NBV plans that optimised a view: the fruits each was planned for, and how many
+    /// of their centres lay outside the image at the pose it chose (the paper's gain does not
+    /// look at the frame).
     pub planned_targets: usize,
     pub planned_targets_outside_frame: usize,
     /// Camera positions of the views taken (base_link, m).

@@ -263,6 +263,7 @@ fn the_edge_ratio_agrees_with_the_pinhole_projection_of_the_look_at_pose() {
         match m.project([c.x, c.y, c.z], 1e-9) {
             Some((u, v)) => {
                 let in_image = m.pixel_of(u, v).is_some();
+                assert_eq!(fov.contains(&c), in_image, "pixel ({u:.3}, {v:.3})");
                 if r < 1.0 {
                     assert!(in_image, "ratio {r} but pixel ({u:.1}, {v:.1}) is outside the image");
                     inside += 1;
@@ -316,7 +317,7 @@ fn the_framed_information_gain_gradient_matches_finite_differences() {
 
 #[test]
 fn the_frame_term_keeps_the_targets_in_the_image() {
-    let (_, fov) = sim_camera();
+    let (cam, fov) = sim_camera();
     let framed_robot = Robot { fov: Some(fov), ..robot() };
     let cfg = ff3d::sim::scenario::SimConfig::default();
     let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
@@ -338,7 +339,14 @@ fn the_frame_term_keeps_the_targets_in_the_image() {
         assert_eq!(framed.status, NbvStatus::Optimised, "seed {seed}: {} starts, {} iterations, {} failures, ig {} {} at {:?}", framed.starts, framed.iterations, framed.solver_failures, framed.ig_before, framed.ig_after, framed.camera_pose.translation);
         // It counts the targets outside the image at the pose it returns, as projected.
         let outside = |r: &ff3d::nbv::planner::NbvResult| {
-            let n = r.targets.iter().filter(|i| fov.edge_ratio(&(r.camera_pose.inverse() * Point3::from(fruits[**i].target.center)).coords) > 1.0).count();
+            let n = r
+                .targets
+                .iter()
+                .filter(|i| {
+                    let c = r.camera_pose.inverse() * Point3::from(fruits[**i].target.center);
+                    cam.project([c.x, c.y, c.z], 1e-9).and_then(|(u, v)| cam.pixel_of(u, v)).is_none()
+                })
+                .count();
             assert_eq!(r.targets_outside_frame, Some(n));
             n
         };

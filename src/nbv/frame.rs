@@ -40,6 +40,11 @@ impl FieldOfView {
         m * ((u / m).powi(8) + (v / m).powi(8)).powf(0.125)
     }
 
+    /// Whether a point at `c` in the camera's optical frame projects into the image.
+    pub fn contains(&self, c: &Vector3<f64>) -> bool {
+        c.z > 1e-9 && (c.x / c.z).abs() <= self.tan_half_x && (c.y / c.z).abs() <= self.tan_half_y
+    }
+
     /// [`Self::edge_ratio`] of `target` (base_link) for a camera at `eye` looking at `look_at`
     /// as [`crate::geometry::look_at`] orients it.
     pub fn edge_ratio_looking_at(&self, eye: &Vector3<f64>, look_at: &Vector3<f64>, target: &Vector3<f64>) -> f64 {

@@ -4,6 +4,7 @@
 //! (clarabel): maximise ∇IGᵀx inside a trust region, the UR5's reach, a stand-off from every
 //! obstacle and fruit, and height bounds. The camera always looks at the under-observed
 //! fruits' centroid. Multi-start from a view sphere; the best pose the UR5 IK accepts wins.
+//! Optionally (`frame_edge`) each target's gain is weighted by how far inside the frame it is.
 
 use super::frame::{FieldOfView, FrameTerm};
 use super::occlusion::{FruitTarget, OcclusionField, VisibilityModel};
@@ -46,7 +47,8 @@ pub struct NbvParams {
     pub cull_sigma: f64,
     /// With the camera's field of view known ([`Robot::fov`]), each target's gain counts only
     /// as far as the target is inside the frame: halved at this edge ratio
-    /// ([`FieldOfView::edge_ratio`], 1 = on the edge). None: the paper's gain, blind to the frame.
+    /// ([`FieldOfView::edge_ratio`], 1 = on the edge; see [`FrameTerm`]). None: the paper's
+    /// gain, blind to the frame.
     pub frame_edge: Option<f64>,
 }
 
@@ -143,9 +145,9 @@ pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets
     (ig, grad)
 }
 
-/// How many of `targets` lie outside the image of a camera at `pose`.
+/// How many of `targets` have their centre outside the image of a camera at `pose`.
 pub fn outside_frame(fov: &FieldOfView, pose: &Isometry3<f64>, targets: &[FruitTarget]) -> usize {
-    targets.iter().filter(|t| fov.edge_ratio(&(pose.inverse() * Point3::from(t.center)).coords) > 1.0).count()
+    targets.iter().filter(|t| !fov.contains(&(pose.inverse() * Point3::from(t.center)).coords)).count()
 }
 
 /// The constraints every returned camera position satisfies (checked exactly).
