@@ -4,7 +4,7 @@
 //! counts each target's gain only as far as the target is inside the frame, away from its edge.
 
 use crate::sensor::camera::CameraModel;
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
 
 /// The image's extent about the optical axis, as the tangents of its half-angles (pinhole;
 /// the nearer image border on each side of the principal point, so the whole range is in the
@@ -48,11 +48,8 @@ impl FieldOfView {
     /// [`Self::edge_ratio`] of `target` (base_link) for a camera at `eye` looking at `look_at`
     /// as [`crate::geometry::look_at`] orients it.
     pub fn edge_ratio_looking_at(&self, eye: &Vector3<f64>, look_at: &Vector3<f64>, target: &Vector3<f64>) -> f64 {
-        let Some(z) = (look_at - eye).try_normalize(1e-12) else { return f64::INFINITY };
-        let x = z.cross(&Vector3::z()).try_normalize(1e-9).unwrap_or(Vector3::x());
-        let y = z.cross(&x);
-        let a = target - eye;
-        self.edge_ratio(&Vector3::new(a.dot(&x), a.dot(&y), a.dot(&z)))
+        let pose = crate::geometry::look_at(Point3::from(*eye), Point3::from(*look_at));
+        self.edge_ratio(&(pose.inverse() * Point3::from(*target)).coords)
     }
 }
 

@@ -130,17 +130,9 @@ pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets
     for t in targets {
         let (raw, g) = field.raw_occlusion_grad(p, t);
         let (gain, d) = model.gain(raw, n);
-        match framing {
-            None => {
-                ig += gain;
-                grad += g * d;
-            }
-            Some(f) => {
-                let (w, dw) = f.term.weight_grad(p, &f.look_at, &t.center);
-                ig += w * gain;
-                grad += g * (d * w) + dw * gain;
-            }
-        }
+        let (w, dw) = framing.map_or((1.0, Vector3::zeros()), |f| f.term.weight_grad(p, &f.look_at, &t.center));
+        ig += w * gain;
+        grad += g * (d * w) + dw * gain;
     }
     (ig, grad)
 }
