@@ -72,13 +72,13 @@ ff3d:
       skip_fitted: false                    # true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level)
       iterations: 12                        # gradient-ascent iterations per start (Algorithm 1's iteration threshold)
       starts: 5                             # starts sampled on the view sphere, besides the current camera position
-      view_distance_m: 0.65                 # radius of the start sphere around the under-observed fruits, m
+      view_distance_m: 1.1                  # radius of the start sphere around the under-observed fruits, m
       trust_region_m: 0.05                  # initial trust-region radius of a step, m
       min_step_m: 0.002                     # a start stops when its trust region shrinks below this, m
       reach_min_m: 0.3                      # camera at least this far from the UR5 shoulder joint, m
       reach_max_m: 0.8                      # camera at most this far from the UR5 shoulder joint, m
       standoff_m: 0.12                      # camera at least this far from every obstacle Gaussian and fruit, m
-      min_target_distance_m: 0.55           # camera at least this far from the under-observed fruits' centroid, so the view still covers the canopy, m
+      min_target_distance_m: 1.0            # camera at least this far from the under-observed fruits' centroid, so the view still covers the canopy, m
       height_min_m: 0.0                     # lowest camera height in base_link, m
       height_max_m: 0.9                     # highest camera height in base_link, m
       cull_sigma: 5.0                       # Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each)

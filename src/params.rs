@@ -268,13 +268,13 @@ params! {
         skip_fitted: bool = false, "true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level).";
         iterations: u32 = 12, "Gradient-ascent iterations per start (Algorithm 1's iteration threshold).";
         starts: u32 = 5, "Starts sampled on the view sphere, besides the current camera position.";
-        view_distance_m: f64 = 0.65, "Radius of the start sphere around the under-observed fruits (m).";
+        view_distance_m: f64 = 1.1, "Radius of the start sphere around the under-observed fruits (m); kept above min_target_distance_m so the starts are feasible.";
         trust_region_m: f64 = 0.05, "Initial trust-region radius of a step (m).";
         min_step_m: f64 = 0.002, "A start stops when its trust region shrinks below this (m).";
         reach_min_m: f64 = 0.3, "Camera at least this far from the UR5 shoulder joint (m).";
         reach_max_m: f64 = 0.8, "Camera at most this far from the UR5 shoulder joint (m).";
         standoff_m: f64 = 0.12, "Camera at least this far from every obstacle Gaussian and fruit (m).";
-        min_target_distance_m: f64 = 0.55, "Camera at least this far from the under-observed fruits' centroid, so the view still covers the canopy (m).";
+        min_target_distance_m: f64 = 1.0, "Camera at least this far from the under-observed fruits' centroid, so the view still covers the canopy (m; 1.0 measured better than 0.55 in the trials, session 18).";
         height_min_m: f64 = 0.0, "Lowest camera height in base_link (m).";
         height_max_m: f64 = 0.9, "Highest camera height in base_link (m).";
         cull_sigma: f64 = 5.0, "Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each).";

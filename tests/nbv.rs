@@ -331,8 +331,10 @@ fn the_frame_term_keeps_the_targets_in_the_image() {
             f.target.center.z = 0.05 + 0.6 * i as f64 / 8.0;
         }
         let field = OcclusionField::new(gaussians, 5.0);
-        // A low threshold, so that most fruits of this sparse canopy are targets.
-        let params = NbvParams { occlusion_threshold_m: 1e-4, ..Default::default() };
+        // A low threshold, so that most fruits of this sparse canopy are targets; views from
+        // 0.55 m (the default before session 19), where the fruits stand taller than the
+        // frame: from the default metre back the blind plan already frames them all.
+        let params = NbvParams { occlusion_threshold_m: 1e-4, min_target_distance_m: 0.55, view_distance_m: 0.65, ..Default::default() };
         let blind = plan(&field, &fruits, &camera, &joints, &framed_robot, &params);
         let framed = plan(&field, &fruits, &camera, &joints, &framed_robot, &NbvParams { frame_edge: Some(0.9), ..params.clone() });
         assert_eq!(blind.status, NbvStatus::Optimised, "seed {seed}: {} starts, {} iterations, {} failures, ig {} {}", blind.starts, blind.iterations, blind.solver_failures, blind.ig_before, blind.ig_after);
