@@ -207,6 +207,45 @@ fn planner_returns_only_constrained_poses_the_ik_accepts() {
 }
 
 #[test]
+fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_of_the_reach() {
+    // Trial seed 7028's targets: about a metre from the shoulder, so the view sphere meets the
+    // UR5's reach in a small cap, partly below the floor, that the sparse start sample misses.
+    let robot = robot();
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
+    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
+    let camera = session.camera_at(&joints);
+    let params = NbvParams::default();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(28);
+    let centre = Vector3::new(0.95, -0.32, 0.2);
+    let gaussians: Vec<Gaussian> = (0..300).map(|_| random_gaussian(&mut rng, centre + Vector3::new(0.15, 0.0, 0.05), 0.2)).collect();
+    let fruits: Vec<PlannerFruit> = (0..5)
+        .map(|i| PlannerFruit {
+            id: i,
+            target: FruitTarget { center: centre + Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.15..0.15), rng.random_range(-0.1..0.1)), radius: 0.035 },
+            seen_occlusion_m: f64::INFINITY,
+            sphere_fit: false,
+        })
+        .collect();
+    let field = OcclusionField::new(gaussians, params.cull_sigma);
+    let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+    let centroid = all.iter().map(|t| t.center).sum::<Vector3<f64>>() / all.len() as f64;
+    let cons = Constraints::new(&params, &field, &all, Some(centroid));
+    // The case at hand: neither the current camera nor any of the usual starts is feasible.
+    let p0 = camera.translation.vector;
+    assert!(cons.violation(&p0).is_some());
+    let sparse = ff3d::nbv::planner::sphere_directions(params.starts as usize * 4);
+    assert!(sparse.iter().all(|d| cons.violation(&(centroid + d * params.view_distance_m)).is_some()));
+    let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
+    assert_eq!(r.status, NbvStatus::Optimised, "{} starts", r.starts);
+    let p = r.camera_pose.translation.vector;
+    assert_eq!(cons.violation(&p), None);
+    assert!((p - centroid).norm() >= params.min_target_distance_m - 1e-6);
+    let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
+    assert!((held.translation.vector - p).norm() < 1e-7 && held.rotation.angle_to(&r.camera_pose.rotation) < 1e-7);
+}
+
+#[test]
 fn a_sphere_fitted_fruit_is_no_target_unless_skip_fitted_is_off() {
     let robot = robot();
     let joints = ur5::HOME;

@@ -325,8 +325,14 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
     let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
     let cons = Constraints::new(params, field, &all, Some(centroid));
 
+    let sphere_starts = |n: usize| -> Vec<Vector3<f64>> { sphere_directions(n).into_iter().map(|d| centroid + d * params.view_distance_m).filter(|p| cons.violation(p).is_none()).collect() };
     let mut starts: Vec<Vector3<f64>> = vec![p0];
-    starts.extend(sphere_directions(params.starts as usize * 4).into_iter().map(|d| centroid + d * params.view_distance_m).filter(|p| cons.violation(p).is_none()));
+    starts.extend(sphere_starts(params.starts as usize * 4));
+    if starts.len() == 1 && cons.violation(&p0).is_some() {
+        // Targets near the far end of the reach: the view sphere meets the reachable space in a
+        // small cap the sparse sample can miss. Sample it densely before falling back.
+        starts.extend(sphere_starts(params.starts as usize * 64));
+    }
     // Prefer the starts facing the robot (nearest the shoulder) when there are many feasible ones.
     starts[1..].sort_by(|a, b| (a - shoulder()).norm().total_cmp(&(b - shoulder()).norm()));
     starts.truncate(params.starts as usize + 1);
