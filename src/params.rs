@@ -467,6 +467,10 @@ impl Params {
         if self.nbv.reach_min_m >= self.nbv.reach_max_m {
             return invalid("nbv.reach_min_m", format!("must be below nbv.reach_max_m ({}), got {}", self.nbv.reach_max_m, self.nbv.reach_min_m));
         }
+        if self.nbv.view_distance_m < self.nbv.min_target_distance_m {
+            // Every start on the view sphere would be nearer the targets than the camera may be.
+            return invalid("nbv.view_distance_m", format!("must be at least nbv.min_target_distance_m ({}), got {}", self.nbv.min_target_distance_m, self.nbv.view_distance_m));
+        }
         if !(self.nbv.height_min_m < self.nbv.height_max_m) {
             return invalid("nbv.height_min_m", format!("must be below nbv.height_max_m ({}), got {}", self.nbv.height_max_m, self.nbv.height_min_m));
         }

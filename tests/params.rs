@@ -55,6 +55,11 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("refine.range_noise_m:=0").contains("refine.range_noise_m"));
     assert!(bad("map.refined_weight:=-1").contains("map.refined_weight"));
     assert!(bad("map.min_observations:=0").contains("map.min_observations"));
+    let e = bad("nbv.min_target_distance_m:=1.2");
+    assert!(e.contains("nbv.view_distance_m") && e.contains("nbv.min_target_distance_m (1.2)"), "{e}");
+    let mut p = Params::default();
+    p.apply_overrides(&["nbv.min_target_distance_m:=1.1"]).unwrap();
+    p.validate().unwrap();
 }
 
 #[test]
