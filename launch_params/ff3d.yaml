@@ -72,7 +72,7 @@ ff3d:
       skip_fitted: false                    # true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level)
       iterations: 12                        # gradient-ascent iterations per start (Algorithm 1's iteration threshold)
       starts: 5                             # starts sampled on the view sphere, besides the current camera position
-      view_distance_m: 1.1                  # radius of the start sphere around the under-observed fruits, m
+      view_distance_m: 1.1                  # radius of the start sphere around the under-observed fruits (at least min_target_distance_m), m
       trust_region_m: 0.05                  # initial trust-region radius of a step, m
       min_step_m: 0.002                     # a start stops when its trust region shrinks below this, m
       reach_min_m: 0.3                      # camera at least this far from the UR5 shoulder joint, m

@@ -268,7 +268,7 @@ params! {
         skip_fitted: bool = false, "true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level).";
         iterations: u32 = 12, "Gradient-ascent iterations per start (Algorithm 1's iteration threshold).";
         starts: u32 = 5, "Starts sampled on the view sphere, besides the current camera position.";
-        view_distance_m: f64 = 1.1, "Radius of the start sphere around the under-observed fruits (m); kept above min_target_distance_m so the starts are feasible.";
+        view_distance_m: f64 = 1.1, "Radius of the start sphere around the under-observed fruits (m); at least min_target_distance_m, so the starts on it are feasible.";
         trust_region_m: f64 = 0.05, "Initial trust-region radius of a step (m).";
         min_step_m: f64 = 0.002, "A start stops when its trust region shrinks below this (m).";
         reach_min_m: f64 = 0.3, "Camera at least this far from the UR5 shoulder joint (m).";
