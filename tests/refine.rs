@@ -355,3 +355,49 @@ fn a_fit_does_not_slide_onto_uncoloured_leaves_beside_the_apple() {
     assert!(centre_err < 7.0 && diameter_err < 3.0, "{report}");
     assert!(centre_err < 0.6 * even_centre && diameter_err < 0.5 * even_diameter, "{report}");
 }
+
+/// An apple that no single view sees half whole: a leaf in front hides one side of it from
+/// each of two views. From one side only, the fit's size and its depth along the view trade
+/// against each other, so it is not trusted. Two views from sides 60° apart fix both, and
+/// `refine.min_visible_paired` trusts such a fit; two views from about the same side do not
+/// count as two sides.
+#[test]
+fn two_partial_views_from_different_sides_make_a_trusted_fit() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.7, 0.0, 0.4), 0.036);
+    let views_from = |eyes: &[Vector3<f64>]| -> Vec<ViewRays> {
+        eyes.iter()
+            .enumerate()
+            .map(|(k, eye)| {
+                let t_base_camera = Isometry3::face_towards(&(*eye).into(), &centre.into(), &Vector3::z());
+                let c_cam = (t_base_camera.inverse() * nalgebra::Point3::from(centre)).coords;
+                // A leaf 5 cm in front, over more than half of the apple.
+                let leaf = (c_cam + Vector3::new(-0.02, 0.0, -0.05), 0.03);
+                let (xyz_cam, colour) = synthetic_scan(Vector3::zeros(), c_cam, r, Some(leaf), p.range_noise_m, 60 + k as u64);
+                let xyz: Vec<[f32; 3]> = xyz_cam
+                    .iter()
+                    .map(|q| {
+                        let b = t_base_camera * nalgebra::Point3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+                        [b.x as f32, b.y as f32, b.z as f32]
+                    })
+                    .collect();
+                ViewRays::select(&xyz, &colour, t_base_camera.translation.vector, centre + Vector3::new(0.006, -0.005, 0.004), reach(2.0 * r + 0.006), p.range_noise_m)
+            })
+            .collect()
+    };
+    let prior = (centre + Vector3::new(0.006, -0.005, 0.004), 2.0 * r + 0.006);
+    let paired = RefineParams { min_visible_paired: 0.25, ..params() };
+    // Both eyes 0.4 m from the apple, 60 degrees apart about it.
+    let sides = views_from(&[Vector3::new(0.3, 0.0, 0.4), Vector3::new(0.7 - 0.4 * 0.5, 0.4 * 0.866, 0.4)]);
+    let fit = fit_sphere_views(&sides, prior.0, prior.1, &[], &p).expect("rays near the detection");
+    let report = format!("visible {:?}, centre {:.2} mm, diameter {:.2} mm off", fit.visible, (Vector3::from(fit.centre) - centre).norm() * 1e3, (fit.diameter - 2.0 * r).abs() * 1e3);
+    assert!(fit.visible.len() == 2 && fit.visible.iter().all(|v| (0.25..0.5).contains(v)), "each view sees a part: {report}");
+    assert!(!fit.accepted(&p), "off by default: {report}");
+    assert!(fit.accepted(&paired), "two sides: {report}");
+    assert!((Vector3::from(fit.centre) - centre).norm() < 0.003 && (fit.diameter - 2.0 * r).abs() < 0.003, "{report}");
+    // The same two partial views from nearly the same side (10 degrees apart) are one side.
+    let one_side = views_from(&[Vector3::new(0.3, 0.0, 0.4), Vector3::new(0.7 - 0.4 * 0.985, 0.4 * 0.174, 0.4)]);
+    let fit = fit_sphere_views(&one_side, prior.0, prior.1, &[], &p).expect("rays near the detection");
+    assert!(fit.visible.iter().all(|v| *v < 0.5), "{:?}", fit.visible);
+    assert!(!fit.accepted(&paired), "one side: {:?}", fit.visible);
+}
