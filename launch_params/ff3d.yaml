@@ -54,7 +54,6 @@ ff3d:
       min_saturation: 0.42                  # returns with HSV saturation (max - min) / max below this are not fruit: bark, stems and soil are brown but dull (~0.37), apples vivid (0.46 and more); 0: off
       uncoloured_fruit_prior: 0.25          # chance that a return the camera did not see, on a ray the fitted sphere covers, is the fruit's rather than something in front (at 0.5 fits grew onto leaves the fruit hides from the camera)
       min_visible: 0.5                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
-      min_visible_paired: 0.0               # a fit is trusted too when two views at least 30 degrees apart (seen from the fruit) each saw at least this share of it; 0: off
       min_points: 15                        # returns the fitted sphere must explain; with fewer the detection stays as the network gave it
     map:
       merge: fusion                         # how a detection joins its map fruit: fusion averages, weighted by score x visibility (lower centre error in the trials); nms keeps the more confident (the paper)

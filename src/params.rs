@@ -247,7 +247,6 @@ params! {
         min_saturation: f64 = 0.42, "Returns whose colour has HSV saturation (max - min) / max below this are not the fruit's: bark, stems and soil are brown (R / (R + G) about 0.55, so they pass min_red_ratio) but dull (about 0.37); apples are vivid (yellow-green 0.46 and more, red 0.7); 0 turns the test off.";
         uncoloured_fruit_prior: f64 = 0.25, "The chance that a return the camera did not see (no colour: outside the image or hidden by parallax) on a ray the fitted sphere covers is the fruit's rather than something in front of it. Many are leaves beside the fruit that the fruit hides from the camera, at its depth within the range noise: at 0.5 fits grew onto them (trials: 0.25 gave 0.9 mm lower centre and 0.5 mm lower diameter error than 0.5; 0 is worse than both).";
         min_visible: f64 = 0.5, "Fits where in every view fewer than this share of the rays the sphere covers see fruit-coloured returns on its surface are not trusted (the sphere may have slid under a leaf); the detection stays.";
-        min_visible_paired: f64 = 0.0, "A fit no view saw min_visible whole is trusted too when two views at least 30 degrees apart (seen from the fruit) each saw at least this share of it: two partial views from different sides fix the size that one leaves traded against the depth. 0 turns it off.";
         min_points: u32 = 15, "Returns the fitted sphere must explain (within 2 sigma of its surface); with fewer the detection stays as the network gave it.";
     }
     map => MapParamsYaml {
@@ -302,7 +301,7 @@ impl DetectParamsYaml {
 
 impl RefineParamsYaml {
     pub fn to_refine(&self) -> crate::infer::refine::RefineParams {
-        crate::infer::refine::RefineParams { range_noise_m: self.range_noise_m, centre_prior_m: self.centre_prior_m, diameter_prior_m: self.diameter_prior_m, min_red_ratio: self.min_red_ratio, min_saturation: self.min_saturation, uncoloured_fruit_prior: self.uncoloured_fruit_prior, min_visible: self.min_visible, min_visible_paired: self.min_visible_paired, min_points: self.min_points as usize }
+        crate::infer::refine::RefineParams { range_noise_m: self.range_noise_m, centre_prior_m: self.centre_prior_m, diameter_prior_m: self.diameter_prior_m, min_red_ratio: self.min_red_ratio, min_saturation: self.min_saturation, uncoloured_fruit_prior: self.uncoloured_fruit_prior, min_visible: self.min_visible, min_points: self.min_points as usize }
     }
 }
 
@@ -428,7 +427,7 @@ impl Params {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }
         }
-        for (key, v) in [("refine.min_red_ratio", self.refine.min_red_ratio), ("refine.min_saturation", self.refine.min_saturation), ("refine.uncoloured_fruit_prior", self.refine.uncoloured_fruit_prior), ("refine.min_visible", self.refine.min_visible), ("refine.min_visible_paired", self.refine.min_visible_paired)] {
+        for (key, v) in [("refine.min_red_ratio", self.refine.min_red_ratio), ("refine.min_saturation", self.refine.min_saturation), ("refine.uncoloured_fruit_prior", self.refine.uncoloured_fruit_prior), ("refine.min_visible", self.refine.min_visible)] {
             if !(0.0..=1.0).contains(&v) {
                 return invalid(key, format!("must be within 0..1, got {v}"));
             }

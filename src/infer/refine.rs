@@ -37,11 +37,6 @@ pub struct RefineParams {
     /// Fits whose visible fraction (supporting returns over covered rays) is below this in
     /// every view are not trusted: the sphere may have slid under an occluder.
     pub min_visible: f64,
-    /// A fit no view saw `min_visible` whole is trusted too when two views at least
-    /// [`PAIRED_VIEWS_MIN_ANGLE_DEG`] apart (seen from the fruit) each saw at least this share:
-    /// one partial view leaves the size and the depth along its ray traded against each
-    /// other, two from different sides do not. 0 turns it off.
-    pub min_visible_paired: f64,
     /// Returns the fitted sphere must explain (within 2σ of its surface); with fewer the
     /// detection is kept as the network gave it.
     pub min_points: usize,
@@ -120,8 +115,6 @@ const MAX_RAYS_PER_POSE: usize = 4 * MAX_RAYS_PER_VIEW;
 const SAME_POSE_M: f64 = 0.002;
 /// Rays farther than this from the detection's sphere (beyond its radius) are not looked at.
 const RAY_MARGIN_M: f64 = 0.025;
-/// Two views of a fruit this far apart (deg, the angle at the fruit) see different sides of it.
-pub const PAIRED_VIEWS_MIN_ANGLE_DEG: f64 = 30.0;
 
 /// Where a sphere (centre `q` relative to the sensor origin, radius `r`) meets a ray: how
 /// much its soft silhouette covers the ray (0..1) and the first hit (at and beyond the
@@ -207,8 +200,6 @@ pub struct SphereFit {
     /// Per view, the share of the rays the fitted sphere covers that see it (supporting
     /// returns over covered rays); the rest show something in front of it.
     pub visible: Vec<f64>,
-    /// Per view, the unit direction from the fitted centre to the view's sensor origin.
-    pub view_directions: Vec<[f64; 3]>,
 }
 
 impl SphereFit {
@@ -217,19 +208,9 @@ impl SphereFit {
         self.visible.iter().copied().fold(0.0, f64::max)
     }
 
-    /// Whether two views from different sides (at least [`PAIRED_VIEWS_MIN_ANGLE_DEG`] apart)
-    /// each saw at least `share` of the fitted sphere.
-    pub fn seen_from_two_sides(&self, share: f64) -> bool {
-        let cos_max = PAIRED_VIEWS_MIN_ANGLE_DEG.to_radians().cos();
-        let good: Vec<Vector3<f64>> = self.visible.iter().zip(&self.view_directions).filter(|(v, _)| **v >= share).map(|(_, d)| Vector3::from(*d)).collect();
-        good.iter().enumerate().any(|(i, a)| good[i + 1..].iter().any(|b| a.dot(b) <= cos_max))
-    }
-
-    /// Whether the fit is trusted under `params` (enough returns, and some view saw it
-    /// whole, or two views from different sides saw enough of it).
+    /// Whether the fit is trusted under `params` (enough returns, some view saw it whole).
     pub fn accepted(&self, params: &RefineParams) -> bool {
-        let seen = self.best_visible() >= params.min_visible || (params.min_visible_paired > 0.0 && self.seen_from_two_sides(params.min_visible_paired));
-        self.support >= params.min_points && seen
+        self.support >= params.min_points && self.best_visible() >= params.min_visible
     }
 }
 
@@ -414,10 +395,7 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
     let (c, r) = (Vector3::new(best[0], best[1], best[2]), best[3]);
     let mut support = 0;
     let mut visible = Vec::with_capacity(views.len());
-    let mut view_directions = Vec::with_capacity(views.len());
     for v in views {
-        let towards = (v.origin - c).try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
-        view_directions.push([towards.x, towards.y, towards.z]);
         let q = c - v.origin;
         let (mut covered, mut seen) = (0usize, 0usize);
         for ray in &v.rays {
@@ -433,7 +411,7 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
         support += seen;
         visible.push(if covered == 0 { 0.0 } else { seen as f64 / covered as f64 });
     }
-    Some(SphereFit { centre: [c.x, c.y, c.z], diameter: 2.0 * r, support, visible, view_directions })
+    Some(SphereFit { centre: [c.x, c.y, c.z], diameter: 2.0 * r, support, visible })
 }
 
 /// Nelder–Mead minimisation from `start` with an axis simplex of `steps`; stops after
