@@ -70,7 +70,6 @@ ff3d:
       extinction_per_m: 100.0               # Beer-Lambert k: extinction per metre at a Gaussian's centre, 1/m
       occlusion_threshold_m: 0.01           # a fruit stays under-observed until a view saw it with un-normalised occlusion (sum of integrals) below this, m
       skip_fitted: false                    # true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level)
-      until_fitted: false                   # true: a confirmed fruit without a trusted sphere fit stays under-observed however clearly a view saw it
       iterations: 12                        # gradient-ascent iterations per start (Algorithm 1's iteration threshold)
       starts: 5                             # starts sampled on the view sphere, besides the current camera position
       view_distance_m: 1.1                  # radius of the start sphere around the under-observed fruits (at least min_target_distance_m), m

@@ -266,7 +266,6 @@ params! {
         extinction_per_m: f64 = 100.0, "Beer-Lambert k: extinction per metre at a Gaussian's centre (1/m).";
         occlusion_threshold_m: f64 = 0.01, "A fruit stays under-observed until a view saw it with an un-normalised occlusion (sum of integrals, m) below this.";
         skip_fitted: bool = false, "true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level).";
-        until_fitted: bool = false, "true: a confirmed fruit without a trusted sphere fit stays under-observed, however clearly a view saw it, so the next views go to the fruits whose centre and size still come from the detector.";
         iterations: u32 = 12, "Gradient-ascent iterations per start (Algorithm 1's iteration threshold).";
         starts: u32 = 5, "Starts sampled on the view sphere, besides the current camera position.";
         view_distance_m: f64 = 1.1, "Radius of the start sphere around the under-observed fruits (m); at least min_target_distance_m, so the starts on it are feasible.";
@@ -365,7 +364,6 @@ impl NbvParamsYaml {
             model,
             occlusion_threshold_m: self.occlusion_threshold_m,
             skip_fitted: self.skip_fitted,
-            until_fitted: self.until_fitted,
             iterations: self.iterations,
             starts: self.starts,
             view_distance_m: self.view_distance_m,

@@ -258,17 +258,21 @@ fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
     }
 }
 
+/// The whole replay on either executor. The detector's outputs agree to 1e-4; the sphere
+/// refinement after it (on the CPU for both) starts from them, and its Nelder–Mead stops once
+/// the simplex's objective values agree to 1e-3, so a start a micrometre off may end a few
+/// tenths of a millimetre off: with the refinement the fits agree to 1 mm.
 #[test]
 fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
     if context("replay").is_none() {
         return;
     }
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    let run = |executor: &str| -> serde_json::Value {
-        let out = dir.join(format!("gpu_replay_{executor}.mcap"));
+    let run = |executor: &str, refine: bool| -> serde_json::Value {
+        let out = dir.join(format!("gpu_replay_{executor}_{refine}.mcap"));
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_ff3d"))
             .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(["replay", "bags/orchard_demo.mcap", "--out", out.to_str().unwrap(), "--outputs-only", "--json", "-p", &format!("detect.executor:={executor}")])
+            .args(["replay", "bags/orchard_demo.mcap", "--out", out.to_str().unwrap(), "--outputs-only", "--json", "-p", &format!("detect.executor:={executor}"), "-p", &format!("refine.enabled:={refine}")])
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -277,20 +281,24 @@ fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
         let dets: Vec<ff3d::msgs::Detection3DArray> = reader.messages(&["/ff3d/detections"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
         serde_json::json!({ "report": r, "dets": dets.iter().map(|a| a.detections.iter().map(|d| [d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z, d.results[0].hypothesis.score]).collect::<Vec<_>>()).collect::<Vec<_>>() })
     };
-    let (cpu, gpu) = (run("cpu"), run("gpu"));
-    assert!(gpu["report"]["executor"].as_str().unwrap().contains("executor: gpu"), "{}", gpu["report"]["executor"]);
-    let (c, g) = (cpu["dets"].as_array().unwrap(), gpu["dets"].as_array().unwrap());
-    assert_eq!(c.len(), g.len());
-    for (a, b) in c.iter().zip(g) {
-        let (a, b) = (a.as_array().unwrap(), b.as_array().unwrap());
-        assert_eq!(a.len(), b.len(), "detection counts differ");
-        for (x, y) in a.iter().zip(b) {
-            for k in 0..4 {
-                assert!((x[k].as_f64().unwrap() - y[k].as_f64().unwrap()).abs() < 1e-4, "{x} vs {y}");
+    for (refine, position_tolerance_m) in [(false, 1e-4), (true, 1e-3)] {
+        let (cpu, gpu) = (run("cpu", refine), run("gpu", refine));
+        assert!(gpu["report"]["executor"].as_str().unwrap().contains("executor: gpu"), "{}", gpu["report"]["executor"]);
+        let (c, g) = (cpu["dets"].as_array().unwrap(), gpu["dets"].as_array().unwrap());
+        assert_eq!(c.len(), g.len());
+        let mut worst = 0.0f64;
+        for (a, b) in c.iter().zip(g) {
+            let (a, b) = (a.as_array().unwrap(), b.as_array().unwrap());
+            assert_eq!(a.len(), b.len(), "refine {refine}: detection counts differ");
+            for (x, y) in a.iter().zip(b) {
+                let position = (0..3).map(|k| (x[k].as_f64().unwrap() - y[k].as_f64().unwrap()).abs()).fold(0.0, f64::max);
+                worst = worst.max(position);
+                assert!(position < position_tolerance_m && (x[3].as_f64().unwrap() - y[3].as_f64().unwrap()).abs() < 1e-4, "refine {refine}: {x} vs {y}");
             }
         }
+        assert_eq!(cpu["report"]["fruits"], gpu["report"]["fruits"], "refine {refine}");
+        eprintln!("refine {refine}: {} detection messages agree; worst position difference {:.2} mm", c.len(), worst * 1e3);
     }
-    assert_eq!(cpu["report"]["fruits"], gpu["report"]["fruits"]);
 }
 
 #[test]

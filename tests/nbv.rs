@@ -170,7 +170,6 @@ fn canopy(seed: u64, n: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
             target: FruitTarget { center: Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 },
             seen_occlusion_m: f64::INFINITY,
             sphere_fit: false,
-            confirmed: true,
         })
         .collect();
     (gaussians, fruits)
@@ -226,7 +225,6 @@ fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_o
             target: FruitTarget { center: centre + Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.15..0.15), rng.random_range(-0.1..0.1)), radius: 0.035 },
             seen_occlusion_m: f64::INFINITY,
             sphere_fit: false,
-            confirmed: true,
         })
         .collect();
     let field = OcclusionField::new(gaussians, params.cull_sigma);
@@ -278,41 +276,6 @@ fn a_sphere_fitted_fruit_is_no_target_unless_skip_fitted_is_off() {
     }
     let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
     assert_eq!((r.status, r.under_observed.len(), r.targets.len()), (NbvStatus::NothingToObserve, 0, fruits.len()));
-}
-
-#[test]
-fn with_until_fitted_a_confirmed_fruit_without_a_fit_stays_a_target_however_clearly_seen() {
-    let robot = robot();
-    let joints = ur5::HOME;
-    let camera = ur5::forward(&joints) * robot.t_tool0_camera;
-    let (gaussians, mut fruits) = canopy(11, 600);
-    let mut params = NbvParams { occlusion_threshold_m: 1e-4, ..Default::default() };
-    let field = OcclusionField::new(gaussians, params.cull_sigma);
-    let hidden = plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed;
-    let clear: Vec<usize> = (0..fruits.len()).filter(|i| !hidden.contains(i)).collect();
-    assert!(clear.len() >= 3 && !hidden.is_empty(), "the canopy hides all or none: {hidden:?}");
-    // Of the clearly seen fruits: one has a fit, one is a candidate (no fit), the rest are
-    // confirmed without a fit; one hidden fruit has a fit too.
-    fruits[clear[0]].sphere_fit = true;
-    fruits[clear[1]].confirmed = false;
-    fruits[hidden[0]].sphere_fit = true;
-    params.until_fitted = true;
-    let expect = |skip_fitted: bool| -> Vec<usize> {
-        (0..fruits.len())
-            .filter(|i| {
-                let f = &fruits[*i];
-                (f.confirmed && !f.sphere_fit) || (hidden.contains(i) && !(skip_fitted && f.sphere_fit))
-            })
-            .collect()
-    };
-    assert_eq!(plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed, expect(false));
-    params.skip_fitted = true;
-    let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
-    assert_eq!(r.under_observed, expect(true), "with skip_fitted the targets are the unfitted ones and the hidden candidates");
-    assert!(!r.under_observed.contains(&clear[0]) && !r.under_observed.contains(&clear[1]) && r.under_observed.contains(&clear[2]));
-    params.until_fitted = false;
-    params.skip_fitted = false;
-    assert_eq!(plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed, hidden, "off: the occlusion test alone");
 }
 
 /// The simulator's camera (1280x720, f 910 px) and its field of view.

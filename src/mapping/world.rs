@@ -104,7 +104,6 @@ impl World {
                 target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 },
                 seen_occlusion_m: self.seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY),
                 sphere_fit: f.sphere_fit,
-                confirmed: f.observations >= self.map.params.min_observations,
             })
             .collect()
     }

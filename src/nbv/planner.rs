@@ -23,10 +23,6 @@ pub struct NbvParams {
     /// under-observed set too: its centre and size are measured already. Not in the paper, and
     /// level with the occlusion test alone in the trials, so off by default.
     pub skip_fitted: bool,
-    /// A confirmed fruit stays in the under-observed set until it has a trusted sphere fit,
-    /// however clearly a view saw it: the views then go to the fruits whose centre and size
-    /// the map still takes from the detector.
-    pub until_fitted: bool,
     /// Gradient-ascent iterations per start (Algorithm 1's iteration threshold).
     pub iterations: u32,
     /// Starts sampled on the view sphere (plus the current camera position).
@@ -82,8 +78,6 @@ pub struct PlannerFruit {
     /// The map's centre and diameter of it come from a trusted sphere fit to its returns
     /// (`refine.*`): some view saw it whole enough.
     pub sphere_fit: bool,
-    /// Detected in at least `map.min_observations` scans (a reported fruit, not a candidate).
-    pub confirmed: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -296,12 +290,7 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
     let raw_now: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&p0, &f.target)).collect();
     // A fruit leaves the set once a view (this one included) saw it clearly enough, or (with
     // `skip_fitted`) once its returns fixed its centre and size.
-    // With `until_fitted` a confirmed fruit without a fit stays whatever the occlusion says.
-    let observed = |i: usize| {
-        let f = &fruits[i];
-        let unfitted_stays = params.until_fitted && f.confirmed && !f.sphere_fit;
-        !unfitted_stays && (f.seen_occlusion_m.min(raw_now[i]) < params.occlusion_threshold_m || (params.skip_fitted && f.sphere_fit))
-    };
+    let observed = |i: usize| fruits[i].seen_occlusion_m.min(raw_now[i]) < params.occlusion_threshold_m || (params.skip_fitted && fruits[i].sphere_fit);
     let under: Vec<usize> = (0..fruits.len()).filter(|i| !observed(*i)).collect();
     let status_if_found = if under.is_empty() { NbvStatus::NothingToObserve } else { NbvStatus::Optimised };
     let chosen: Vec<usize> = if under.is_empty() { (0..fruits.len()).collect() } else { under.clone() };

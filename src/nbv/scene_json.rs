@@ -34,13 +34,6 @@ struct FruitIn {
     /// target); absent: false.
     #[serde(default)]
     sphere_fit: bool,
-    /// A reported fruit, not a candidate (matters with `nbv.until_fitted`); absent: true.
-    #[serde(default = "yes")]
-    confirmed: bool,
-}
-
-fn yes() -> bool {
-    true
 }
 
 #[derive(Deserialize)]
@@ -137,7 +130,6 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
             target: FruitTarget { center: Vector3::from(f.center), radius: f.radius },
             seen_occlusion_m: f.seen_occlusion.unwrap_or(f64::INFINITY),
             sphere_fit: f.sphere_fit,
-            confirmed: f.confirmed,
         });
     }
     if !scene.camera.position.iter().all(|v| v.is_finite()) {
