@@ -260,8 +260,8 @@ fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
 
 /// The whole replay on either executor. The detector's outputs agree to 1e-4; the sphere
 /// refinement after it (on the CPU for both) starts from them, and its Nelder–Mead stops once
-/// the simplex's objective values agree to 1e-3, so starts that agree to a few micrometres may end a few
-/// tenths of a millimetre off: with the refinement the fits agree to 1 mm.
+/// the simplex's objective values agree to 1e-3, so starts that agree to a few micrometres
+/// may end a few tenths of a millimetre apart: with the refinement the fits agree to 1 mm.
 #[test]
 fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
     if context("replay").is_none() {
