@@ -259,9 +259,10 @@ fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
 }
 
 /// The whole replay on either executor. The detector's outputs agree to 1e-4; the sphere
-/// refinement after it (on the CPU for both) starts from them, and its Nelder–Mead stops once
-/// the simplex's objective values agree to 1e-3, so starts that agree to a few micrometres
-/// may end a few tenths of a millimetre apart: with the refinement the fits agree to 1 mm.
+/// refinement after it (on the CPU for both) starts from them and runs until its simplex is a
+/// micrometre across, so its fits follow their starts continuously: they agree to 0.2 mm
+/// (0.04 mm measured on lavapipe; 0.39 mm when the fit stopped on a spread of objective
+/// values).
 #[test]
 fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
     if context("replay").is_none() {
@@ -281,7 +282,7 @@ fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
         let dets: Vec<ff3d::msgs::Detection3DArray> = reader.messages(&["/ff3d/detections"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
         serde_json::json!({ "report": r, "dets": dets.iter().map(|a| a.detections.iter().map(|d| [d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z, d.results[0].hypothesis.score]).collect::<Vec<_>>()).collect::<Vec<_>>() })
     };
-    for (refine, position_tolerance_m) in [(false, 1e-4), (true, 1e-3)] {
+    for (refine, position_tolerance_m) in [(false, 1e-4), (true, 2e-4)] {
         let (cpu, gpu) = (run("cpu", refine), run("gpu", refine));
         assert!(gpu["report"]["executor"].as_str().unwrap().contains("executor: gpu"), "{}", gpu["report"]["executor"]);
         let (c, g) = (cpu["dets"].as_array().unwrap(), gpu["dets"].as_array().unwrap());

@@ -99,6 +99,28 @@ fn a_whole_apple_is_fitted_within_two_millimetres_from_a_centimetre_off_detectio
     }
 }
 
+/// The fit is a continuous function of its start: detections a micrometre apart (the last
+/// bits a GPU, another CPU's matrix kernels or another thread count change) give fits a few
+/// micrometres apart, not tenths of a millimetre, so runs agree across machines and executors.
+#[test]
+fn detections_a_micrometre_apart_give_the_same_fit() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.02, -0.01, 0.6), 0.037);
+    let origin = Vector3::new(0.07, -0.02, 0.0);
+    // A whole apple, and one half behind a leaf (the fits most sensitive to their start).
+    for (seed, leaf) in [(0, None), (1, Some((Vector3::new(0.035, -0.01, 0.52), 0.03)))] {
+        let (xyz, colour) = synthetic_scan(origin, centre, r, leaf, p.range_noise_m, seed);
+        let start = centre + Vector3::new(0.006, -0.005, 0.0065);
+        let fit = |nudge: Vector3<f64>| fit_sphere(&detection(start + nudge, 2.0 * r + 0.008), &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+        let a = fit(Vector3::zeros());
+        for nudge in [Vector3::new(1e-6, 0.0, 0.0), Vector3::new(0.0, -1e-6, 1e-6)] {
+            let b = fit(nudge);
+            let moved = (Vector3::from(a.centre) - Vector3::from(b.centre)).norm().max((a.diameter - b.diameter).abs());
+            assert!(moved < 2e-5, "seed {seed}: a start {:.1} µm away moved the fit by {:.1} µm", nudge.norm() * 1e6, moved * 1e6);
+        }
+    }
+}
+
 #[test]
 fn refine_detections_replaces_the_box_and_counts_what_it_did() {
     let p = params();

@@ -387,8 +387,8 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
     let start = Vector4::new(prior_centre.x, prior_centre.y, prior_centre.z, prior_diameter / 2.0);
     let steps = Vector4::new(0.005, 0.005, 0.005, 0.003);
     // A restart from the first optimum escapes a collapsed simplex.
-    let first = nelder_mead(&objective, start, steps, 300, 1e-3);
-    let best = nelder_mead(&objective, first, steps * 0.5, 300, 1e-3);
+    let first = nelder_mead(&objective, start, steps, FIT_MAX_EVALS, FIT_TOL_M);
+    let best = nelder_mead(&objective, first, steps * 0.5, FIT_MAX_EVALS, FIT_TOL_M);
     if !best.iter().all(|v| v.is_finite()) {
         return None;
     }
@@ -414,8 +414,16 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
     Some(SphereFit { centre: [c.x, c.y, c.z], diameter: 2.0 * r, support, visible })
 }
 
+/// The fit stops when its simplex has shrunk to this size (m): well below the range noise's
+/// reach, so the result follows its start continuously. Stopping on a spread of objective
+/// values instead ended the fit ~0.4 mm from where it would have from a start a micrometre
+/// away, which made whole trials diverge with the last bits of the detector's output.
+const FIT_TOL_M: f64 = 1e-6;
+/// Objective evaluations one Nelder–Mead run takes at most.
+const FIT_MAX_EVALS: usize = 1000;
+
 /// Nelder–Mead minimisation from `start` with an axis simplex of `steps`; stops after
-/// `max_evals` evaluations or when the simplex's objective spread falls below `tol`.
+/// `max_evals` evaluations or when every vertex lies within `tol` (each coordinate) of the best.
 fn nelder_mead(f: &impl Fn(&Vector4<f64>) -> f64, start: Vector4<f64>, steps: Vector4<f64>, max_evals: usize, tol: f64) -> Vector4<f64> {
     let mut simplex: Vec<(Vector4<f64>, f64)> = vec![(start, f(&start))];
     for i in 0..4 {
@@ -426,7 +434,8 @@ fn nelder_mead(f: &impl Fn(&Vector4<f64>) -> f64, start: Vector4<f64>, steps: Ve
     let mut evals = 5;
     while evals < max_evals {
         simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-        if (simplex[4].1 - simplex[0].1).abs() < tol {
+        let best = simplex[0].0;
+        if simplex[1..].iter().all(|v| (v.0 - best).amax() < tol) {
             break;
         }
         let centroid = simplex[..4].iter().map(|s| s.0).sum::<Vector4<f64>>() / 4.0;
@@ -449,7 +458,6 @@ fn nelder_mead(f: &impl Fn(&Vector4<f64>) -> f64, start: Vector4<f64>, steps: Ve
             if fc < worst.1.min(fr) {
                 simplex[4] = (contracted, fc);
             } else {
-                let best = simplex[0].0;
                 for s in simplex.iter_mut().skip(1) {
                     s.0 = best + (s.0 - best) * 0.5;
                     s.1 = f(&s.0);
