@@ -100,8 +100,8 @@ fn a_whole_apple_is_fitted_within_two_millimetres_from_a_centimetre_off_detectio
 }
 
 /// The fit is a continuous function of its start: detections a micrometre apart (the last
-/// bits a GPU, another CPU's matrix kernels or another thread count change) give fits a few
-/// micrometres apart, not tenths of a millimetre, so runs agree across machines and executors.
+/// bits a GPU or another CPU's matrix kernels change) give fits micrometres apart, not tens
+/// of micrometres, so the CPU and GPU executors' refined detections agree.
 #[test]
 fn detections_a_micrometre_apart_give_the_same_fit() {
     let p = params();

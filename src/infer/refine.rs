@@ -416,8 +416,8 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
 
 /// The fit stops when its simplex has shrunk to this size (m): well below the range noise's
 /// reach, so the result follows its start continuously. Stopping on a spread of objective
-/// values instead ended the fit ~0.4 mm from where it would have from a start a micrometre
-/// away, which made whole trials diverge with the last bits of the detector's output.
+/// values instead left fits tens of micrometres apart from starts a micrometre apart, and
+/// the CPU and GPU executors' refined detections 0.4 mm apart.
 const FIT_TOL_M: f64 = 1e-6;
 /// Objective evaluations one Nelder–Mead run takes at most.
 const FIT_MAX_EVALS: usize = 1000;
