@@ -60,7 +60,7 @@ pub struct TrialResult {
     /// map is scored): with `seen` and `found`, where apples are lost (unseen, undetected, or
     /// lost in the map).
     pub detected: usize,
-    /// Apples no reported map fruit matches but a candidate does (a fruit detected in fewer
+    /// Apples no reported map fruit found but a candidate matches (a fruit detected in fewer
     /// than `map.min_observations` scans): lost to the confirmation rule, not the detector.
     pub unconfirmed: usize,
     /// Views taken (a planner's view the IK could not reach falls back to the current one).
@@ -76,6 +76,76 @@ pub struct TrialResult {
     pub planned_targets_outside_frame: usize,
     /// Camera positions of the views taken (base_link, m).
     pub camera_path: Vec<[f64; 3]>,
+    /// What became of each apple of the scene (the counts above, apple by apple).
+    pub apple_outcomes: Vec<AppleOutcome>,
+}
+
+/// Where an apple ended, checked in this order: found by a reported map fruit; matched only
+/// by a candidate (fewer than `map.min_observations` scans); detected by some scan but matched
+/// by no map fruit; seen (at least `MIN_EVAL_POINTS` Lidar returns in some scan) but never
+/// detected; never seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fate {
+    Found,
+    Unconfirmed,
+    LostInMap,
+    Undetected,
+    Unseen,
+}
+
+/// One apple of a trial's scene: its truth, how well the scans saw it, and the map fruit that
+/// found it (base_link, m; errors in mm).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AppleOutcome {
+    pub id: u32,
+    pub centre: [f64; 3],
+    pub diameter: f64,
+    pub fate: Fate,
+    /// The most Lidar returns on it in one scan, and its least camera occlusion in any scan
+    /// (1 − visible / projected pixels).
+    pub max_lidar_points: u32,
+    pub least_occlusion: f64,
+    /// The map fruit that found it (`Found`) or the candidate that matches it (`Unconfirmed`).
+    pub estimate: Option<AppleEstimate>,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AppleEstimate {
+    pub map_id: u32,
+    pub centre: [f64; 3],
+    pub diameter: f64,
+    pub centre_error_mm: f64,
+    pub diameter_error_mm: f64,
+    pub observations: u32,
+    /// Whether `centre` and `diameter` are the sphere fit, and that fit's best visible share
+    /// (trusted or not; see [`crate::mapping::MapFruit::best_visible`]).
+    pub sphere_fit: bool,
+    pub best_visible: f64,
+    /// The detections' own estimate's errors (what the map reports without a trusted fit).
+    pub detected_centre_error_mm: f64,
+    pub detected_diameter_error_mm: f64,
+}
+
+impl AppleEstimate {
+    fn of(truth: &crate::sim::sensors::AppleTruth, f: &crate::mapping::MapFruit) -> AppleEstimate {
+        AppleEstimate {
+            map_id: f.id,
+            centre: f.center,
+            diameter: f.diameter,
+            centre_error_mm: distance_mm(truth.centre_base, f.center),
+            diameter_error_mm: (truth.diameter - f.diameter).abs() * 1e3,
+            observations: f.observations,
+            sphere_fit: f.sphere_fit,
+            best_visible: f.best_visible,
+            detected_centre_error_mm: distance_mm(truth.centre_base, f.detected_center),
+            detected_diameter_error_mm: (truth.diameter - f.detected_diameter).abs() * 1e3,
+        }
+    }
+}
+
+fn distance_mm(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt() * 1e3
 }
 
 /// Oracle detections from the view's truth: apples with Lidar points, missed with a
@@ -195,7 +265,8 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let (mut planned_targets, mut planned_targets_outside_frame) = (0, 0);
     let mut truth = Vec::new();
     let mut camera_path = Vec::new();
-    let mut seen = std::collections::HashSet::new();
+    // Per apple id: the most Lidar returns in one scan and the least camera occlusion.
+    let mut sighting: std::collections::HashMap<u32, (u32, f64)> = std::collections::HashMap::new();
     let mut detected = std::collections::HashSet::new();
     for v in 0..views {
         let t_base_camera = session.camera_at(&joints);
@@ -204,7 +275,10 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         // The arm holds each pose for `scans_per_view` Lidar scans (the rosette's phase moves on).
         for scan in v * scans_per_view..(v + 1) * scans_per_view {
             let view = session.simulate_view(scan, joints)?;
-            seen.extend(view.truth.iter().filter(|t| t.lidar_points >= crate::train::trainer::MIN_EVAL_POINTS).map(|t| t.id));
+            for t in &view.truth {
+                let best = sighting.entry(t.id).or_insert((0, 1.0));
+                *best = (best.0.max(t.lidar_points), best.1.min(t.occlusion));
+            }
             let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
             let colour = params.refine.enabled.then(|| return_colours(view.lidar.points.len(), &colored, &refine));
             let dets = match detector {
@@ -260,18 +334,36 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             None => unreachable += 1,
         }
     }
-    let truth: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
-    let score = score_map(&truth, world.map.confirmed());
-    let matches = |t: &([f64; 3], f64), f: &crate::mapping::MapFruit| iou(&diameter_cube(t.0, t.1), &f.cube()) >= MATCH_IOU;
-    let unconfirmed = truth.iter().filter(|t| !world.map.confirmed().any(|f| matches(t, f)) && world.map.candidates().any(|f| matches(t, f))).count();
+    let truth_boxes: Vec<([f64; 3], f64)> = truth.iter().map(|t| (t.centre_base, t.diameter)).collect();
+    let confirmed: Vec<&crate::mapping::MapFruit> = world.map.confirmed().collect();
+    let score = score_map(&truth_boxes, confirmed.iter().copied());
+    let found_by = match_fruits(&truth_boxes, &confirmed);
+    let apple_outcomes: Vec<AppleOutcome> = truth
+        .iter()
+        .zip(found_by)
+        .map(|(t, found)| {
+            let (max_lidar_points, least_occlusion) = sighting.get(&t.id).copied().unwrap_or((0, 1.0));
+            let cube = diameter_cube(t.centre_base, t.diameter);
+            let candidate = world.map.candidates().map(|f| (iou(&cube, &f.cube()), f)).filter(|(v, _)| *v >= MATCH_IOU).max_by(|a, b| a.0.total_cmp(&b.0)).map(|(_, f)| f);
+            let (fate, fruit) = match (found, candidate) {
+                (Some(j), _) => (Fate::Found, Some(confirmed[j])),
+                (None, Some(f)) => (Fate::Unconfirmed, Some(f)),
+                (None, None) if detected.contains(&t.id) => (Fate::LostInMap, None),
+                (None, None) if max_lidar_points >= crate::train::trainer::MIN_EVAL_POINTS => (Fate::Undetected, None),
+                (None, None) => (Fate::Unseen, None),
+            };
+            AppleOutcome { id: t.id, centre: t.centre_base, diameter: t.diameter, fate, max_lidar_points, least_occlusion, estimate: fruit.map(|f| AppleEstimate::of(t, f)) }
+        })
+        .collect();
+    let count = |keep: &dyn Fn(&AppleOutcome) -> bool| apple_outcomes.iter().filter(|a| keep(a)).count();
     Ok(TrialResult {
         trial,
         seed,
         planner,
         score,
-        seen: seen.len(),
-        detected: detected.len(),
-        unconfirmed,
+        seen: count(&|a| a.max_lidar_points >= crate::train::trainer::MIN_EVAL_POINTS),
+        detected: count(&|a| detected.contains(&a.id)),
+        unconfirmed: count(&|a| a.fate == Fate::Unconfirmed),
         views,
         unreachable_views: unreachable,
         obstacle_gaussians: world.obstacles.len(),
@@ -279,6 +371,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         planned_targets,
         planned_targets_outside_frame,
         camera_path,
+        apple_outcomes,
     })
 }
 
@@ -313,9 +406,9 @@ fn diameter_cube(centre: [f64; 3], diameter: f64) -> Box3 {
 }
 
 /// Greedy one-to-one matching by IoU of the diameter cubes (at least 0.25, the detection
-/// protocol's threshold): each true fruit (centre, diameter) is found by at most one map fruit.
-pub fn score_map<'a>(truth: &[([f64; 3], f64)], fruits: impl IntoIterator<Item = &'a crate::mapping::MapFruit>) -> MapScore {
-    let fruits: Vec<&crate::mapping::MapFruit> = fruits.into_iter().collect();
+/// protocol's threshold): for each true fruit (centre, diameter), the index of the map fruit
+/// that found it, if any; each map fruit finds at most one.
+pub fn match_fruits(truth: &[([f64; 3], f64)], fruits: &[&crate::mapping::MapFruit]) -> Vec<Option<usize>> {
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, t) in truth.iter().enumerate() {
         for (j, f) in fruits.iter().enumerate() {
@@ -326,18 +419,28 @@ pub fn score_map<'a>(truth: &[([f64; 3], f64)], fruits: impl IntoIterator<Item =
         }
     }
     pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let (mut used_t, mut used_f) = (vec![false; truth.len()], vec![false; fruits.len()]);
+    let (mut found_by, mut used_f) = (vec![None; truth.len()], vec![false; fruits.len()]);
+    for (_, i, j) in pairs {
+        if found_by[i].is_none() && !used_f[j] {
+            found_by[i] = Some(j);
+            used_f[j] = true;
+        }
+    }
+    found_by
+}
+
+/// The map's fruits scored against the true fruits (centre, diameter) by [`match_fruits`].
+pub fn score_map<'a>(truth: &[([f64; 3], f64)], fruits: impl IntoIterator<Item = &'a crate::mapping::MapFruit>) -> MapScore {
+    let fruits: Vec<&crate::mapping::MapFruit> = fruits.into_iter().collect();
+    let found_by = match_fruits(truth, &fruits);
+    let mut used_f = vec![false; fruits.len()];
     let (mut ce, mut de, mut found) = (0.0, 0.0, 0);
     let (mut fitted_ce, mut fitted_de, mut fitted) = (0.0, 0.0, 0);
-    for (_, i, j) in pairs {
-        if used_t[i] || used_f[j] {
-            continue;
-        }
-        used_t[i] = true;
+    for (i, j) in found_by.iter().enumerate().filter_map(|(i, j)| j.map(|j| (i, j))) {
         used_f[j] = true;
         found += 1;
         let (t, f) = (&truth[i], &fruits[j]);
-        let (c, d) = ((0..3).map(|k| (t.0[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() * 1e3, (t.1 - f.diameter).abs() * 1e3);
+        let (c, d) = (distance_mm(t.0, f.center), (t.1 - f.diameter).abs() * 1e3);
         ce += c;
         de += d;
         if f.sphere_fit {
@@ -348,7 +451,7 @@ pub fn score_map<'a>(truth: &[([f64; 3], f64)], fruits: impl IntoIterator<Item =
     }
     let mean = |s: f64| if found == 0 { f64::NAN } else { s / found as f64 };
     let fitted_mean = |s: f64| if fitted == 0 { f64::NAN } else { s / fitted as f64 };
-    let near_apple = |f: &crate::mapping::MapFruit| truth.iter().any(|t| (0..3).map(|k| (t.0[k] - f.center[k]).powi(2)).sum::<f64>().sqrt() < t.1);
+    let near_apple = |f: &crate::mapping::MapFruit| truth.iter().any(|t| distance_mm(t.0, f.center) < t.1 * 1e3);
     MapScore {
         apples: truth.len(),
         found,

@@ -5,7 +5,7 @@
 //! moved, the detector scored it low).
 
 use crate::geometry::boxes::{iou, Box3};
-use crate::infer::refine::{reach, refine_views, Neighbour, RefineParams, RefineStats, ReturnColour, ViewRays};
+use crate::infer::refine::{fit_sphere_views, reach, Neighbour, RefineParams, RefineStats, ReturnColour, ViewRays};
 use crate::infer::Detection;
 use nalgebra::{Isometry3, Point3, Vector3};
 use std::collections::HashMap;
@@ -87,6 +87,9 @@ pub struct MapFruit {
     /// `center` and `diameter` are the sphere fitted to the returns of every view that
     /// detected the fruit ([`FruitMap::refine`]).
     pub sphere_fit: bool,
+    /// The latest sphere fit's best view's visible share, trusted or not (0 before any fit, or
+    /// when too few returns to fit): how whole some view saw it, against `refine.min_visible`.
+    pub best_visible: f64,
 }
 
 impl MapFruit {
@@ -206,6 +209,7 @@ impl FruitMap {
                         detected_center: d.center.into(),
                         detected_diameter: d.diameter,
                         sphere_fit: false,
+                        best_visible: 0.0,
                     });
                     self.next_id += 1;
                 }
@@ -249,13 +253,14 @@ impl FruitMap {
                 let views = self.returns.get(&f.id).map(|v| v.as_slice()).unwrap_or_default();
                 let prior = Vector3::from(f.detected_center);
                 let neighbours = Neighbour::near(self.fruits.iter().map(|o| (o.center, o.diameter)), *i, prior, reach(f.detected_diameter));
-                refine_views(views, prior, f.detected_diameter, &neighbours, params)
+                fit_sphere_views(views, prior, f.detected_diameter, &neighbours, params)
             })
             .collect();
         let mut stats = RefineStats::default();
         for (i, fit) in seen.iter().zip(fits) {
             let f = &mut self.fruits[*i];
-            match fit {
+            f.best_visible = fit.as_ref().map_or(0.0, |fit| fit.best_visible());
+            match fit.filter(|fit| fit.accepted(params)) {
                 Some(fit) => {
                     f.center = fit.centre;
                     f.diameter = fit.diameter;
@@ -363,8 +368,9 @@ fn absorb(keep: &mut MapFruit, other: &MapFruit, merge: MergeMode) {
         }
     }
     if !keep.sphere_fit && other.sphere_fit {
-        (keep.center, keep.diameter, keep.sphere_fit) = (other.center, other.diameter, true);
+        (keep.center, keep.diameter, keep.sphere_fit, keep.best_visible) = (other.center, other.diameter, true, other.best_visible);
     } else if !keep.sphere_fit {
+        keep.best_visible = keep.best_visible.max(other.best_visible);
         (keep.center, keep.diameter) = (keep.detected_center, keep.detected_diameter);
     }
     if other.last_seen > keep.last_seen {

@@ -1,0 +1,67 @@
+//! A trial's per-apple outcomes against the scene's truth and the trial's own counts.
+
+use ff3d::sim::scenario::{Session, SimConfig};
+use ff3d::trial::{run_trial, Detector, Fate, Planner};
+
+#[test]
+fn each_apple_of_the_scene_has_one_outcome_that_agrees_with_the_scores() {
+    let config = SimConfig::default();
+    let mut params = ff3d::params::Params::default();
+    params.refine.enabled = true;
+    let seed = 7100;
+    let r = run_trial(1, seed, &config, Planner::Sweep, 3, 1, &Detector::Oracle, &params).unwrap();
+    let scene = Session::new(&config, seed).unwrap().scene;
+    assert_eq!(r.apple_outcomes.len(), scene.apples.len());
+    assert_eq!(r.score.apples, scene.apples.len());
+    for (o, a) in r.apple_outcomes.iter().zip(&scene.apples) {
+        assert!((nalgebra::Vector3::from(o.centre) - a.centre.coords).norm() < 1e-12, "apple {}: the truth's centre", o.id);
+        assert!((o.diameter - 2.0 * a.radius).abs() < 1e-12);
+        match (o.fate, &o.estimate) {
+            (Fate::Found | Fate::Unconfirmed, Some(e)) => {
+                let err = (nalgebra::Vector3::from(e.centre) - a.centre.coords).norm() * 1e3;
+                assert!((e.centre_error_mm - err).abs() < 1e-9, "apple {}: {} mm reported, {err} mm measured", o.id, e.centre_error_mm);
+                assert!((e.diameter_error_mm - (e.diameter - 2.0 * a.radius).abs() * 1e3).abs() < 1e-9);
+                // A matched cube overlaps the truth's by IoU 0.25 at least: centres within a diameter.
+                assert!(err < 2.0 * a.radius * 1e3);
+                if e.sphere_fit {
+                    assert!(e.best_visible >= params.refine.min_visible, "apple {}: a trusted fit's best view saw {}", o.id, e.best_visible);
+                } else {
+                    assert_eq!((e.centre_error_mm, e.diameter_error_mm), (e.detected_centre_error_mm, e.detected_diameter_error_mm), "without a fit the detections' estimate is reported");
+                }
+            }
+            (Fate::Unseen, None) => assert!(o.max_lidar_points < ff3d::train::trainer::MIN_EVAL_POINTS),
+            (Fate::Undetected, None) => assert!(o.max_lidar_points >= ff3d::train::trainer::MIN_EVAL_POINTS),
+            (Fate::LostInMap, None) => {}
+            (fate, estimate) => panic!("apple {}: {fate:?} with estimate {estimate:?}", o.id),
+        }
+        assert!((0.0..=1.0).contains(&o.least_occlusion));
+    }
+    let found: Vec<_> = r.apple_outcomes.iter().filter(|o| o.fate == Fate::Found).filter_map(|o| o.estimate.as_ref()).collect();
+    assert_eq!(found.len(), r.score.found);
+    assert!(r.score.found >= 5, "the oracle finds most of the apples ({} of {})", r.score.found, r.score.apples);
+    let mean_centre = found.iter().map(|e| e.centre_error_mm).sum::<f64>() / found.len() as f64;
+    assert!((mean_centre - r.score.centre_error_mm).abs() < 1e-9, "{mean_centre} vs {}", r.score.centre_error_mm);
+    assert_eq!(found.iter().filter(|e| e.sphere_fit).count(), r.score.sphere_fitted);
+    let count = |f: Fate| r.apple_outcomes.iter().filter(|o| o.fate == f).count();
+    assert_eq!(count(Fate::Unconfirmed), r.unconfirmed);
+    assert_eq!(r.apple_outcomes.iter().filter(|o| o.max_lidar_points >= ff3d::train::trainer::MIN_EVAL_POINTS).count(), r.seen);
+    assert!(r.detected >= count(Fate::Found) + count(Fate::LostInMap));
+}
+
+#[test]
+fn apples_no_fruit_was_confirmed_for_are_unconfirmed_with_their_candidate() {
+    let config = SimConfig::default();
+    let mut params = ff3d::params::Params::default();
+    // More scans than the trial takes: nothing is confirmed, every detected apple is a candidate.
+    params.map.min_observations = 4;
+    let r = run_trial(1, 7101, &config, Planner::Sweep, 3, 1, &Detector::Oracle, &params).unwrap();
+    assert_eq!(r.score.found, 0);
+    assert_eq!(r.score.false_positives, 0);
+    let unconfirmed: Vec<_> = r.apple_outcomes.iter().filter(|o| o.fate == Fate::Unconfirmed).collect();
+    assert!(unconfirmed.len() >= 5, "{} of {} apples unconfirmed", unconfirmed.len(), r.apple_outcomes.len());
+    assert_eq!(unconfirmed.len(), r.unconfirmed);
+    for o in unconfirmed {
+        let e = o.estimate.as_ref().expect("the matching candidate");
+        assert!(e.observations < 4, "apple {}: a candidate has fewer scans than the rule ({})", o.id, e.observations);
+    }
+}
