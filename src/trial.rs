@@ -78,6 +78,24 @@ pub struct TrialResult {
     pub camera_path: Vec<[f64; 3]>,
     /// What became of each apple of the scene (the counts above, apple by apple).
     pub apple_outcomes: Vec<AppleOutcome>,
+    /// The reported map fruits that found no apple (the false positives), each with the
+    /// nearest apple.
+    pub false_positive_fruits: Vec<FalsePositive>,
+}
+
+/// A reported map fruit that found no apple: a second fruit for one, one placed badly, or one
+/// where no apple is (base_link, m).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FalsePositive {
+    pub map_id: u32,
+    pub centre: [f64; 3],
+    pub diameter: f64,
+    pub observations: u32,
+    pub sphere_fit: bool,
+    pub best_visible: f64,
+    /// The nearest apple's id and the distance of its centre (mm); None in an empty scene.
+    pub nearest_apple: Option<u32>,
+    pub nearest_apple_mm: Option<f64>,
 }
 
 /// Where an apple ended, checked in this order: found by a reported map fruit; matched only
@@ -340,7 +358,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let found_by = match_fruits(&truth_boxes, &confirmed);
     let apple_outcomes: Vec<AppleOutcome> = truth
         .iter()
-        .zip(found_by)
+        .zip(found_by.iter().copied())
         .map(|(t, found)| {
             let (max_lidar_points, least_occlusion) = sighting.get(&t.id).copied().unwrap_or((0, 1.0));
             let cube = diameter_cube(t.centre_base, t.diameter);
@@ -353,6 +371,14 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                 (None, None) => (Fate::Unseen, None),
             };
             AppleOutcome { id: t.id, centre: t.centre_base, diameter: t.diameter, fate, max_lidar_points, least_occlusion, estimate: fruit.map(|f| AppleEstimate::of(t, f)) }
+        })
+        .collect();
+    let false_positive_fruits: Vec<FalsePositive> = (0..confirmed.len())
+        .filter(|j| !found_by.contains(&Some(*j)))
+        .map(|j| {
+            let f = confirmed[j];
+            let nearest = truth.iter().map(|t| (t.id, distance_mm(t.centre_base, f.center))).min_by(|a, b| a.1.total_cmp(&b.1));
+            FalsePositive { map_id: f.id, centre: f.center, diameter: f.diameter, observations: f.observations, sphere_fit: f.sphere_fit, best_visible: f.best_visible, nearest_apple: nearest.map(|n| n.0), nearest_apple_mm: nearest.map(|n| n.1) }
         })
         .collect();
     let count = |keep: &dyn Fn(&AppleOutcome) -> bool| apple_outcomes.iter().filter(|a| keep(a)).count();
@@ -372,6 +398,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         planned_targets_outside_frame,
         camera_path,
         apple_outcomes,
+        false_positive_fruits,
     })
 }
 

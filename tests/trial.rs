@@ -5,10 +5,16 @@ use ff3d::trial::{run_trial, Detector, Fate, Planner};
 
 #[test]
 fn each_apple_of_the_scene_has_one_outcome_that_agrees_with_the_scores() {
+    // Seed 7105's map has false positives near its apples (checked below).
+    for seed in [7100, 7105] {
+        check_outcomes(seed);
+    }
+}
+
+fn check_outcomes(seed: u64) {
     let config = SimConfig::default();
     let mut params = ff3d::params::Params::default();
     params.refine.enabled = true;
-    let seed = 7100;
     let r = run_trial(1, seed, &config, Planner::Sweep, 3, 1, &Detector::Oracle, &params).unwrap();
     let scene = Session::new(&config, seed).unwrap().scene;
     assert_eq!(r.apple_outcomes.len(), scene.apples.len());
@@ -46,6 +52,16 @@ fn each_apple_of_the_scene_has_one_outcome_that_agrees_with_the_scores() {
     assert_eq!(count(Fate::Unconfirmed), r.unconfirmed);
     assert_eq!(r.apple_outcomes.iter().filter(|o| o.max_lidar_points >= ff3d::train::trainer::MIN_EVAL_POINTS).count(), r.seen);
     assert!(r.detected >= count(Fate::Found) + count(Fate::LostInMap));
+    assert_eq!(r.false_positive_fruits.len(), r.score.false_positives);
+    for f in &r.false_positive_fruits {
+        let nearest = scene.apples.iter().map(|a| (nalgebra::Vector3::from(f.centre) - a.centre.coords).norm()).fold(f64::INFINITY, f64::min);
+        assert!((f.nearest_apple_mm.unwrap() - nearest * 1e3).abs() < 1e-9);
+    }
+    let near = r.false_positive_fruits.iter().filter(|f| scene.apples.iter().any(|a| (nalgebra::Vector3::from(f.centre) - a.centre.coords).norm() < 2.0 * a.radius));
+    assert_eq!(near.count(), r.score.false_positives_near_apples);
+    if seed == 7105 {
+        assert!(r.score.false_positives_near_apples > 0, "seed 7105 keeps its false positives");
+    }
 }
 
 #[test]
