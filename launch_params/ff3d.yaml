@@ -54,6 +54,7 @@ ff3d:
       min_saturation: 0.42                  # returns with HSV saturation (max - min) / max below this are not fruit: bark, stems and soil are brown but dull (~0.37), apples vivid (0.46 and more); 0: off
       uncoloured_fruit_prior: 0.25          # chance that a return the camera did not see, on a ray the fitted sphere covers, is the fruit's rather than something in front (at 0.5 fits grew onto leaves the fruit hides from the camera)
       min_visible: 0.5                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
+      max_diameter_change_m: 0.025          # a fit whose diameter differs from the detections' by more is not trusted (a sphere shrunk onto a patch of the fruit's surface), m
       min_points: 15                        # returns the fitted sphere must explain; with fewer the detection stays as the network gave it
     map:
       merge: fusion                         # how a detection joins its map fruit: fusion averages, weighted by score x visibility (lower centre error in the trials); nms keeps the more confident (the paper)

@@ -93,6 +93,9 @@ pub struct FalsePositive {
     pub observations: u32,
     pub sphere_fit: bool,
     pub best_visible: f64,
+    /// The detections' own estimate (what `centre` and `diameter` are without a trusted fit).
+    pub detected_centre: [f64; 3],
+    pub detected_diameter: f64,
     /// The nearest apple's id and the distance of its centre (mm); None in an empty scene.
     pub nearest_apple: Option<u32>,
     pub nearest_apple_mm: Option<f64>,
@@ -140,7 +143,10 @@ pub struct AppleEstimate {
     /// (trusted or not; see [`crate::mapping::MapFruit::best_visible`]).
     pub sphere_fit: bool,
     pub best_visible: f64,
-    /// The detections' own estimate's errors (what the map reports without a trusted fit).
+    /// The detections' own estimate and its errors (what the map reports without a trusted
+    /// fit).
+    pub detected_centre: [f64; 3],
+    pub detected_diameter: f64,
     pub detected_centre_error_mm: f64,
     pub detected_diameter_error_mm: f64,
 }
@@ -156,6 +162,8 @@ impl AppleEstimate {
             observations: f.observations,
             sphere_fit: f.sphere_fit,
             best_visible: f.best_visible,
+            detected_centre: f.detected_center,
+            detected_diameter: f.detected_diameter,
             detected_centre_error_mm: distance_mm(truth.centre_base, f.detected_center),
             detected_diameter_error_mm: (truth.diameter - f.detected_diameter).abs() * 1e3,
         }
@@ -378,7 +386,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         .map(|j| {
             let f = confirmed[j];
             let nearest = truth.iter().map(|t| (t.id, distance_mm(t.centre_base, f.center))).min_by(|a, b| a.1.total_cmp(&b.1));
-            FalsePositive { map_id: f.id, centre: f.center, diameter: f.diameter, observations: f.observations, sphere_fit: f.sphere_fit, best_visible: f.best_visible, nearest_apple: nearest.map(|n| n.0), nearest_apple_mm: nearest.map(|n| n.1) }
+            FalsePositive { map_id: f.id, centre: f.center, diameter: f.diameter, observations: f.observations, sphere_fit: f.sphere_fit, best_visible: f.best_visible, detected_centre: f.detected_center, detected_diameter: f.detected_diameter, nearest_apple: nearest.map(|n| n.0), nearest_apple_mm: nearest.map(|n| n.1) }
         })
         .collect();
     let count = |keep: &dyn Fn(&AppleOutcome) -> bool| apple_outcomes.iter().filter(|a| keep(a)).count();

@@ -53,6 +53,7 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("refine.min_saturation:=-0.1").contains("refine.min_saturation"));
     assert!(bad("refine.uncoloured_fruit_prior:=1.5").contains("refine.uncoloured_fruit_prior"));
     assert!(bad("refine.range_noise_m:=0").contains("refine.range_noise_m"));
+    assert!(bad("refine.max_diameter_change_m:=-0.01").contains("refine.max_diameter_change_m"));
     assert!(bad("map.refined_weight:=-1").contains("map.refined_weight"));
     assert!(bad("map.min_observations:=0").contains("map.min_observations"));
     let e = bad("nbv.min_target_distance_m:=1.2");

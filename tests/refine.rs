@@ -377,3 +377,22 @@ fn a_fit_does_not_slide_onto_uncoloured_leaves_beside_the_apple() {
     assert!(centre_err < 7.0 && diameter_err < 3.0, "{report}");
     assert!(centre_err < 0.6 * even_centre && diameter_err < 0.5 * even_diameter, "{report}");
 }
+
+/// A fit that ends far smaller than the detection is not trusted, however whole it was seen:
+/// in the trials such a sphere had shrunk onto a patch of an apple's surface, where every ray
+/// it covers sees fruit. Here the rays show a 32 mm fruit-coloured sphere under an 82 mm
+/// detection: the fit finds it, sees it whole, and the diameter gate alone rejects it.
+#[test]
+fn a_fit_much_smaller_than_its_detection_is_not_trusted() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.01, 0.0, 0.6), 0.016);
+    let origin = Vector3::new(0.07, -0.02, 0.0);
+    let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, 3);
+    let d = detection(centre + Vector3::new(0.0, 0.0, 0.02), 0.082);
+    let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+    assert!((fit.diameter - 2.0 * r).abs() < 0.01, "the fit finds the small sphere: {:.1} mm", fit.diameter * 1e3);
+    assert!(fit.best_visible() >= p.min_visible && fit.support >= p.min_points, "seen whole: {:?}, {} returns", fit.visible, fit.support);
+    assert!(!fit.accepted(&p), "{:.1} mm from an 82 mm detection", fit.diameter * 1e3);
+    let lenient = RefineParams { max_diameter_change_m: 0.06, ..params() };
+    assert!(fit.accepted(&lenient), "without the gate it would be trusted");
+}

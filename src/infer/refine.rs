@@ -37,6 +37,10 @@ pub struct RefineParams {
     /// Fits whose visible fraction (supporting returns over covered rays) is below this in
     /// every view are not trusted: the sphere may have slid under an occluder.
     pub min_visible: f64,
+    /// Fits whose diameter differs from the detections' by more than this (m) are not
+    /// trusted: a sphere that shrank onto a patch of the fruit's surface is seen whole there
+    /// and so passes `min_visible`.
+    pub max_diameter_change_m: f64,
     /// Returns the fitted sphere must explain (within 2σ of its surface); with fewer the
     /// detection is kept as the network gave it.
     pub min_points: usize,
@@ -200,6 +204,8 @@ pub struct SphereFit {
     /// Per view, the share of the rays the fitted sphere covers that see it (supporting
     /// returns over covered rays); the rest show something in front of it.
     pub visible: Vec<f64>,
+    /// The detections' diameter the fit started from (its prior).
+    pub prior_diameter: f64,
 }
 
 impl SphereFit {
@@ -208,9 +214,10 @@ impl SphereFit {
         self.visible.iter().copied().fold(0.0, f64::max)
     }
 
-    /// Whether the fit is trusted under `params` (enough returns, some view saw it whole).
+    /// Whether the fit is trusted under `params` (enough returns, some view saw it whole, its
+    /// size near the detections').
     pub fn accepted(&self, params: &RefineParams) -> bool {
-        self.support >= params.min_points && self.best_visible() >= params.min_visible
+        self.support >= params.min_points && self.best_visible() >= params.min_visible && (self.diameter - self.prior_diameter).abs() <= params.max_diameter_change_m
     }
 }
 
@@ -411,7 +418,7 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
         support += seen;
         visible.push(if covered == 0 { 0.0 } else { seen as f64 / covered as f64 });
     }
-    Some(SphereFit { centre: [c.x, c.y, c.z], diameter: 2.0 * r, support, visible })
+    Some(SphereFit { centre: [c.x, c.y, c.z], diameter: 2.0 * r, support, visible, prior_diameter })
 }
 
 /// The fit stops when its simplex has shrunk to this size (m): well below the range noise's
