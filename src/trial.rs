@@ -131,6 +131,7 @@ pub struct AppleOutcome {
     pub estimate: Option<AppleEstimate>,
 }
 
+/// The map fruit matched to an apple, and its errors against the apple (mm).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct AppleEstimate {
     pub map_id: u32,
