@@ -260,9 +260,12 @@ fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
 
 /// The whole replay on either executor. The detector's outputs agree to 1e-4; the sphere
 /// refinement after it (on the CPU for both) starts from them and runs until its simplex is a
-/// micrometre across, so its fits follow their starts continuously: they agree to 0.2 mm
-/// (0.04 mm measured on lavapipe; 0.39 mm when the fit stopped on a spread of objective
-/// values).
+/// micrometre across, so most fits follow their starts closely, but not all: on this bag,
+/// moving every fit's start by 2–4 µm on the CPU moves a refined detection by up to 1.1 mm
+/// (a likelihood with two nearby optima), and a fit on a trust threshold can flip (12 mm, seen
+/// with the build before the soft edge's shift). So the refined detections must agree to
+/// 1.5 mm (0.27 mm measured on lavapipe; 0.04 mm before the shift, 0.39 mm when the fit
+/// stopped on a spread of objective values).
 #[test]
 fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
     if context("replay").is_none() {
@@ -282,7 +285,7 @@ fn replay_on_the_gpu_executor_gives_the_cpu_executors_outputs() {
         let dets: Vec<ff3d::msgs::Detection3DArray> = reader.messages(&["/ff3d/detections"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
         serde_json::json!({ "report": r, "dets": dets.iter().map(|a| a.detections.iter().map(|d| [d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z, d.results[0].hypothesis.score]).collect::<Vec<_>>()).collect::<Vec<_>>() })
     };
-    for (refine, position_tolerance_m) in [(false, 1e-4), (true, 2e-4)] {
+    for (refine, position_tolerance_m) in [(false, 1e-4), (true, 1.5e-3)] {
         let (cpu, gpu) = (run("cpu", refine), run("gpu", refine));
         assert!(gpu["report"]["executor"].as_str().unwrap().contains("executor: gpu"), "{}", gpu["report"]["executor"]);
         let (c, g) = (cpu["dets"].as_array().unwrap(), gpu["dets"].as_array().unwrap());

@@ -2,7 +2,7 @@
 //! (with the Lidar's range noise, a leaf in front and a background behind), and the
 //! simulator's closed-loop trials scored against its exact apples.
 
-use ff3d::infer::refine::{fit_sphere, fit_sphere_views, reach, refine_detections, Neighbour, RefineParams, ReturnColour, ViewRays};
+use ff3d::infer::refine::{edge_shift, fit_sphere, fit_sphere_views, reach, refine_detections, Neighbour, RefineParams, ReturnColour, ViewRays};
 use ff3d::infer::Detection;
 use ff3d::mapping::{to_base, FruitMap, MapParams};
 use nalgebra::{Isometry3, Vector3};
@@ -79,12 +79,17 @@ fn detection(centre: Vector3<f64>, diameter: f64) -> Detection {
     Detection { class: 0, center: centre.into(), size: [diameter; 3], diameter, score: 0.8, occlusion: 0.1, refined: false }
 }
 
+/// A whole apple seen in one scan is fitted to within a millimetre and a half on average from
+/// a detection a centimetre off. The centre's error is almost all along the view: the depth
+/// the range noise (2 cm, a few hundred returns) leaves, about a millimetre rms.
 #[test]
 fn a_whole_apple_is_fitted_within_two_millimetres_from_a_centimetre_off_detection() {
     let p = params();
     let (centre, r) = (Vector3::new(0.02, -0.01, 0.6), 0.037);
     let origin = Vector3::new(0.07, -0.02, 0.0);
-    for seed in 0..4 {
+    let seeds = 8;
+    let mut centre_sum = 0.0;
+    for seed in 0..seeds {
         let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, seed);
         // The detector's typical miss: 1 cm off the centre, 8 mm off the diameter.
         let off = Vector3::new(0.006, -0.005, 0.0065);
@@ -92,11 +97,14 @@ fn a_whole_apple_is_fitted_within_two_millimetres_from_a_centimetre_off_detectio
         let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
         let centre_err = (Vector3::from(fit.centre) - centre).norm();
         let diameter_err = (fit.diameter - 2.0 * r).abs();
-        assert!(centre_err < 0.002, "seed {seed}: centre off by {:.2} mm", centre_err * 1e3);
-        assert!(diameter_err < 0.002, "seed {seed}: diameter off by {:.2} mm", diameter_err * 1e3);
+        centre_sum += centre_err;
+        assert!(centre_err < 0.0025, "seed {seed}: centre off by {:.2} mm", centre_err * 1e3);
+        assert!(diameter_err < 0.001, "seed {seed}: diameter off by {:.2} mm", diameter_err * 1e3);
         assert!(fit.accepted(&p), "seed {seed}: a whole apple is trusted ({:?})", fit.visible);
         assert!(fit.best_visible() > 0.9, "{:?}", fit.visible);
     }
+    let mean = centre_sum / seeds as f64;
+    assert!(mean < 0.0015, "mean centre error {:.2} mm", mean * 1e3);
 }
 
 /// The fit is a continuous function of its start: detections a micrometre apart (the last
@@ -395,4 +403,28 @@ fn a_fit_much_smaller_than_its_detection_is_not_trusted() {
     assert!(!fit.accepted(&p), "{:.1} mm from an 82 mm detection", fit.diameter * 1e3);
     let lenient = RefineParams { max_diameter_change_m: 0.06, ..params() };
     assert!(fit.accepted(&lenient), "without the gate it would be trusted");
+}
+
+/// The fitted diameter has no bias of its own: over whole apples of every size, at positions
+/// that put their rims anywhere between the rays, the signed diameter errors average out.
+/// With the soft edge's middle on the radius (no [`edge_shift`]) the fits came out 0.5 mm
+/// small on average, whatever the number of rays.
+#[test]
+fn whole_apples_are_fitted_without_a_diameter_bias() {
+    let p = params();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let origin = Vector3::new(0.07, -0.02, 0.0);
+    let trials = 40;
+    let mut signed = 0.0;
+    for seed in 0..trials {
+        let r = rng.random_range(0.03..0.047);
+        let centre = Vector3::new(rng.random_range(-0.02..0.04), rng.random_range(-0.04..0.02), rng.random_range(0.55..0.7));
+        let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, 100 + seed);
+        let d = detection(centre + Vector3::new(0.004, -0.003, 0.004), 2.0 * r);
+        let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+        signed += fit.diameter - 2.0 * r;
+    }
+    let bias_mm = 1e3 * signed / trials as f64;
+    eprintln!("mean signed diameter error over {trials} whole apples: {bias_mm:+.3} mm (edge shift {:.3} mm)", 1e3 * edge_shift(p.range_noise_m));
+    assert!(bias_mm.abs() < 0.15, "the fits are biased: {bias_mm:+.3} mm");
 }

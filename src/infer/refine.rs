@@ -122,15 +122,72 @@ const RAY_MARGIN_M: f64 = 0.025;
 
 /// Where a sphere (centre `q` relative to the sensor origin, radius `r`) meets a ray: how
 /// much its soft silhouette covers the ray (0..1) and the first hit (at and beyond the
-/// silhouette, the tangent point); None well outside the silhouette.
-fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray) -> Option<(f64, f64)> {
+/// silhouette, the tangent point); None well outside the silhouette. The soft edge's middle
+/// lies `model.edge_shift` outside the radius (negative: inside), see [`edge_shift`].
+fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray, model: ReturnModel) -> Option<(f64, f64)> {
     let along = ray.dir.dot(q);
     let perp2 = (q.norm_squared() - along * along).max(0.0);
-    let edge = (perp2.sqrt() - r) / EDGE_SOFTNESS_M;
+    let edge = (perp2.sqrt() - r - model.edge_shift) / EDGE_SOFTNESS_M;
     if edge > 30.0 {
         return None;
     }
     Some((1.0 / (1.0 + edge.exp()), along - (r * r - perp2).max(0.0).sqrt()))
+}
+
+/// Where the soft edge's middle must sit relative to the sphere's radius (m) for the fit to
+/// find a sphere's true radius, given the range noise `sigma`. Blending the densities across
+/// the edge is not symmetric: covering a return from far behind costs ln(2 / 0.02) = 4.6,
+/// leaving a fruit return uncovered at most ln(20 / 2) = 2.3 and less on average (its range
+/// noise lowers its density), so with the edge's middle on the radius a fit comes out
+/// smaller by about a fifth of the edge's width each side (0.5 mm in diameter on synthetic
+/// scans, whatever the number of rays). The shift is where the expected log-likelihood of a
+/// straight edge (fruit returns with Gaussian range noise on one side, returns far behind
+/// on the other, evenly spread) peaks; it scales with [`EDGE_SOFTNESS_M`] and is computed
+/// once per `sigma` (−0.22 mm for 2 cm).
+pub fn edge_shift(sigma: f64) -> f64 {
+    static SHIFTS: std::sync::Mutex<Vec<(u64, f64)>> = std::sync::Mutex::new(Vec::new());
+    let key = sigma.to_bits();
+    let mut shifts = SHIFTS.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some((_, shift)) = shifts.iter().find(|(k, _)| *k == key) {
+        return *shift;
+    }
+    let shift = straight_edge_optimum(sigma) * EDGE_SOFTNESS_M;
+    shifts.push((key, shift));
+    shift
+}
+
+/// The soft edge's middle (in edge widths, from the true edge; negative: on the fruit's
+/// side) that maximises the expected log-likelihood of [`edge_shift`]'s straight edge.
+fn straight_edge_optimum(sigma: f64) -> f64 {
+    let peak = 1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+    // Range noise in standard deviations, weighted by the normal density.
+    let noise: Vec<(f64, f64)> = (0..=40).map(|i| -4.0 + 0.2 * i as f64).map(|z| (z, (-0.5 * z * z).exp())).collect();
+    let total: f64 = noise.iter().map(|(_, w)| w).sum();
+    let log_likelihood = |middle: f64| -> f64 {
+        (0..480)
+            .map(|i| -12.0 + 0.05 * (i as f64 + 0.5))
+            .map(|u| {
+                let cover = 1.0 / (1.0 + (u - middle).exp());
+                if u < 0.0 {
+                    noise.iter().map(|(z, w)| w * (cover * (peak * (-0.5 * z * z).exp() + BEHIND_DENSITY) + (1.0 - cover) * OTHER_DENSITY).ln()).sum::<f64>() / total
+                } else {
+                    (cover * BEHIND_DENSITY + (1.0 - cover) * OTHER_DENSITY).ln()
+                }
+            })
+            .sum()
+    };
+    // Golden-section search: the log-likelihood is unimodal in the edge's position.
+    let (mut lo, mut hi) = (-3.0, 1.0);
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    while hi - lo > 1e-4 {
+        let (a, b) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        if log_likelihood(a) > log_likelihood(b) {
+            hi = b;
+        } else {
+            lo = a;
+        }
+    }
+    (lo + hi) / 2.0
 }
 
 /// What a return says about the surface it came from: the range noise (standard deviation,
@@ -139,6 +196,8 @@ fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray) -> Option<(f64, f64)> {
 struct ReturnModel {
     sigma: f64,
     uncoloured_fruit: f64,
+    /// [`edge_shift`] for `sigma`.
+    edge_shift: f64,
 }
 
 /// Density (1/m) of a ray's return given a sphere that covers the ray, first hit at `t`.
@@ -173,7 +232,7 @@ impl Elsewhere {
     fn of(ray: &Ray, origin: &Vector3<f64>, neighbours: &[Neighbour], model: ReturnModel) -> Elsewhere {
         let mut best = BACKGROUND;
         for n in neighbours {
-            if let Some((cover, t)) = silhouette(&(n.centre - origin), n.radius, ray) {
+            if let Some((cover, t)) = silhouette(&(n.centre - origin), n.radius, ray, model) {
                 let candidate = Elsewhere { density: cover * covered_density(ray, t, model) + (1.0 - cover) * OTHER_DENSITY, hit: if cover > 0.5 { t } else { f64::INFINITY } };
                 if candidate.hit < best.hit || (best.hit.is_infinite() && candidate.density > best.density) {
                     best = candidate;
@@ -188,7 +247,7 @@ impl Elsewhere {
 /// sensor origin, radius `r`) and what explains it elsewhere. A neighbour in front of the
 /// sphere on the ray hides the sphere there.
 fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, model: ReturnModel, elsewhere: &Elsewhere) -> f64 {
-    match silhouette(q, r, ray) {
+    match silhouette(q, r, ray, model) {
         Some((cover, t)) if elsewhere.hit >= t => -(cover * covered_density(ray, t, model) + (1.0 - cover) * elsewhere.density).ln(),
         _ => -elsewhere.density.ln(),
     }
@@ -370,7 +429,7 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
     }
     let reach = reach(prior_diameter);
     let sigma = params.range_noise_m;
-    let model = ReturnModel { sigma, uncoloured_fruit: params.uncoloured_fruit_prior };
+    let model = ReturnModel { sigma, uncoloured_fruit: params.uncoloured_fruit_prior, edge_shift: edge_shift(sigma) };
     // What explains each ray where the sphere does not: fixed during the fit.
     let elsewhere: Vec<Vec<Elsewhere>> = views.iter().map(|v| v.rays.iter().map(|ray| Elsewhere::of(ray, &v.origin, neighbours, model)).collect()).collect();
     let objective = |x: &Vector4<f64>| -> f64 {
