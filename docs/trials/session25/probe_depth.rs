@@ -1,5 +1,7 @@
 //! Session 25 probes (not in the suite: they print): where the fits' depth bias in simulated scans
-//! comes from. Copy into `tests/`, then `cargo test --release --test probe_depth -- --ignored --nocapture`.
+//! comes from. Copy into `tests/`, then `cargo test --release --test probe_depth -- --ignored --nocapture`;
+//! `PROBE_NO_LEAVES=1`: the scenes without leaves; `PROBE_NO_WALL=1`: the rosette probe with no
+//! return where a ray misses the sphere.
 use ff3d::infer::refine::{fit_sphere_views, reach, Neighbour, ReturnColour, ViewRays};
 use ff3d::sim::world::Kind;
 use nalgebra::{Point3, Vector3};
@@ -9,7 +11,12 @@ use nalgebra::{Point3, Vector3};
 fn probe_depth_bias() {
     let params = ff3d::params::Params::default();
     let rp = params.refine.to_refine();
-    let config = ff3d::sim::scenario::SimConfig::default();
+    let mut config = ff3d::sim::scenario::SimConfig::default();
+    if std::env::var("PROBE_NO_LEAVES").is_ok() {
+        config.scene.leaves = 0;
+        config.scene.heavy_occlusion_share = 0.0;
+        config.scene.neighbour_trees = false;
+    }
     let names = ["5 scans, prior +3 mm", "5 scans, prior exact", "1 scan, prior exact", "5 scans, no neighbours", "5 scans, stems ignored"];
     let mut acc = vec![Vec::<(f64, f64)>::new(); names.len()];
     for seed in 7100u64..7112 {
@@ -90,6 +97,7 @@ fn probe_rosette_bias() {
                     if dir.dot(&axis) < (1.0f64 - 0.01).max(0.0) { continue; }
                     let along = dir.dot(&centre);
                     let disc = r * r - (centre.norm_squared() - along * along);
+                    if disc < 0.0 && std::env::var("PROBE_NO_WALL").is_ok() { continue; }
                     let (t, c) = if disc >= 0.0 { (along - disc.sqrt(), ReturnColour::Fruit) } else { (1.6 / dir.x, ReturnColour::Other) };
                     let p = dir * (t + rp.range_noise_m * normal(&mut rng));
                     xyz.push([p.x as f32, p.y as f32, p.z as f32]);
@@ -98,7 +106,7 @@ fn probe_rosette_bias() {
                 let view = ViewRays::select(&xyz, &colour, origin, centre, reach(2.0 * r) + 0.01, rp.range_noise_m);
                 match &mut merged { Some(m) => m.merge(view), None => merged = Some(view) }
             }
-            let fit = fit_sphere_views(&[merged.unwrap()], centre, 2.0 * r, &[], &rp).unwrap();
+            let Some(fit) = fit_sphere_views(&[merged.unwrap()], centre, 2.0 * r, &[], &rp) else { eprintln!("seed {seed}: no fit"); continue };
             v.push(((Vector3::from(fit.centre) - centre).dot(&centre.normalize()) * 1e3, (fit.diameter - 2.0 * r) * 1e3));
         }
         let n = v.len() as f64;
