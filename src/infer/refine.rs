@@ -160,16 +160,17 @@ pub fn edge_shift(sigma: f64) -> f64 {
 /// side) that maximises the expected log-likelihood of [`edge_shift`]'s straight edge.
 fn straight_edge_optimum(sigma: f64) -> f64 {
     let peak = 1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt());
-    // Range noise in standard deviations, weighted by the normal density.
-    let noise: Vec<(f64, f64)> = (0..=40).map(|i| -4.0 + 0.2 * i as f64).map(|z| (z, (-0.5 * z * z).exp())).collect();
-    let total: f64 = noise.iter().map(|(_, w)| w).sum();
+    // Range noise from −4σ to 4σ: each step's normal density, which weighs it and is also the
+    // fruit return's density there (over `peak`).
+    let noise: Vec<f64> = (0..=40).map(|i| -4.0 + 0.2 * i as f64).map(|z| (-0.5 * z * z).exp()).collect();
+    let total: f64 = noise.iter().sum();
     let log_likelihood = |middle: f64| -> f64 {
         (0..480)
             .map(|i| -12.0 + 0.05 * (i as f64 + 0.5))
             .map(|u| {
                 let cover = 1.0 / (1.0 + (u - middle).exp());
                 if u < 0.0 {
-                    noise.iter().map(|(z, w)| w * (cover * (peak * (-0.5 * z * z).exp() + BEHIND_DENSITY) + (1.0 - cover) * OTHER_DENSITY).ln()).sum::<f64>() / total
+                    noise.iter().map(|w| w * (cover * (peak * w + BEHIND_DENSITY) + (1.0 - cover) * OTHER_DENSITY).ln()).sum::<f64>() / total
                 } else {
                     (cover * BEHIND_DENSITY + (1.0 - cover) * OTHER_DENSITY).ln()
                 }
