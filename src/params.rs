@@ -246,6 +246,8 @@ params! {
         min_red_ratio: f64 = 0.45, "Returns whose colour has R / (R + G) at least this may be the fruit's (red and yellow apples; green leaves are below 0.4); 0 treats every colour alike (green varieties).";
         min_saturation: f64 = 0.42, "Returns whose colour has HSV saturation (max - min) / max below this are not the fruit's: bark, stems and soil are brown (R / (R + G) about 0.55, so they pass min_red_ratio) but dull (about 0.37); apples are vivid (yellow-green 0.46 and more, red 0.7); 0 turns the test off.";
         uncoloured_fruit_prior: f64 = 0.25, "The chance that a return the camera did not see (no colour: outside the image or hidden by parallax) on a ray the fitted sphere covers is the fruit's rather than something in front of it. Many are leaves beside the fruit that the fruit hides from the camera, at its depth within the range noise: at 0.5 fits grew onto them (trials: 0.25 gave 0.9 mm lower centre and 0.5 mm lower diameter error than 0.5; 0 is worse than both).";
+        leaf_gap_sigmas: f64 = 0.0, "How far behind the fitted sphere's surface, in range-noise standard deviations, a return of another colour on a ray the sphere covers may lie and still count as something in front of it (a leaf pressed against the fruit); 0: it must lie in front.";
+        fill_radius_mrad: f64 = 0.0, "An uncoloured return (the colouriser's occlusion test hid it; most are the surface's own returns that range noise pushed back) takes the colour that at least 80 % of the coloured returns within this angle of its ray (mrad; ranges within 5 x range_noise_m) agree on; 0: uncoloured returns stay so.";
         min_visible: f64 = 0.5, "Fits where in every view fewer than this share of the rays the sphere covers see fruit-coloured returns on its surface are not trusted (the sphere may have slid under a leaf); the detection stays.";
         max_diameter_change_m: f64 = 0.025, "Fits whose diameter differs from the detections' by more than this are not trusted (m): a sphere that shrank onto a patch of a fruit's surface sees fruit in every ray it covers, so it passes min_visible (trials: a 32 mm fit on an 86 mm apple the detector had placed within 3 mm). Fits within 3 mm of the true diameter moved the detections' by at most 19 mm in 60 trial scenes.";
         min_points: u32 = 15, "Returns the fitted sphere must explain (within 2 sigma of its surface); with fewer the detection stays as the network gave it.";
@@ -302,7 +304,7 @@ impl DetectParamsYaml {
 
 impl RefineParamsYaml {
     pub fn to_refine(&self) -> crate::infer::refine::RefineParams {
-        crate::infer::refine::RefineParams { range_noise_m: self.range_noise_m, centre_prior_m: self.centre_prior_m, diameter_prior_m: self.diameter_prior_m, min_red_ratio: self.min_red_ratio, min_saturation: self.min_saturation, uncoloured_fruit_prior: self.uncoloured_fruit_prior, min_visible: self.min_visible, max_diameter_change_m: self.max_diameter_change_m, min_points: self.min_points as usize }
+        crate::infer::refine::RefineParams { range_noise_m: self.range_noise_m, centre_prior_m: self.centre_prior_m, diameter_prior_m: self.diameter_prior_m, min_red_ratio: self.min_red_ratio, min_saturation: self.min_saturation, uncoloured_fruit_prior: self.uncoloured_fruit_prior, leaf_gap_sigmas: self.leaf_gap_sigmas, fill_radius_rad: self.fill_radius_mrad * 1e-3, min_visible: self.min_visible, max_diameter_change_m: self.max_diameter_change_m, min_points: self.min_points as usize }
     }
 }
 
@@ -461,7 +463,7 @@ impl Params {
                 return invalid(key, format!("must be a finite number > 0, got {v}"));
             }
         }
-        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m)] {
+        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m), ("refine.leaf_gap_sigmas", self.refine.leaf_gap_sigmas), ("refine.fill_radius_mrad", self.refine.fill_radius_mrad)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }

@@ -4,7 +4,7 @@
 //! exact apples (centre error, diameter error, fraction found).
 
 use crate::geometry::boxes::{iou, Box3};
-use crate::infer::refine::{refine_detections, return_colours};
+use crate::infer::refine::{fill_uncoloured, refine_detections, return_colours};
 use crate::sensor::colorize::transform_points;
 use crate::infer::{cpu::CpuModel, DetectParams, Detection};
 use crate::mapping::world::{ScanReturns, World};
@@ -307,7 +307,11 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                 *best = (best.0.max(t.lidar_points), best.1.min(t.occlusion));
             }
             let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
-            let colour = params.refine.enabled.then(|| return_colours(view.lidar.points.len(), &colored, &refine));
+            let colour = params.refine.enabled.then(|| {
+                let mut colour = return_colours(view.lidar.points.len(), &colored, &refine);
+                fill_uncoloured(&mut colour, &view.lidar.points, [0.0; 3], &refine);
+                colour
+            });
             let dets = match detector {
                 Detector::Model(model, dp) => {
                     let input = crate::infer::detector_input(&colored, model.graph.config.hidden_points_rgb, params.detect.max_points as usize);

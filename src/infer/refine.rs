@@ -34,6 +34,14 @@ pub struct RefineParams {
     /// beside a fruit are leaves the fruit itself hides from the camera, near its depth
     /// within the range noise, so an even chance lets a fit grow onto them.
     pub uncoloured_fruit_prior: f64,
+    /// How far (in range-noise standard deviations) a return of another colour may lie behind
+    /// the sphere's surface on a ray it covers and still count as in front of it: leaves
+    /// pressed against a fruit sit within the range noise of its surface, and without a gap
+    /// each one the sphere covers costs up to ln 2, so fits shrink off them.
+    pub leaf_gap_sigmas: f64,
+    /// [`fill_uncoloured`]'s neighbourhood: the angle (rad) between an uncoloured return's ray
+    /// and the coloured ones that give it their colour; 0: uncoloured returns stay so.
+    pub fill_radius_rad: f64,
     /// Fits whose visible fraction (supporting returns over covered rays) is below this in
     /// every view are not trusted: the sphere may have slid under an occluder.
     pub min_visible: f64,
@@ -83,6 +91,84 @@ pub fn return_colours(returns: usize, colored: &crate::sensor::colorize::Colored
         }
     }
     colour
+}
+
+/// The share of an uncoloured return's coloured neighbours that must agree on a colour for it
+/// to take that colour ([`fill_uncoloured`]).
+pub const FILL_MIN_AGREEMENT: f64 = 0.8;
+
+/// Gives each uncoloured return the colour its neighbours agree on. Most returns the camera
+/// did not see are hidden by the colouriser's own occlusion test: range noise pushed them
+/// behind the nearest depth around their pixel, which is the same surface's. They lie among
+/// coloured returns of that surface, so the coloured returns whose rays pass within
+/// `radius_rad` of theirs (and whose ranges are within `max_range_gap_m`) say what they hit:
+/// where at least `min_agreement` of at least three such neighbours share a colour, the
+/// return takes it. Returns hidden by a nearer surface in earnest (parallax) lie among other
+/// uncoloured ones and stay `Unknown`. `xyz`: the returns in any frame, `origin`: the Lidar's
+/// origin in it; the radius is [`RefineParams::fill_radius_rad`] (0 leaves the colours as they
+/// are), the range gap five range-noise deviations, the agreement [`FILL_MIN_AGREEMENT`].
+pub fn fill_uncoloured(colour: &mut [ReturnColour], xyz: &[[f32; 3]], origin: [f64; 3], params: &RefineParams) {
+    use rayon::prelude::*;
+    let (radius_rad, max_range_gap_m, min_agreement) = (params.fill_radius_rad, 5.0 * params.range_noise_m, FILL_MIN_AGREEMENT);
+    if !(radius_rad > 0.0) || colour.len() != xyz.len() {
+        return;
+    }
+    let origin = Vector3::from(origin);
+    let rays: Vec<(Vector3<f64>, f64)> = xyz
+        .iter()
+        .map(|p| {
+            let v = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - origin;
+            let range = v.norm();
+            (if range > 1e-9 { v / range } else { Vector3::zeros() }, range)
+        })
+        .collect();
+    // Coloured returns by the cell of their direction (unit vector over the radius).
+    let cell = |d: &Vector3<f64>| [(d.x / radius_rad).floor() as i64, (d.y / radius_rad).floor() as i64, (d.z / radius_rad).floor() as i64];
+    let mut cells: std::collections::HashMap<[i64; 3], Vec<u32>> = std::collections::HashMap::new();
+    for (i, c) in colour.iter().enumerate() {
+        if *c != ReturnColour::Unknown && rays[i].1 > 1e-9 {
+            cells.entry(cell(&rays[i].0)).or_default().push(i as u32);
+        }
+    }
+    let chord2 = radius_rad * radius_rad;
+    let filled: Vec<(usize, ReturnColour)> = colour
+        .par_iter()
+        .enumerate()
+        .filter(|(i, c)| **c == ReturnColour::Unknown && rays[*i].1 > 1e-9)
+        .filter_map(|(i, _)| {
+            let (dir, range) = rays[i];
+            let k = cell(&dir);
+            let (mut fruit, mut other) = (0usize, 0usize);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        for &j in cells.get(&[k[0] + dx, k[1] + dy, k[2] + dz]).map(Vec::as_slice).unwrap_or(&[]) {
+                            let (dj, rj) = rays[j as usize];
+                            if (dj - dir).norm_squared() < chord2 && (rj - range).abs() < max_range_gap_m {
+                                match colour[j as usize] {
+                                    ReturnColour::Fruit => fruit += 1,
+                                    _ => other += 1,
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            let total = fruit + other;
+            if total < 3 {
+                None
+            } else if fruit as f64 >= min_agreement * total as f64 {
+                Some((i, ReturnColour::Fruit))
+            } else if other as f64 >= min_agreement * total as f64 {
+                Some((i, ReturnColour::Other))
+            } else {
+                None
+            }
+        })
+        .collect();
+    for (i, c) in filled {
+        colour[i] = c;
+    }
 }
 
 /// Whether an sRGB colour may be the fruit's: red enough against green (not a leaf) and
@@ -197,6 +283,8 @@ fn straight_edge_optimum(sigma: f64) -> f64 {
 struct ReturnModel {
     sigma: f64,
     uncoloured_fruit: f64,
+    /// [`RefineParams::leaf_gap_sigmas`].
+    leaf_gap: f64,
     /// [`edge_shift`] for `sigma`.
     edge_shift: f64,
 }
@@ -208,7 +296,10 @@ fn covered_density(ray: &Ray, t: f64, model: ReturnModel) -> f64 {
     // A fruit-coloured return on a covered ray is the fruit's (range noise both ways); any
     // other colour is something in front of it; an unseen colour, either, by the prior.
     let fruit = || (-0.5 * z * z).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt());
-    let in_front = || if z < -6.0 { OTHER_DENSITY } else { OTHER_DENSITY * 0.5 * libm::erfc(z / std::f64::consts::SQRT_2) };
+    let in_front = || {
+        let zf = z - model.leaf_gap;
+        if zf < -6.0 { OTHER_DENSITY } else { OTHER_DENSITY * 0.5 * libm::erfc(zf / std::f64::consts::SQRT_2) }
+    };
     let covered = match ray.colour {
         ReturnColour::Fruit => fruit(),
         ReturnColour::Other => in_front(),
@@ -430,7 +521,7 @@ pub fn fit_sphere_views(views: &[ViewRays], prior_centre: Vector3<f64>, prior_di
     }
     let reach = reach(prior_diameter);
     let sigma = params.range_noise_m;
-    let model = ReturnModel { sigma, uncoloured_fruit: params.uncoloured_fruit_prior, edge_shift: edge_shift(sigma) };
+    let model = ReturnModel { sigma, uncoloured_fruit: params.uncoloured_fruit_prior, leaf_gap: params.leaf_gap_sigmas, edge_shift: edge_shift(sigma) };
     // What explains each ray where the sphere does not: fixed during the fit.
     let elsewhere: Vec<Vec<Elsewhere>> = views.iter().map(|v| v.rays.iter().map(|ray| Elsewhere::of(ray, &v.origin, neighbours, model)).collect()).collect();
     let objective = |x: &Vector4<f64>| -> f64 {

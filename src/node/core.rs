@@ -330,7 +330,8 @@ impl Perception {
         let t = Instant::now();
         let mut refine_detections = RefineStats::default();
         let returns = self.params.refine.enabled.then(|| {
-            let colour = return_colours(points.xyz.len(), &colored, &self.refine);
+            let mut colour = return_colours(points.xyz.len(), &colored, &self.refine);
+            crate::infer::refine::fill_uncoloured(&mut colour, &points.xyz, [0.0; 3], &self.refine);
             let ret_xyz = transform_points(&points.xyz, &scan.extrinsic);
             let o = scan.extrinsic.translation.vector;
             refine_detections = crate::infer::refine::refine_detections(&mut detections, &ret_xyz, &colour, [o.x, o.y, o.z], &self.refine);
