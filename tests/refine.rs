@@ -2,7 +2,7 @@
 //! (with the Lidar's range noise, a leaf in front and a background behind), and the
 //! simulator's closed-loop trials scored against its exact apples.
 
-use ff3d::infer::refine::{edge_shift, fit_sphere, fit_sphere_views, reach, refine_detections, Neighbour, RefineParams, ReturnColour, ViewRays};
+use ff3d::infer::refine::{fill_uncoloured, FILL_MIN_AGREEMENT, edge_shift, fit_sphere, fit_sphere_views, reach, refine_detections, Neighbour, RefineParams, ReturnColour, ViewRays};
 use ff3d::infer::Detection;
 use ff3d::mapping::{to_base, FruitMap, MapParams};
 use nalgebra::{Isometry3, Vector3};
@@ -386,6 +386,46 @@ fn a_fit_does_not_slide_onto_uncoloured_leaves_beside_the_apple() {
     assert!(centre_err < 0.6 * even_centre && diameter_err < 0.5 * even_diameter, "{report}");
 }
 
+/// A leaf pressed against an apple covers a third of it, 1.3 cm in front of its surface
+/// (inside the 2 cm range noise; patches that follow the surface's curve). Its returns on rays
+/// the sphere covers must lie in front of the surface, which that near is only about half
+/// likely: each one the sphere covers costs up to ln 2, so without a gap the sphere shrinks
+/// off the leaf. With `leaf_gap_sigmas` 2 a leaf may lie that far behind the surface and the
+/// fit keeps its size.
+#[test]
+fn a_leaf_pressed_against_the_apple_does_not_shrink_the_fit_with_the_leaf_gap() {
+    let origin = Vector3::zeros();
+    let (centre, r) = (Vector3::new(0.0, 0.0, 0.6), 0.037);
+    let mut discs = Vec::new();
+    for i in 0..4 {
+        for j in 0..7 {
+            let (x, y) = (-0.04 + 0.009 * i as f64, -0.036 + 0.012 * j as f64);
+            let surface = centre.z - (r * r - x * x - y * y).max(0.0).sqrt();
+            discs.push((Vector3::new(x, y, surface - 0.013), 0.008, ReturnColour::Other));
+        }
+    }
+    // The mean signed diameter and the mean centre error (mm) over six noisy scans.
+    let errors = |gap: f64| -> (f64, f64) {
+        let p = RefineParams { leaf_gap_sigmas: gap, ..params() };
+        let (mut signed, mut centre_err) = (0.0, 0.0);
+        for seed in 0..6 {
+            let (xyz, colour) = synthetic_scan_with(origin, &[(centre, r)], &discs, p.range_noise_m, 60 + seed);
+            let d = detection(centre + Vector3::new(0.004, -0.003, 0.003), 2.0 * r + 0.005);
+            let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+            signed += (fit.diameter - 2.0 * r) * 1e3 / 6.0;
+            centre_err += (Vector3::from(fit.centre) - centre).norm() * 1e3 / 6.0;
+        }
+        (signed, centre_err)
+    };
+    let (without, without_centre) = errors(0.0);
+    let (with, with_centre) = errors(2.0);
+    let report = format!("signed diameter / centre error: no gap {without:+.2} / {without_centre:.2} mm, gap 2 sigma {with:+.2} / {with_centre:.2} mm");
+    eprintln!("{report}");
+    assert!(without < -2.0, "the leaf does shrink a fit without the gap: {report}");
+    assert!(with.abs() < 1.5 && with.abs() < 0.5 * without.abs(), "{report}");
+    assert!(with_centre < without_centre, "{report}");
+}
+
 /// A fit that ends far smaller than the detection is not trusted, however whole it was seen:
 /// in the trials such a sphere had shrunk onto a patch of an apple's surface, where every ray
 /// it covers sees fruit. Here the rays show a 32 mm fruit-coloured sphere under an 82 mm
@@ -427,4 +467,101 @@ fn whole_apples_are_fitted_without_a_diameter_bias() {
     let bias_mm = 1e3 * signed / trials as f64;
     eprintln!("mean signed diameter error over {trials} whole apples: {bias_mm:+.3} mm (edge shift {:.3} mm)", 1e3 * edge_shift(p.range_noise_m));
     assert!(bias_mm.abs() < 0.15, "the fits are biased: {bias_mm:+.3} mm");
+}
+
+/// [`fill_uncoloured`] against a brute-force vote over every pair of returns: a random cloud
+/// with colours in patches and a third of the returns uncoloured; every return's new colour
+/// must be the one the rule gives by comparing it with all the others.
+#[test]
+fn filling_uncoloured_returns_matches_a_brute_force_neighbour_vote() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let p = RefineParams { fill_radius_rad: 0.01, ..params() };
+    let origin = Vector3::new(0.1, -0.2, 0.05);
+    let n = 3000;
+    let (mut xyz, mut colour) = (Vec::new(), Vec::new());
+    for _ in 0..n {
+        let dir = Vector3::new(rng.random_range(-0.15..0.15), rng.random_range(-0.15..0.15), 1.0).normalize();
+        let range = if dir.x > 0.02 { 0.7 } else { 1.2 } + p.range_noise_m * normal(&mut rng);
+        let q = origin + dir * range;
+        xyz.push([q.x as f32, q.y as f32, q.z as f32]);
+        colour.push(if rng.random::<f64>() < 0.33 {
+            ReturnColour::Unknown
+        } else if (dir.y * 40.0).sin() + 0.3 * normal(&mut rng) > 0.0 {
+            ReturnColour::Fruit
+        } else {
+            ReturnColour::Other
+        });
+    }
+    let mut filled = colour.clone();
+    fill_uncoloured(&mut filled, &xyz, origin.into(), &p);
+    let ray = |i: usize| {
+        let v = Vector3::new(xyz[i][0] as f64, xyz[i][1] as f64, xyz[i][2] as f64) - origin;
+        (v.normalize(), v.norm())
+    };
+    let mut changed = 0;
+    for i in 0..n {
+        let expected = if colour[i] != ReturnColour::Unknown {
+            colour[i]
+        } else {
+            let (di, ri) = ray(i);
+            let (mut fruit, mut total) = (0, 0);
+            for j in (0..n).filter(|&j| colour[j] != ReturnColour::Unknown) {
+                let (dj, rj) = ray(j);
+                if (dj - di).norm() < p.fill_radius_rad && (rj - ri).abs() < 5.0 * p.range_noise_m {
+                    total += 1;
+                    fruit += (colour[j] == ReturnColour::Fruit) as usize;
+                }
+            }
+            let share = fruit as f64 / total.max(1) as f64;
+            match total {
+                0..=2 => ReturnColour::Unknown,
+                _ if share >= FILL_MIN_AGREEMENT => ReturnColour::Fruit,
+                _ if 1.0 - share >= FILL_MIN_AGREEMENT => ReturnColour::Other,
+                _ => ReturnColour::Unknown,
+            }
+        };
+        assert_eq!(filled[i], expected, "return {i}");
+        changed += (filled[i] != colour[i]) as usize;
+    }
+    assert!(changed > 200, "the cloud does exercise the fill: {changed} returns filled");
+}
+
+/// Uncoloured returns scattered over an apple and the wall behind it (what range noise and
+/// the occlusion test do) take their surface's colour; a patch of the apple that is all
+/// uncoloured (hidden from the camera by a leaf the Lidar does not see) stays uncoloured in
+/// its middle, where no coloured return is near.
+#[test]
+fn scattered_uncoloured_returns_take_their_surfaces_colour_and_a_hidden_patch_stays_uncoloured() {
+    let p = RefineParams { fill_radius_rad: 0.004, ..params() };
+    let origin = Vector3::zeros();
+    let (centre, r) = (Vector3::new(0.0, 0.0, 0.7), 0.04);
+    let (xyz, truth) = synthetic_scan(origin, centre, r, None, p.range_noise_m, 9);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let patch = |q: &[f32; 3]| {
+        let d = Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64).normalize();
+        (d.x - 0.02).hypot(d.y) < 0.015
+    };
+    let colour: Vec<ReturnColour> = xyz.iter().zip(&truth).map(|(q, t)| if patch(q) || rng.random::<f64>() < 0.25 { ReturnColour::Unknown } else { *t }).collect();
+    let mut filled = colour.clone();
+    fill_uncoloured(&mut filled, &xyz, origin.into(), &p);
+    let (mut scattered, mut right, mut wrong, mut patch_middle, mut patch_kept) = (0, 0, 0, 0, 0);
+    for i in 0..xyz.len() {
+        if colour[i] != ReturnColour::Unknown {
+            assert_eq!(filled[i], colour[i], "a coloured return keeps its colour");
+            continue;
+        }
+        let d = Vector3::new(xyz[i][0] as f64, xyz[i][1] as f64, xyz[i][2] as f64).normalize();
+        if (d.x - 0.02).hypot(d.y) < 0.01 {
+            patch_middle += 1;
+            patch_kept += (filled[i] == ReturnColour::Unknown) as usize;
+        } else if !patch(&xyz[i]) {
+            scattered += 1;
+            right += (filled[i] == truth[i]) as usize;
+            wrong += (filled[i] != truth[i] && filled[i] != ReturnColour::Unknown) as usize;
+        }
+    }
+    let report = format!("scattered {scattered}: {right} given their surface's colour, {wrong} the other; patch middle {patch_middle}: {patch_kept} kept uncoloured");
+    eprintln!("{report}");
+    assert!(right as f64 > 0.9 * scattered as f64 && (wrong as f64) < 0.02 * scattered as f64, "{report}");
+    assert!(patch_middle > 30 && patch_kept == patch_middle, "{report}");
 }
