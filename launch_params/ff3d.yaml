@@ -53,9 +53,9 @@ ff3d:
       min_red_ratio: 0.45                   # returns with R / (R + G) at least this may be fruit (red and yellow apples; green leaves are below 0.4); 0: every colour alike
       min_saturation: 0.42                  # returns with HSV saturation (max - min) / max below this are not fruit: bark, stems and soil are brown but dull (~0.37), apples vivid (0.46 and more); 0: off
       uncoloured_fruit_prior: 0.25          # chance that a return the camera did not see, on a ray the fitted sphere covers, is the fruit's rather than something in front (at 0.5 fits grew onto leaves the fruit hides from the camera)
-      leaf_gap_sigmas: 0.0                  # how far behind the fitted sphere's surface (range-noise sigmas) a return of another colour may lie and still count as in front of it (a leaf pressed against the fruit)
-      fill_radius_mrad: 0.0                 # an uncoloured return takes the colour 80 % of the coloured returns within this angle of its ray agree on (mrad); 0: off
-      min_visible: 0.5                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
+      leaf_gap_sigmas: 2.0                  # how far behind the fitted sphere's surface (range-noise sigmas) a return of another colour may lie and still count as in front of it (a leaf pressed against the fruit)
+      fill_radius_mrad: 4.0                 # an uncoloured return takes the colour 80 % of the coloured returns within this angle of its ray agree on (mrad); 0: off
+      min_visible: 0.3                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
       max_diameter_change_m: 0.025          # a fit whose diameter differs from the detections' by more is not trusted (a sphere shrunk onto a patch of the fruit's surface), m
       min_points: 15                        # returns the fitted sphere must explain; with fewer the detection stays as the network gave it
     map:
@@ -91,7 +91,7 @@ ff3d:
       camera_in_tool0_rotation: [0.0, 0.0, 0.0, 1.0]   # T_tool0_camera rotation, unit quaternion [x, y, z, w]
     colorize:
       min_depth_m: 0.05                     # points nearer than this along the optical axis count as behind the camera, m
-      depth_tolerance_m: 0.05               # occlusion test: deeper than the nearest surface around the pixel by more than this = hidden, m (~2.5x Lidar range noise)
+      depth_tolerance_m: 0.08               # occlusion test: deeper than the nearest surface around the pixel by more than this = hidden, m (~4x Lidar range noise; at 0.05 a quarter of an apple's own returns were hidden)
       depth_tolerance_ratio: 0.02           # occlusion test: extra tolerance per metre of depth (fraction of the nearer depth)
       zbuffer_cell_px: 3                    # occlusion test z-buffer cell, pixels: about the spacing of projected Lidar points
       occlusion_test: true                  # run the Lidar-camera parallax occlusion test (disable only to measure its effect)

@@ -365,9 +365,13 @@ fn a_fit_does_not_slide_onto_uncoloured_leaves_beside_the_apple() {
         (Vector3::new(0.05, 0.0, 0.59), 0.04, ReturnColour::Unknown),
         (Vector3::new(-0.05, 0.0, 0.54), 0.035, ReturnColour::Other),
     ];
-    // The worst centre and diameter errors (mm) over four noisy scans.
+    // The worst centre and diameter errors (mm) over four noisy scans. Without the leaf gap:
+    // the seen leaf, 2.3 cm in front of the apple's surface, then bounds the sphere on -x, so
+    // the uncoloured returns' pull is seen alone (with the shipped 2 sigma gap the seen leaf
+    // may lie against the apple, the sphere can grow under it, and the errors are 6.9 / 3.1 mm
+    // against 11.5 / 5.9 at even odds).
     let worst_errors = |prior: f64| -> (f64, f64) {
-        let p = RefineParams { uncoloured_fruit_prior: prior, ..params() };
+        let p = RefineParams { uncoloured_fruit_prior: prior, leaf_gap_sigmas: 0.0, ..params() };
         let (mut centre_err, mut diameter_err) = (0.0f64, 0.0f64);
         for seed in 0..4 {
             let (xyz, colour) = synthetic_scan_with(origin, &[(centre, r)], &discs, p.range_noise_m, 40 + seed);
