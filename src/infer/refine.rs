@@ -101,12 +101,12 @@ pub const FILL_MIN_AGREEMENT: f64 = 0.8;
 /// did not see are hidden by the colouriser's own occlusion test: range noise pushed them
 /// behind the nearest depth around their pixel, which is the same surface's. They lie among
 /// coloured returns of that surface, so the coloured returns whose rays pass within
-/// `radius_rad` of theirs (and whose ranges are within `max_range_gap_m`) say what they hit:
-/// where at least `min_agreement` of at least three such neighbours share a colour, the
-/// return takes it. Returns hidden by a nearer surface in earnest (parallax) lie among other
-/// uncoloured ones and stay `Unknown`. `xyz`: the returns in any frame, `origin`: the Lidar's
-/// origin in it; the radius is [`RefineParams::fill_radius_rad`] (0 leaves the colours as they
-/// are), the range gap five range-noise deviations, the agreement [`FILL_MIN_AGREEMENT`].
+/// [`RefineParams::fill_radius_rad`] of theirs (and whose ranges are within five range-noise
+/// deviations) say what they hit: where at least [`FILL_MIN_AGREEMENT`] of at least three
+/// such neighbours share a colour, the return takes it. Returns hidden by a nearer surface in
+/// earnest (parallax) lie among other uncoloured ones and stay `Unknown`. A radius of 0
+/// leaves the colours as they are. `xyz`: the returns in any frame, `origin`: the Lidar's
+/// origin in it.
 pub fn fill_uncoloured(colour: &mut [ReturnColour], xyz: &[[f32; 3]], origin: [f64; 3], params: &RefineParams) {
     use rayon::prelude::*;
     let (radius_rad, max_range_gap_m, min_agreement) = (params.fill_radius_rad, 5.0 * params.range_noise_m, FILL_MIN_AGREEMENT);
