@@ -138,23 +138,17 @@ pub fn fill_uncoloured(colour: &mut [ReturnColour], xyz: &[[f32; 3]], origin: [f
         .filter_map(|(i, _)| {
             let (dir, range) = rays[i];
             let k = cell(&dir);
-            let (mut fruit, mut other) = (0usize, 0usize);
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        for &j in cells.get(&[k[0] + dx, k[1] + dy, k[2] + dz]).map(Vec::as_slice).unwrap_or(&[]) {
-                            let (dj, rj) = rays[j as usize];
-                            if (dj - dir).norm_squared() < chord2 && (rj - range).abs() < max_range_gap_m {
-                                match colour[j as usize] {
-                                    ReturnColour::Fruit => fruit += 1,
-                                    _ => other += 1,
-                                }
-                            }
-                        }
-                    }
-                }
+            // The coloured returns in this cell and the 26 around it, within the radius and range gap.
+            let near = (0..27)
+                .filter_map(|n| cells.get(&[k[0] + n / 9 - 1, k[1] + n / 3 % 3 - 1, k[2] + n % 3 - 1]))
+                .flatten()
+                .filter(|&&j| (rays[j as usize].0 - dir).norm_squared() < chord2 && (rays[j as usize].1 - range).abs() < max_range_gap_m);
+            let (mut fruit, mut total) = (0usize, 0usize);
+            for &j in near {
+                total += 1;
+                fruit += (colour[j as usize] == ReturnColour::Fruit) as usize;
             }
-            let total = fruit + other;
+            let other = total - fruit;
             if total < 3 {
                 None
             } else if fruit as f64 >= min_agreement * total as f64 {
