@@ -360,7 +360,11 @@ fn load_10hz_for_a_minute_stays_bounded() {
     let figures: Vec<String> = last_diag.iter().flat_map(|d| d.status[0].values.iter().map(|k| format!("{}={}", k.key, k.value))).collect();
     eprintln!("load: sent {sent} scans in {seconds} s, {received} detection messages ({with_apples} with apples), {markers} marker arrays, queue max {max_queue}; last diagnostics: {}", figures.join(" "));
     eprintln!("load: resident kB over time: {rss:?}");
-    assert!(received >= seconds / 2, "too few outputs ({received}) at 10 Hz input\n{log}");
+    // How many scans the node gets through depends on the machine and its load (a test
+    // asserts no timings): it must keep answering and publish every scan it processed.
+    let processed = last_diag.as_ref().and_then(|d| diag_value(d, "scans_processed")).unwrap_or(0.0);
+    assert!(received >= 5, "too few outputs ({received}) at 10 Hz input\n{log}");
+    assert!(received as f64 + 3.0 >= processed, "{processed} scans processed but {received} detection messages received\n{log}");
     assert!(with_apples * 2 >= received, "most outputs should hold detections ({with_apples} of {received})");
     assert!(max_queue <= 2.0, "the latest-wins queue grew past its depth: {max_queue}");
     // Memory: after the first third the map has settled; the rest must not keep growing.

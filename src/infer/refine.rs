@@ -124,11 +124,12 @@ pub fn fill_uncoloured(colour: &mut [ReturnColour], xyz: &[[f32; 3]], origin: [f
         .collect();
     // Coloured returns by the cell of their direction (unit vector over the radius).
     let cell = |d: &Vector3<f64>| [(d.x / radius_rad).floor() as i64, (d.y / radius_rad).floor() as i64, (d.z / radius_rad).floor() as i64];
-    let mut cells: std::collections::HashMap<[i64; 3], Vec<u32>> = std::collections::HashMap::new();
-    for (i, c) in colour.iter().enumerate() {
-        if *c != ReturnColour::Unknown && rays[i].1 > 1e-9 {
-            cells.entry(cell(&rays[i].0)).or_default().push(i as u32);
-        }
+    // Sorted by cell, so each cell is one run of `coloured`; `cells` maps a cell to its run.
+    let mut coloured: Vec<([i64; 3], u32)> = (0..colour.len()).filter(|&i| colour[i] != ReturnColour::Unknown && rays[i].1 > 1e-9).map(|i| (cell(&rays[i].0), i as u32)).collect();
+    coloured.sort_unstable();
+    let mut cells: rustc_hash::FxHashMap<[i64; 3], std::ops::Range<usize>> = Default::default();
+    for (at, (key, _)) in coloured.iter().enumerate() {
+        cells.entry(*key).or_insert(at..at).end = at + 1;
     }
     let chord2 = radius_rad * radius_rad;
     let filled: Vec<(usize, ReturnColour)> = colour
@@ -141,10 +142,11 @@ pub fn fill_uncoloured(colour: &mut [ReturnColour], xyz: &[[f32; 3]], origin: [f
             // The coloured returns in this cell and the 26 around it, within the radius and range gap.
             let near = (0..27)
                 .filter_map(|n| cells.get(&[k[0] + n / 9 - 1, k[1] + n / 3 % 3 - 1, k[2] + n % 3 - 1]))
-                .flatten()
-                .filter(|&&j| (rays[j as usize].0 - dir).norm_squared() < chord2 && (rays[j as usize].1 - range).abs() < max_range_gap_m);
+                .flat_map(|run| &coloured[run.clone()])
+                .map(|&(_, j)| j)
+                .filter(|&j| (rays[j as usize].0 - dir).norm_squared() < chord2 && (rays[j as usize].1 - range).abs() < max_range_gap_m);
             let (mut fruit, mut total) = (0usize, 0usize);
-            for &j in near {
+            for j in near {
                 total += 1;
                 fruit += (colour[j as usize] == ReturnColour::Fruit) as usize;
             }
