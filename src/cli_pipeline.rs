@@ -321,7 +321,7 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
         println!("  sphere refine   detections: {} fitted, {} kept as detected; map fruits: {} fitted, {} kept (summed over scans)", d.refined, d.kept, m.refined, m.kept);
     }
     let t = r.median_ms;
-    println!("  latency (median ms)  decode {:.1}  colorize {:.1}  detect {:.1}  refine {:.1}  map {:.2}  obstacles {:.1}  nbv {:.1}  total {:.1}", t.decode, t.colorize, t.detect, t.refine, t.map, t.obstacles, t.nbv, t.total);
+    println!("  latency (median ms)  decode {:.1}  colorize {:.1}  detect {:.1}  fill {:.1}  refine {:.1}  map {:.2}  obstacles {:.1}  nbv {:.1}  total {:.1}", t.decode, t.colorize, t.detect, t.fill, t.refine, t.map, t.obstacles, t.nbv, t.total);
     let s = r.inputs.sync;
     println!(
         "  sync            {} matched ({} of them without a pose); dropped: {} without image, {} without pose, {} queue full, {} late; {} time resets",
@@ -409,7 +409,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     let stage = |f: &dyn Fn(&ff3d::node::core::StageTimes) -> f64| med(&stages.iter().map(f).collect::<Vec<_>>());
     let (total, base) = (med(&totals), med(&detect_only));
     let breakdown = serde_json::json!({
-        "decode_ms": stage(&|s| s.decode), "colorize_ms": stage(&|s| s.colorize), "detect_ms": stage(&|s| s.detect), "refine_ms": stage(&|s| s.refine),
+        "decode_ms": stage(&|s| s.decode), "colorize_ms": stage(&|s| s.colorize), "detect_ms": stage(&|s| s.detect), "fill_ms": stage(&|s| s.fill), "refine_ms": stage(&|s| s.refine),
         "map_ms": stage(&|s| s.map), "obstacles_ms": stage(&|s| s.obstacles), "nbv_ms": stage(&|s| s.nbv), "messages_ms": med(&encode_ms),
     });
     if json {

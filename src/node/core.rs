@@ -228,6 +228,9 @@ pub struct StageTimes {
     pub decode: f64,
     pub colorize: f64,
     pub detect: f64,
+    /// The uncoloured returns given their neighbours' colour for the fits
+    /// (`refine.fill_radius_mrad`; 0 when `refine.enabled` is false).
+    pub fill: f64,
     /// Sphere refinement of the detections and of the map fruits (`refine.enabled`).
     pub refine: f64,
     pub map: f64,
@@ -331,13 +334,15 @@ impl Perception {
         let mut refine_detections = RefineStats::default();
         let returns = self.params.refine.enabled.then(|| {
             let mut colour = return_colours(points.xyz.len(), &colored, &self.refine);
+            let t_fill = Instant::now();
             crate::infer::refine::fill_uncoloured(&mut colour, &points.xyz, [0.0; 3], &self.refine);
+            times.fill = ms(t_fill);
             let ret_xyz = transform_points(&points.xyz, &scan.extrinsic);
             let o = scan.extrinsic.translation.vector;
             refine_detections = crate::infer::refine::refine_detections(&mut detections, &ret_xyz, &colour, [o.x, o.y, o.z], &self.refine);
             colour
         });
-        times.refine = ms(t);
+        times.refine = ms(t) - times.fill;
         self.scans += 1;
 
         let mut out = ScanOutput {

@@ -382,6 +382,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
                 ("latency_ms.colorize".into(), format!("{:.2}", f.last.colorize)),
                 ("latency_ms.detect".into(), format!("{:.2}", f.last.detect)),
+                ("latency_ms.fill".into(), format!("{:.2}", f.last.fill)),
                 ("latency_ms.refine".into(), format!("{:.2}", f.last.refine)),
                 ("latency_ms.map".into(), format!("{:.2}", f.last.map)),
                 ("latency_ms.obstacles".into(), format!("{:.2}", f.last.obstacles)),
