@@ -87,6 +87,7 @@ ff3d:
       cull_sigma: 5.0                       # Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each)
       frame_term: false                     # true: a target's gain counts only as far as it lies inside the camera frame at the candidate pose (needs CameraInfo); false: the paper's gain, blind to the frame
       frame_edge: 0.9                       # with frame_term: a target's gain is halved this fraction of the way from the image centre to its edge (1 = on the edge); full up to 0.1 less, none from 0.1 more
+      view_novelty: 0.0                     # 0..1 (not in the paper): each target's gain weighted by 1 - w + w x prod over the earlier views that detected it of (1 - cos angle)/2, the angle at the fruit between the candidate camera and that view; 0: the paper's gain
       camera_in_tool0_translation: [0.0, -0.06, 0.03]  # T_tool0_camera translation, m: where the camera optical frame sits on the UR5 flange
       camera_in_tool0_rotation: [0.0, 0.0, 0.0, 1.0]   # T_tool0_camera rotation, unit quaternion [x, y, z, w]
     colorize:

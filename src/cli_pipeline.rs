@@ -227,6 +227,7 @@ fn bench_scene(n: usize, m: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
             target: FruitTarget { center: Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 },
             seen_occlusion_m: f64::INFINITY,
             sphere_fit: false,
+            seen_from: Vec::new(),
         })
         .collect();
     (gaussians, fruits)

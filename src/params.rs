@@ -283,6 +283,7 @@ params! {
         cull_sigma: f64 = 5.0, "Gaussians farther than this many standard deviations from a ray are skipped (error below exp(-k^2/2) each).";
         frame_term: bool = false, "true: each target's gain counts only as far as the target lies inside the camera's frame at the candidate pose (needs the camera's intrinsics); false: the paper's gain, blind to the frame.";
         frame_edge: f64 = 0.9, "With frame_term: a target's gain is halved at this fraction of the way from the image centre to its edge (1 = on the edge); it counts fully up to 0.1 less and not at all from 0.1 more.";
+        view_novelty: f64 = 0.0, "How much a target's gain depends on a new viewing direction (0..1; not in the paper): the gain is weighted by 1 - w + w x the product over the earlier views that detected the fruit of (1 - cos angle)/2, the angle at the fruit between the candidate camera and that view; 0: the paper's gain.";
         camera_in_tool0_translation: Vec<f64> = vec![0.0, -0.06, 0.03], "T_tool0_camera translation (m): where the camera optical frame sits on the UR5 flange.";
         camera_in_tool0_rotation: Vec<f64> = vec![0.0, 0.0, 0.0, 1.0], "T_tool0_camera rotation as a unit quaternion [x, y, z, w].";
     }
@@ -380,6 +381,7 @@ impl NbvParamsYaml {
             height_max_m: self.height_max_m,
             cull_sigma: self.cull_sigma,
             frame_edge: self.frame_term.then_some(self.frame_edge),
+            view_novelty: self.view_novelty,
         })
     }
 }
@@ -430,7 +432,7 @@ impl Params {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }
         }
-        for (key, v) in [("refine.min_red_ratio", self.refine.min_red_ratio), ("refine.min_saturation", self.refine.min_saturation), ("refine.uncoloured_fruit_prior", self.refine.uncoloured_fruit_prior), ("refine.min_visible", self.refine.min_visible)] {
+        for (key, v) in [("refine.min_red_ratio", self.refine.min_red_ratio), ("refine.min_saturation", self.refine.min_saturation), ("refine.uncoloured_fruit_prior", self.refine.uncoloured_fruit_prior), ("refine.min_visible", self.refine.min_visible), ("nbv.view_novelty", self.nbv.view_novelty)] {
             if !(0.0..=1.0).contains(&v) {
                 return invalid(key, format!("must be within 0..1, got {v}"));
             }

@@ -7,7 +7,7 @@ use ff3d::nbv::occlusion::{line_integral, segment_integral_grad, FruitTarget, Oc
 use ff3d::geometry::look_at;
 use ff3d::nbv::frame::{FieldOfView, FrameTerm};
 use ff3d::nbv::occlusion::VisibilityModel;
-use ff3d::nbv::planner::{information_gain, plan, shoulder, Constraints, Framing, NbvParams, NbvStatus, PlannerFruit, Robot};
+use ff3d::nbv::planner::{information_gain, novelty_weight, plan, shoulder, Constraints, Framing, NbvParams, NbvStatus, Novelty, PlannerFruit, Robot};
 use ff3d::sensor::camera::CameraModel;
 use ff3d::nbv::ur5;
 use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
@@ -170,6 +170,7 @@ fn canopy(seed: u64, n: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
             target: FruitTarget { center: Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 },
             seen_occlusion_m: f64::INFINITY,
             sphere_fit: false,
+            seen_from: Vec::new(),
         })
         .collect();
     (gaussians, fruits)
@@ -225,6 +226,7 @@ fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_o
             target: FruitTarget { center: centre + Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.15..0.15), rng.random_range(-0.1..0.1)), radius: 0.035 },
             seen_occlusion_m: f64::INFINITY,
             sphere_fit: false,
+            seen_from: Vec::new(),
         })
         .collect();
     let field = OcclusionField::new(gaussians, params.cull_sigma);
@@ -336,14 +338,14 @@ fn the_framed_information_gain_gradient_matches_finite_differences() {
     for model in [VisibilityModel::Paper, VisibilityModel::BeerLambert { extinction_per_m: 100.0 }] {
         for _ in 0..40 {
             let p = look + Vector3::new(rng.random_range(-0.55..-0.35), rng.random_range(-0.3..0.3), rng.random_range(-0.2..0.3));
-            let (ig, grad) = information_gain(&field, &model, &targets, &p, Some(&framing));
-            let (plain, _) = information_gain(&field, &model, &targets, &p, None);
+            let (ig, grad) = information_gain(&field, &model, &targets, &p, Some(&framing), None);
+            let (plain, _) = information_gain(&field, &model, &targets, &p, None, None);
             assert!(ig <= plain + 1e-12, "the weights are at most 1");
             let h = 1e-4;
             let numeric = Vector3::from_fn(|k, _| {
                 let mut e = Vector3::zeros();
                 e[k] = h;
-                (information_gain(&field, &model, &targets, &(p + e), Some(&framing)).0 - information_gain(&field, &model, &targets, &(p - e), Some(&framing)).0) / (2.0 * h)
+                (information_gain(&field, &model, &targets, &(p + e), Some(&framing), None).0 - information_gain(&field, &model, &targets, &(p - e), Some(&framing), None).0) / (2.0 * h)
             });
             if numeric.norm() > 1e-3 {
                 tested += 1;
@@ -526,4 +528,96 @@ fn a_fruit_is_reported_once_min_observations_scans_detected_it() {
     map.update(&[det([1.002, 0.0, 0.3], 0.07, 0.8)], 1.0);
     let confirmed: Vec<u32> = map.confirmed().map(|f| f.id).collect();
     assert_eq!((map.len(), confirmed), (2, vec![1]), "the fruit seen twice is reported, the other stays a candidate");
+}
+
+#[test]
+fn the_novelty_weight_and_its_gradient_match_the_angles_and_finite_differences() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(29);
+    let centre = Vector3::new(1.0, 0.1, 0.3);
+    for _ in 0..60 {
+        let seen: Vec<Vector3<f64>> = (0..rng.random_range(0..4)).map(|_| centre + Vector3::new(rng.random_range(-1.0..-0.5), rng.random_range(-0.6..0.6), rng.random_range(-0.4..0.4))).collect();
+        let p = centre + Vector3::new(rng.random_range(-1.0..-0.3), rng.random_range(-0.7..0.7), rng.random_range(-0.5..0.5));
+        let weight = rng.random_range(0.0..1.0);
+        let (w, grad) = novelty_weight(&p, &centre, &seen, weight);
+        // Independently: the angles at the fruit by acos, each view's factor (1 - cos)/2.
+        let product: f64 = seen.iter().map(|s| (1.0 - ((p - centre).angle(&(s - centre))).cos()) / 2.0).product();
+        assert!((w - (1.0 - weight + weight * product)).abs() < 1e-12);
+        assert!((1.0 - weight - 1e-12..=1.0 + 1e-12).contains(&w));
+        let h = 1e-6;
+        let numeric = Vector3::from_fn(|k, _| {
+            let mut e = Vector3::zeros();
+            e[k] = h;
+            (novelty_weight(&(p + e), &centre, &seen, weight).0 - novelty_weight(&(p - e), &centre, &seen, weight).0) / (2.0 * h)
+        });
+        assert!((grad - numeric).norm() <= 1e-6 * numeric.norm().max(1.0), "analytic {grad:?}, numeric {numeric:?}");
+    }
+    // Seen from the candidate's own direction: no novelty; from the opposite side: full.
+    let s = centre + Vector3::new(-0.8, 0.0, 0.0);
+    assert!(novelty_weight(&(centre + Vector3::new(-0.5, 0.0, 0.0)), &centre, &[s], 1.0).0.abs() < 1e-12);
+    assert!((novelty_weight(&(centre + Vector3::new(0.5, 0.0, 0.0)), &centre, &[s], 1.0).0 - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn the_information_gain_with_novelty_has_its_analytic_gradient() {
+    let (gaussians, fruits) = canopy(11, 400);
+    let field = OcclusionField::new(gaussians, 5.0);
+    let targets: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+    let novelty = Novelty { weight: 0.7, seen_from: targets.iter().map(|_| vec![Vector3::new(0.2, rng.random_range(-0.3..0.3), 0.4)]).collect() };
+    let mut tested = 0;
+    for model in [VisibilityModel::Paper, VisibilityModel::BeerLambert { extinction_per_m: 100.0 }] {
+        for _ in 0..30 {
+            let p = Vector3::new(rng.random_range(0.2..0.5), rng.random_range(-0.4..0.4), rng.random_range(0.1..0.6));
+            let (ig, grad) = information_gain(&field, &model, &targets, &p, None, Some(&novelty));
+            let (plain, _) = information_gain(&field, &model, &targets, &p, None, None);
+            assert!(ig <= plain + 1e-12, "the weights are at most 1");
+            let h = 1e-5;
+            let numeric = Vector3::from_fn(|k, _| {
+                let mut e = Vector3::zeros();
+                e[k] = h;
+                (information_gain(&field, &model, &targets, &(p + e), None, Some(&novelty)).0 - information_gain(&field, &model, &targets, &(p - e), None, Some(&novelty)).0) / (2.0 * h)
+            });
+            if numeric.norm() > 1e-3 {
+                tested += 1;
+                assert!((grad - numeric).norm() <= 1e-4 * numeric.norm() + 1e-7, "at {p:?}: analytic {grad:?}, numeric {numeric:?}");
+            }
+        }
+    }
+    assert!(tested >= 50, "only {tested} positions with a gradient");
+}
+
+#[test]
+fn with_novelty_the_planner_looks_from_a_new_direction_within_the_constraints() {
+    let robot = robot();
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
+    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
+    let camera = session.camera_at(&joints);
+    let (mut angle_paper, mut angle_novel) = (0.0, 0.0);
+    for seed in 1..=4 {
+        let (gaussians, mut fruits) = canopy(seed, 600);
+        // Every fruit was detected from the current camera.
+        for f in &mut fruits {
+            f.seen_from = vec![camera.translation.vector];
+        }
+        let field = OcclusionField::new(gaussians, 5.0);
+        let base = NbvParams { min_target_distance_m: 0.6, view_distance_m: 0.7, ..Default::default() };
+        let novel_params = NbvParams { view_novelty: 1.0, ..base.clone() };
+        let (paper, novel) = (plan(&field, &fruits, &camera, &joints, &robot, &base), plan(&field, &fruits, &camera, &joints, &robot, &novel_params));
+        for (r, params) in [(&paper, &base), (&novel, &novel_params)] {
+            assert_eq!(r.status, NbvStatus::Optimised, "seed {seed}");
+            let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+            let targets: Vec<FruitTarget> = r.targets.iter().map(|i| fruits[*i].target).collect();
+            let centroid = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
+            let p = r.camera_pose.translation.vector;
+            assert_eq!(Constraints::new(params, &field, &all, Some(centroid)).violation(&p), None, "seed {seed}");
+            let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
+            assert!((held.translation.vector - p).norm() < 1e-7);
+        }
+        // The mean angle at the targets between the earlier view and the planned one.
+        let angle = |r: &ff3d::nbv::planner::NbvResult| r.targets.iter().map(|i| (r.camera_pose.translation.vector - fruits[*i].target.center).angle(&(camera.translation.vector - fruits[*i].target.center))).sum::<f64>() / r.targets.len() as f64;
+        angle_paper += angle(&paper) / 4.0;
+        angle_novel += angle(&novel) / 4.0;
+    }
+    assert!(angle_novel > angle_paper + 10f64.to_radians(), "mean angle from the earlier view: novelty {:.1} deg, paper {:.1} deg", angle_novel.to_degrees(), angle_paper.to_degrees());
 }

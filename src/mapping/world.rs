@@ -42,6 +42,8 @@ pub struct World {
     pub field: OcclusionField,
     /// Per fruit id, the smallest un-normalised occlusion of any view that detected it.
     seen_occlusion: HashMap<u32, f64>,
+    /// Per fruit id, the camera positions of the distinct views that detected it.
+    seen_from: HashMap<u32, Vec<Vector3<f64>>>,
     cull_sigma: f64,
     /// Points within a fruit's radius plus this belong to it, not to the obstacles (m).
     fruit_margin_m: f64,
@@ -49,7 +51,7 @@ pub struct World {
 
 impl World {
     pub fn new(map: MapParams, obstacles: ObstacleParams, cull_sigma: f64, fruit_margin_m: f64) -> Self {
-        World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), cull_sigma, fruit_margin_m }
+        World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), seen_from: HashMap::new(), cull_sigma, fruit_margin_m }
     }
 
     /// One scan: its detections (base_link) join the map, the fruits they matched are refitted
@@ -75,6 +77,9 @@ impl World {
                 let e = self.seen_occlusion.entry(*kept).or_insert(f64::INFINITY);
                 *e = e.min(o);
             }
+            for camera in self.seen_from.remove(gone).unwrap_or_default() {
+                remember_view(self.seen_from.entry(*kept).or_default(), camera);
+            }
         }
         out.merged = merged.len();
         out.map_ms += ms(t);
@@ -89,6 +94,7 @@ impl World {
             let raw = self.field.raw_occlusion(camera, &FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 });
             let e = self.seen_occlusion.entry(f.id).or_insert(f64::INFINITY);
             *e = e.min(raw);
+            remember_view(self.seen_from.entry(f.id).or_default(), *camera);
         }
         out.obstacles_ms = ms(t);
         out
@@ -104,7 +110,18 @@ impl World {
                 target: FruitTarget { center: f.center.into(), radius: f.diameter / 2.0 },
                 seen_occlusion_m: self.seen_occlusion.get(&f.id).copied().unwrap_or(f64::INFINITY),
                 sphere_fit: f.sphere_fit,
+                seen_from: self.seen_from.get(&f.id).cloned().unwrap_or_default(),
             })
             .collect()
+    }
+}
+
+/// Camera positions this close (m) are one view: the scans an arm holds a pose for, its jitter.
+const SAME_VIEW_M: f64 = 0.05;
+
+/// Adds `camera` to a fruit's views unless one of them is the same view.
+fn remember_view(views: &mut Vec<Vector3<f64>>, camera: Vector3<f64>) {
+    if views.iter().all(|v| (v - camera).norm() > SAME_VIEW_M) {
+        views.push(camera);
     }
 }

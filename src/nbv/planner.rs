@@ -50,6 +50,13 @@ pub struct NbvParams {
     /// ([`FieldOfView::edge_ratio`], 1 = on the edge; see [`FrameTerm`]). None: the paper's
     /// gain, blind to the frame.
     pub frame_edge: Option<f64>,
+    /// How much a target's gain depends on seeing it from a new direction (0..1, not in the
+    /// paper): its gain is weighted by 1 − w + w Π_k (1 − cos θ_k)/2, θ_k the angle at the
+    /// fruit between the candidate camera and the k-th earlier view that detected it
+    /// ([`PlannerFruit::seen_from`]). Leaves pressed against a fruit hide it over a cone of
+    /// directions that the obstacle Gaussians (built from the views taken) barely show; 0: the
+    /// paper's gain.
+    pub view_novelty: f64,
 }
 
 impl Default for NbvParams {
@@ -78,6 +85,9 @@ pub struct PlannerFruit {
     /// The map's centre and diameter of it come from a trusted sphere fit to its returns
     /// (`refine.*`): some view saw it whole enough.
     pub sphere_fit: bool,
+    /// Camera positions (base_link) of the distinct views that detected it, for
+    /// [`NbvParams::view_novelty`]; empty: none known.
+    pub seen_from: Vec<Vector3<f64>>,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -96,6 +106,8 @@ pub struct NbvResult {
     pub camera_pose: Isometry3<f64>,
     pub joints: Joints,
     pub reachable: bool,
+    /// IG at the current and at the returned pose, weighted as the plan weighed it (frame
+    /// term, novelty).
     pub ig_before: f64,
     pub ig_after: f64,
     /// Indices (into the input fruits) of the under-observed set.
@@ -121,18 +133,48 @@ pub struct Framing {
     pub look_at: Vector3<f64>,
 }
 
+/// The novelty term of a plan ([`NbvParams::view_novelty`]): its weight, and per target (in
+/// the order of the targets) the camera positions of the earlier views that detected it.
+#[derive(Debug, Clone)]
+pub struct Novelty {
+    pub weight: f64,
+    pub seen_from: Vec<Vec<Vector3<f64>>>,
+}
+
+/// A target's novelty weight 1 − w + w Π_k (1 − cos θ_k)/2 at camera position `p` and its
+/// gradient; θ_k is the angle at `centre` between `p` and `seen_from[k]`.
+pub fn novelty_weight(p: &Vector3<f64>, centre: &Vector3<f64>, seen_from: &[Vector3<f64>], weight: f64) -> (f64, Vector3<f64>) {
+    let v = p - centre;
+    let len = v.norm();
+    if len < 1e-9 || weight == 0.0 {
+        return (1.0, Vector3::zeros());
+    }
+    let u = v / len;
+    // ∂u/∂p = (I − uuᵀ)/L, so ∂(1 − u·d)/2 /∂p = −(d − u (u·d)) / 2L.
+    let factors: Vec<(f64, Vector3<f64>)> = seen_from
+        .iter()
+        .filter_map(|s| (s - centre).try_normalize(1e-9))
+        .map(|d| ((1.0 - u.dot(&d)) / 2.0, -(d - u * u.dot(&d)) / (2.0 * len)))
+        .collect();
+    let product: f64 = factors.iter().map(|f| f.0).product();
+    let d_product: Vector3<f64> = (0..factors.len()).map(|k| factors.iter().enumerate().filter(|(j, _)| *j != k).map(|(_, f)| f.0).product::<f64>() * factors[k].1).sum();
+    (1.0 - weight + weight * product, d_product * weight)
+}
+
 /// IG at camera position `p` over `targets` and its gradient; with `framing`, each target's
-/// gain weighted by how far inside the frame it is.
-pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets: &[FruitTarget], p: &Vector3<f64>, framing: Option<&Framing>) -> (f64, Vector3<f64>) {
+/// gain weighted by how far inside the frame it is; with `novelty`, by how new the direction
+/// it is seen from is.
+pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets: &[FruitTarget], p: &Vector3<f64>, framing: Option<&Framing>, novelty: Option<&Novelty>) -> (f64, Vector3<f64>) {
     let n = field.len();
     let mut ig = 0.0;
     let mut grad = Vector3::zeros();
-    for t in targets {
+    for (i, t) in targets.iter().enumerate() {
         let (raw, g) = field.raw_occlusion_grad(p, t);
         let (gain, d) = model.gain(raw, n);
         let (w, dw) = framing.map_or((1.0, Vector3::zeros()), |f| f.term.weight_grad(p, &f.look_at, &t.center));
-        ig += w * gain;
-        grad += g * (d * w) + dw * gain;
+        let (nv, dnv) = novelty.and_then(|nv| nv.seen_from.get(i).map(|s| novelty_weight(p, &t.center, s, nv.weight))).unwrap_or((1.0, Vector3::zeros()));
+        ig += w * nv * gain;
+        grad += g * (d * w * nv) + dw * (gain * nv) + dnv * (gain * w);
     }
     (ig, grad)
 }
@@ -302,7 +344,9 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
         _ => None,
     };
     let outside = |pose: &Isometry3<f64>| robot.fov.map(|fov| outside_frame(&fov, pose, &targets));
-    let ig_before = information_gain(field, &params.model, &targets, &p0, framing.as_ref()).0;
+    let novelty = (params.view_novelty > 0.0).then(|| Novelty { weight: params.view_novelty, seen_from: chosen.iter().map(|i| fruits[*i].seen_from.clone()).collect() });
+    let gain_at = |p: &Vector3<f64>| information_gain(field, &params.model, &targets, p, framing.as_ref(), novelty.as_ref());
+    let ig_before = gain_at(&p0).0;
     let mut result = NbvResult {
         status: NbvStatus::FallbackCurrent,
         camera_pose: *camera,
@@ -333,8 +377,16 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
         // small cap the sparse sample can miss. Sample it densely before falling back.
         starts.extend(sphere_starts(params.starts as usize * 64));
     }
-    // Prefer the starts facing the robot (nearest the shoulder) when there are many feasible ones.
-    starts[1..].sort_by(|a, b| (a - shoulder()).norm().total_cmp(&(b - shoulder()).norm()));
+    // Prefer the starts facing the robot (nearest the shoulder) when there are many feasible
+    // ones; with the novelty term, the starts with the highest gain (the new directions lie
+    // away from the robot's side).
+    if novelty.is_some() {
+        let mut ranked: Vec<(f64, Vector3<f64>)> = starts[1..].iter().map(|s| (gain_at(s).0, *s)).collect();
+        ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+        starts.splice(1.., ranked.into_iter().map(|(_, s)| s));
+    } else {
+        starts[1..].sort_by(|a, b| (a - shoulder()).norm().total_cmp(&(b - shoulder()).norm()));
+    }
     starts.truncate(params.starts as usize + 1);
 
     // Each start's accepted iterates, IG rising: when the IK rejects where a start ended, its
@@ -346,7 +398,7 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
         }
         result.starts += 1;
         let mut p = *s;
-        let (mut ig, mut grad) = information_gain(field, &params.model, &targets, &p, framing.as_ref());
+        let (mut ig, mut grad) = gain_at(&p);
         let mut path = vec![(ig, p)];
         let mut rho = params.trust_region_m;
         for _ in 0..params.iterations {
@@ -356,7 +408,7 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
             result.iterations += 1;
             match cons.step(&p, &grad, rho) {
                 Ok(x) if cons.violation(&x).is_none() => {
-                    let (ig_x, grad_x) = information_gain(field, &params.model, &targets, &x, framing.as_ref());
+                    let (ig_x, grad_x) = gain_at(&x);
                     if ig_x > ig {
                         (p, ig, grad) = (x, ig_x, grad_x);
                         path.push((ig, p));

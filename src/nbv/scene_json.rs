@@ -34,6 +34,10 @@ struct FruitIn {
     /// target); absent: false.
     #[serde(default)]
     sphere_fit: bool,
+    /// Camera positions of the earlier views that detected it (`nbv.view_novelty`); absent:
+    /// none.
+    #[serde(default)]
+    seen_from: Vec<[f64; 3]>,
 }
 
 #[derive(Deserialize)]
@@ -125,11 +129,15 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
         if !(f.radius > 0.0 && f.radius.is_finite()) || !f.center.iter().all(|v| v.is_finite()) {
             return Err(format!("fruits[{i}]: centre must be finite and radius > 0"));
         }
+        if let Some(k) = f.seen_from.iter().position(|c| !c.iter().all(|v| v.is_finite())) {
+            return Err(format!("fruits[{i}].seen_from[{k}] must be finite"));
+        }
         fruits.push(PlannerFruit {
             id: f.id.unwrap_or(i as u32),
             target: FruitTarget { center: Vector3::from(f.center), radius: f.radius },
             seen_occlusion_m: f.seen_occlusion.unwrap_or(f64::INFINITY),
             sphere_fit: f.sphere_fit,
+            seen_from: f.seen_from.iter().map(|c| Vector3::from(*c)).collect(),
         });
     }
     if !scene.camera.position.iter().all(|v| v.is_finite()) {
