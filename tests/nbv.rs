@@ -207,16 +207,8 @@ fn planner_returns_only_constrained_poses_the_ik_accepts() {
     }
 }
 
-#[test]
-fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_of_the_reach() {
-    // Trial seed 7028's targets: about a metre from the shoulder, so the view sphere meets the
-    // UR5's reach in a small cap, partly below the floor, that the sparse start sample misses.
-    let robot = robot();
-    let cfg = ff3d::sim::scenario::SimConfig::default();
-    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
-    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
-    let camera = session.camera_at(&joints);
-    let params = NbvParams::default();
+/// Trial seed 7028's geometry: five fruits about a metre from the UR5's shoulder, in a canopy.
+fn narrow_cap_scene() -> (Vec<Gaussian>, Vec<PlannerFruit>) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(28);
     let centre = Vector3::new(0.95, -0.32, 0.2);
     let gaussians: Vec<Gaussian> = (0..300).map(|_| random_gaussian(&mut rng, centre + Vector3::new(0.15, 0.0, 0.05), 0.2)).collect();
@@ -229,6 +221,20 @@ fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_o
             seen_from: Vec::new(),
         })
         .collect();
+    (gaussians, fruits)
+}
+
+#[test]
+fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_of_the_reach() {
+    // Trial seed 7028's targets: about a metre from the shoulder, so the view sphere meets the
+    // UR5's reach in a small cap, partly below the floor, that the sparse start sample misses.
+    let robot = robot();
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
+    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
+    let camera = session.camera_at(&joints);
+    let params = NbvParams::default();
+    let (gaussians, fruits) = narrow_cap_scene();
     let field = OcclusionField::new(gaussians, params.cull_sigma);
     let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
     let centroid = all.iter().map(|t| t.center).sum::<Vector3<f64>>() / all.len() as f64;
@@ -620,4 +626,37 @@ fn with_novelty_the_planner_looks_from_a_new_direction_within_the_constraints() 
         angle_novel += angle(&novel) / 4.0;
     }
     assert!(angle_novel > angle_paper + 10f64.to_radians(), "mean angle from the earlier view: novelty {:.1} deg, paper {:.1} deg", angle_novel.to_degrees(), angle_paper.to_degrees());
+}
+
+#[test]
+fn the_planner_samples_the_narrow_cap_densely_from_a_feasible_camera_too() {
+    // The same geometry with the camera already in the cap (session 29: a view far to one side
+    // found no feasible sparse start, and the current camera alone could not look at the new
+    // targets, so the plan fell back to the current pose).
+    let robot = robot();
+    let params = NbvParams::default();
+    let (gaussians, fruits) = narrow_cap_scene();
+    let field = OcclusionField::new(gaussians, params.cull_sigma);
+    let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+    let centroid = all.iter().map(|t| t.center).sum::<Vector3<f64>>() / all.len() as f64;
+    let cons = Constraints::new(&params, &field, &all, Some(centroid));
+    let sparse = ff3d::nbv::planner::sphere_directions(params.starts as usize * 4);
+    assert!(sparse.iter().all(|d| cons.violation(&(centroid + d * params.view_distance_m)).is_some()));
+    let dense = ff3d::nbv::planner::sphere_directions(params.starts as usize * 64);
+    let (camera, joints) = dense
+        .iter()
+        .map(|d| centroid + d * params.view_distance_m)
+        .filter(|p| cons.violation(p).is_none())
+        .find_map(|p| match ff3d::nbv::planner::reachable_pose(&p, &(centroid + Vector3::new(0.0, 0.3, 0.0)), &robot, &ur5::HOME) {
+            (pose, Some(q)) => Some((pose, q)),
+            _ => None,
+        })
+        .expect("a camera in the cap, looking beside the targets");
+    assert_eq!(cons.violation(&camera.translation.vector), None);
+    let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
+    assert_eq!(r.status, NbvStatus::Optimised);
+    assert!(r.starts > 1, "only the current camera was tried");
+    assert_eq!(cons.violation(&r.camera_pose.translation.vector), None);
+    let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
+    assert!((held.translation.vector - r.camera_pose.translation.vector).norm() < 1e-7);
 }

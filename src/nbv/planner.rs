@@ -372,9 +372,11 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
     let sphere_starts = |n: usize| -> Vec<Vector3<f64>> { sphere_directions(n).into_iter().map(|d| centroid + d * params.view_distance_m).filter(|p| cons.violation(p).is_none()).collect() };
     let mut starts: Vec<Vector3<f64>> = vec![p0];
     starts.extend(sphere_starts(params.starts as usize * 4));
-    if starts.len() == 1 && cons.violation(&p0).is_some() {
-        // Targets near the far end of the reach: the view sphere meets the reachable space in a
-        // small cap the sparse sample can miss. Sample it densely before falling back.
+    if starts.len() == 1 {
+        // Targets near the far end of the reach, or a camera far to one side: the view sphere
+        // meets the reachable space in a small cap the sparse sample can miss. Sample it
+        // densely rather than rely on the current camera alone, whose view of the new targets
+        // the IK may not reach.
         starts.extend(sphere_starts(params.starts as usize * 64));
     }
     // Prefer the starts facing the robot (nearest the shoulder) when there are many feasible
