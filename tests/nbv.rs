@@ -660,3 +660,28 @@ fn the_planner_samples_the_narrow_cap_densely_from_a_feasible_camera_too() {
     let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
     assert!((held.translation.vector - r.camera_pose.translation.vector).norm() < 1e-7);
 }
+
+#[test]
+fn the_world_keeps_each_fruits_distinct_views_for_the_planner() {
+    use ff3d::mapping::world::{ScanReturns, World};
+    let refine = ff3d::params::Params::default().refine.to_refine();
+    let mut world = World::new(MapParams::default(), Default::default(), 5.0, 0.01);
+    let none = ScanReturns { xyz: &[], colour: None, origin: [0.0; 3] };
+    let camera = |k: usize| Vector3::new(0.3, -0.4 + 0.1 * k as f64, 0.35);
+    // Five scans from one pose (2 mm of jitter) are one view.
+    for s in 0..5 {
+        world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], &none, &(camera(0) + Vector3::new(0.002 * s as f64, 0.0, 0.0)), s as f64, &refine);
+    }
+    assert_eq!(world.planner_fruits()[0].seen_from, vec![camera(0)]);
+    // A scan that did not detect it adds no view of it.
+    world.observe(&[det([1.1, 0.3, 0.3], 0.07, 0.8)], &none, &camera(1), 5.0, &refine);
+    let fruits = world.planner_fruits();
+    assert_eq!((fruits[0].seen_from.len(), fruits[1].seen_from.clone()), (1, vec![camera(1)]));
+    // Twenty distinct views: the latest sixteen are kept, oldest first.
+    for k in 2..22 {
+        world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], &none, &camera(k), 4.0 + k as f64, &refine);
+    }
+    let kept = &world.planner_fruits()[0].seen_from;
+    assert_eq!(kept.len(), 16);
+    assert_eq!((kept[0], kept[15]), (camera(6), camera(21)));
+}

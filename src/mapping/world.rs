@@ -118,10 +118,16 @@ impl World {
 
 /// Camera positions this close (m) are one view: the scans an arm holds a pose for, its jitter.
 const SAME_VIEW_M: f64 = 0.05;
+/// Views kept per fruit, the latest: a node that runs for hours must not grow without bound,
+/// and a fruit seen from this many directions has no new one to offer.
+const MAX_VIEWS_PER_FRUIT: usize = 16;
 
 /// Adds `camera` to a fruit's views unless one of them is the same view.
 fn remember_view(views: &mut Vec<Vector3<f64>>, camera: Vector3<f64>) {
     if views.iter().all(|v| (v - camera).norm() > SAME_VIEW_M) {
+        if views.len() == MAX_VIEWS_PER_FRUIT {
+            views.remove(0);
+        }
         views.push(camera);
     }
 }
