@@ -569,19 +569,23 @@ fn the_information_gain_with_novelty_has_its_analytic_gradient() {
     let field = OcclusionField::new(gaussians, 5.0);
     let targets: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(12);
-    let novelty = Novelty { weight: 0.7, seen_from: targets.iter().map(|_| vec![Vector3::new(0.2, rng.random_range(-0.3..0.3), 0.4)]).collect() };
+    let novelty = Novelty { weight: 0.7, seen_from: targets.iter().map(|_| (0..2).map(|_| Vector3::new(0.2, rng.random_range(-0.3..0.3), rng.random_range(0.2..0.5))).collect()).collect() };
+    // With the frame term too, so each of the three factors' product rule is checked.
+    let (_, fov) = sim_camera();
+    let look = targets.iter().map(|t| t.center).sum::<Vector3<f64>>() / targets.len() as f64;
+    let framing = Framing { term: FrameTerm { fov, edge: 0.9 }, look_at: look };
     let mut tested = 0;
-    for model in [VisibilityModel::Paper, VisibilityModel::BeerLambert { extinction_per_m: 100.0 }] {
+    for (model, framing) in [(VisibilityModel::Paper, None), (VisibilityModel::BeerLambert { extinction_per_m: 100.0 }, None), (VisibilityModel::BeerLambert { extinction_per_m: 100.0 }, Some(&framing))] {
         for _ in 0..30 {
             let p = Vector3::new(rng.random_range(0.2..0.5), rng.random_range(-0.4..0.4), rng.random_range(0.1..0.6));
-            let (ig, grad) = information_gain(&field, &model, &targets, &p, None, Some(&novelty));
-            let (plain, _) = information_gain(&field, &model, &targets, &p, None, None);
+            let (ig, grad) = information_gain(&field, &model, &targets, &p, framing, Some(&novelty));
+            let (plain, _) = information_gain(&field, &model, &targets, &p, framing, None);
             assert!(ig <= plain + 1e-12, "the weights are at most 1");
             let h = 1e-5;
             let numeric = Vector3::from_fn(|k, _| {
                 let mut e = Vector3::zeros();
                 e[k] = h;
-                (information_gain(&field, &model, &targets, &(p + e), None, Some(&novelty)).0 - information_gain(&field, &model, &targets, &(p - e), None, Some(&novelty)).0) / (2.0 * h)
+                (information_gain(&field, &model, &targets, &(p + e), framing, Some(&novelty)).0 - information_gain(&field, &model, &targets, &(p - e), framing, Some(&novelty)).0) / (2.0 * h)
             });
             if numeric.norm() > 1e-3 {
                 tested += 1;
@@ -589,7 +593,7 @@ fn the_information_gain_with_novelty_has_its_analytic_gradient() {
             }
         }
     }
-    assert!(tested >= 50, "only {tested} positions with a gradient");
+    assert!(tested >= 75, "only {tested} positions with a gradient");
 }
 
 #[test]

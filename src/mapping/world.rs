@@ -57,7 +57,8 @@ impl World {
     /// One scan: its detections (base_link) join the map, the fruits they matched are refitted
     /// to the returns when `returns.colour` is given, overlapping entries merge, the points off
     /// the fruits grow the obstacle Gaussians, and each detected fruit's occlusion from
-    /// `camera` (base_link) is remembered for the planner.
+    /// `camera` (base_link) and the camera's position (a view of it, unless within 5 cm of one
+    /// it has) are remembered for the planner.
     pub fn observe(&mut self, detections: &[BaseDetection], returns: &ScanReturns<'_>, camera: &Vector3<f64>, stamp: f64, refine: &RefineParams) -> Observation {
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         let mut out = Observation::default();
@@ -100,7 +101,9 @@ impl World {
         out
     }
 
-    /// The map's fruits as the planner takes them, each with its clearest view so far.
+    /// The map's fruits as the planner takes them, each with its clearest view so far and the
+    /// camera positions of its views (the latest 16; after two entries of one fruit merge, the
+    /// kept entry's views come first).
     pub fn planner_fruits(&self) -> Vec<PlannerFruit> {
         self.map
             .fruits
@@ -125,8 +128,8 @@ const MAX_VIEWS_PER_FRUIT: usize = 16;
 /// Adds `camera` to a fruit's views unless one of them is the same view.
 fn remember_view(views: &mut Vec<Vector3<f64>>, camera: Vector3<f64>) {
     if views.iter().all(|v| (v - camera).norm() > SAME_VIEW_M) {
-        if views.len() == MAX_VIEWS_PER_FRUIT {
-            views.remove(0);
+        if views.len() >= MAX_VIEWS_PER_FRUIT {
+            views.drain(..=views.len() - MAX_VIEWS_PER_FRUIT);
         }
         views.push(camera);
     }

@@ -142,7 +142,10 @@ pub struct Novelty {
 }
 
 /// A target's novelty weight 1 − w + w Π_k (1 − cos θ_k)/2 at camera position `p` and its
-/// gradient; θ_k is the angle at `centre` between `p` and `seen_from[k]`.
+/// gradient; θ_k is the angle at `centre` between `p` and `seen_from[k]` (views at the centre
+/// itself have no direction and are skipped). A camera at the centre has no direction either:
+/// weight 1. Every earlier view multiplies the weight down, so a fruit seen from many
+/// directions has little left to gain from any.
 pub fn novelty_weight(p: &Vector3<f64>, centre: &Vector3<f64>, seen_from: &[Vector3<f64>], weight: f64) -> (f64, Vector3<f64>) {
     let v = p - centre;
     let len = v.norm();
@@ -150,14 +153,14 @@ pub fn novelty_weight(p: &Vector3<f64>, centre: &Vector3<f64>, seen_from: &[Vect
         return (1.0, Vector3::zeros());
     }
     let u = v / len;
-    // ∂u/∂p = (I − uuᵀ)/L, so ∂(1 − u·d)/2 /∂p = −(d − u (u·d)) / 2L.
-    let factors: Vec<(f64, Vector3<f64>)> = seen_from
-        .iter()
-        .filter_map(|s| (s - centre).try_normalize(1e-9))
-        .map(|d| ((1.0 - u.dot(&d)) / 2.0, -(d - u * u.dot(&d)) / (2.0 * len)))
-        .collect();
-    let product: f64 = factors.iter().map(|f| f.0).product();
-    let d_product: Vector3<f64> = (0..factors.len()).map(|k| factors.iter().enumerate().filter(|(j, _)| *j != k).map(|(_, f)| f.0).product::<f64>() * factors[k].1).sum();
+    // Product rule one factor at a time: (Π f)' = (Π f)' f_k + (Π f) f_k'. With ∂u/∂p =
+    // (I − uuᵀ)/L, ∂[(1 − u·d)/2]/∂p = −(d − u (u·d)) / 2L.
+    let (mut product, mut d_product) = (1.0, Vector3::zeros());
+    for d in seen_from.iter().filter_map(|s| (s - centre).try_normalize(1e-9)) {
+        let (f, df) = ((1.0 - u.dot(&d)) / 2.0, -(d - u * u.dot(&d)) / (2.0 * len));
+        d_product = d_product * f + df * product;
+        product *= f;
+    }
     (1.0 - weight + weight * product, d_product * weight)
 }
 
@@ -168,6 +171,7 @@ pub fn information_gain(field: &OcclusionField, model: &VisibilityModel, targets
     let n = field.len();
     let mut ig = 0.0;
     let mut grad = Vector3::zeros();
+    debug_assert!(novelty.is_none_or(|nv| nv.seen_from.len() == targets.len()), "one list of views per target");
     for (i, t) in targets.iter().enumerate() {
         let (raw, g) = field.raw_occlusion_grad(p, t);
         let (gain, d) = model.gain(raw, n);
