@@ -154,6 +154,28 @@ fn robot() -> Robot {
     Robot { t_tool0_camera: ff3d::sim::scenario::t_tool0_camera(&cfg.rig), limits: ur5::JointLimits::default(), fov: None }
 }
 
+/// ∇f at `p` by central differences of step `h`.
+fn central_difference(f: impl Fn(&Vector3<f64>) -> f64, p: &Vector3<f64>, h: f64) -> Vector3<f64> {
+    Vector3::from_fn(|k, _| {
+        let mut e = Vector3::zeros();
+        e[k] = h;
+        (f(&(p + e)) - f(&(p - e))) / (2.0 * h)
+    })
+}
+
+/// The trials' initial camera pose (the scan path's one view) and the UR5 joints holding it.
+fn initial_camera() -> (Isometry3<f64>, ur5::Joints) {
+    let cfg = ff3d::sim::scenario::SimConfig::default();
+    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
+    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
+    (session.camera_at(&joints), joints)
+}
+
+/// A 7 cm fruit no view has measured yet.
+fn unseen_fruit(id: u32, center: Vector3<f64>) -> PlannerFruit {
+    PlannerFruit { id, target: FruitTarget { center, radius: 0.035 }, seen_occlusion_m: f64::INFINITY, sphere_fit: false, seen_from: Vec::new() }
+}
+
 /// A canopy of Gaussians in front of the robot with fruits inside it.
 fn canopy(seed: u64, n: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
@@ -165,13 +187,7 @@ fn canopy(seed: u64, n: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
         })
         .collect();
     let fruits = (0..9)
-        .map(|i| PlannerFruit {
-            id: i,
-            target: FruitTarget { center: Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5)), radius: 0.035 },
-            seen_occlusion_m: f64::INFINITY,
-            sphere_fit: false,
-            seen_from: Vec::new(),
-        })
+        .map(|i| unseen_fruit(i, Vector3::new(rng.random_range(0.9..1.15), rng.random_range(-0.3..0.3), rng.random_range(0.1..0.5))))
         .collect();
     (gaussians, fruits)
 }
@@ -207,21 +223,18 @@ fn planner_returns_only_constrained_poses_the_ik_accepts() {
     }
 }
 
-/// Trial seed 7028's geometry: five fruits about a metre from the UR5's shoulder, in a canopy.
-fn narrow_cap_scene() -> (Vec<Gaussian>, Vec<PlannerFruit>) {
+/// Trial seed 7028's geometry: five fruits about a metre from the UR5's shoulder, in a canopy
+/// (its occlusion field, the fruits, their targets and centroid).
+fn narrow_cap_scene(cull_sigma: f64) -> (OcclusionField, Vec<PlannerFruit>, Vec<FruitTarget>, Vector3<f64>) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(28);
     let centre = Vector3::new(0.95, -0.32, 0.2);
     let gaussians: Vec<Gaussian> = (0..300).map(|_| random_gaussian(&mut rng, centre + Vector3::new(0.15, 0.0, 0.05), 0.2)).collect();
     let fruits: Vec<PlannerFruit> = (0..5)
-        .map(|i| PlannerFruit {
-            id: i,
-            target: FruitTarget { center: centre + Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.15..0.15), rng.random_range(-0.1..0.1)), radius: 0.035 },
-            seen_occlusion_m: f64::INFINITY,
-            sphere_fit: false,
-            seen_from: Vec::new(),
-        })
+        .map(|i| unseen_fruit(i, centre + Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.15..0.15), rng.random_range(-0.1..0.1))))
         .collect();
-    (gaussians, fruits)
+    let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
+    let centroid = all.iter().map(|t| t.center).sum::<Vector3<f64>>() / all.len() as f64;
+    (OcclusionField::new(gaussians, cull_sigma), fruits, all, centroid)
 }
 
 #[test]
@@ -229,15 +242,9 @@ fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_o
     // Trial seed 7028's targets: about a metre from the shoulder, so the view sphere meets the
     // UR5's reach in a small cap, partly below the floor, that the sparse start sample misses.
     let robot = robot();
-    let cfg = ff3d::sim::scenario::SimConfig::default();
-    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
-    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
-    let camera = session.camera_at(&joints);
+    let (camera, joints) = initial_camera();
     let params = NbvParams::default();
-    let (gaussians, fruits) = narrow_cap_scene();
-    let field = OcclusionField::new(gaussians, params.cull_sigma);
-    let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
-    let centroid = all.iter().map(|t| t.center).sum::<Vector3<f64>>() / all.len() as f64;
+    let (field, fruits, all, centroid) = narrow_cap_scene(params.cull_sigma);
     let cons = Constraints::new(&params, &field, &all, Some(centroid));
     // The case at hand: neither the current camera nor any of the usual starts is feasible.
     let p0 = camera.translation.vector;
@@ -348,11 +355,7 @@ fn the_framed_information_gain_gradient_matches_finite_differences() {
             let (plain, _) = information_gain(&field, &model, &targets, &p, None, None);
             assert!(ig <= plain + 1e-12, "the weights are at most 1");
             let h = 1e-4;
-            let numeric = Vector3::from_fn(|k, _| {
-                let mut e = Vector3::zeros();
-                e[k] = h;
-                (information_gain(&field, &model, &targets, &(p + e), Some(&framing), None).0 - information_gain(&field, &model, &targets, &(p - e), Some(&framing), None).0) / (2.0 * h)
-            });
+            let numeric = central_difference(|x| information_gain(&field, &model, &targets, x, Some(&framing), None).0, &p, h);
             if numeric.norm() > 1e-3 {
                 tested += 1;
                 assert!((grad - numeric).norm() <= 1e-3 * numeric.norm() + 1e-6, "at {p:?}: analytic {grad:?}, numeric {numeric:?}");
@@ -366,10 +369,7 @@ fn the_framed_information_gain_gradient_matches_finite_differences() {
 fn the_frame_term_keeps_the_targets_in_the_image() {
     let (cam, fov) = sim_camera();
     let framed_robot = Robot { fov: Some(fov), ..robot() };
-    let cfg = ff3d::sim::scenario::SimConfig::default();
-    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
-    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
-    let camera = session.camera_at(&joints);
+    let (camera, joints) = initial_camera();
     let mut planned = (0, 0, 0);
     for seed in 1..=6 {
         // Fruits spread taller than the frame is high at the nearest allowed distance.
@@ -550,11 +550,7 @@ fn the_novelty_weight_and_its_gradient_match_the_angles_and_finite_differences()
         assert!((w - (1.0 - weight + weight * product)).abs() < 1e-12);
         assert!((1.0 - weight - 1e-12..=1.0 + 1e-12).contains(&w));
         let h = 1e-6;
-        let numeric = Vector3::from_fn(|k, _| {
-            let mut e = Vector3::zeros();
-            e[k] = h;
-            (novelty_weight(&(p + e), &centre, &seen, weight).0 - novelty_weight(&(p - e), &centre, &seen, weight).0) / (2.0 * h)
-        });
+        let numeric = central_difference(|x| novelty_weight(x, &centre, &seen, weight).0, &p, h);
         assert!((grad - numeric).norm() <= 1e-6 * numeric.norm().max(1.0), "analytic {grad:?}, numeric {numeric:?}");
     }
     // Seen from the candidate's own direction: no novelty; from the opposite side: full.
@@ -582,11 +578,7 @@ fn the_information_gain_with_novelty_has_its_analytic_gradient() {
             let (plain, _) = information_gain(&field, &model, &targets, &p, framing, None);
             assert!(ig <= plain + 1e-12, "the weights are at most 1");
             let h = 1e-5;
-            let numeric = Vector3::from_fn(|k, _| {
-                let mut e = Vector3::zeros();
-                e[k] = h;
-                (information_gain(&field, &model, &targets, &(p + e), framing, Some(&novelty)).0 - information_gain(&field, &model, &targets, &(p - e), framing, Some(&novelty)).0) / (2.0 * h)
-            });
+            let numeric = central_difference(|x| information_gain(&field, &model, &targets, x, framing, Some(&novelty)).0, &p, h);
             if numeric.norm() > 1e-3 {
                 tested += 1;
                 assert!((grad - numeric).norm() <= 1e-4 * numeric.norm() + 1e-7, "at {p:?}: analytic {grad:?}, numeric {numeric:?}");
@@ -599,10 +591,7 @@ fn the_information_gain_with_novelty_has_its_analytic_gradient() {
 #[test]
 fn with_novelty_the_planner_looks_from_a_new_direction_within_the_constraints() {
     let robot = robot();
-    let cfg = ff3d::sim::scenario::SimConfig::default();
-    let session = ff3d::sim::scenario::Session::new(&cfg, 0).unwrap();
-    let joints = session.reach(&session.scan_path(1)[0], &ur5::HOME).unwrap();
-    let camera = session.camera_at(&joints);
+    let (camera, joints) = initial_camera();
     let (mut angle_paper, mut angle_novel) = (0.0, 0.0);
     for seed in 1..=4 {
         let (gaussians, mut fruits) = canopy(seed, 600);
@@ -639,10 +628,7 @@ fn the_planner_samples_the_narrow_cap_densely_from_a_feasible_camera_too() {
     // targets, so the plan fell back to the current pose).
     let robot = robot();
     let params = NbvParams::default();
-    let (gaussians, fruits) = narrow_cap_scene();
-    let field = OcclusionField::new(gaussians, params.cull_sigma);
-    let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();
-    let centroid = all.iter().map(|t| t.center).sum::<Vector3<f64>>() / all.len() as f64;
+    let (field, fruits, all, centroid) = narrow_cap_scene(params.cull_sigma);
     let cons = Constraints::new(&params, &field, &all, Some(centroid));
     let sparse = ff3d::nbv::planner::sphere_directions(params.starts as usize * 4);
     assert!(sparse.iter().all(|d| cons.violation(&(centroid + d * params.view_distance_m)).is_some()));
