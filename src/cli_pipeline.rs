@@ -54,7 +54,8 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
             "nbv" => Ok(Planner::Nbv),
             "random" => Ok(Planner::Random),
             "sweep" => Ok(Planner::Sweep),
-            other => bail!("--planners: unknown planner '{other}' (nbv, random, sweep)"),
+            "true_view" => Ok(Planner::TrueView),
+            other => bail!("--planners: unknown planner '{other}' (nbv, random, sweep, true_view)"),
         })
         .collect::<Result<_>>()?;
     let mut config = ff3d::sim::scenario::load_config(scene).map_err(anyhow::Error::msg)?;

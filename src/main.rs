@@ -261,7 +261,7 @@ enum Command {
         /// Ground truth with detector-like noise and misses instead of the trained detector.
         #[arg(long)]
         oracle_detections: bool,
-        /// Planners to compare (comma-separated): nbv, random, sweep.
+        /// Planners to compare (comma-separated): nbv, random, sweep, true_view (the best view by the scene's true geometry: an upper bound for any planner).
         #[arg(long, default_value = "nbv,random,sweep")]
         planners: String,
         /// Also sample this many random reachable views per scene (Lidar only) and count the

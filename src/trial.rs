@@ -13,7 +13,7 @@ use crate::nbv::planner::{plan, NbvParams, NbvStatus, Robot};
 use crate::nbv::ur5::{JointLimits, Joints, HOME};
 use crate::params::Params;
 use crate::sim::scenario::{look_at, Session, SimConfig, View};
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -26,6 +26,9 @@ pub enum Planner {
     Random,
     /// The fixed scan arc (`views.*` of the simulation config).
     Sweep,
+    /// The view a planner that knew the scene's true geometry would take (`true_view`): an
+    /// upper bound for what any planner's choice of view can give the detector and the map.
+    TrueView,
 }
 
 impl Planner {
@@ -34,6 +37,7 @@ impl Planner {
             Planner::Nbv => "nbv",
             Planner::Random => "random",
             Planner::Sweep => "sweep",
+            Planner::TrueView => "true_view",
         }
     }
 }
@@ -214,6 +218,68 @@ fn random_view(session: &Session, current: &Joints, rng: &mut ChaCha8Rng) -> Opt
     None
 }
 
+/// Rays through an apple's disc for its visible share in `true_view`.
+const TRUE_VIEW_RAYS: usize = 64;
+
+/// The share of apple `apple`'s disc, seen from `eye`, whose rays first hit the apple
+/// (a spiral of `TRUE_VIEW_RAYS` equal-area points just inside its silhouette).
+fn true_visible_share(session: &Session, apple: usize, primitive: u32, eye: Point3<f64>) -> f64 {
+    let a = &session.scene.apples[apple];
+    let axis = (a.centre - eye).normalize();
+    let Some(u) = axis.cross(&Vector3::z()).try_normalize(1e-9) else { return 0.0 };
+    let v = axis.cross(&u);
+    let seen = (0..TRUE_VIEW_RAYS)
+        .filter(|k| {
+            let rho = a.radius * 0.97 * ((*k as f64 + 0.5) / TRUE_VIEW_RAYS as f64).sqrt();
+            let theta = *k as f64 * 2.399_963; // the golden angle
+            let p = a.centre + u * (rho * theta.cos()) + v * (rho * theta.sin());
+            session.scene.world.cast(eye.cast(), (p - eye).normalize().cast(), 10.0).is_some_and(|h| h.primitive == Some(primitive))
+        })
+        .count();
+    seen as f64 / TRUE_VIEW_RAYS as f64
+}
+
+/// The next pose of a planner that knows the scene (`Planner::TrueView`; simulator only).
+/// Eyes on a sphere of `nbv.min_target_distance_m` around each apple (azimuth ±80° from the
+/// robot's side, elevation −40…70°, 10° steps), looking at that apple, the camera within
+/// the planner's height bounds and the UR5 reaching it from `current`; the pose that adds
+/// most to the apples' best visible shares so far (`seen`, per apple index: 1 − the least
+/// camera occlusion of any scan), an apple counting where its centre is in the image.
+pub fn true_view(session: &Session, current: &Joints, seen: &[f64], nbv: &NbvParams) -> Option<Joints> {
+    let primitives: Vec<u32> = (0..session.scene.apples.len())
+        .map(|i| session.scene.world.primitives.iter().position(|p| p.kind == crate::sim::world::Kind::Apple(i as u32)).map_or(u32::MAX, |k| k as u32))
+        .collect();
+    let camera = &session.camera;
+    let mut best: Option<(f64, Joints)> = None;
+    for target in &session.scene.apples {
+        for az in (-8..=8).map(|k| (k as f64 * 10.0).to_radians()) {
+            for el in (-4..=7).map(|k| (k as f64 * 10.0).to_radians()) {
+                let eye = target.centre + Vector3::new(-az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * nbv.min_target_distance_m;
+                if eye.z < nbv.height_min_m || eye.z > nbv.height_max_m {
+                    continue;
+                }
+                let Some(q) = session.reach(&look_at(eye, target.centre), current) else { continue };
+                let t_camera_base = session.camera_at(&q).inverse();
+                let gain: f64 = session
+                    .scene
+                    .apples
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, a)| {
+                        let c = t_camera_base * a.centre;
+                        seen[*i] < 1.0 && camera.project([c.x, c.y, c.z], 0.05).is_some_and(|(u, v)| camera.pixel_of(u, v).is_some())
+                    })
+                    .map(|(i, _)| (true_visible_share(session, i, primitives[i], eye) - seen[i]).max(0.0))
+                    .sum();
+                if best.as_ref().is_none_or(|b| gain > b.0) {
+                    best = Some((gain, q));
+                }
+            }
+        }
+    }
+    best.map(|b| b.1)
+}
+
 /// How many of a scene's apples some view could show the detector at all.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Coverage {
@@ -347,6 +413,14 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         let next = match planner {
             Planner::Sweep => session.reach(&sweep[v + 1], &joints),
             Planner::Random => random_view(&session, &joints, &mut rng),
+            Planner::TrueView => {
+                let seen: Vec<f64> = (0..session.scene.apples.len()).map(|i| sighting.get(&(i as u32)).map_or(0.0, |s| 1.0 - s.1)).collect();
+                let t = std::time::Instant::now();
+                let q = true_view(&session, &joints, &seen, &nbv);
+                plan_ms += t.elapsed().as_secs_f64() * 1e3;
+                plans += 1;
+                q
+            }
             Planner::Nbv => {
                 let fruits = world.planner_fruits();
                 let t = std::time::Instant::now();

@@ -1,7 +1,7 @@
 //! A trial's per-apple outcomes against the scene's truth and the trial's own counts.
 
 use ff3d::sim::scenario::{Session, SimConfig};
-use ff3d::trial::{run_trial, Detector, Fate, Planner};
+use ff3d::trial::{run_trial, true_view, Detector, Fate, Planner};
 
 #[test]
 fn each_apple_of_the_scene_has_one_outcome_that_agrees_with_the_scores() {
@@ -79,5 +79,32 @@ fn apples_no_fruit_was_confirmed_for_are_unconfirmed_with_their_candidate() {
     for o in unconfirmed {
         let e = o.estimate.as_ref().expect("the matching candidate");
         assert!(e.observations < 4, "apple {}: a candidate has fewer scans than the rule ({})", o.id, e.observations);
+    }
+}
+
+/// The true-view planner's pose, judged by the simulator's pixel-exact occlusion (the render,
+/// not the disc ray casts the planner scores with), adds more to the apples' visible shares
+/// than the fixed sweep's next poses and than views of the canopy from either side.
+#[test]
+fn the_true_view_shows_more_of_what_the_first_view_missed_than_other_views() {
+    let config = SimConfig::default();
+    let nbv = ff3d::params::Params::default().nbv.to_nbv().unwrap();
+    let session = Session::new(&config, 7000).unwrap();
+    let initial = session.reach(&session.scan_path(1)[0], &ff3d::nbv::ur5::HOME).unwrap();
+    let first = session.simulate_view(0, initial).unwrap();
+    let seen: Vec<f64> = first.truth.iter().map(|t| 1.0 - t.occlusion).collect();
+    assert!(first.truth.iter().enumerate().all(|(i, t)| t.id as usize == i));
+    let gain = |q| -> f64 { session.simulate_view(1, q).unwrap().truth.iter().zip(&seen).map(|(t, s)| (1.0 - t.occlusion - s).max(0.0)).sum() };
+    let chosen = gain(true_view(&session, &initial, &seen, &nbv).expect("some eye is reachable"));
+    let canopy = session.canopy_centre();
+    let mut others: Vec<(String, f64)> = session.scan_path(3)[1..].iter().enumerate().map(|(k, pose)| (format!("sweep pose {}", k + 1), gain(session.reach(pose, &initial).unwrap()))).collect();
+    for side in [-0.6f64, 0.6] {
+        let eye = canopy + nalgebra::Vector3::new(-side.cos(), side.sin(), 0.2) * 0.8;
+        let q = session.reach(&ff3d::geometry::look_at(eye, canopy), &initial).expect("the side view is reachable");
+        others.push((format!("side view {side:+}"), gain(q)));
+    }
+    eprintln!("true view {chosen:.2}, {others:.2?}");
+    for (name, g) in &others {
+        assert!(chosen > *g, "true view adds {chosen:.2} of visible apple, {name} {g:.2}");
     }
 }
