@@ -68,7 +68,6 @@ ff3d:
       min_points: 6                         # voxels with fewer points give no Gaussian
       min_scale_m: 0.004                    # Gaussian standard deviations floored at this so flat leaf patches stay non-degenerate, m
       fruit_margin_m: 0.01                  # points within a detected fruit's radius plus this belong to the fruit, not the obstacles, m
-      fruit_colour_margin_m: 0.0            # fruit-coloured returns within a detected fruit's radius plus this are the fruit's too, not obstacles (the Lidar's range noise scatters a fruit's returns centimetres in front of it), m; at most fruit_margin_m: off
     nbv:
       model: paper                          # information gain: paper (sum of 1 - I, I normalised by the Gaussian count) or beer_lambert (sum of exp(-k * un-normalised I))
       extinction_per_m: 100.0               # Beer-Lambert k: extinction per metre at a Gaussian's centre, 1/m

@@ -263,7 +263,6 @@ params! {
         min_points: u32 = 6, "Voxels with fewer points give no Gaussian.";
         min_scale_m: f64 = 0.004, "Gaussian standard deviations are floored at this, so flat leaf patches stay non-degenerate (m).";
         fruit_margin_m: f64 = 0.01, "Points within a detected fruit's radius plus this belong to the fruit, not the obstacles (m).";
-        fruit_colour_margin_m: f64 = 0.0, "Fruit-coloured returns (refine.min_red_ratio, min_saturation) within a detected fruit's radius plus this are the fruit's too, not obstacles: the Lidar's range noise scatters a fruit's own returns centimetres in front of it (m; at most fruit_margin_m: off).";
     }
     nbv => NbvParamsYaml {
         model: String = s("paper"), "Information gain: 'paper' (IG = sum of 1 - I, I normalised by the Gaussian count) or 'beer_lambert' (IG = sum of exp(-k * un-normalised I)).";
@@ -328,10 +327,6 @@ impl Params {
 impl ObstacleParamsYaml {
     pub fn to_obstacles(&self) -> crate::nbv::gaussian::ObstacleParams {
         crate::nbv::gaussian::ObstacleParams { voxel_size: self.voxel_size_m, min_points: self.min_points, min_scale: self.min_scale_m }
-    }
-
-    pub fn to_fruit_margins(&self) -> crate::mapping::FruitMargins {
-        crate::mapping::FruitMargins { any_m: self.fruit_margin_m, fruit_coloured_m: self.fruit_colour_margin_m }
     }
 }
 
@@ -470,7 +465,7 @@ impl Params {
                 return invalid(key, format!("must be a finite number > 0, got {v}"));
             }
         }
-        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("obstacles.fruit_colour_margin_m", self.obstacles.fruit_colour_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m), ("refine.leaf_gap_sigmas", self.refine.leaf_gap_sigmas), ("refine.fill_radius_mrad", self.refine.fill_radius_mrad)] {
+        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m), ("refine.leaf_gap_sigmas", self.refine.leaf_gap_sigmas), ("refine.fill_radius_mrad", self.refine.fill_radius_mrad)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }

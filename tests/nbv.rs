@@ -494,7 +494,7 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
     use ff3d::mapping::world::{ScanReturns, World};
     let refine = ff3d::params::Params::default().refine.to_refine();
     for merge in [MergeMode::Nms, MergeMode::Fusion] {
-        let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 }, Default::default(), 5.0, Default::default());
+        let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 }, Default::default(), 5.0, 0.01);
         let none = ScanReturns { xyz: &[], colour: None, origin: [0.0; 3] };
         // One scan boxes one apple twice, 2 cm apart (a map fruit takes one detection a scan).
         let seen = world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.02, 0.0, 0.3], 0.07, 0.6)], &none, &Vector3::zeros(), 0.0, &refine);
@@ -655,7 +655,7 @@ fn the_planner_samples_the_narrow_cap_densely_from_a_feasible_camera_too() {
 fn the_world_keeps_each_fruits_distinct_views_for_the_planner() {
     use ff3d::mapping::world::{ScanReturns, World};
     let refine = ff3d::params::Params::default().refine.to_refine();
-    let mut world = World::new(MapParams::default(), Default::default(), 5.0, Default::default());
+    let mut world = World::new(MapParams::default(), Default::default(), 5.0, 0.01);
     let none = ScanReturns { xyz: &[], colour: None, origin: [0.0; 3] };
     let camera = |k: usize| Vector3::new(0.3, -0.4 + 0.1 * k as f64, 0.35);
     // Five scans from one pose (2 mm of jitter) are one view.
@@ -674,29 +674,4 @@ fn the_world_keeps_each_fruits_distinct_views_for_the_planner() {
     let kept = &world.planner_fruits()[0].seen_from;
     assert_eq!(kept.len(), 16);
     assert_eq!((kept[0], kept[15]), (camera(6), camera(21)));
-}
-
-#[test]
-fn fruit_coloured_returns_just_in_front_of_a_fruit_are_not_obstacles_with_the_colour_margin() {
-    use ff3d::infer::refine::ReturnColour::{Fruit, Other, Unknown};
-    use ff3d::mapping::{split_scan_points, FruitMargins};
-    let mut map = FruitMap::new(MapParams::default());
-    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], 0.0);
-    let id = map.fruits[0].id;
-    // On the 7 cm sphere; 3 cm in front of it (a fruit's return with range noise, and a
-    // leaf's); 15 cm beside it (another fruit's, and an uncoloured one).
-    let points = [Vector3::new(0.965, 0.0, 0.3), Vector3::new(0.935, 0.0, 0.3), Vector3::new(0.935, 0.0, 0.3), Vector3::new(1.0, 0.15, 0.3), Vector3::new(1.0, 0.0, 0.37)];
-    let colour = [Fruit, Fruit, Other, Fruit, Unknown];
-    let (obstacles, counts) = split_scan_points(points.iter().copied(), Some(&colour), &map, &[], FruitMargins::default());
-    assert_eq!((obstacles, counts[&id]), (points[1..].to_vec(), 1));
-    let margins = FruitMargins { any_m: 0.01, fruit_coloured_m: 0.06 };
-    let (obstacles, counts) = split_scan_points(points.iter().copied(), Some(&colour), &map, &[], margins);
-    assert_eq!((obstacles, counts[&id]), (points[2..].to_vec(), 1));
-    // Without colours every point off the fruit is an obstacle.
-    let (obstacles, _) = split_scan_points(points.iter().copied(), None, &map, &[], margins);
-    assert_eq!(obstacles, points[1..].to_vec());
-    // A detection of this scan that the map does not hold yet counts as well.
-    let empty = FruitMap::new(MapParams::default());
-    let (obstacles, counts) = split_scan_points(points.iter().copied(), Some(&colour), &empty, &[det([1.0, 0.0, 0.3], 0.07, 0.8)], margins);
-    assert_eq!((obstacles, counts.len()), (points[2..].to_vec(), 0));
 }

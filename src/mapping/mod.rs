@@ -395,41 +395,17 @@ pub fn near_fruit(p: &Vector3<f64>, fruits: &[BaseDetection], margin: f64) -> bo
     fruits.iter().any(|f| (p - f.center).norm() <= f.diameter / 2.0 + margin)
 }
 
-/// How far outside a fruit's sphere a scan point still belongs to the fruit, not to the
-/// obstacles (m).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FruitMargins {
-    /// Any point this close.
-    pub any_m: f64,
-    /// A fruit-coloured return this close (the Lidar's range noise scatters the fruit's own
-    /// returns several centimetres in front of it, where they would hide it from every view).
-    pub fruit_coloured_m: f64,
-}
-
-impl Default for FruitMargins {
-    fn default() -> Self {
-        FruitMargins { any_m: 0.01, fruit_coloured_m: 0.0 }
-    }
-}
-
 /// Splits a scan's points (base frame) after the map took its detections: a point within
-/// radius + `margins.any_m` of a map fruit counts for that fruit; one that near any of the
-/// scan's own detections, or a fruit-coloured one (`colour`, per point) within radius +
-/// `margins.fruit_coloured_m` of a map fruit or detection, is left out; the rest are obstacle
-/// points.
-pub fn split_scan_points(points: impl Iterator<Item = Vector3<f64>>, colour: Option<&[crate::infer::refine::ReturnColour]>, map: &FruitMap, detections: &[BaseDetection], margins: FruitMargins) -> (Vec<Vector3<f64>>, std::collections::HashMap<u32, u32>) {
+/// radius + `margin` of a map fruit counts for that fruit, one near any of the scan's own
+/// detections is left out, and the rest are obstacle points.
+pub fn split_scan_points(points: impl Iterator<Item = Vector3<f64>>, map: &FruitMap, detections: &[BaseDetection], margin: f64) -> (Vec<Vector3<f64>>, std::collections::HashMap<u32, u32>) {
     let mut obstacles = Vec::new();
     let mut counts = std::collections::HashMap::new();
-    let near_map_fruit = |p: &Vector3<f64>, margin: f64| map.fruits.iter().any(|f| (p - Vector3::from(f.center)).norm() <= f.diameter / 2.0 + margin);
-    for (i, p) in points.enumerate() {
-        if let Some(f) = map.fruits.iter().find(|f| (p - Vector3::from(f.center)).norm() <= f.diameter / 2.0 + margins.any_m) {
-            *counts.entry(f.id).or_insert(0u32) += 1;
-            continue;
-        }
-        let fruit_coloured = margins.fruit_coloured_m > margins.any_m && colour.and_then(|c| c.get(i)) == Some(&crate::infer::refine::ReturnColour::Fruit);
-        let leave_out = near_fruit(&p, detections, margins.any_m) || (fruit_coloured && (near_map_fruit(&p, margins.fruit_coloured_m) || near_fruit(&p, detections, margins.fruit_coloured_m)));
-        if !leave_out {
-            obstacles.push(p);
+    for p in points {
+        match map.fruits.iter().find(|f| (p - Vector3::from(f.center)).norm() <= f.diameter / 2.0 + margin) {
+            Some(f) => *counts.entry(f.id).or_insert(0u32) += 1,
+            None if !near_fruit(&p, detections, margin) => obstacles.push(p),
+            None => {}
         }
     }
     (obstacles, counts)

@@ -3,7 +3,7 @@
 //! node and the closed-loop trials both run a scan through [`World::observe`], so the trials
 //! measure exactly what the node does.
 
-use super::{split_scan_points, BaseDetection, FruitMap, FruitMargins, MapParams, MapUpdate};
+use super::{split_scan_points, BaseDetection, FruitMap, MapParams, MapUpdate};
 use crate::infer::refine::{RefineParams, RefineStats, ReturnColour};
 use crate::nbv::gaussian::{ObstacleMap, ObstacleParams};
 use crate::nbv::occlusion::{FruitTarget, OcclusionField};
@@ -45,13 +45,13 @@ pub struct World {
     /// Per fruit id, the camera positions of the distinct views that detected it.
     seen_from: HashMap<u32, Vec<Vector3<f64>>>,
     cull_sigma: f64,
-    /// Which points near a fruit belong to it, not to the obstacles.
-    fruit_margins: FruitMargins,
+    /// Points within a fruit's radius plus this belong to it, not to the obstacles (m).
+    fruit_margin_m: f64,
 }
 
 impl World {
-    pub fn new(map: MapParams, obstacles: ObstacleParams, cull_sigma: f64, fruit_margins: FruitMargins) -> Self {
-        World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), seen_from: HashMap::new(), cull_sigma, fruit_margins }
+    pub fn new(map: MapParams, obstacles: ObstacleParams, cull_sigma: f64, fruit_margin_m: f64) -> Self {
+        World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), seen_from: HashMap::new(), cull_sigma, fruit_margin_m }
     }
 
     /// One scan: its detections (base_link) join the map, the fruits they matched are refitted
@@ -87,7 +87,7 @@ impl World {
 
         let t = Instant::now();
         let points = returns.xyz.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-        let (obstacle_points, fruit_points) = split_scan_points(points, returns.colour, &self.map, detections, self.fruit_margins);
+        let (obstacle_points, fruit_points) = split_scan_points(points, &self.map, detections, self.fruit_margin_m);
         self.obstacles.add_points(&obstacle_points);
         self.field = OcclusionField::new(self.obstacles.gaussians(), self.cull_sigma);
         out.fruit_points = fruit_points;

@@ -305,7 +305,7 @@ impl Perception {
             executor_line,
             detect: params.detect.to_detect(),
             refine: params.refine.to_refine(),
-            world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.to_fruit_margins()),
+            world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.fruit_margin_m),
             nbv: params.nbv.to_nbv()?,
             robot: Robot { t_tool0_camera: params.nbv.t_tool0_camera()?, limits: JointLimits::default(), fov: None },
             scans: 0,
