@@ -247,9 +247,7 @@ fn true_visible_share(session: &Session, apple: usize, primitive: u32, eye: Poin
 /// camera occlusion of any scan), an apple counting where its centre is in the image.
 pub fn true_view(session: &Session, current: &Joints, seen: &[f64], nbv: &NbvParams) -> Option<Joints> {
     assert_eq!(seen.len(), session.scene.apples.len(), "true_view takes one seen share per apple of the scene");
-    let primitives: Vec<u32> = (0..session.scene.apples.len())
-        .map(|i| session.scene.world.primitives.iter().position(|p| p.kind == crate::sim::world::Kind::Apple(i as u32)).map_or(u32::MAX, |k| k as u32))
-        .collect();
+    let primitives = session.scene.apple_primitives();
     let camera = &session.camera;
     let mut best: Option<(f64, Joints)> = None;
     for target in &session.scene.apples {

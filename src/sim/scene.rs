@@ -138,6 +138,20 @@ fn frame_with_normal(normal: Vector3<f64>, twist: f64) -> Matrix3<f64> {
 }
 
 impl Scene {
+    /// The world primitive of each apple, indexed as `apples` (`u32::MAX` where an apple has
+    /// none, which a generated scene never has).
+    pub fn apple_primitives(&self) -> Vec<u32> {
+        let mut primitives = vec![u32::MAX; self.apples.len()];
+        for (k, p) in self.world.primitives.iter().enumerate() {
+            if let Kind::Apple(i) = p.kind {
+                if let Some(slot) = primitives.get_mut(i as usize) {
+                    *slot = k as u32;
+                }
+            }
+        }
+        primitives
+    }
+
     pub fn generate(config: &SceneConfig, seed: u64) -> Result<Scene, String> {
         config.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

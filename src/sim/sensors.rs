@@ -328,13 +328,7 @@ pub fn apple_lidar_counts(scene: &Scene, lidar_primitives: &[Option<u32>]) -> Ve
 
 pub fn ground_truth(scene: &Scene, camera: &CameraModel, t_base_camera: &Isometry3<f64>, render: &Render, lidar_primitives: &[Option<u32>]) -> Vec<AppleTruth> {
     let lidar_counts = apple_lidar_counts(scene, lidar_primitives);
-    let apple_prim: std::collections::HashMap<u32, u32> = scene
-        .world
-        .primitives
-        .iter()
-        .enumerate()
-        .filter_map(|(p, prim)| if let Kind::Apple(i) = prim.kind { Some((i, p as u32)) } else { None })
-        .collect();
+    let apple_prim = scene.apple_primitives();
     let t_camera_base = t_base_camera.inverse();
     scene
         .apples
@@ -358,7 +352,7 @@ pub fn ground_truth(scene: &Scene, camera: &CameraModel, t_base_camera: &Isometr
                             let d = pixel_ray(camera, x as f64, y as f64);
                             if ray_hits_sphere(&d, &c, r) {
                                 projected += 1;
-                                if render.primitive[y as usize * camera.width as usize + x as usize] == apple_prim[&(i as u32)] {
+                                if render.primitive[y as usize * camera.width as usize + x as usize] == apple_prim[i] {
                                     visible += 1;
                                 }
                             }
