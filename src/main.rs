@@ -91,6 +91,10 @@ enum Command {
         seeds: String,
         #[arg(long, default_value_t = 3)]
         views: usize,
+        /// Also this many views per seed looking at a random apple from the poses the trials'
+        /// next views take (1–1.3 m, from the sides and below too), after the arc's views.
+        #[arg(long, default_value_t = 0)]
+        apple_views: usize,
         #[arg(long)]
         out: PathBuf,
         #[arg(long)]
@@ -447,7 +451,7 @@ fn run() -> Result<()> {
         Command::Colorize { bag, out, json } => colorize_cmd(&bag, &out, &params, json),
         Command::Synth { out, scans, width, height } => synth(&out, &params, scans, width, height),
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
-        Command::Dataset { seeds, views, out, scene } => dataset_cmd(&seeds, views, &out, scene.as_deref(), &params),
+        Command::Dataset { seeds, views, apple_views, out, scene } => dataset_cmd(&seeds, views, apple_views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
         Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, decoder_from, generate_keep, assign_every_level, hidden_points, init_from, centerness_target, json } => {
             // Training runs the scans of a batch on parallel threads (the CPU executor's sparse
@@ -835,25 +839,43 @@ fn parse_seed_range(s: &str) -> Result<std::ops::Range<u64>> {
     Ok(a..b)
 }
 
-fn dataset_cmd(seeds: &str, views: usize, out: &Path, scene: Option<&Path>, params: &Params) -> Result<()> {
+fn dataset_cmd(seeds: &str, views: usize, apple_views: usize, out: &Path, scene: Option<&Path>, params: &Params) -> Result<()> {
     use ff3d::sim::scenario::{load_config, Session};
+    use rand::SeedableRng;
     let range = parse_seed_range(seeds)?;
     let config = load_config(scene).map_err(anyhow::Error::msg)?;
+    let nbv = params.nbv.to_nbv()?;
     let scans_dir = out.join("scans");
     std::fs::create_dir_all(&scans_dir).with_context(|| format!("creating {}", scans_dir.display()))?;
-    let bar = count_bar((range.end - range.start) * views as u64, "simulating scans");
+    let bar = count_bar((range.end - range.start) * (views + apple_views) as u64, "simulating scans");
     let mut index = Vec::new();
+    let mut apple_views_unreached = 0usize;
     for seed in range.clone() {
         let session = Session::new(&config, seed).map_err(anyhow::Error::msg)?;
-        let vs = session.run_scan_path(views, |_| bar.inc(1)).map_err(anyhow::Error::msg)?;
-        for v in &vs {
+        let mut vs: Vec<(&str, _)> = session.run_scan_path(views, |_| bar.inc(1)).map_err(anyhow::Error::msg)?.into_iter().map(|v| ("arc", v)).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0xA991E_u64);
+        let mut joints = vs.last().map_or(ff3d::nbv::ur5::HOME, |(_, v)| v.joints);
+        for k in 0..apple_views {
+            match ff3d::trial::apple_view(&session, &joints, &nbv, &mut rng) {
+                Some(q) => {
+                    joints = q;
+                    vs.push(("apple", session.simulate_view(views + k, q).map_err(anyhow::Error::msg)?));
+                }
+                None => apple_views_unreached += 1,
+            }
+            bar.inc(1);
+        }
+        for (kind, v) in &vs {
             let name = format!("s{seed:05}_v{}", v.index);
             let points = ff3d::sim::output::write_training_scan(&scans_dir, &name, &session, v, params)?;
-            index.push(serde_json::json!({ "name": name, "seed": seed, "view": v.index, "points": points,
+            index.push(serde_json::json!({ "name": name, "seed": seed, "view": v.index, "kind": kind, "points": points,
                 "apples": v.truth.iter().filter(|t| t.lidar_points > 0).count() }));
         }
     }
     bar.finish_and_clear();
+    if apple_views_unreached > 0 {
+        eprintln!("{apple_views_unreached} apple views found no reachable pose in 500 draws and were left out");
+    }
     let meta = serde_json::json!({
         "format": "ff3d-dataset-1",
         "frame": params.frames.camera,
@@ -862,6 +884,7 @@ fn dataset_cmd(seeds: &str, views: usize, out: &Path, scene: Option<&Path>, para
         "hidden_layout": "NAME.hidden.bin: float32 little-endian x, y, z per point (camera optical frame) of the returns inside the image the camera could not see; read by models trained with train --hidden-points",
         "seeds": [range.start, range.end],
         "views_per_seed": views,
+        "apple_views_per_seed": apple_views,
         "sim_config": config,
         "scans": index,
     });

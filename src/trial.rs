@@ -203,6 +203,12 @@ fn oracle_detections(view: &View, rng: &mut ChaCha8Rng) -> Vec<Detection> {
     out
 }
 
+/// The eye at azimuth `az` and elevation `el` (radians, azimuth 0 on the robot's side of the
+/// tree, −x) and distance `r` from `centre`.
+fn eye_around(centre: Point3<f64>, az: f64, el: f64, r: f64) -> Point3<f64> {
+    centre + Vector3::new(-az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * r
+}
+
 /// A random camera position on the sphere around the canopy centre that the UR5 reaches.
 fn random_view(session: &Session, current: &Joints, rng: &mut ChaCha8Rng) -> Option<Joints> {
     let target = session.canopy_centre();
@@ -210,7 +216,31 @@ fn random_view(session: &Session, current: &Joints, rng: &mut ChaCha8Rng) -> Opt
         let az: f64 = rng.random_range(-1.2..1.2);
         let el: f64 = rng.random_range(-0.5..0.7);
         let r: f64 = rng.random_range(0.5..0.85);
-        let eye = target + Vector3::new(-az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * r;
+        if let Some(q) = session.reach(&look_at(eye_around(target, az, el, r), target), current) {
+            return Some(q);
+        }
+    }
+    None
+}
+
+/// A random reachable view of one apple, as the planner's views are: the camera looking at
+/// a random apple from `nbv.min_target_distance_m` to 0.3 m further, azimuth ±80° from the
+/// robot's side, elevation −40…70° (the true view's sphere), within the height bounds. For
+/// training sets whose scans look like the trials' next views rather than the scan arc.
+pub fn apple_view(session: &Session, current: &Joints, nbv: &NbvParams, rng: &mut ChaCha8Rng) -> Option<Joints> {
+    let apples = &session.scene.apples;
+    if apples.is_empty() {
+        return None;
+    }
+    for _ in 0..500 {
+        let target = apples[rng.random_range(0..apples.len())].centre;
+        let az = rng.random_range(-80.0f64..=80.0).to_radians();
+        let el = rng.random_range(-40.0f64..=70.0).to_radians();
+        let r = rng.random_range(nbv.min_target_distance_m..=nbv.min_target_distance_m + 0.3);
+        let eye = eye_around(target, az, el, r);
+        if eye.z < nbv.height_min_m || eye.z > nbv.height_max_m {
+            continue;
+        }
         if let Some(q) = session.reach(&look_at(eye, target), current) {
             return Some(q);
         }
@@ -253,7 +283,7 @@ pub fn true_view(session: &Session, current: &Joints, seen: &[f64], nbv: &NbvPar
     for target in &session.scene.apples {
         for az in (-8..=8).map(|k| (k as f64 * 10.0).to_radians()) {
             for el in (-4..=7).map(|k| (k as f64 * 10.0).to_radians()) {
-                let eye = target.centre + Vector3::new(-az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * nbv.min_target_distance_m;
+                let eye = eye_around(target.centre, az, el, nbv.min_target_distance_m);
                 if eye.z < nbv.height_min_m || eye.z > nbv.height_max_m {
                     continue;
                 }

@@ -108,3 +108,36 @@ fn the_true_view_shows_more_of_what_the_first_view_missed_than_other_views() {
         assert!(chosen > *g, "true view adds {chosen:.2} of visible apple, {name} {g:.2}");
     }
 }
+
+#[test]
+fn apple_views_look_at_an_apple_from_the_planners_distances_within_its_bounds() {
+    use rand::SeedableRng;
+    let config = SimConfig::default();
+    let session = Session::new(&config, 300).unwrap();
+    let nbv = ff3d::params::Params::default().nbv.to_nbv().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut current = ff3d::nbv::ur5::HOME;
+    let (mut below, mut side) = (0, 0);
+    for k in 0..30 {
+        let q = ff3d::trial::apple_view(&session, &current, &nbv, &mut rng).expect("some apple view is reachable");
+        // The pose the arm holds at the returned joints, not the one asked for.
+        let pose = session.camera_at(&q);
+        let eye = nalgebra::Point3::from(pose.translation.vector);
+        let axis = pose.rotation * nalgebra::Vector3::z();
+        let target = session
+            .scene
+            .apples
+            .iter()
+            .min_by(|a, b| axis.angle(&(a.centre - eye)).total_cmp(&axis.angle(&(b.centre - eye))))
+            .unwrap();
+        let d = (target.centre - eye).norm();
+        assert!(axis.angle(&(target.centre - eye)) < 1e-3, "view {k}: the optical axis passes an apple's centre");
+        assert!(d >= nbv.min_target_distance_m - 1e-6 && d <= nbv.min_target_distance_m + 0.3 + 1e-6, "view {k}: {d} m from its apple");
+        assert!(eye.z >= nbv.height_min_m - 1e-6 && eye.z <= nbv.height_max_m + 1e-6, "view {k}: eye at height {}", eye.z);
+        below += (eye.z < target.centre.z - 0.2) as usize;
+        side += ((eye - target.centre).y.abs() > 0.5 * d) as usize;
+        current = q;
+    }
+    // Unlike the scan arc's, the views come from below and from the sides too.
+    assert!(below >= 3 && side >= 3, "{below} views from below, {side} from the side");
+}
