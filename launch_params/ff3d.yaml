@@ -45,7 +45,6 @@ ff3d:
       pre_nms: 1000                         # candidates kept per head level before NMS
       grid_shifts: 2                        # test-time grid shifts: passes over each scan (1, 2, 4 or 8), the points shifted by half the finest head spacing, boxes fused; N passes cost N times the latency
       max_points: 1000000                   # clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory)
-      input_depth_tolerance_m: 0.0          # colouriser occlusion tolerance for the detector's input only, m: the one its training set used (shipped model: 0.05); 0: colorize.depth_tolerance_m
     refine:
       enabled: true                         # fit a sphere to the Lidar returns through and around each detection and each map fruit (all views that detected it); the fit replaces the network's centre and diameter where some view saw the fruit whole enough
       range_noise_m: 0.02                   # Lidar range noise, standard deviation, m (Livox Mid-70 specification)

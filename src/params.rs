@@ -237,7 +237,6 @@ params! {
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
         grid_shifts: u32 = 2, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency (2: held-out AP@0.5 +0.07 at 2x).";
         max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
-        input_depth_tolerance_m: f64 = 0.0, "The colouriser's occlusion tolerance for the detector's input only (m): the one its training set was coloured with (the shipped model: 0.05); 0: colorize.depth_tolerance_m, the same cloud as the fits and the map.";
     }
     refine => RefineParamsYaml {
         enabled: bool = true, "Refine each detection's centre and diameter by fitting a sphere to the Lidar returns through and around it (range-noise likelihood, the detection as prior); needs the Lidar origin from the extrinsic.";
@@ -400,14 +399,6 @@ impl ColorizeParamsYaml {
 }
 
 impl Params {
-    /// The colouriser's settings for the detector's input where they differ from the cloud's
-    /// (`detect.input_depth_tolerance_m`): a detector sees clouds coloured as its training
-    /// set was. None: the detector takes the same cloud as the fits and the map.
-    pub fn detector_colorize(&self) -> Option<crate::sensor::colorize::ColorizeParams> {
-        let tolerance = self.detect.input_depth_tolerance_m;
-        (tolerance > 0.0 && tolerance != self.colorize.depth_tolerance_m).then(|| crate::sensor::colorize::ColorizeParams { depth_tolerance_m: tolerance, ..self.colorize.to_colorize() })
-    }
-
     /// Checks values that a type alone does not pin down.
     pub fn validate(&self) -> Result<(), ParamError> {
         let invalid = |key: &str, reason: String| Err(ParamError::Invalid { key: key.into(), reason });
@@ -436,7 +427,6 @@ impl Params {
             ("colorize.min_depth_m", self.colorize.min_depth_m),
             ("colorize.depth_tolerance_m", self.colorize.depth_tolerance_m),
             ("colorize.depth_tolerance_ratio", self.colorize.depth_tolerance_ratio),
-            ("detect.input_depth_tolerance_m", self.detect.input_depth_tolerance_m),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));

@@ -409,10 +409,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             });
             let dets = match detector {
                 Detector::Model(model, dp) => {
-                    let recoloured = params.detector_colorize().map(|cp| {
-                        crate::sensor::colorize::colorize(&view.lidar.points, &session.t_camera_lidar_published, &session.camera, &view.render.image, &cp).expect("the simulated image matches its camera").0
-                    });
-                    let input = crate::infer::detector_input(recoloured.as_ref().unwrap_or(&colored), model.graph.config.hidden_points_rgb, params.detect.max_points as usize);
+                    let input = crate::infer::detector_input(&colored, model.graph.config.hidden_points_rgb, params.detect.max_points as usize);
                     let mut dets = model.detect(&input.xyz, &input.rgb, dp).map_err(|e| e.to_string())?;
                     if let Some(colour) = &colour {
                         let t_camera_lidar = &session.t_camera_lidar_published;

@@ -56,7 +56,6 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("refine.max_diameter_change_m:=-0.01").contains("refine.max_diameter_change_m"));
     assert!(bad("map.refined_weight:=-1").contains("map.refined_weight"));
     assert!(bad("map.min_observations:=0").contains("map.min_observations"));
-    assert!(bad("detect.input_depth_tolerance_m:=-0.05").contains("detect.input_depth_tolerance_m"));
     let e = bad("nbv.min_target_distance_m:=1.2");
     assert!(e.contains("nbv.view_distance_m") && e.contains("nbv.min_target_distance_m (1.2)"), "{e}");
     let mut p = Params::default();
@@ -86,20 +85,4 @@ fn ros2_params_file_forms() {
     let mixed = write("mixed.yaml", "ff3d:\n  ros__parameters:\n    extrinsic:\n      translation: [1, a, 2]\n");
     assert!(p.apply_file(&mixed, "ff3d").unwrap_err().to_string().contains("extrinsic.translation"));
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[test]
-fn the_detector_gets_its_own_colouring_only_where_its_tolerance_differs() {
-    let with = |o: &[&str]| {
-        let mut p = Params::default();
-        p.apply_overrides(o).unwrap();
-        (p.detector_colorize(), p.colorize.to_colorize())
-    };
-    let (own, cloud) = with(&["detect.input_depth_tolerance_m:=0.05", "colorize.depth_tolerance_m:=0.08"]);
-    let own = own.expect("0.05 differs from the cloud's 0.08");
-    assert_eq!(own.depth_tolerance_m, 0.05);
-    // Everything else as the cloud's.
-    assert_eq!(ff3d::sensor::colorize::ColorizeParams { depth_tolerance_m: cloud.depth_tolerance_m, ..own }, cloud);
-    assert!(with(&["detect.input_depth_tolerance_m:=0.08", "colorize.depth_tolerance_m:=0.08"]).0.is_none());
-    assert!(with(&["detect.input_depth_tolerance_m:=0", "colorize.depth_tolerance_m:=0.08"]).0.is_none());
 }

@@ -324,14 +324,9 @@ impl Perception {
         times.decode = ms(t);
         let t = Instant::now();
         let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
-        // The detector's own colouring where it was trained on another occlusion tolerance.
-        let recoloured = match self.params.detector_colorize() {
-            Some(cp) => Some(self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &cp).map_err(|e| format!("{}: {e}", self.params.topics.image))?.0),
-            None => None,
-        };
         times.colorize = ms(t);
         let t = Instant::now();
-        let input = crate::infer::detector_input(recoloured.as_ref().unwrap_or(&colored), self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
+        let input = crate::infer::detector_input(&colored, self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
         let mut detections = self.detector.detect(&input.xyz, &input.rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
         times.detect = ms(t);
         // Every return, coloured or not, in the camera frame, for the sphere fits.
