@@ -66,6 +66,9 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
         None
     } else {
         let w = ff3d::model::weights::Weights::load(weights).with_context(|| format!("detect.weights {} (use --oracle-detections to run without a model)", weights.display()))?;
+        if let Some(warning) = params.colorize.check_weights(&w.provenance) {
+            eprintln!("warning: {}: {warning}", weights.display());
+        }
         Some(ff3d::infer::cpu::CpuModel::from_weights(&w)?)
     };
     let detector = match &model {
@@ -312,6 +315,9 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     }
     println!("replayed {} -> {}", r.bag, r.out);
     println!("  {}", r.executor);
+    if let Some(w) = &r.colouring_warning {
+        println!("  warning: {w}");
+    }
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
     println!("  scans           {} processed ({} detections: {:?} per scan)", r.scans, r.detections, r.detections_per_scan);
     println!(

@@ -885,6 +885,7 @@ fn dataset_cmd(seeds: &str, views: usize, apple_views: usize, out: &Path, scene:
         "seeds": [range.start, range.end],
         "views_per_seed": views,
         "apple_views_per_seed": apple_views,
+        "colorize": params.colorize.record(), // ff3d::params::TRAINING_COLORIZE_KEY
         "sim_config": config,
         "scans": index,
     });
@@ -1106,6 +1107,15 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
     };
     let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, quality, assign: ff3d::train::assign::AssignParams { every_level: assign_every_level, ..Default::default() }, ..Default::default() };
     provenance.insert("train_scans".into(), train_set.len().to_string());
+    // How the training clouds were coloured, so a run that colours otherwise can say so.
+    match ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)? {
+        Some(c) => {
+            provenance.insert(ff3d::params::TRAINING_COLORIZE_KEY.into(), c.to_string());
+        }
+        None => {
+            provenance.remove(ff3d::params::TRAINING_COLORIZE_KEY);
+        }
+    }
     provenance.insert("occlusion_loss".into(), (!no_occlusion).to_string());
     provenance.insert("centerness_target".into(), format!("{quality:?}").to_lowercase());
     let steps = train_set.len().div_ceil(opts.batch);
@@ -1218,6 +1228,13 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
     let w = Weights::load(weights)?;
     let model = ff3d::infer::cpu::CpuModel::from_weights(&w)?;
     let scans = load_set(data, &w.config)?;
+    // The data's colouring against the training set's, where both are recorded.
+    let trained: Option<serde_json::Value> = w.provenance.get(ff3d::params::TRAINING_COLORIZE_KEY).and_then(|t| serde_json::from_str(t).ok());
+    if let (Some(trained), Some(here)) = (trained, ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)?) {
+        if trained != here {
+            eprintln!("warning: {} was trained on clouds coloured with {trained}, {} is coloured with {here}", weights.display(), data.display());
+        }
+    }
     // The detect.* parameters, with every candidate down to 0.01 so AP integrates the whole curve.
     let params = ff3d::infer::DetectParams { score_threshold: 0.01, ..all_params.detect.to_detect() };
     let bar = count_bar(scans.len() as u64, "detecting");

@@ -398,6 +398,46 @@ impl ColorizeParamsYaml {
     }
 }
 
+/// Provenance key of a weight file (and field of a dataset's `index.json`) holding the
+/// colouriser settings its training clouds were coloured with.
+pub const TRAINING_COLORIZE_KEY: &str = "colorize";
+
+impl ColorizeParamsYaml {
+    /// The settings that decide which returns get a colour: what a detector learns from.
+    pub fn record(&self) -> serde_json::Value {
+        serde_json::json!({
+            "min_depth_m": self.min_depth_m,
+            "depth_tolerance_m": self.depth_tolerance_m,
+            "depth_tolerance_ratio": self.depth_tolerance_ratio,
+            "zbuffer_cell_px": self.zbuffer_cell_px,
+            "occlusion_test": self.occlusion_test,
+        })
+    }
+
+    /// Where these settings differ from a recorded colouring (`record`), one
+    /// "colorize.KEY RECORDED (this run: VALUE)" per setting; None when they agree. A detector
+    /// fed clouds coloured otherwise than its training set is measured on neither (the shipped
+    /// model: held-out AP@0.5 0.665 at depth_tolerance_m 0.05, 0.545 at 0.08).
+    pub fn differs_from(&self, recorded: &serde_json::Value) -> Option<String> {
+        let now = self.record();
+        let diffs: Vec<String> = now
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter_map(|(k, v)| recorded.get(k).filter(|r| *r != v).map(|r| format!("colorize.{k} {r} (this run: {v})")))
+            .collect();
+        (!diffs.is_empty()).then(|| diffs.join(", "))
+    }
+
+    /// A warning when a weight file records that its training clouds were coloured otherwise
+    /// than these settings colour (its `colorize` provenance); None when it agrees or does not
+    /// say (files trained before the record, converted datasets).
+    pub fn check_weights(&self, provenance: &std::collections::BTreeMap<String, String>) -> Option<String> {
+        let recorded: serde_json::Value = serde_json::from_str(provenance.get(TRAINING_COLORIZE_KEY)?).ok()?;
+        self.differs_from(&recorded).map(|d| format!("the detector was trained on clouds coloured with {d}; its accuracy was measured on its own colouring"))
+    }
+}
+
 impl Params {
     /// Checks values that a type alone does not pin down.
     pub fn validate(&self) -> Result<(), ParamError> {

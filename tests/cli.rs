@@ -96,3 +96,18 @@ fn bench_colorize_reports_json() {
     assert_eq!(v["points"], 20000);
     assert!(v["ms_per_frame_median"].as_f64().unwrap() > 0.0 && v["ratio_vs_baseline"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+fn a_dataset_records_how_its_clouds_were_coloured() {
+    let dir = common::scratch_dir("cli-dataset-colouring");
+    let out = ff3d().args(["dataset", "--seeds", "6..7", "--views", "1", "--apple-views", "1", "--out", dir.to_str().unwrap(), "-p", "colorize.depth_tolerance_m:=0.05"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let index: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("index.json")).unwrap()).unwrap();
+    let kinds: Vec<&str> = index["scans"].as_array().unwrap().iter().map(|s| s["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["arc", "apple"]);
+    let recorded = ff3d::train::data::dataset_colorize(&dir).unwrap().expect("the index records the colouring");
+    assert_eq!(recorded["depth_tolerance_m"], 0.05);
+    // A file trained on it would be named under the default colouring.
+    let provenance = std::collections::BTreeMap::from([(ff3d::params::TRAINING_COLORIZE_KEY.to_string(), recorded.to_string())]);
+    assert!(ff3d::params::Params::default().colorize.check_weights(&provenance).is_some());
+}

@@ -86,3 +86,17 @@ fn ros2_params_file_forms() {
     assert!(p.apply_file(&mixed, "ff3d").unwrap_err().to_string().contains("extrinsic.translation"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_weight_file_trained_on_another_colouring_is_named_with_the_setting() {
+    let mut trained = Params::default();
+    trained.apply_overrides(&["colorize.depth_tolerance_m:=0.05"]).unwrap();
+    let provenance = |v: &serde_json::Value| std::collections::BTreeMap::from([(ff3d::params::TRAINING_COLORIZE_KEY.to_string(), v.to_string())]);
+    let now = Params::default();
+    let w = now.colorize.check_weights(&provenance(&trained.colorize.record())).expect("0.05 against the default 0.08");
+    assert!(w.contains("colorize.depth_tolerance_m 0.05 (this run: 0.08)"), "{w}");
+    assert!(!w.contains("zbuffer_cell_px"), "only what differs: {w}");
+    assert_eq!(now.colorize.check_weights(&provenance(&now.colorize.record())), None);
+    // Files from before the record say nothing, and nothing is claimed for them.
+    assert_eq!(now.colorize.check_weights(&Default::default()), None);
+}

@@ -277,6 +277,8 @@ pub struct Perception {
     pub detector: Detector,
     /// Which executor runs the detector and why (logged once at start).
     pub executor_line: String,
+    /// Set when the weight file records a training colouring other than `colorize.*`.
+    pub colouring_warning: Option<String>,
     detect: DetectParams,
     refine: RefineParams,
     /// The fruit map, the obstacle Gaussians (`world.field`: as of the last scan, for
@@ -303,6 +305,7 @@ impl Perception {
             colorize: params.colorize.to_colorize(),
             detector,
             executor_line,
+            colouring_warning: params.colorize.check_weights(&weights.provenance),
             detect: params.detect.to_detect(),
             refine: params.refine.to_refine(),
             world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.fruit_margin_m),

@@ -20,6 +20,9 @@ pub struct ReplayReport {
     pub out: String,
     /// Which detector executor ran, and why.
     pub executor: String,
+    /// Set when the weight file records a training colouring other than `colorize.*`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub colouring_warning: Option<String>,
     pub messages_in: u64,
     pub messages_out: u64,
     pub scans: u64,
@@ -78,7 +81,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         std::fs::create_dir_all(dir).ok();
     }
     let mut writer = BagWriter::create(output)?;
-    let mut report = ReplayReport { bag: input.display().to_string(), out: output.display().to_string(), executor: perception.executor_line.clone(), ..Default::default() };
+    let mut report = ReplayReport { bag: input.display().to_string(), out: output.display().to_string(), executor: perception.executor_line.clone(), colouring_warning: perception.colouring_warning.clone(), ..Default::default() };
     let topics = params.topics.clone();
     let resolve = |t: &str| params.resolve_topic(t);
     let mut times: Vec<StageTimes> = Vec::new();

@@ -280,6 +280,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
         topic(&t.camera_pose),
         topic(&t.tf_static)
     );
+    if let Some(w) = &perception.colouring_warning {
+        eprintln!("[WARN] [ff3d]: {}: {w}", params.detect.weights);
+    }
 
     // The spinner (discovery, parameter services, rosout) on its own executor thread.
     let spin_thread = spawn_spinner(&mut node, stop.clone())?;

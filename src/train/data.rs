@@ -33,6 +33,10 @@ struct IndexEntry {
 #[derive(Deserialize)]
 struct Index {
     scans: Vec<IndexEntry>,
+    /// The colouriser settings the scans were coloured with (`ff3d dataset` writes them;
+    /// converted real scans may not say).
+    #[serde(default)]
+    colorize: Option<serde_json::Value>,
 }
 
 #[derive(Deserialize)]
@@ -63,6 +67,15 @@ pub fn list_scans(dir: &Path) -> Result<Vec<String>, String> {
     let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
     let index: Index = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
     Ok(index.scans.into_iter().map(|s| s.name).collect())
+}
+
+/// The colouriser settings `DIR/index.json` records (see [`crate::params::ColorizeParamsYaml::record`]);
+/// None when it does not say.
+pub fn dataset_colorize(dir: &Path) -> Result<Option<serde_json::Value>, String> {
+    let p = dir.join("index.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+    let index: Index = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    Ok(index.colorize)
 }
 
 fn scan_path(dir: &Path, name: &str, ext: &str) -> PathBuf {
