@@ -1108,13 +1108,8 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
     let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, quality, assign: ff3d::train::assign::AssignParams { every_level: assign_every_level, ..Default::default() }, ..Default::default() };
     provenance.insert("train_scans".into(), train_set.len().to_string());
     // How the training clouds were coloured, so a run that colours otherwise can say so.
-    match ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)? {
-        Some(c) => {
-            provenance.insert(ff3d::params::TRAINING_COLORIZE_KEY.into(), c.to_string());
-        }
-        None => {
-            provenance.remove(ff3d::params::TRAINING_COLORIZE_KEY);
-        }
+    if let Some(c) = ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)? {
+        provenance.insert(ff3d::params::TRAINING_COLORIZE_KEY.into(), c.to_string());
     }
     provenance.insert("occlusion_loss".into(), (!no_occlusion).to_string());
     provenance.insert("centerness_target".into(), format!("{quality:?}").to_lowercase());
@@ -1231,8 +1226,8 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
     // The data's colouring against the training set's, where both are recorded.
     let trained: Option<serde_json::Value> = w.provenance.get(ff3d::params::TRAINING_COLORIZE_KEY).and_then(|t| serde_json::from_str(t).ok());
     if let (Some(trained), Some(here)) = (trained, ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)?) {
-        if trained != here {
-            eprintln!("warning: {} was trained on clouds coloured with {trained}, {} is coloured with {here}", weights.display(), data.display());
+        if let Some(d) = ff3d::params::colouring_differences(&trained, &here, &data.display().to_string()) {
+            eprintln!("warning: {} was trained on clouds coloured with {d}", weights.display());
         }
     }
     // The detect.* parameters, with every candidate down to 0.01 so AP integrates the whole curve.

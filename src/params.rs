@@ -402,6 +402,18 @@ impl ColorizeParamsYaml {
 /// colouriser settings its training clouds were coloured with.
 pub const TRAINING_COLORIZE_KEY: &str = "colorize";
 
+/// Where two colouring records ([`ColorizeParamsYaml::record`]) differ, one
+/// "colorize.KEY RECORDED (OTHER_NAME: OTHER)" per setting both hold; None when they agree.
+pub fn colouring_differences(recorded: &serde_json::Value, other: &serde_json::Value, other_name: &str) -> Option<String> {
+    let diffs: Vec<String> = other
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter_map(|(k, v)| recorded.get(k).filter(|r| *r != v).map(|r| format!("colorize.{k} {r} ({other_name}: {v})")))
+        .collect();
+    (!diffs.is_empty()).then(|| diffs.join(", "))
+}
+
 impl ColorizeParamsYaml {
     /// The settings that decide which returns get a colour: what a detector learns from.
     pub fn record(&self) -> serde_json::Value {
@@ -419,14 +431,7 @@ impl ColorizeParamsYaml {
     /// fed clouds coloured otherwise than its training set is measured on neither (the shipped
     /// model: held-out AP@0.5 0.665 at depth_tolerance_m 0.05, 0.545 at 0.08).
     pub fn differs_from(&self, recorded: &serde_json::Value) -> Option<String> {
-        let now = self.record();
-        let diffs: Vec<String> = now
-            .as_object()
-            .into_iter()
-            .flatten()
-            .filter_map(|(k, v)| recorded.get(k).filter(|r| *r != v).map(|r| format!("colorize.{k} {r} (this run: {v})")))
-            .collect();
-        (!diffs.is_empty()).then(|| diffs.join(", "))
+        colouring_differences(recorded, &self.record(), "this run")
     }
 
     /// A warning when a weight file records that its training clouds were coloured otherwise
