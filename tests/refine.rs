@@ -164,22 +164,33 @@ fn a_mostly_hidden_apple_keeps_the_detectors_estimate() {
 /// A second apple hiding part of the fitted one: its returns are fruit-coloured too and lie
 /// in front of the fitted sphere, so a fit that has to explain them alone shrinks and slides
 /// away from them. Given as a neighbour, it explains its own rays and hides the sphere
-/// there. An apple touching it beside it does no harm either way.
+/// there, also when it hangs 16 cm nearer the sensor, far from the fitted apple in space
+/// but over a quarter of its disc as the sensor sees it (a plain-view apple in the trials
+/// shrank by 23 mm behind one such: only fruits near it in space were its neighbours). An
+/// apple touching it beside it does no harm either way.
 #[test]
 fn a_neighbouring_apple_explains_its_own_returns_in_the_fit() {
     let p = params();
     let origin = Vector3::zeros();
     let (centre, r) = (Vector3::new(0.0, 0.0, 0.6), 0.037);
     let in_front = (Vector3::new(0.045, 0.0, 0.54), 0.033);
+    let far_in_front = (Vector3::new(0.05, 0.0, 0.45), 0.035);
     let beside = (Vector3::new(0.075, 0.004, 0.61), 0.036);
-    for (name, other, off) in [("in front", in_front, Vector3::new(-0.006, 0.004, 0.006)), ("beside", beside, Vector3::new(0.008, 0.0, 0.004))] {
+    let cases = [
+        ("in front", in_front, Vector3::new(-0.006, 0.004, 0.006)),
+        ("far in front", far_in_front, Vector3::new(-0.004, -0.005, 0.006)),
+        ("beside", beside, Vector3::new(0.008, 0.0, 0.004)),
+    ];
+    for (name, other, off) in cases {
         let (mut err_alone, mut err_with) = (0.0, 0.0);
         for seed in 0..3 {
             let (xyz, colour) = synthetic_scan_of(origin, &[(centre, r), other], None, p.range_noise_m, 40 + seed);
             let prior = centre + off;
             let view = ViewRays::select(&xyz, &colour, origin, prior, reach(0.075), p.range_noise_m);
-            let neighbours = Neighbour::near([(other.0.into(), 2.0 * other.1)], usize::MAX, prior, reach(0.075));
-            assert_eq!(neighbours.len(), 1, "{name}: the other apple is within reach");
+            let neighbours = Neighbour::near([(other.0.into(), 2.0 * other.1)], usize::MAX, prior, reach(0.075), &[origin]);
+            assert_eq!(neighbours.len(), 1, "{name}: the other apple covers rays the fit looks at");
+            let near_in_space = Neighbour::near([(other.0.into(), 2.0 * other.1)], usize::MAX, prior, reach(0.075), &[]);
+            assert_eq!(near_in_space.len(), usize::from(name != "far in front"), "{name}: within reach in space");
             let alone = fit_sphere_views(std::slice::from_ref(&view), prior, 0.075, &[], &p).unwrap();
             let with = fit_sphere_views(&[view], prior, 0.075, &neighbours, &p).unwrap();
             let errors = |f: &ff3d::infer::refine::SphereFit| ((Vector3::from(f.centre) - centre).norm(), (f.diameter - 2.0 * r).abs());
@@ -190,7 +201,7 @@ fn a_neighbouring_apple_explains_its_own_returns_in_the_fit() {
         }
         let (with, alone) = (err_with / 3.0 * 1e3, err_alone / 3.0 * 1e3);
         match name {
-            "in front" => assert!(with < 0.5 * alone, "{name}: centre + diameter error {with:.1} mm with the neighbour, {alone:.1} mm alone"),
+            "in front" | "far in front" => assert!(with < 0.5 * alone, "{name}: centre + diameter error {with:.1} mm with the neighbour, {alone:.1} mm alone"),
             _ => assert!(with < alone + 0.5, "{name}: centre + diameter error {with:.1} mm with the neighbour, {alone:.1} mm alone"),
         }
     }

@@ -197,6 +197,9 @@ const EDGE_SOFTNESS_M: f64 = 0.001;
 const MAX_RAYS_PER_VIEW: usize = 800;
 /// Rays one pose (several scans merged by [`ViewRays::merge`]) gives a fit at most.
 const MAX_RAYS_PER_POSE: usize = 4 * MAX_RAYS_PER_VIEW;
+/// How far (in edge widths) outside a sphere's soft edge a ray still touches its silhouette;
+/// beyond, the cover is below e^-30 and [`silhouette`] says None.
+const SILHOUETTE_TAIL_EDGES: f64 = 30.0;
 /// Sensor origins this close (m) are one pose: an arm holding still, its joint noise.
 const SAME_POSE_M: f64 = 0.002;
 /// Rays farther than this from the detection's sphere (beyond its radius) are not looked at.
@@ -210,7 +213,7 @@ fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray, model: ReturnModel) -> Option
     let along = ray.dir.dot(q);
     let perp2 = (q.norm_squared() - along * along).max(0.0);
     let edge = (perp2.sqrt() - r - model.edge_shift) / EDGE_SOFTNESS_M;
-    if edge > 30.0 {
+    if edge > SILHOUETTE_TAIL_EDGES {
         return None;
     }
     Some((1.0 / (1.0 + edge.exp()), along - (r * r - perp2).max(0.0).sqrt()))
@@ -424,6 +427,11 @@ impl ViewRays {
         }
     }
 
+    /// The sensor origin the rays start from.
+    pub fn origin(&self) -> Vector3<f64> {
+        self.origin
+    }
+
     pub fn len(&self) -> usize {
         self.rays.len()
     }
@@ -443,16 +451,33 @@ pub struct Neighbour {
 }
 
 impl Neighbour {
-    /// The fruits (centre, diameter) whose spheres reach within `reach` of `centre`, bar the
-    /// one at `index` itself.
-    pub fn near(fruits: impl IntoIterator<Item = ([f64; 3], f64)>, index: usize, centre: Vector3<f64>, reach: f64) -> Vec<Neighbour> {
+    /// The fruits (centre, diameter), bar the one at `index` itself, that may explain a ray the
+    /// fit about `centre` looks at (the rays passing within `reach` of it) from one of the
+    /// sensor `origins`: those whose spheres reach within `reach` of `centre`, and those whose
+    /// silhouettes, as a sensor sees them, overlap the cone of those rays. A fruit in front of
+    /// another and off to one side hides part of it without coming near it: its returns on the
+    /// rays through the hidden part are fruit-coloured and lie far in front of the fitted
+    /// sphere, and a fit that must explain them as its own shrinks onto the rest.
+    pub fn near(fruits: impl IntoIterator<Item = ([f64; 3], f64)>, index: usize, centre: Vector3<f64>, reach: f64, origins: &[Vector3<f64>]) -> Vec<Neighbour> {
         fruits
             .into_iter()
             .enumerate()
             .filter(|(j, _)| *j != index)
             .map(|(_, (c, d))| Neighbour { centre: Vector3::from(c), radius: d / 2.0 })
-            .filter(|n| n.radius > 0.0 && (n.centre - centre).norm() < reach + n.radius)
+            .filter(|n| n.radius > 0.0 && n.centre.iter().all(|v| v.is_finite()))
+            .filter(|n| (n.centre - centre).norm() < reach + n.radius || origins.iter().any(|o| n.overlaps_cone(o, centre, reach)))
             .collect()
+    }
+
+    /// Whether, seen from `origin`, this fruit's silhouette with its soft edge's tail (where
+    /// [`silhouette`] still answers) overlaps the cone of rays passing within `reach` of `centre`.
+    fn overlaps_cone(&self, origin: &Vector3<f64>, centre: Vector3<f64>, reach: f64) -> bool {
+        let (to_centre, to_fruit) = (centre - origin, self.centre - origin);
+        let (d_centre, d_fruit, radius) = (to_centre.norm(), to_fruit.norm(), self.radius + SILHOUETTE_TAIL_EDGES * EDGE_SOFTNESS_M);
+        if d_centre <= reach || d_fruit <= radius {
+            return true;
+        }
+        to_centre.angle(&to_fruit) < (reach / d_centre).asin() + (radius / d_fruit).asin()
     }
 }
 
@@ -479,7 +504,7 @@ pub fn refine_detections(detections: &mut [Detection], xyz: &[[f32; 3]], colour:
             let centre = Vector3::from(d.center);
             let reach = reach(d.diameter);
             let view = ViewRays::select(xyz, colour, Vector3::from(sensor_origin), centre, reach, params.range_noise_m);
-            let neighbours = Neighbour::near(detections.iter().map(|o| (o.center, o.diameter)), i, centre, reach);
+            let neighbours = Neighbour::near(detections.iter().map(|o| (o.center, o.diameter)), i, centre, reach, &[Vector3::from(sensor_origin)]);
             refine_views(&[view], centre, d.diameter, &neighbours, params)
         })
         .collect();

@@ -252,7 +252,8 @@ impl FruitMap {
                 let f = &self.fruits[*i];
                 let views = self.returns.get(&f.id).map(|v| v.as_slice()).unwrap_or_default();
                 let prior = Vector3::from(f.detected_center);
-                let neighbours = Neighbour::near(self.fruits.iter().map(|o| (o.center, o.diameter)), *i, prior, reach(f.detected_diameter));
+                let origins: Vec<Vector3<f64>> = views.iter().map(|v| v.origin()).collect();
+                let neighbours = Neighbour::near(self.fruits.iter().map(|o| (o.center, o.diameter)), *i, prior, reach(f.detected_diameter), &origins);
                 fit_sphere_views(views, prior, f.detected_diameter, &neighbours, params)
             })
             .collect();
