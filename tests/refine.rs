@@ -207,28 +207,6 @@ fn a_neighbouring_apple_explains_its_own_returns_in_the_fit() {
     }
 }
 
-/// A neighbour the rays pass through (a false detection on the leaves in front, or an
-/// estimate that is off) hides nothing: the returns on its rays lie far behind its surface,
-/// so the fit explains them as before. Trusted as an occluder it would take a third of the
-/// apple's returns from the fit, which then slid away from it (a 68 mm apple in the trials
-/// shrank to 55 mm behind a false fruit 12 cm in front of it).
-#[test]
-fn a_neighbour_the_rays_pass_through_hides_nothing() {
-    let p = params();
-    let origin = Vector3::zeros();
-    let (centre, r) = (Vector3::new(0.0, 0.0, 0.6), 0.037);
-    let phantom = Neighbour { centre: Vector3::new(0.045, 0.0, 0.48), radius: 0.034 };
-    for seed in 0..3 {
-        let (xyz, colour) = synthetic_scan_of(origin, &[(centre, r)], None, p.range_noise_m, 60 + seed);
-        let prior = centre + Vector3::new(0.004, -0.003, 0.005);
-        let view = ViewRays::select(&xyz, &colour, origin, prior, reach(0.075), p.range_noise_m);
-        assert_eq!(Neighbour::near([(phantom.centre.into(), 2.0 * phantom.radius)], usize::MAX, prior, reach(0.075), &[origin]).len(), 1, "the phantom overlaps the apple's disc");
-        let fit = fit_sphere_views(&[view], prior, 0.075, &[phantom], &p).unwrap();
-        let (c, d) = ((Vector3::from(fit.centre) - centre).norm(), (fit.diameter - 2.0 * r).abs());
-        assert!(c < 0.002 && d < 0.002, "seed {seed}: off by {:.1} mm (centre), {:.1} mm (diameter)", c * 1e3, d * 1e3);
-    }
-}
-
 #[test]
 fn bad_input_is_refused_without_a_panic() {
     let p = params();

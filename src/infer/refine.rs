@@ -319,17 +319,11 @@ struct Elsewhere {
 const BACKGROUND: Elsewhere = Elsewhere { density: OTHER_DENSITY, hit: f64::INFINITY };
 
 impl Elsewhere {
-    /// The explanation of `ray` (from `origin`) by the first of `neighbours` it meets. A
-    /// neighbour whose surface the ray's return lies well behind (more than
-    /// [`SEEN_THROUGH_SIGMAS`] range-noise deviations) was seen through there: its estimate is
-    /// off on that ray (or it is a false detection), so it neither explains nor hides it.
+    /// The explanation of `ray` (from `origin`) by the first of `neighbours` it meets.
     fn of(ray: &Ray, origin: &Vector3<f64>, neighbours: &[Neighbour], model: ReturnModel) -> Elsewhere {
         let mut best = BACKGROUND;
         for n in neighbours {
             if let Some((cover, t)) = silhouette(&(n.centre - origin), n.radius, ray, model) {
-                if ray.range > t + SEEN_THROUGH_SIGMAS * model.sigma {
-                    continue;
-                }
                 let candidate = Elsewhere { density: cover * covered_density(ray, t, model) + (1.0 - cover) * OTHER_DENSITY, hit: if cover > 0.5 { t } else { f64::INFINITY } };
                 if candidate.hit < best.hit || (best.hit.is_infinite() && candidate.density > best.density) {
                     best = candidate;
@@ -339,10 +333,6 @@ impl Elsewhere {
         best
     }
 }
-
-/// How far behind a neighbour's surface (in range-noise deviations) a return shows the ray
-/// passed through the neighbour: beyond the range noise of the neighbour's own returns.
-const SEEN_THROUGH_SIGMAS: f64 = 3.0;
 
 /// Negative log-likelihood of one return given the sphere (centre `q` relative to the
 /// sensor origin, radius `r`) and what explains it elsewhere. A neighbour in front of the
