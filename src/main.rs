@@ -1224,8 +1224,7 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
     let model = ff3d::infer::cpu::CpuModel::from_weights(&w)?;
     let scans = load_set(data, &w.config)?;
     // The data's colouring against the training set's, where both are recorded.
-    let trained: Option<serde_json::Value> = w.provenance.get(ff3d::params::TRAINING_COLORIZE_KEY).and_then(|t| serde_json::from_str(t).ok());
-    if let (Some(trained), Some(here)) = (trained, ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)?) {
+    if let (Some(trained), Some(here)) = (ff3d::params::training_colouring(&w.provenance), ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)?) {
         if let Some(d) = ff3d::params::colouring_differences(&trained, &here, &data.display().to_string()) {
             eprintln!("warning: {} was trained on clouds coloured with {d}", weights.display());
         }

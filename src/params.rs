@@ -414,6 +414,12 @@ pub fn colouring_differences(recorded: &serde_json::Value, other: &serde_json::V
     (!diffs.is_empty()).then(|| diffs.join(", "))
 }
 
+/// The colouring a weight file's training clouds had (its `colorize` provenance); None for
+/// files that do not record it.
+pub fn training_colouring(provenance: &std::collections::BTreeMap<String, String>) -> Option<serde_json::Value> {
+    serde_json::from_str(provenance.get(TRAINING_COLORIZE_KEY)?).ok()
+}
+
 impl ColorizeParamsYaml {
     /// The settings that decide which returns get a colour: what a detector learns from.
     pub fn record(&self) -> serde_json::Value {
@@ -438,8 +444,7 @@ impl ColorizeParamsYaml {
     /// than these settings colour (its `colorize` provenance); None when it agrees or does not
     /// say (files trained before the record, converted datasets).
     pub fn check_weights(&self, provenance: &std::collections::BTreeMap<String, String>) -> Option<String> {
-        let recorded: serde_json::Value = serde_json::from_str(provenance.get(TRAINING_COLORIZE_KEY)?).ok()?;
-        self.differs_from(&recorded).map(|d| format!("the detector was trained on clouds coloured with {d}; its accuracy was measured on its own colouring"))
+        self.differs_from(&training_colouring(provenance)?).map(|d| format!("the detector was trained on clouds coloured with {d}; its accuracy was measured on its own colouring"))
     }
 }
 

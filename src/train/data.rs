@@ -61,21 +61,21 @@ struct Labels {
     boxes: Vec<LabelBox>,
 }
 
-/// Scan names listed in `DIR/index.json`.
-pub fn list_scans(dir: &Path) -> Result<Vec<String>, String> {
+fn read_index(dir: &Path) -> Result<Index, String> {
     let p = dir.join("index.json");
     let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-    let index: Index = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
-    Ok(index.scans.into_iter().map(|s| s.name).collect())
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+}
+
+/// Scan names listed in `DIR/index.json`.
+pub fn list_scans(dir: &Path) -> Result<Vec<String>, String> {
+    Ok(read_index(dir)?.scans.into_iter().map(|s| s.name).collect())
 }
 
 /// The colouriser settings `DIR/index.json` records (see [`crate::params::ColorizeParamsYaml::record`]);
 /// None when it does not say.
 pub fn dataset_colorize(dir: &Path) -> Result<Option<serde_json::Value>, String> {
-    let p = dir.join("index.json");
-    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-    let index: Index = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
-    Ok(index.colorize)
+    Ok(read_index(dir)?.colorize)
 }
 
 fn scan_path(dir: &Path, name: &str, ext: &str) -> PathBuf {
