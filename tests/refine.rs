@@ -291,6 +291,44 @@ fn the_map_fits_each_fruit_to_every_view_that_detected_it() {
     assert!((Vector3::from(f.detected_center) - centre).norm() > 0.005);
 }
 
+/// A candidate (a map fruit fewer than `map.min_observations` scans detected) is no fit's
+/// neighbour. Here one false detection, in the first of three scans from one pose, puts a
+/// fruit 12 cm in front of a real apple, over most of its disc as the sensor sees it; the
+/// apple's returns there lie far behind it. As a neighbour it takes those rays from the
+/// apple's fit (8 mm off in centre and 7 mm in diameter here; a false entry like it turned a
+/// 1.9 mm fit into a 12.3 mm one in the trials); as a candidate it is left out, and the fit is
+/// the one with no false detection at all.
+#[test]
+fn a_candidate_in_front_is_not_a_neighbour_of_the_fit() {
+    let p = params();
+    let (centre, r) = (Vector3::new(0.0, 0.0, 0.6), 0.037);
+    let origin = Vector3::zeros();
+    let ghost = detection(Vector3::new(0.01, 0.0, 0.48), 0.07);
+    let fit_with = |min_observations: u32, with_ghost: bool| {
+        let mut map = FruitMap::new(MapParams { min_observations, ..MapParams::default() });
+        for k in 0..3u64 {
+            let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, 60 + k);
+            let mut detections = vec![to_base(&detection(centre + Vector3::new(-0.006, 0.005, 0.007), 0.078), &Isometry3::identity())];
+            if with_ghost && k == 0 {
+                detections.push(to_base(&ghost, &Isometry3::identity()));
+            }
+            map.update(&detections, k as f64);
+            map.refine(&xyz, &colour, origin.into(), k as f64, &p);
+        }
+        let apple = map.fruits.iter().find(|f| (Vector3::from(f.detected_center) - centre).norm() < 0.02).expect("the apple is mapped").clone();
+        assert!(apple.sphere_fit, "the apple is fitted (min_observations {min_observations}, ghost {with_ghost})");
+        ((Vector3::from(apple.center) - centre).norm() * 1e3, (apple.diameter - 2.0 * r).abs() * 1e3)
+    };
+    let clean = fit_with(3, false);
+    let candidate = fit_with(3, true);
+    let confirmed = fit_with(1, true);
+    let report = format!("centre, diameter error (mm): no ghost {clean:.2?}, ghost a candidate {candidate:.2?}, ghost confirmed {confirmed:.2?}");
+    eprintln!("{report}");
+    assert_eq!(candidate, clean, "{report}");
+    assert!(clean.0 < 2.0 && clean.1 < 2.0, "{report}");
+    assert!(confirmed.0 + confirmed.1 > 2.0 * (clean.0 + clean.1) + 1.0, "the confirmed ghost, a neighbour, hides most of the apple: {report}");
+}
+
 #[test]
 fn refinement_lowers_the_oracles_map_error_in_closed_loop_trials() {
     use ff3d::trial::{run_trial, Detector, Planner};

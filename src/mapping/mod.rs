@@ -253,7 +253,11 @@ impl FruitMap {
                 let views = self.returns.get(&f.id).map(|v| v.as_slice()).unwrap_or_default();
                 let prior = Vector3::from(f.detected_center);
                 let origins: Vec<Vector3<f64>> = views.iter().map(|v| v.origin()).collect();
-                let neighbours = Neighbour::near(self.fruits.iter().map(|o| (o.center, o.diameter)), *i, prior, reach(f.detected_diameter), &origins);
+                // Candidates (detected in fewer than `min_observations` scans) are no fit's
+                // neighbours: most are false or duplicate entries, and a neighbour takes the
+                // rays it covers from the fit (a false one in front hides the fruit's own).
+                let confirmed_others = self.fruits.iter().enumerate().filter(|(j, o)| j != i && o.observations >= self.params.min_observations).map(|(_, o)| (o.center, o.diameter));
+                let neighbours = Neighbour::near(confirmed_others, usize::MAX, prior, reach(f.detected_diameter), &origins);
                 fit_sphere_views(views, prior, f.detected_diameter, &neighbours, params)
             })
             .collect();
