@@ -62,7 +62,7 @@ ff3d:
       merge: fusion                         # how a detection joins its map fruit: fusion averages, weighted by score x visibility (lower centre error in the trials); nms keeps the more confident (the paper)
       refined_weight: 10.0                  # fusion weight of a sphere-fitted detection against a network box of the same score and visibility (about their precisions' ratio)
       merge_iou: 0.2                        # a detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU
-      min_observations: 1                   # a map fruit is reported (fruit map, markers, scores) once this many scans detected it; before, a candidate the planner still looks at (2 suits an arm holding each pose for several scans)
+      min_observations: 1                   # a map fruit is reported (fruit map, markers, scores) once this many scans detected it; before, a candidate the planner still looks at, and no fit's neighbour (2 suits an arm holding each pose for several scans)
     obstacles:
       voxel_size_m: 0.04                    # obstacle voxel edge: one Gaussian per voxel of non-fruit points, m
       min_points: 6                         # voxels with fewer points give no Gaussian

@@ -256,7 +256,7 @@ params! {
         merge: String = s("fusion"), "How a detection joins the fruit it matches: 'fusion' averages weighted by score x visibility (0.8-1.4 mm lower centre error after 3 views in 30 trials), 'nms' keeps the more confident (the paper).";
         refined_weight: f64 = 10.0, "Fusion weight of a sphere-fitted detection (refine.enabled) relative to a network box of the same score and visibility: about the ratio of their precisions (single-view centre scatter about 3 mm against 10 mm).";
         merge_iou: f64 = 0.2, "A detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU.";
-        min_observations: u32 = 1, "A map fruit is reported (fruit map, markers, the replay's and trials' scores) once this many scans detected it; until then it is a candidate the planner still looks at. 2 suits an arm that holds each pose for several scans (fewer false positives).";
+        min_observations: u32 = 1, "A map fruit is reported (fruit map, markers, the replay's and trials' scores) once this many scans detected it; until then it is a candidate the planner still looks at, and no fit's neighbour in the sphere fits. 2 suits an arm that holds each pose for several scans (fewer false positives).";
     }
     obstacles => ObstacleParamsYaml {
         voxel_size_m: f64 = 0.04, "Obstacle voxel edge: one Gaussian per voxel of non-fruit points (m).";
