@@ -256,7 +256,7 @@ impl FruitMap {
                 // Candidates (detected in fewer than `min_observations` scans) are no fit's
                 // neighbours: most are false or duplicate entries, and a neighbour takes the
                 // rays it covers from the fit (a false one in front hides the fruit's own).
-                let confirmed_others = self.fruits.iter().enumerate().filter(|(j, o)| j != i && o.observations >= self.params.min_observations).map(|(_, o)| (o.center, o.diameter));
+                let confirmed_others = self.confirmed().filter(|o| o.id != f.id).map(|o| (o.center, o.diameter));
                 let neighbours = Neighbour::near(confirmed_others, usize::MAX, prior, reach(f.detected_diameter), &origins);
                 fit_sphere_views(views, prior, f.detected_diameter, &neighbours, params)
             })
