@@ -522,6 +522,79 @@ fn whole_apples_are_fitted_without_a_diameter_bias() {
     assert!(bias_mm.abs() < 0.15, "the fits are biased: {bias_mm:+.3} mm");
 }
 
+/// Leaves in front of an apple's rim make its fit grow little: the rays they cover are
+/// explained alike whether the sphere covers them or not (a leaf return in front of a surface
+/// says nothing about the surface), so a sphere gains nothing by reaching under them. Eight
+/// leaves 4 cm in front hide most of the rim; the fits come out about 0.46 mm large on average
+/// (the soft edge under a leaf costs the rim's fruit returns and nothing beyond). With the
+/// density floor for a return behind the surface applied to leaf returns in front too, each
+/// one a sphere covered was a little likelier than not, and they came out 1.07 mm large.
+#[test]
+fn leaves_over_the_rim_do_not_make_the_fit_grow() {
+    let p = params();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+    let origin = Vector3::new(0.07, -0.02, 0.0);
+    let trials = 40;
+    let mut signed = 0.0;
+    for seed in 0..trials {
+        let r = rng.random_range(0.03..0.047);
+        let centre = Vector3::new(rng.random_range(-0.02..0.04), rng.random_range(-0.04..0.02), rng.random_range(0.55..0.7));
+        let axis = (centre - origin).normalize();
+        let u = axis.cross(&Vector3::y()).normalize();
+        let v = axis.cross(&u);
+        let front = centre - axis * (r + 0.04);
+        let leaves: Vec<_> = (0..8)
+            .map(|k| {
+                let a = std::f64::consts::TAU * (k as f64 + rng.random_range(0.0..1.0)) / 8.0;
+                (front + (u * a.cos() + v * a.sin()) * r * 1.05, 0.45 * r, ReturnColour::Other)
+            })
+            .collect();
+        let (xyz, colour) = synthetic_scan_with(origin, &[(centre, r)], &leaves, p.range_noise_m, 300 + seed);
+        let d = detection(centre + Vector3::new(0.004, -0.003, 0.004), 2.0 * r);
+        let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+        signed += fit.diameter - 2.0 * r;
+    }
+    let bias_mm = 1e3 * signed / trials as f64;
+    eprintln!("mean signed diameter error over {trials} apples with leaves over the rim: {bias_mm:+.3} mm");
+    assert!(bias_mm.abs() < 0.7, "the fits are biased: {bias_mm:+.3} mm");
+}
+
+/// A fruit-coloured patch far in front of an apple (a leaf the image coloured as fruit, a
+/// fruit no detection mapped) does not push the fit away: such a return keeps the density
+/// floor on a ray the sphere covers, so each costs the sphere a bounded amount. Here a leaf
+/// 3 cm in front hides half of the apple and a fruit-coloured patch 7 cm in front (a few dozen
+/// returns) lies over the rest: the fits are 2.6 mm off in centre on average, 4.3 mm at worst.
+/// With the floor for fruit-coloured returns behind the surface only, the fits moved away
+/// from the patch: 4.6 mm on average, 8.6 mm at worst.
+#[test]
+fn a_fruit_coloured_patch_in_front_does_not_push_the_fit_away() {
+    let p = params();
+    let origin = Vector3::new(0.07, -0.02, 0.0);
+    let trials = 12;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(21);
+    let (mut worst, mut centre_sum) = ((0.0f64, 0.0f64), 0.0);
+    for seed in 0..trials {
+        let r = rng.random_range(0.032..0.045);
+        let centre = Vector3::new(rng.random_range(-0.02..0.04), rng.random_range(-0.04..0.02), rng.random_range(0.55..0.7));
+        let axis = (centre - origin).normalize();
+        let u = axis.cross(&Vector3::y()).normalize();
+        let v = axis.cross(&u);
+        let a = std::f64::consts::TAU * rng.random_range(0.0..1.0);
+        let side = u * a.cos() + v * a.sin();
+        let leaf = (centre - axis * (r + 0.03) + side * r, r, ReturnColour::Other);
+        let patch = (centre - axis * (r + 0.07) - side * 0.45 * r, 0.15 * r, ReturnColour::Fruit);
+        let (xyz, colour) = synthetic_scan_with(origin, &[(centre, r)], &[leaf, patch], p.range_noise_m, 500 + seed);
+        let d = detection(centre + Vector3::new(0.004, -0.003, 0.004), 2.0 * r);
+        let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
+        let errors = ((Vector3::from(fit.centre) - centre).norm() * 1e3, (fit.diameter - 2.0 * r).abs() * 1e3);
+        eprintln!("seed {seed}: centre {:.2} mm, diameter {:.2} mm", errors.0, errors.1);
+        worst = (worst.0.max(errors.0), worst.1.max(errors.1));
+        centre_sum += errors.0;
+    }
+    let mean = centre_sum / trials as f64;
+    assert!(mean < 3.5 && worst.0 < 6.0 && worst.1 < 2.5, "mean centre error {mean:.2} mm; worst centre, diameter error (mm): {worst:.2?}");
+}
+
 /// [`fill_uncoloured`] against a brute-force vote over every pair of returns: a random cloud
 /// with colours in patches and a third of the returns uncoloured; every return's new colour
 /// must be the one the rule gives by comparing it with all the others.

@@ -187,8 +187,18 @@ struct Ray {
 /// Density (1/m) of a return from anything but the fruit: uniform over half a metre.
 const OTHER_DENSITY: f64 = 2.0;
 /// Density floor (1/m) of a return behind the surface of a sphere that covers its ray (mixed
-/// pixels at edges, a fruit that is not quite a sphere): the penalty stays finite.
+/// pixels at edges, a fruit that is not quite a sphere), and of a fruit-coloured return far in
+/// front of it (another fruit, a leaf the image coloured): the penalty stays finite.
 const BEHIND_DENSITY: f64 = 0.02;
+
+/// [`BEHIND_DENSITY`] weighted by the chance that a return `z` range-noise deviations from the
+/// surface lies behind it: the floor of a return not coloured as fruit. In front of the
+/// surface such a return is already explained ([`covered_density`]'s `in_front`); a floor there
+/// too would make every leaf return in front of a sphere a little likelier covered than not,
+/// and a sphere whose rim leaves hide would grow onto them.
+fn behind_floor(z: f64) -> f64 {
+    BEHIND_DENSITY * 0.5 * libm::erfc(-z / std::f64::consts::SQRT_2)
+}
 /// Width (m) of the soft silhouette edge, about the spacing of neighbouring returns' feet;
 /// keeps the objective continuous as rays enter and leave the sphere.
 const EDGE_SOFTNESS_M: f64 = 0.001;
@@ -299,12 +309,14 @@ fn covered_density(ray: &Ray, t: f64, model: ReturnModel) -> f64 {
         let zf = z - model.leaf_gap;
         if zf < -6.0 { OTHER_DENSITY } else { OTHER_DENSITY * 0.5 * libm::erfc(zf / std::f64::consts::SQRT_2) }
     };
-    let covered = match ray.colour {
-        ReturnColour::Fruit => fruit(),
-        ReturnColour::Other => in_front(),
-        ReturnColour::Unknown => uncoloured_fruit * fruit() + (1.0 - uncoloured_fruit) * in_front(),
-    };
-    covered + BEHIND_DENSITY
+    // The floors: see [`BEHIND_DENSITY`] and [`behind_floor`].
+    let as_fruit = || fruit() + BEHIND_DENSITY;
+    let as_other = || in_front() + behind_floor(z);
+    match ray.colour {
+        ReturnColour::Fruit => as_fruit(),
+        ReturnColour::Other => as_other(),
+        ReturnColour::Unknown => uncoloured_fruit * as_fruit() + (1.0 - uncoloured_fruit) * as_other(),
+    }
 }
 
 /// How a ray's return is explained where the fitted sphere does not: by the neighbouring
