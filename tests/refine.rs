@@ -498,6 +498,24 @@ fn a_fit_much_smaller_than_its_detection_is_not_trusted() {
     assert!(fit.accepted(&lenient), "without the gate it would be trusted");
 }
 
+/// The mean signed diameter error (mm) of fits to `trials` random apples (radius 3–4.7 cm,
+/// 55–70 cm from the sensor), each scanned by `scan(origin, centre, radius, rng, trial)` and
+/// fitted from a detection 6 mm off with the right diameter; the apples drawn from `rng_seed`.
+fn mean_signed_diameter_error_mm(rng_seed: u64, trials: u64, p: &RefineParams, scan: impl Fn(Vector3<f64>, Vector3<f64>, f64, &mut rand::rngs::StdRng, u64) -> (Vec<[f32; 3]>, Vec<ReturnColour>)) -> f64 {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(rng_seed);
+    let origin = Vector3::new(0.07, -0.02, 0.0);
+    let mut signed = 0.0;
+    for trial in 0..trials {
+        let r = rng.random_range(0.03..0.047);
+        let centre = Vector3::new(rng.random_range(-0.02..0.04), rng.random_range(-0.04..0.02), rng.random_range(0.55..0.7));
+        let (xyz, colour) = scan(origin, centre, r, &mut rng, trial);
+        let d = detection(centre + Vector3::new(0.004, -0.003, 0.004), 2.0 * r);
+        let fit = fit_sphere(&d, &xyz, &colour, origin.into(), p).expect("rays near the detection");
+        signed += fit.diameter - 2.0 * r;
+    }
+    1e3 * signed / trials as f64
+}
+
 /// The fitted diameter has no bias of its own: over whole apples of every size, at positions
 /// that put their rims anywhere between the rays, the signed diameter errors average out.
 /// With the soft edge's middle on the radius (no [`edge_shift`]) the fits came out 0.5 mm
@@ -505,19 +523,8 @@ fn a_fit_much_smaller_than_its_detection_is_not_trusted() {
 #[test]
 fn whole_apples_are_fitted_without_a_diameter_bias() {
     let p = params();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-    let origin = Vector3::new(0.07, -0.02, 0.0);
     let trials = 40;
-    let mut signed = 0.0;
-    for seed in 0..trials {
-        let r = rng.random_range(0.03..0.047);
-        let centre = Vector3::new(rng.random_range(-0.02..0.04), rng.random_range(-0.04..0.02), rng.random_range(0.55..0.7));
-        let (xyz, colour) = synthetic_scan(origin, centre, r, None, p.range_noise_m, 100 + seed);
-        let d = detection(centre + Vector3::new(0.004, -0.003, 0.004), 2.0 * r);
-        let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
-        signed += fit.diameter - 2.0 * r;
-    }
-    let bias_mm = 1e3 * signed / trials as f64;
+    let bias_mm = mean_signed_diameter_error_mm(11, trials, &p, |origin, centre, r, _, seed| synthetic_scan(origin, centre, r, None, p.range_noise_m, 100 + seed));
     eprintln!("mean signed diameter error over {trials} whole apples: {bias_mm:+.3} mm (edge shift {:.3} mm)", 1e3 * edge_shift(p.range_noise_m));
     assert!(bias_mm.abs() < 0.15, "the fits are biased: {bias_mm:+.3} mm");
 }
@@ -532,13 +539,8 @@ fn whole_apples_are_fitted_without_a_diameter_bias() {
 #[test]
 fn leaves_over_the_rim_do_not_make_the_fit_grow() {
     let p = params();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(12);
-    let origin = Vector3::new(0.07, -0.02, 0.0);
     let trials = 40;
-    let mut signed = 0.0;
-    for seed in 0..trials {
-        let r = rng.random_range(0.03..0.047);
-        let centre = Vector3::new(rng.random_range(-0.02..0.04), rng.random_range(-0.04..0.02), rng.random_range(0.55..0.7));
+    let bias_mm = mean_signed_diameter_error_mm(12, trials, &p, |origin, centre, r, rng, seed| {
         let axis = (centre - origin).normalize();
         let u = axis.cross(&Vector3::y()).normalize();
         let v = axis.cross(&u);
@@ -549,12 +551,8 @@ fn leaves_over_the_rim_do_not_make_the_fit_grow() {
                 (front + (u * a.cos() + v * a.sin()) * r * 1.05, 0.45 * r, ReturnColour::Other)
             })
             .collect();
-        let (xyz, colour) = synthetic_scan_with(origin, &[(centre, r)], &leaves, p.range_noise_m, 300 + seed);
-        let d = detection(centre + Vector3::new(0.004, -0.003, 0.004), 2.0 * r);
-        let fit = fit_sphere(&d, &xyz, &colour, origin.into(), &p).expect("rays near the detection");
-        signed += fit.diameter - 2.0 * r;
-    }
-    let bias_mm = 1e3 * signed / trials as f64;
+        synthetic_scan_with(origin, &[(centre, r)], &leaves, p.range_noise_m, 300 + seed)
+    });
     eprintln!("mean signed diameter error over {trials} apples with leaves over the rim: {bias_mm:+.3} mm");
     assert!(bias_mm.abs() < 0.7, "the fits are biased: {bias_mm:+.3} mm");
 }
