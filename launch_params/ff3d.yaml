@@ -53,7 +53,7 @@ ff3d:
       min_red_ratio: 0.45                   # returns with R / (R + G) at least this may be fruit (red and yellow apples; green leaves are below 0.4); 0: every colour alike
       min_saturation: 0.42                  # returns with HSV saturation (max - min) / max below this are not fruit: bark, stems and soil are brown but dull (~0.37), apples vivid (0.46 and more); 0: off
       uncoloured_fruit_prior: 0.25          # chance that a return the camera did not see, on a ray the fitted sphere covers, is the fruit's rather than something in front (at 0.5 fits grew onto leaves the fruit hides from the camera)
-      leaf_gap_sigmas: 2.0                  # how far behind the fitted sphere's surface (range-noise sigmas) a return of another colour may lie and still count as in front of it (a leaf pressed against the fruit)
+      leaf_gap_sigmas: 2.0                  # how far behind the fitted sphere's surface (range-noise sigmas) a return of another colour may lie and still count as in front of it (a leaf pressed against the fruit); shrinks towards the rim with the incidence's cosine
       fill_radius_mrad: 4.0                 # an uncoloured return takes the colour 80 % of the coloured returns within this angle of its ray agree on (mrad); 0: off
       min_visible: 0.3                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
       max_diameter_change_m: 0.025          # a fit whose diameter differs from the detections' by more is not trusted (a sphere shrunk onto a patch of the fruit's surface), m

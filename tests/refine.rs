@@ -444,7 +444,8 @@ fn a_fit_does_not_slide_onto_uncoloured_leaves_beside_the_apple() {
 /// the sphere covers must lie in front of the surface, which that near is only about half
 /// likely: each one the sphere covers costs up to ln 2, so without a gap the sphere shrinks
 /// off the leaf. With `leaf_gap_sigmas` 2 a leaf may lie that far behind the surface and the
-/// fit keeps its size.
+/// fit keeps its size within a millimetre (-0.94 mm: the leaf reaches the rim, where the gap
+/// shrinks with the incidence's cosine; -0.08 mm with the gap the same everywhere).
 #[test]
 fn a_leaf_pressed_against_the_apple_does_not_shrink_the_fit_with_the_leaf_gap() {
     let origin = Vector3::zeros();
@@ -688,4 +689,96 @@ fn scattered_uncoloured_returns_take_their_surfaces_colour_and_a_hidden_patch_st
     eprintln!("{report}");
     assert!(right as f64 > 0.9 * scattered as f64 && (wrong as f64) < 0.02 * scattered as f64, "{report}");
     assert!(patch_middle > 30 && patch_kept == patch_middle, "{report}");
+}
+
+/// Leaves just behind an apple make its fit grow little: past the rim a sphere's surface lies
+/// about as deep as its centre, so a return from a leaf a centimetre behind that lies within
+/// the range noise of where a grown sphere's rim would be. The leaf gap (a return of another
+/// colour a little behind the surface still counts as something in front of it) is meant for
+/// leaves lying on the face, and it shrinks towards the rim with the cosine of the incidence,
+/// so the rays grazing the fit still say where it ends. Here a backdrop of leaves 1 cm behind
+/// each apple's centre fills the ring around it: the fits come out 0.76 mm large on average,
+/// 2.77 mm with the gap the same over the whole disc. (Within 2 cm of range noise such a leaf
+/// return costs a sphere that covers it about a nat, not the 4.6 of one far behind.)
+#[test]
+fn leaves_just_behind_the_apple_do_not_make_the_fit_grow() {
+    let p = params();
+    let trials = 40;
+    let bias_mm = mean_signed_diameter_error_mm(13, trials, &p, |origin, centre, r, _, seed| {
+        let axis = (centre - origin).normalize();
+        synthetic_scan_with(origin, &[(centre, r)], &[(centre + axis * 0.01, 3.0 * r, ReturnColour::Other)], p.range_noise_m, 500 + seed)
+    });
+    eprintln!("mean signed diameter error over {trials} apples before leaves 1 cm behind their centre: {bias_mm:+.3} mm");
+    assert!(bias_mm.abs() < 1.2, "the fits are biased: {bias_mm:+.3} mm");
+}
+
+/// Fits to the simulator's canopy have no diameter bias of their own: its apples scanned from
+/// the scan path's three poses, ten scans each (the rosette's own rays, 2 cm range noise),
+/// every return coloured by what it hit, and each apple the Lidar saw well fitted from a
+/// prior 6 mm off with the right diameter, its neighbours the other apples. Over 76 fits in
+/// 12 scenes the mean signed diameter error is +0.12 mm (median +0.20); with the leaf gap the
+/// same over the whole disc it was +0.82 mm (median +0.80): returns from the leaves just
+/// around and behind an apple let the sphere grow onto them, which is how the closed-loop
+/// trials' fits came out large.
+#[test]
+fn fits_to_simulated_canopy_scans_are_not_biased_large() {
+    use ff3d::sim::world::Kind;
+    let config = ff3d::sim::scenario::SimConfig::default();
+    let p = params();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let mut signed_mm = Vec::new();
+    for seed in 7006..7018u64 {
+        let session = ff3d::sim::scenario::Session::new(&config, seed).unwrap();
+        let apples = &session.scene.apples;
+        let priors: Vec<Vector3<f64>> = apples.iter().map(|a| a.centre.coords + Vector3::new(0.004, -0.003, 0.004)).collect();
+        let mut views: Vec<Vec<ViewRays>> = vec![Vec::new(); apples.len()];
+        let mut apple_returns = vec![0usize; apples.len()];
+        for (pose_index, pose) in session.scan_path(3).iter().enumerate() {
+            let t_base_lidar = pose * session.t_camera_lidar_true;
+            let origin = t_base_lidar.translation.vector;
+            // Only the rays a fit looks at: those passing within 4 cm of some apple.
+            let cones: Vec<(Vector3<f64>, f64)> = apples.iter().map(|a| ((a.centre.coords - origin).normalize(), ((a.radius + 0.04) / (a.centre.coords - origin).norm()).min(1.0).asin().cos())).collect();
+            for scan in 0..10u64 {
+                let (mut xyz, mut colour) = (Vec::new(), Vec::new());
+                for d in ff3d::sim::sensors::lidar_directions(&config.lidar, seed * 64 + pose_index as u64 * 10 + scan).unwrap() {
+                    let dir = t_base_lidar.rotation * d.normalize();
+                    if !cones.iter().any(|(axis, cos)| dir.dot(axis) > *cos) {
+                        continue;
+                    }
+                    let Some(hit) = session.scene.world.cast(nalgebra::Point3::from(origin).cast::<f32>(), dir.cast::<f32>(), 8.0) else { continue };
+                    let kind = hit.primitive.map(|k| session.scene.world.primitives[k as usize].kind);
+                    if let (Some(Kind::Apple(i)), 0) = (kind, scan) {
+                        apple_returns[i as usize] += 1;
+                    }
+                    let p = origin + dir * (hit.t as f64 + p.range_noise_m * normal(&mut rng));
+                    xyz.push([p.x as f32, p.y as f32, p.z as f32]);
+                    colour.push(if matches!(kind, Some(Kind::Apple(_))) { ReturnColour::Fruit } else { ReturnColour::Other });
+                }
+                for (i, a) in apples.iter().enumerate() {
+                    let sel = ViewRays::select(&xyz, &colour, origin, priors[i], reach(2.0 * a.radius) + 0.01, p.range_noise_m);
+                    match views[i].last_mut() {
+                        Some(last) if last.same_pose(&sel) => last.merge(sel),
+                        _ => views[i].push(sel),
+                    }
+                }
+            }
+        }
+        for (i, a) in apples.iter().enumerate() {
+            // Seen well: 150 returns on the apple in one pose's first scan.
+            if apple_returns[i] < 150 {
+                continue;
+            }
+            let origins: Vec<Vector3<f64>> = views[i].iter().map(|v| v.origin()).collect();
+            let neighbours = Neighbour::near(apples.iter().map(|b| (b.centre.coords.into(), 2.0 * b.radius)), i, priors[i], reach(2.0 * a.radius), &origins);
+            if let Some(fit) = fit_sphere_views(&views[i], priors[i], 2.0 * a.radius, &neighbours, &p).filter(|f| f.accepted(&p)) {
+                signed_mm.push(1e3 * (fit.diameter - 2.0 * a.radius));
+            }
+        }
+    }
+    let mean = signed_mm.iter().sum::<f64>() / signed_mm.len() as f64;
+    signed_mm.sort_by(f64::total_cmp);
+    let median = signed_mm[signed_mm.len() / 2];
+    eprintln!("{} fits to simulated canopy scans: signed diameter error mean {mean:+.3} mm, median {median:+.3} mm", signed_mm.len());
+    assert!(signed_mm.len() > 50, "only {} apples fitted", signed_mm.len());
+    assert!(mean.abs() < 0.35 && median.abs() < 0.4, "the fits are biased: mean {mean:+.3} mm, median {median:+.3} mm");
 }

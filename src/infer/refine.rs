@@ -37,7 +37,8 @@ pub struct RefineParams {
     /// How far (in range-noise standard deviations) a return of another colour may lie behind
     /// the sphere's surface on a ray it covers and still count as in front of it: leaves
     /// pressed against a fruit sit within the range noise of its surface, and without a gap
-    /// each one the sphere covers costs up to ln 2, so fits shrink off them.
+    /// each one the sphere covers costs up to ln 2, so fits shrink off them. Scaled by the
+    /// cosine of the incidence, so it vanishes at the rim (see [`covered_density`]).
     pub leaf_gap_sigmas: f64,
     /// [`fill_uncoloured`]'s neighbourhood: the angle (rad) between an uncoloured return's ray
     /// and the coloured ones that give it their colour; 0: uncoloured returns stay so.
@@ -216,17 +217,19 @@ const SAME_POSE_M: f64 = 0.002;
 const RAY_MARGIN_M: f64 = 0.025;
 
 /// Where a sphere (centre `q` relative to the sensor origin, radius `r`) meets a ray: how
-/// much its soft silhouette covers the ray (0..1) and the first hit (at and beyond the
-/// silhouette, the tangent point); None well outside the silhouette. The soft edge's middle
+/// much its soft silhouette covers the ray (0..1), the first hit (at and beyond the
+/// silhouette, the tangent point) and the cosine of the incidence there (0 at and beyond the
+/// rim); None well outside the silhouette. The soft edge's middle
 /// lies `model.edge_shift` outside the radius (negative: inside), see [`edge_shift`].
-fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray, model: ReturnModel) -> Option<(f64, f64)> {
+fn silhouette(q: &Vector3<f64>, r: f64, ray: &Ray, model: ReturnModel) -> Option<(f64, f64, f64)> {
     let along = ray.dir.dot(q);
     let perp2 = (q.norm_squared() - along * along).max(0.0);
     let edge = (perp2.sqrt() - r - model.edge_shift) / EDGE_SOFTNESS_M;
     if edge > SILHOUETTE_TAIL_EDGES {
         return None;
     }
-    Some((1.0 / (1.0 + edge.exp()), along - (r * r - perp2).max(0.0).sqrt()))
+    let depth = (r * r - perp2).max(0.0).sqrt();
+    Some((1.0 / (1.0 + edge.exp()), along - depth, depth / r))
 }
 
 /// Where the soft edge's middle must sit relative to the sphere's radius (m) for the fit to
@@ -298,15 +301,20 @@ struct ReturnModel {
     edge_shift: f64,
 }
 
-/// Density (1/m) of a ray's return given a sphere that covers the ray, first hit at `t`.
-fn covered_density(ray: &Ray, t: f64, model: ReturnModel) -> f64 {
+/// Density (1/m) of a ray's return given a sphere that covers the ray, first hit at `t` with
+/// the incidence's cosine `cos_incidence`.
+fn covered_density(ray: &Ray, t: f64, cos_incidence: f64, model: ReturnModel) -> f64 {
     let (sigma, uncoloured_fruit) = (model.sigma, model.uncoloured_fruit);
     let z = (ray.range - t) / sigma;
     // A fruit-coloured return on a covered ray is the fruit's (range noise both ways); any
     // other colour is something in front of it; an unseen colour, either, by the prior.
     let fruit = || (-0.5 * z * z).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt());
     let in_front = || {
-        let zf = z - model.leaf_gap;
+        // The leaf gap is for leaves lying on the face; towards the rim it shrinks with the
+        // incidence's cosine: there the surface lies about as deep as the centre, and a return
+        // a little behind it is as likely from a leaf beside or behind the fruit, which the
+        // sphere must not grow onto, as from one lying on it.
+        let zf = z - model.leaf_gap * cos_incidence;
         if zf < -6.0 { OTHER_DENSITY } else { OTHER_DENSITY * 0.5 * libm::erfc(zf / std::f64::consts::SQRT_2) }
     };
     // The floors: see [`BEHIND_DENSITY`] and [`behind_floor`].
@@ -335,8 +343,8 @@ impl Elsewhere {
     fn of(ray: &Ray, origin: &Vector3<f64>, neighbours: &[Neighbour], model: ReturnModel) -> Elsewhere {
         let mut best = BACKGROUND;
         for n in neighbours {
-            if let Some((cover, t)) = silhouette(&(n.centre - origin), n.radius, ray, model) {
-                let candidate = Elsewhere { density: cover * covered_density(ray, t, model) + (1.0 - cover) * OTHER_DENSITY, hit: if cover > 0.5 { t } else { f64::INFINITY } };
+            if let Some((cover, t, cos)) = silhouette(&(n.centre - origin), n.radius, ray, model) {
+                let candidate = Elsewhere { density: cover * covered_density(ray, t, cos, model) + (1.0 - cover) * OTHER_DENSITY, hit: if cover > 0.5 { t } else { f64::INFINITY } };
                 if candidate.hit < best.hit || (best.hit.is_infinite() && candidate.density > best.density) {
                     best = candidate;
                 }
@@ -351,7 +359,7 @@ impl Elsewhere {
 /// sphere on the ray hides the sphere there.
 fn ray_nll(q: &Vector3<f64>, r: f64, ray: &Ray, model: ReturnModel, elsewhere: &Elsewhere) -> f64 {
     match silhouette(q, r, ray, model) {
-        Some((cover, t)) if elsewhere.hit >= t => -(cover * covered_density(ray, t, model) + (1.0 - cover) * elsewhere.density).ln(),
+        Some((cover, t, cos)) if elsewhere.hit >= t => -(cover * covered_density(ray, t, cos, model) + (1.0 - cover) * elsewhere.density).ln(),
         _ => -elsewhere.density.ln(),
     }
 }
