@@ -533,7 +533,7 @@ fn whole_apples_are_fitted_without_a_diameter_bias() {
 /// Leaves in front of an apple's rim make its fit grow little: the rays they cover are
 /// explained alike whether the sphere covers them or not (a leaf return in front of a surface
 /// says nothing about the surface), so a sphere gains nothing by reaching under them. Eight
-/// leaves 4 cm in front hide most of the rim; the fits come out about 0.46 mm large on average
+/// leaves 4 cm in front hide most of the rim; the fits come out about 0.39 mm large on average
 /// (the soft edge under a leaf costs the rim's fruit returns and nothing beyond). With the
 /// density floor for a return behind the surface applied to leaf returns in front too, each
 /// one a sphere covered was a little likelier than not, and they came out 1.07 mm large.
