@@ -1,0 +1,40 @@
+"""What the sessions' table.py scripts share: loading trial JSONs by scene and printing the
+README's table rows (mean ± standard error over the scenes, and paired differences)."""
+import json, math, os
+
+FIGURES = ("centre_error_mm", "diameter_error_mm", "found_fraction", "false_positives")
+
+def load(paths):
+    """Per scene seed: the four figures (found in %)."""
+    out = {}
+    for path in paths:
+        for r in json.load(open(path))["results"]:
+            f = [r[k] for k in FIGURES]
+            f[2] *= 100
+            out[r["seed"]] = f
+    return out
+
+def mean_se(xs):
+    m = sum(xs) / len(xs)
+    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1) / len(xs))
+
+def row(label, planner, scenes):
+    cells = []
+    for k, unit in enumerate((" mm", " mm", " %", "")):
+        m, se = mean_se([v[k] for v in scenes.values()])
+        cells.append(f"{m:.2f}" if k == 3 else f"{m:.1f} ± {se:.1f}{unit}" if k == 2 else f"{m:.2f} ± {se:.2f}{unit}")
+    print(f"| {label} | {planner} | {len(scenes)} | " + " | ".join(cells) + " |")
+
+def paired(label, planner, a, b):
+    common = sorted(set(a) & set(b))
+    cells = []
+    for k, unit in enumerate((" mm", " mm", " points", "")):
+        d = [a[t][k] - b[t][k] for t in common]
+        m, se = mean_se(d)
+        better = sum(1 for x in d if (x > 0 if k == 2 else x < 0))
+        figure = f"{m:+.1f} ± {se:.1f}{unit}" if k == 2 else f"{m:+.2f} ± {se:.2f}{unit}"
+        cells.append(figure + (f" ({better} of {len(common)})" if k == 0 else ""))
+    print(f"| {label} | {planner} | {len(common)} | " + " | ".join(cells) + " |")
+
+def files(directory, pattern, seeds):
+    return [os.path.join(directory, pattern.format(seed=s)) for s in seeds]
