@@ -19,7 +19,7 @@ S34 = os.path.join(HERE, "..", "session34")
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 ten = {
     "nbv": load(files(HERE, "nbv_s{seed}_scans10.json", ALL)),
-    "random": load(files(HERE, "random_s{seed}_scans10.json", (7000,))),
+    "random": load(files(HERE, "random_s{seed}_scans10.json", ALL)),
     "nbv_before": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
     "random_before": load(files(S34, "random_s{seed}_scans10.json", ALL)),
     "sweep_before": load(files(S34, "sweep_s{seed}_scans10.json", (8000,))),
