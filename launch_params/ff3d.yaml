@@ -63,6 +63,7 @@ ff3d:
       refined_weight: 10.0                  # fusion weight of a sphere-fitted detection against a network box of the same score and visibility (about their precisions' ratio)
       merge_iou: 0.2                        # a detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU
       min_observations: 1                   # a map fruit is reported (fruit map, markers, scores) once this many scans detected it; before, a candidate the planner still looks at, and no fit's neighbour (2 suits an arm holding each pose for several scans)
+      crop_box_m: []                        # region of interest in the base frame, [x_min, y_min, z_min, x_max, y_max, z_max] m: detections centred outside it are not mapped (the soil, fallen fruit, the next row), and counted; []: every detection is mapped
     obstacles:
       voxel_size_m: 0.04                    # obstacle voxel edge: one Gaussian per voxel of non-fruit points, m
       min_points: 6                         # voxels with fewer points give no Gaussian

@@ -324,6 +324,9 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
         "  fruit map       {} fruits ({} candidates below map.min_observations; {} merged into another entry of the same fruit), {} obstacle Gaussians, {} NBV plans ({} reachable)",
         r.fruits, r.candidate_fruits, r.merged_fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable
     );
+    if params.map.crop_box_m.len() == 6 {
+        println!("  crop box        {} detections outside map.crop_box_m {:?}, not mapped", r.outside_crop_box, params.map.crop_box_m);
+    }
     if params.refine.enabled {
         let (d, m) = (r.refine_detections, r.refine_map);
         println!("  sphere refine   detections: {} fitted, {} kept as detected; map fruits: {} fitted, {} kept (summed over scans)", d.refined, d.kept, m.refined, m.kept);

@@ -257,6 +257,7 @@ params! {
         refined_weight: f64 = 10.0, "Fusion weight of a sphere-fitted detection (refine.enabled) relative to a network box of the same score and visibility: about the ratio of their precisions (single-view centre scatter about 3 mm against 10 mm).";
         merge_iou: f64 = 0.2, "A detection matches a map fruit when their boxes (cubes of the diameters, base_link) overlap by more than this IoU.";
         min_observations: u32 = 1, "A map fruit is reported (fruit map, markers, the replay's and trials' scores) once this many scans detected it; until then it is a candidate the planner still looks at, and no fit's neighbour in the sphere fits. 2 suits an arm that holds each pose for several scans (fewer false positives).";
+        crop_box_m: Vec<f64> = vec![], "Region of interest in the base frame, [x_min, y_min, z_min, x_max, y_max, z_max] (m): detections whose centre lies outside it are not mapped (the soil, fallen fruit, the next row), and counted; [] (the default) maps every detection.";
     }
     obstacles => ObstacleParamsYaml {
         voxel_size_m: f64 = 0.04, "Obstacle voxel edge: one Gaussian per voxel of non-fruit points (m).";
@@ -343,7 +344,14 @@ impl MapParamsYaml {
         if self.min_observations == 0 {
             return Err(ParamError::Invalid { key: "map.min_observations".into(), reason: "must be at least 1, got 0".into() });
         }
-        Ok(crate::mapping::MapParams { merge, merge_iou: self.merge_iou, refined_weight: self.refined_weight, min_observations: self.min_observations })
+        let crop_box = match self.crop_box_m.as_slice() {
+            [] => None,
+            [x0, y0, z0, x1, y1, z1] if [x0, y0, z0, x1, y1, z1].iter().all(|v| v.is_finite()) && x0 < x1 && y0 < y1 && z0 < z1 => Some(([*x0, *y0, *z0], [*x1, *y1, *z1])),
+            other => {
+                return Err(ParamError::Invalid { key: "map.crop_box_m".into(), reason: format!("must be [] or six finite numbers [x_min, y_min, z_min, x_max, y_max, z_max] with each minimum below its maximum, got {other:?}") })
+            }
+        };
+        Ok(crate::mapping::MapParams { merge, merge_iou: self.merge_iou, refined_weight: self.refined_weight, min_observations: self.min_observations, crop_box })
     }
 }
 

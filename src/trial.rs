@@ -70,6 +70,8 @@ pub struct TrialResult {
     /// Views taken (a planner's view the IK could not reach falls back to the current one).
     pub views: usize,
     pub unreachable_views: usize,
+    /// Detections not mapped, their centre outside `map.crop_box_m` (summed over the scans).
+    pub outside_crop_box: usize,
     pub obstacle_gaussians: usize,
     /// NBV planning time per view (ms; NBV only).
     pub plan_ms: f64,
@@ -384,6 +386,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let first = if planner == Planner::Sweep { sweep[0] } else { session.scan_path(1)[0] };
     let mut joints = session.reach(&first, &HOME).ok_or("the initial view is unreachable")?;
     let (mut unreachable, mut plan_ms, mut plans) = (0, 0.0, 0);
+    let mut outside_crop_box = 0;
     let (mut planned_targets, mut planned_targets_outside_frame) = (0, 0);
     let mut truth = Vec::new();
     let mut camera_path = Vec::new();
@@ -433,7 +436,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             let base_xyz = transform_points(&view.lidar.points, &t_base_lidar);
             let o = t_base_lidar.translation.vector;
             let returns = ScanReturns { xyz: &base_xyz, colour: colour.as_deref(), origin: [o.x, o.y, o.z] };
-            world.observe(&base, &returns, &view.t_base_camera.translation.vector, stamp, &refine);
+            outside_crop_box += world.observe(&base, &returns, &view.t_base_camera.translation.vector, stamp, &refine).map.outside_crop_box;
             truth = view.truth.clone();
         }
         if v + 1 == views {
@@ -508,6 +511,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         unconfirmed: count(&|a| a.fate == Fate::Unconfirmed),
         views,
         unreachable_views: unreachable,
+        outside_crop_box,
         obstacle_gaussians: world.obstacles.len(),
         plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
         planned_targets,

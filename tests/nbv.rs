@@ -449,7 +449,7 @@ fn det(center: [f64; 3], diameter: f64, score: f64) -> BaseDetection {
 #[test]
 fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
     for merge in [MergeMode::Nms, MergeMode::Fusion] {
-        let mut map = FruitMap::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 });
+        let mut map = FruitMap::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1, crop_box: None });
         // Two touching 7 cm apples and one more, seen from three views with 1 cm noise.
         let truth = [[1.0, 0.0, 0.3], [1.0, 0.07, 0.3], [1.1, -0.2, 0.4]];
         let noise = [[0.006, -0.004, 0.003], [-0.005, 0.006, -0.004], [0.003, 0.002, -0.006]];
@@ -470,8 +470,8 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
         }
     }
     // NMS keeps the most confident estimate; fusion averages.
-    let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 });
-    let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 });
+    let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1, crop_box: None });
+    let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1, crop_box: None });
     for (c, s) in [([1.0, 0.0, 0.3], 0.9), ([1.01, 0.0, 0.3], 0.5)] {
         nms.update(&[det(c, 0.07, s)], 0.0);
         fusion.update(&[det(c, 0.07, s)], 0.0);
@@ -494,7 +494,7 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
     use ff3d::mapping::world::{ScanReturns, World};
     let refine = ff3d::params::Params::default().refine.to_refine();
     for merge in [MergeMode::Nms, MergeMode::Fusion] {
-        let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1 }, Default::default(), 5.0, 0.01);
+        let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1, crop_box: None }, Default::default(), 5.0, 0.01);
         let none = ScanReturns { xyz: &[], colour: None, origin: [0.0; 3] };
         // One scan boxes one apple twice, 2 cm apart (a map fruit takes one detection a scan).
         let seen = world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.02, 0.0, 0.3], 0.07, 0.6)], &none, &Vector3::zeros(), 0.0, &refine);
@@ -534,6 +534,31 @@ fn a_fruit_is_reported_once_min_observations_scans_detected_it() {
     map.update(&[det([1.002, 0.0, 0.3], 0.07, 0.8)], 1.0);
     let confirmed: Vec<u32> = map.confirmed().map(|f| f.id).collect();
     assert_eq!((map.len(), confirmed), (2, vec![1]), "the fruit seen twice is reported, the other stays a candidate");
+}
+
+#[test]
+fn detections_outside_the_crop_box_are_counted_and_not_mapped() {
+    let mut params = ff3d::params::Params::default();
+    // A box over the tree, its floor 10 cm above the soil at z = -0.75.
+    params.apply_overrides(&["map.crop_box_m:=[0.2, -1.0, -0.65, 2.0, 1.0, 1.5]"]).unwrap();
+    let mut map = FruitMap::new(params.map.to_map().unwrap());
+    let on_soil = det([1.7, 0.7, -0.79], 0.1, 0.9);
+    let behind = det([2.3, 0.0, 0.3], 0.07, 0.8);
+    let on_floor = det([1.0, 0.0, -0.65], 0.07, 0.5);
+    let u = map.update(&[on_soil, det([1.0, 0.0, 0.3], 0.07, 0.6), behind, on_floor], 0.0);
+    assert_eq!((u.outside_crop_box, u.added, map.len()), (2, 2, 2), "the soil's and the far row's not mapped; the one on the box's floor is");
+    assert!(map.fruits.iter().all(|f| f.center[2] >= -0.65 && f.center[0] <= 2.0));
+    // No box (the default): everything is mapped.
+    let mut all = FruitMap::new(MapParams::default());
+    let u = all.update(&[det([1.7, 0.7, -0.79], 0.1, 0.9), det([2.3, 0.0, 0.3], 0.07, 0.8)], 0.0);
+    assert_eq!((u.outside_crop_box, all.len()), (0, 2));
+    // A box that is not six ordered finite numbers is refused, naming the parameter.
+    for bad in ["[0.0, 0.0, 0.0]", "[1.0, -1.0, -1.0, 0.5, 1.0, 1.0]", "[0.0, 0.0, 0.0, 1e999, 1.0, 1.0]"] {
+        let mut p = ff3d::params::Params::default();
+        p.apply_overrides(&[format!("map.crop_box_m:={bad}")]).unwrap();
+        let e = p.map.to_map().unwrap_err().to_string();
+        assert!(e.contains("map.crop_box_m"), "{bad}: {e}");
+    }
 }
 
 #[test]

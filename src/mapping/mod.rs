@@ -29,6 +29,8 @@ pub struct MapParams {
     pub refined_weight: f64,
     /// Scans that must detect a fruit before it is reported ([`FruitMap::confirmed`]).
     pub min_observations: u32,
+    /// Base-frame box (minimum, maximum corner) a detection's centre must lie in to be mapped.
+    pub crop_box: Option<([f64; 3], [f64; 3])>,
 }
 
 impl Default for MapParams {
@@ -113,6 +115,8 @@ pub struct MapUpdate {
     pub added: usize,
     /// Detections with a non-finite centre, diameter or score, skipped.
     pub rejected: usize,
+    /// Detections whose centre lies outside `crop_box`, not mapped.
+    pub outside_crop_box: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -148,6 +152,12 @@ impl FruitMap {
             if !finite {
                 out.rejected += 1;
                 continue;
+            }
+            if let Some((lo, hi)) = &self.params.crop_box {
+                if (0..3).any(|k| d.center[k] < lo[k] || d.center[k] > hi[k]) {
+                    out.outside_crop_box += 1;
+                    continue;
+                }
             }
             let cube = Box3::from_center_size(d.center.into(), [d.diameter; 3]);
             let best = (0..taken.len())

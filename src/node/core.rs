@@ -268,6 +268,8 @@ pub struct ScanOutput {
     pub refine_map: RefineStats,
     /// Map fruits merged into an older entry of the same fruit after this scan.
     pub merged_fruits: usize,
+    /// Detections not mapped: their centre outside `map.crop_box_m`.
+    pub outside_crop_box: usize,
 }
 
 pub struct Perception {
@@ -364,6 +366,7 @@ impl Perception {
             refine_detections,
             refine_map: RefineStats::default(),
             merged_fruits: 0,
+            outside_crop_box: 0,
         };
         match (&scan.pose, self.params.colorize.output_frame.as_str()) {
             (Some(pose), "base") => {
@@ -394,6 +397,7 @@ impl Perception {
         out.map_updated = true;
         out.refine_map = seen.refine;
         out.merged_fruits = seen.merged;
+        out.outside_crop_box = seen.map.outside_crop_box;
         out.fruit_points = seen.fruit_points;
         out.times.map = seen.map_ms;
         out.times.refine += seen.refine_ms;

@@ -42,6 +42,8 @@ pub struct ReplayReport {
     pub refine_map: RefineStats,
     /// Map fruits merged into an older entry of the same fruit (summed over the scans).
     pub merged_fruits: u64,
+    /// Detections not mapped, their centre outside `map.crop_box_m` (summed over the scans).
+    pub outside_crop_box: u64,
     pub nbv_reachable: u64,
     /// Median milliseconds per stage over the scans.
     pub median_ms: StageTimes,
@@ -100,6 +102,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                     report.refine_detections.add(&out.refine_detections);
                     report.refine_map.add(&out.refine_map);
                     report.merged_fruits += out.merged_fruits as u64;
+                    report.outside_crop_box += out.outside_crop_box as u64;
                     times.push(out.times);
                     // Outputs are stamped as the cloud; logged just after the input that completed the scan.
                     let t = log_ns + 1;

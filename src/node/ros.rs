@@ -224,6 +224,8 @@ struct Figures {
     scans_failed: u64,
     /// Clouds thinned to detect.max_points.
     thinned: u64,
+    /// Detections not mapped, their centre outside map.crop_box_m.
+    outside_crop_box: u64,
     last: StageTimes,
     max_total_ms: f64,
 }
@@ -320,6 +322,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                         let mut f = figures.lock().expect("figures lock");
                         f.scans_processed += 1;
                         f.thinned += u64::from(out.thinned_from.is_some());
+                        f.outside_crop_box += out.outside_crop_box as u64;
                         f.last = out.times;
                         f.max_total_ms = f.max_total_ms.max(out.times.total);
                     }
@@ -382,6 +385,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 ("malformed".into(), malformed.to_string()),
                 ("messages".into(), inputs.counters.messages.to_string()),
                 ("thinned_clouds".into(), f.thinned.to_string()),
+                ("detections_outside_crop_box".into(), f.outside_crop_box.to_string()),
                 ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
                 ("latency_ms.colorize".into(), format!("{:.2}", f.last.colorize)),
                 ("latency_ms.detect".into(), format!("{:.2}", f.last.detect)),
