@@ -11,7 +11,6 @@ import json
 import sys
 
 runs = [json.load(open(p)) for p in sys.argv[1:]]
-low = None
 apples = scenes = 0
 found_obs, fp_obs, fates = [], [], {}
 for run in runs:
