@@ -76,14 +76,34 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
         None => Detector::Oracle,
     };
     let bar = crate::count_bar((trials * (planners.len() + usize::from(coverage_views > 0))) as u64, "trials");
-    if json {
+    // A long run with --json or its stderr in a log file has no bar to draw: it says one line
+    // per trial on stderr instead, so a log shows how far it got and what each trial scored.
+    let line_per_trial = json || !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if line_per_trial {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
+    let started = Instant::now();
     let mut results: Vec<TrialResult> = Vec::new();
     let mut coverage: Vec<Coverage> = Vec::new();
     for t in 0..trials {
         for p in &planners {
-            results.push(run_trial(t + 1, seed + t as u64, &config, *p, views, scans_per_view, &detector, params).map_err(|e| anyhow::anyhow!("trial {} ({}): {e}", t + 1, p.name()))?);
+            let r = run_trial(t + 1, seed + t as u64, &config, *p, views, scans_per_view, &detector, params).map_err(|e| anyhow::anyhow!("trial {} ({}): {e}", t + 1, p.name()))?;
+            if line_per_trial {
+                let s = &r.score;
+                eprintln!(
+                    "trial {}/{trials} (seed {}) {}: centre {:.2} mm, diameter {:.2} mm, found {}/{}, {} false positives ({:.0} s in all)",
+                    t + 1,
+                    r.seed,
+                    p.name(),
+                    s.centre_error_mm,
+                    s.diameter_error_mm,
+                    s.found,
+                    s.apples,
+                    s.false_positives,
+                    started.elapsed().as_secs_f64()
+                );
+            }
+            results.push(r);
             bar.inc(1);
         }
         if coverage_views > 0 {

@@ -132,6 +132,13 @@ fn trial_runs_the_closed_loop_and_reports_json() {
         assert!(r["detected"].as_u64().unwrap() <= 9);
         assert!(r["obstacle_gaussians"].as_u64().unwrap() > 100);
     }
+    // No bar to draw (--json, stderr a pipe): one line per trial on stderr, with its score.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    for r in results {
+        let line = format!("trial 1/1 (seed {}) {}: ", r["seed"], r["planner"].as_str().unwrap());
+        let found = format!("found {}/9,", r["found"]);
+        assert!(stderr.lines().any(|l| l.starts_with(&line) && l.contains(&found)), "no '{line}… {found}' line in: {stderr}");
+    }
     // The NBV view is a different pose from the initial one.
     let nbv = results.iter().find(|r| r["planner"] == "nbv").unwrap();
     assert_ne!(nbv["camera_path"][0], nbv["camera_path"][1]);
