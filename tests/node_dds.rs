@@ -367,11 +367,19 @@ fn load_10hz_for_a_minute_stays_bounded() {
     assert!(received as f64 + 3.0 >= processed, "{processed} scans processed but {received} detection messages received\n{log}");
     assert!(with_apples * 2 >= received, "most outputs should hold detections ({with_apples} of {received})");
     assert!(max_queue <= 2.0, "the latest-wins queue grew past its depth: {max_queue}");
-    // Memory: after the first third the map has settled; the rest must not keep growing.
-    let third: Vec<f64> = rss.iter().filter(|(t, _)| *t > seconds as f64 / 3.0).map(|r| r.1).collect();
-    assert!(third.len() >= 2, "too few diagnostics: {rss:?}");
-    let (first, last) = (third[0], *third.last().unwrap());
-    assert!(last < first * 1.25 + 20_000.0, "resident memory grew from {first} kB to {last} kB\n{log}");
+    // Memory: after the first third the map has settled; the rest must not keep growing. The
+    // resident size swings by 200 MB or more from one diagnostics sample to the next (each
+    // scan's buffers), so compare the medians of the first and the last sixth of the run
+    // after that, not two single samples (a single sample on a swing failed in CI).
+    let s = seconds as f64;
+    let median_kb = |from: f64, to: f64| {
+        let mut v: Vec<f64> = rss.iter().filter(|(t, _)| *t >= from && *t <= to).map(|r| r.1).collect();
+        assert!(v.len() >= 3, "too few diagnostics between {from} and {to} s: {rss:?}");
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (first, last) = (median_kb(s / 3.0, s / 2.0), median_kb(s * 5.0 / 6.0, s + 1.0));
+    assert!(last < first * 1.25 + 20_000.0, "resident memory's median grew from {first} kB to {last} kB\n{log}");
 }
 
 #[test]
