@@ -4,11 +4,12 @@
     python3 docs/trials/session37/table.py
 
 Table 2 is the current code only: session 35's (9a81765), which session 36's build (fa7de41)
-runs unchanged unless `map.crop_box_m` is set. Its rows pool runs of sessions 35, 36 and 37
-(session 37 reran the rows that were still on session 33's build: the five-scan NBV and sweep,
-and seed 8000's ten-scan sweep; `run.sh`). Session 37 ran on another CPU (AMD EPYC; sessions
-33-36 on Intel Xeon), whose last bits differ (the same scene's trial is not bit-identical
-across the two), so a paired row that spans them carries that noise too.
+and session 37's run unchanged unless `map.crop_box_m` is set. Its rows pool runs of sessions
+35, 36 and 37 (session 37 reran seed 8000's ten-scan sweep and, of the rows still on session
+33's build, the five-scan NBV on seeds 7000 and 8000; `run.sh`). Session 37 ran on a 2-core AMD EPYC
+VM, sessions 35 and 36 on another machine: the same scene's trial with the same code is not
+bit-identical across them (scene 7000's second view 2 nm apart), so a paired row that spans
+them carries that noise too.
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -33,10 +34,7 @@ ten = {
 crop = os.path.join(S36, "random_crop")
 ten["random_box"] = dict(ten["random"])
 ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(crop)) if f.endswith(".json")]))
-five = {
-    "nbv": load(files(HERE, "nbv_s{seed}_scans5.json", ALL)),
-    "sweep": load(files(HERE, "sweep_s{seed}_scans5.json", TWO)),
-}
+five = {"nbv": load(files(HERE, "nbv_s{seed}_scans5.json", TWO))}
 old = {
     "nbv10": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
     "random10": load(files(S34, "random_s{seed}_scans10.json", ALL)),
@@ -59,8 +57,6 @@ paired("", "NBV − random, paired, both with the box", ten["nbv_box"], ten["ran
 row("10, 3", "NBV", ten["nbv_obs3"])
 paired("10, 3 against 10, 5", "NBV, paired", ten["nbv_obs3"], ten["nbv"])
 row("5, 3", "NBV", five["nbv"])
-row("", "fixed sweep", five["sweep"])
-paired("", "NBV − sweep, paired", five["nbv"], five["sweep"])
 paired("10, 5 against 5, 3", "NBV, paired", ten["nbv"], five["nbv"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
 
@@ -73,7 +69,7 @@ paired("", "random view, current − d0b4d8f, paired (the same views in every sc
 row("5, 3", "NBV (d0b4d8f)", old["nbv5"])
 paired("", "NBV, current − d0b4d8f, paired", five["nbv"], old["nbv5"])
 row("", "fixed sweep (d0b4d8f)", old["sweep5"])
-paired("", "fixed sweep, current − d0b4d8f, paired (the same views in every scene)", five["sweep"], old["sweep5"])
+paired("", "NBV − sweep, paired (d0b4d8f)", old["nbv5"], old["sweep5"])
 # Rows whose runs predate docs/trials/session33 (figures from the README of their session).
 print("""| 5, 3 | random view (session 27's build; session 28) | 90 | 4.55 ± 0.23 mm | 3.08 ± 0.17 mm | 83.2 ± 1.4 % | 0.60 |
 | | NBV − random, paired (session 27's build) | 90 | −1.07 ± 0.24 mm (65 of 90) | −0.49 ± 0.17 mm | +5.9 ± 1.4 points | −0.48 |
