@@ -8,7 +8,7 @@ and session 37's run unchanged unless `map.crop_box_m` is set. Its rows pool run
 35, 36 and 37 (session 37 reran seed 8000's ten-scan sweep and, of the rows still on session
 33's build, the five-scan NBV on seeds 7000 and 8000; `run.sh`). Session 37 ran on a 2-core AMD EPYC
 VM, sessions 35 and 36 on another machine: the same scene's trial with the same code is not
-bit-identical across them (scene 7000's second view 2 nm apart), so a paired row that spans
+bit-identical across them (scene 7000's second view 4 nm apart), so a paired row that spans
 them carries that noise too.
 
 The second table holds the older builds' rows the README's bullets still cite."""
@@ -65,6 +65,7 @@ print(HEAD.replace("| planner |", "| planner (build) |"))
 row("10, 5", "NBV (session 33's build, d0b4d8f)", old["nbv10"])
 paired("", "NBV, current − d0b4d8f, paired", ten["nbv"], old["nbv10"])
 row("", "random view (d0b4d8f)", old["random10"])
+paired("", "NBV − random, paired (d0b4d8f)", old["nbv10"], old["random10"])
 paired("", "random view, current − d0b4d8f, paired (the same views in every scene)", ten["random"], old["random10"])
 row("5, 3", "NBV (d0b4d8f)", old["nbv5"])
 paired("", "NBV, current − d0b4d8f, paired", five["nbv"], old["nbv5"])
