@@ -347,6 +347,9 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     if params.map.crop_box_m.len() == 6 {
         println!("  crop box        {} detections outside map.crop_box_m {:?}, not mapped", r.outside_crop_box, params.map.crop_box_m);
     }
+    if r.non_finite_detections > 0 {
+        println!("  rejected        {} x detection with a non-finite centre, size or score (not mapped)", r.non_finite_detections);
+    }
     if params.refine.enabled {
         let (d, m) = (r.refine_detections, r.refine_map);
         println!("  sphere refine   detections: {} fitted, {} kept as detected; map fruits: {} fitted, {} kept (summed over scans)", d.refined, d.kept, m.refined, m.kept);

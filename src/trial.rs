@@ -72,6 +72,8 @@ pub struct TrialResult {
     pub unreachable_views: usize,
     /// Detections not mapped, their centre outside `map.crop_box_m` (summed over the scans).
     pub outside_crop_box: usize,
+    /// Detections not mapped, a non-finite centre, size or score (summed over the scans).
+    pub non_finite_detections: usize,
     pub obstacle_gaussians: usize,
     /// NBV planning time per view (ms; NBV only).
     pub plan_ms: f64,
@@ -387,6 +389,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let mut joints = session.reach(&first, &HOME).ok_or("the initial view is unreachable")?;
     let (mut unreachable, mut plan_ms, mut plans) = (0, 0.0, 0);
     let mut outside_crop_box = 0;
+    let mut non_finite_detections = 0;
     let (mut planned_targets, mut planned_targets_outside_frame) = (0, 0);
     let mut truth = Vec::new();
     let mut camera_path = Vec::new();
@@ -436,7 +439,9 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             let base_xyz = transform_points(&view.lidar.points, &t_base_lidar);
             let o = t_base_lidar.translation.vector;
             let returns = ScanReturns { xyz: &base_xyz, colour: colour.as_deref(), origin: [o.x, o.y, o.z] };
-            outside_crop_box += world.observe(&base, &returns, &view.t_base_camera.translation.vector, stamp, &refine).map.outside_crop_box;
+            let mapped = world.observe(&base, &returns, &view.t_base_camera.translation.vector, stamp, &refine).map;
+            outside_crop_box += mapped.outside_crop_box;
+            non_finite_detections += mapped.rejected;
             truth = view.truth.clone();
         }
         if v + 1 == views {
@@ -512,6 +517,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         views,
         unreachable_views: unreachable,
         outside_crop_box,
+        non_finite_detections,
         obstacle_gaussians: world.obstacles.len(),
         plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
         planned_targets,

@@ -98,6 +98,7 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     let out = dir.join("replay_extreme_out.mcap");
     let r = replay(&bag, &out, &["--outputs-only"]);
     assert_eq!(r["thinned_scans"], 1, "{r}");
+    assert_eq!(r["non_finite_detections"], 0, "the decoder's detections are finite even for a 5-million-point cloud: {r}");
     assert_eq!(r["scans"], 4, "huge, empty, bad-pose (camera frame only) and good: {r}");
     let failed = r["failed_scans"].as_object().unwrap();
     assert!(failed.keys().any(|k| k.contains("PointCloud2 data has 1000 bytes")), "{r}");

@@ -270,6 +270,8 @@ pub struct ScanOutput {
     pub merged_fruits: usize,
     /// Detections not mapped: their centre outside `map.crop_box_m`.
     pub outside_crop_box: usize,
+    /// Detections not mapped: a non-finite centre, size or score, or a diameter not above zero.
+    pub non_finite_detections: usize,
 }
 
 pub struct Perception {
@@ -367,6 +369,7 @@ impl Perception {
             refine_map: RefineStats::default(),
             merged_fruits: 0,
             outside_crop_box: 0,
+            non_finite_detections: 0,
         };
         match (&scan.pose, self.params.colorize.output_frame.as_str()) {
             (Some(pose), "base") => {
@@ -398,6 +401,7 @@ impl Perception {
         out.refine_map = seen.refine;
         out.merged_fruits = seen.merged;
         out.outside_crop_box = seen.map.outside_crop_box;
+        out.non_finite_detections = seen.map.rejected;
         out.fruit_points = seen.fruit_points;
         out.times.map = seen.map_ms;
         out.times.refine += seen.refine_ms;

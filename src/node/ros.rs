@@ -226,6 +226,8 @@ struct Figures {
     thinned: u64,
     /// Detections not mapped, their centre outside map.crop_box_m.
     outside_crop_box: u64,
+    /// Detections not mapped, a non-finite centre, size or score.
+    non_finite_detections: u64,
     last: StageTimes,
     max_total_ms: f64,
 }
@@ -323,6 +325,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                         f.scans_processed += 1;
                         f.thinned += u64::from(out.thinned_from.is_some());
                         f.outside_crop_box += out.outside_crop_box as u64;
+                        f.non_finite_detections += out.non_finite_detections as u64;
                         f.last = out.times;
                         f.max_total_ms = f.max_total_ms.max(out.times.total);
                     }
@@ -386,6 +389,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 ("messages".into(), inputs.counters.messages.to_string()),
                 ("thinned_clouds".into(), f.thinned.to_string()),
                 ("detections_outside_crop_box".into(), f.outside_crop_box.to_string()),
+                ("detections_non_finite".into(), f.non_finite_detections.to_string()),
                 ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
                 ("latency_ms.colorize".into(), format!("{:.2}", f.last.colorize)),
                 ("latency_ms.detect".into(), format!("{:.2}", f.last.detect)),
@@ -398,7 +402,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 ("latency_ms.total_max".into(), format!("{:.2}", f.max_total_ms)),
                 ("resident_kb".into(), resident_kb().map_or("unknown".into(), |k| k.to_string())),
             ];
-            let level = if malformed > 0 || failed > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
+            let level = if malformed > 0 || failed > 0 || f.non_finite_detections > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
             let message = if level == msgs::DiagnosticStatus::OK { "running" } else { "running; some input was rejected (see values)" };
             let now = msgs::Time::from_nanos(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64));
             let _ = pub_diag.publish(diagnostics_msg(now, &params.node.name, level, message, &values));
