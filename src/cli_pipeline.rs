@@ -339,7 +339,14 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
         println!("  warning: {w}");
     }
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
-    println!("  scans           {} processed ({} detections: {:?} per scan)", r.scans, r.detections, r.detections_per_scan);
+    if params.detect.accumulate_scans > 1 {
+        println!(
+            "  scans           {} processed, detected in {} windows of up to {} scans from one pose ({} detections: {:?} per window; the last window, detected at the bag's end, had {} scans)",
+            r.scans, r.detector_runs, params.detect.accumulate_scans, r.detections, r.detections_per_scan, r.scans_in_last_window
+        );
+    } else {
+        println!("  scans           {} processed ({} detections: {:?} per scan)", r.scans, r.detections, r.detections_per_scan);
+    }
     println!(
         "  fruit map       {} fruits ({} candidates below map.min_observations; {} merged into another entry of the same fruit), {} obstacle Gaussians, {} NBV plans ({} reachable)",
         r.fruits, r.candidate_fruits, r.merged_fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable
@@ -413,7 +420,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 let out = perception.process(&scan).map_err(anyhow::Error::msg)?;
                 let te = Instant::now();
                 let msgs = ff3d::node::convert::output_messages(&perception, &out);
-                let mut bytes = ff3d::msgs::encode(&msgs.detections).len() + ff3d::msgs::encode(&msgs.colored).len();
+                let mut bytes = msgs.detections.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len()) + msgs.colored.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len());
                 if let Some(m) = &msgs.markers {
                     bytes += ff3d::msgs::encode(m).len();
                 }

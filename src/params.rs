@@ -235,6 +235,7 @@ params! {
         score_threshold: f64 = 0.2, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.2 is the best-F1 threshold (IoU 0.25) of the shipped models on the validation set.";
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
+        accumulate_scans: u32 = 1, "Scans from one camera pose merged for each detection: the detector runs once per this many consecutive scans (or fewer, when the camera moves) on their merged coloured cloud; 1 detects every scan alone.";
         grid_shifts: u32 = 2, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency (2: held-out AP@0.5 +0.07 at 2x).";
         max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
     }
@@ -543,6 +544,9 @@ impl Params {
         }
         if !(self.node.log_interval_s >= 0.0) || !(self.node.diagnostics_period_s > 0.0) {
             return invalid("node.diagnostics_period_s", "node.log_interval_s must be >= 0 and node.diagnostics_period_s > 0".into());
+        }
+        if !(1..=100).contains(&self.detect.accumulate_scans) {
+            return invalid("detect.accumulate_scans", format!("must be 1 to 100, got {}", self.detect.accumulate_scans));
         }
         if ![1, 2, 4, 8].contains(&self.detect.grid_shifts) {
             return invalid("detect.grid_shifts", format!("must be 1, 2, 4 or 8, got {}", self.detect.grid_shifts));

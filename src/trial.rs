@@ -396,6 +396,8 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     // Per apple id: the most Lidar returns in one scan and the least camera occlusion.
     let mut sighting: std::collections::HashMap<u32, (u32, f64)> = std::collections::HashMap::new();
     let mut detected = std::collections::HashSet::new();
+    let accumulate = (params.detect.accumulate_scans as usize).max(1);
+    let mut window = crate::sensor::colorize::ScanWindow::default();
     for v in 0..views {
         let t_base_camera = session.camera_at(&joints);
         let c = t_base_camera.translation.vector;
@@ -407,10 +409,18 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                 let best = sighting.entry(t.id).or_insert((0, 1.0));
                 *best = (best.0.max(t.lidar_points), best.1.min(t.occlusion));
             }
-            let (colored, _) = crate::sim::output::colorize_view(&session, &view, params);
+            let (scan_colored, _) = crate::sim::output::colorize_view(&session, &view, params);
+            // The pose's scans since its last detection, merged: the camera stands still.
+            window.add(&view.lidar.points, scan_colored);
+            truth = view.truth.clone();
+            let in_pose = scan + 1 - v * scans_per_view;
+            if in_pose % accumulate != 0 && in_pose != scans_per_view {
+                continue;
+            }
+            let (lidar_points, colored) = window.take();
             let colour = params.refine.enabled.then(|| {
-                let mut colour = return_colours(view.lidar.points.len(), &colored, &refine);
-                fill_uncoloured(&mut colour, &view.lidar.points, [0.0; 3], &refine);
+                let mut colour = return_colours(lidar_points.len(), &colored, &refine);
+                fill_uncoloured(&mut colour, &lidar_points, [0.0; 3], &refine);
                 colour
             });
             let dets = match detector {
@@ -419,7 +429,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                     let mut dets = model.detect(&input.xyz, &input.rgb, dp).map_err(|e| e.to_string())?;
                     if let Some(colour) = &colour {
                         let t_camera_lidar = &session.t_camera_lidar_published;
-                        let xyz = transform_points(&view.lidar.points, t_camera_lidar);
+                        let xyz = transform_points(&lidar_points, t_camera_lidar);
                         let o = t_camera_lidar.translation.vector;
                         refine_detections(&mut dets, &xyz, colour, [o.x, o.y, o.z], &refine);
                     }
@@ -436,13 +446,12 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             let stamp = scan as f64;
             // The robot knows the Lidar only by the published extrinsic.
             let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
-            let base_xyz = transform_points(&view.lidar.points, &t_base_lidar);
+            let base_xyz = transform_points(&lidar_points, &t_base_lidar);
             let o = t_base_lidar.translation.vector;
             let returns = ScanReturns { xyz: &base_xyz, colour: colour.as_deref(), origin: [o.x, o.y, o.z] };
             let mapped = world.observe(&base, &returns, &view.t_base_camera.translation.vector, stamp, &refine).map;
             outside_crop_box += mapped.outside_crop_box;
             non_finite_detections += mapped.rejected;
-            truth = view.truth.clone();
         }
         if v + 1 == views {
             break;

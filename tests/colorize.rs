@@ -98,3 +98,32 @@ fn the_detector_takes_hidden_points_only_when_its_model_was_trained_with_them() 
     assert_eq!((xyz.len(), rgb.len()), (3, 3));
     assert_eq!(xyz, [colored.xyz[0], colored.xyz[2], colored.hidden_xyz[1]]);
 }
+
+#[test]
+fn a_window_of_scans_keeps_each_coloured_point_on_its_own_return() {
+    // Two scans of the board, the second with another rosette phase (a subset of rays).
+    let scene = BoardScene::new(640, 360);
+    let image = scene.render();
+    let t = scene.t_camera_lidar();
+    let mut window = ff3d::sensor::colorize::ScanWindow::default();
+    let mut singles = Vec::new();
+    for (w, h) in [(320, 180), (160, 90)] {
+        let (points, _) = scene.lidar_scan(w, h, 0.62, 0.36);
+        let (colored, _) = colorize(&points, &t, &scene.camera, &image, &ColorizeParams::default()).unwrap();
+        singles.push((points.len(), colored.xyz.len(), colored.hidden_xyz.len()));
+        window.add(&points, colored);
+    }
+    let (lidar, merged) = window.take();
+    assert_eq!(lidar.len(), singles[0].0 + singles[1].0);
+    assert_eq!((merged.xyz.len(), merged.rgb.len(), merged.source_index.len()), (singles[0].1 + singles[1].1, singles[0].1 + singles[1].1, singles[0].1 + singles[1].1));
+    assert_eq!(merged.hidden_xyz.len(), singles[0].2 + singles[1].2);
+    assert!(merged.source_index[singles[0].1..].iter().all(|i| *i as usize >= singles[0].0), "the second scan's points index its own returns");
+    // Each coloured point is its return seen from the camera.
+    for (k, &i) in merged.source_index.iter().enumerate() {
+        let p = lidar[i as usize];
+        let pc = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let q = merged.xyz[k];
+        assert!((pc.x - q[0] as f64).abs() < 1e-5 && (pc.y - q[1] as f64).abs() < 1e-5 && (pc.z - q[2] as f64).abs() < 1e-5, "point {k}");
+    }
+    assert_eq!(window.scans, 0, "taken: the window starts again");
+}

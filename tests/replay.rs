@@ -122,3 +122,67 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("detect.weights 'bags/colorize_demo.mcap'"), "{err}");
 }
+
+#[test]
+fn scans_from_one_pose_are_detected_together_with_accumulate_scans() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let reader = BagReader::open(DEMO).unwrap();
+    let msgs: Vec<_> = reader.messages(&[]).unwrap().map(|m| m.unwrap()).collect();
+    let find = |topic: &str| msgs.iter().filter(|m| m.channel.topic == topic).collect::<Vec<_>>();
+    let (clouds, images, poses) = (find("/livox/lidar"), find("/camera/color/image_raw"), find("/camera_pose"));
+    let info: CameraInfo = find("/camera/color/camera_info")[0].decode().unwrap();
+    let tf: TFMessage = find("/tf_static")[0].decode().unwrap();
+    // Scans by the demo's view: A A A B C (C), each a new stamp; A's three the same cloud.
+    let write = |name: &str, views: &[usize]| {
+        let bag = dir.join(name);
+        let mut w = BagWriter::create(&bag).unwrap();
+        let mut t = 1_760_000_000_000_000_000u64;
+        w.write("/tf_static", QosKind::Latched, t, &tf).unwrap();
+        w.write("/camera/color/camera_info", QosKind::SensorData, t, &info).unwrap();
+        let mut stamps = Vec::new();
+        for v in views {
+            t += 500_000_000;
+            let stamp = Time::from_nanos(t);
+            let (mut cloud, mut image, mut pose): (PointCloud2, Image, PoseStamped) = (clouds[*v].decode().unwrap(), images[*v].decode().unwrap(), poses[*v].decode().unwrap());
+            (cloud.header.stamp, image.header.stamp, pose.header.stamp) = (stamp, stamp, stamp);
+            w.write("/camera_pose", QosKind::SensorData, t, &pose).unwrap();
+            w.write("/camera/color/image_raw", QosKind::SensorData, t, &image).unwrap();
+            w.write("/livox/lidar", QosKind::SensorData, t + 1, &cloud).unwrap();
+            stamps.push(stamp);
+        }
+        w.finish().unwrap();
+        (bag, stamps)
+    };
+    let detections = |out: &std::path::Path| -> Vec<Detection3DArray> { BagReader::open(out).unwrap().messages(&["/ff3d/detections"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect() };
+    // Without the sphere fits a window of one cloud twice detects as the cloud alone: the
+    // detector's voxels take the mean colour, so the merged copy changes nothing.
+    let plain = ["-p", "refine.enabled:=false", "--outputs-only"];
+    let (bag, stamps) = write("accumulate_in.mcap", &[0, 0, 0, 1, 2, 2]);
+    let out = dir.join("accumulate_out.mcap");
+    let r = replay(&bag, &out, &[&plain[..], &["-p", "detect.accumulate_scans:=2"]].concat());
+    assert_eq!((r["scans"].as_u64(), r["detector_runs"].as_u64(), r["scans_in_last_window"].as_u64()), (Some(6), Some(4), Some(0)), "{r}");
+    let windows = detections(&out);
+    // A A | A (closed by B) | B (closed by C) | C C
+    let window_stamps: Vec<Time> = windows.iter().map(|d| d.header.stamp).collect();
+    assert_eq!(window_stamps, vec![stamps[1], stamps[2], stamps[3], stamps[5]]);
+    let (single, _) = write("accumulate_single_in.mcap", &[0, 1, 2]);
+    let single_out = dir.join("accumulate_single_out.mcap");
+    replay(&single, &single_out, &plain);
+    let alone = detections(&single_out);
+    for (merged, one) in [(&windows[0], &alone[0]), (&windows[1], &alone[0]), (&windows[2], &alone[1]), (&windows[3], &alone[2])] {
+        assert_eq!(merged.detections.len(), one.detections.len());
+        assert!(!one.detections.is_empty());
+        for (a, b) in merged.detections.iter().zip(&one.detections) {
+            let (pa, pb) = (&a.bbox.center.position, &b.bbox.center.position);
+            assert!((pa.x - pb.x).abs() < 1e-4 && (pa.y - pb.y).abs() < 1e-4 && (pa.z - pb.z).abs() < 1e-4, "{a:?} vs {b:?}");
+            assert!((a.results[0].hypothesis.score - b.results[0].hypothesis.score).abs() < 1e-4);
+        }
+    }
+    let counts = |out: &std::path::Path, topic: &str| BagReader::open(out).unwrap().messages(&[topic]).unwrap().count();
+    assert_eq!((counts(&out, "/ff3d/colored_points"), counts(&out, "/ff3d/fruits")), (6, 4), "a coloured cloud per scan, a map per window");
+    // A bag that ends mid-window: the last window is detected at the end, and said so.
+    let (bag, _) = write("accumulate_end_in.mcap", &[0, 0, 0]);
+    let r = replay(&bag, &dir.join("accumulate_end_out.mcap"), &[&plain[..], &["-p", "detect.accumulate_scans:=2"]].concat());
+    assert_eq!((r["detector_runs"].as_u64(), r["scans_in_last_window"].as_u64()), (Some(2), Some(1)), "{r}");
+    assert_eq!(r["detections_per_scan"].as_array().unwrap().len(), 2);
+}

@@ -11,8 +11,10 @@ use super::core::{Perception, ScanOutput};
 /// Every message one processed scan publishes.
 #[derive(Debug, Clone)]
 pub struct OutputMessages {
-    pub detections: Detection3DArray,
-    pub colored: PointCloud2,
+    /// None for a scan that only joined the open window (`detect.accumulate_scans`).
+    pub detections: Option<Detection3DArray>,
+    /// None for the output of `Perception::flush` (no scan of its own).
+    pub colored: Option<PointCloud2>,
     pub fruits: Option<FruitArray>,
     pub markers: Option<MarkerArray>,
     pub nbv_goal: Option<PoseStamped>,
@@ -28,7 +30,7 @@ fn identity_pose(c: [f64; 3]) -> Pose {
 }
 
 pub fn detections_msg(out: &ScanOutput, params: &Params, classes: &[String]) -> Detection3DArray {
-    let header = Header::new(out.stamp, &params.frames.camera);
+    let header = Header::new(out.detections_stamp, &params.frames.camera);
     Detection3DArray {
         header: header.clone(),
         detections: out
@@ -51,7 +53,7 @@ pub fn detections_msg(out: &ScanOutput, params: &Params, classes: &[String]) -> 
 pub fn fruits_msg(p: &Perception, out: &ScanOutput) -> FruitArray {
     let classes = &p.classes;
     FruitArray {
-        header: Header::new(out.stamp, &p.params.frames.base),
+        header: Header::new(out.detections_stamp, &p.params.frames.base),
         fruits: p
             .world
             .map
@@ -79,7 +81,7 @@ fn color(r: f32, g: f32, b: f32, a: f32) -> ColorRGBA {
 /// DELETEALL, a green sphere per fruit (diameter-sized), each obstacle Gaussian as a
 /// translucent 2-sigma ellipsoid, and an arrow along the NBV camera's optical axis.
 pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) -> MarkerArray {
-    let header = Header::new(out.stamp, &p.params.frames.base);
+    let header = Header::new(out.detections_stamp, &p.params.frames.base);
     let base = Marker { header: header.clone(), pose: identity_pose([0.0; 3]), ..Default::default() };
     let mut markers = vec![Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() }];
     for f in p.world.map.confirmed() {
@@ -124,7 +126,7 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
 }
 
 pub fn nbv_msgs(p: &Perception, out: &ScanOutput, r: &NbvResult) -> (PoseStamped, NextBestView) {
-    let header = Header::new(out.stamp, &p.params.frames.base);
+    let header = Header::new(out.detections_stamp, &p.params.frames.base);
     let pose = iso_to_pose(&r.camera_pose);
     let ids = p.fruit_ids();
     (
@@ -146,8 +148,8 @@ pub fn nbv_msgs(p: &Perception, out: &ScanOutput, r: &NbvResult) -> (PoseStamped
 
 /// All of a scan's messages.
 pub fn output_messages(p: &Perception, out: &ScanOutput) -> OutputMessages {
-    let colored = build_cloud(Header::new(out.stamp, &out.colored_frame), &out.colored_xyz, None, Some(&out.colored_rgb));
-    let detections = detections_msg(out, &p.params, &p.classes);
+    let colored = out.has_scan.then(|| build_cloud(Header::new(out.stamp, &out.colored_frame), &out.colored_xyz, None, Some(&out.colored_rgb)));
+    let detections = (out.detected_scans > 0).then(|| detections_msg(out, &p.params, &p.classes));
     let (fruits, markers, nbv_goal, nbv) = if out.map_updated {
         let (goal, nbv) = match &out.nbv {
             Some(r) => {

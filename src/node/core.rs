@@ -17,7 +17,7 @@ use crate::nbv::planner::{plan, NbvParams, NbvResult, Robot};
 use crate::nbv::ur5::{self, JointLimits};
 use crate::params::Params;
 use crate::sensor::camera::CameraModel;
-use crate::sensor::colorize::{transform_points, ColorizeParams, ColorizeStats, Colorizer};
+use crate::sensor::colorize::{transform_points, ColorizeParams, ColorizeStats, Colorizer, ScanWindow};
 use crate::sensor::image::decode_image;
 use crate::sensor::pointcloud::read_points;
 use crate::sensor::sync::{ApproxSync, DropReason, SyncEvent, SyncStats};
@@ -243,7 +243,15 @@ pub struct StageTimes {
 /// What one scan produced (plain data; `convert` makes the messages).
 #[derive(Debug, Clone)]
 pub struct ScanOutput {
+    /// The scan's stamp (its coloured cloud's).
     pub stamp: crate::msgs::Time,
+    /// False for the output of [`Perception::flush`]: detections, no scan of its own.
+    pub has_scan: bool,
+    /// Scans the detections are of: 0 when this scan only joined the open window
+    /// (`detect.accumulate_scans`), else the window's (1 when every scan is detected alone).
+    pub detected_scans: usize,
+    /// The last of those scans' stamp (the detections', fruits' and plan's).
+    pub detections_stamp: crate::msgs::Time,
     /// Camera optical frame.
     pub detections: Vec<Detection>,
     /// Coloured points and their frame (`frames.base` when a pose matched and
@@ -293,6 +301,40 @@ pub struct Perception {
     pub scans: u64,
     /// The detector's class names (from the weight file).
     pub classes: Vec<String>,
+    /// Scans from one camera pose waiting for their detection (`detect.accumulate_scans`).
+    window: Option<OpenWindow>,
+}
+
+/// Consecutive scans from one camera pose, detected together.
+struct OpenWindow {
+    scans: ScanWindow,
+    /// T_base_camera, T_camera_lidar and the camera the window's scans share.
+    pose: Option<Iso>,
+    extrinsic: Iso,
+    camera: CameraModel,
+    last_stamp: crate::msgs::Time,
+}
+
+/// How far the camera may move between scans of one window (m, rad): a pose reading's jitter
+/// while the arm stands still, small against the Lidar's range noise.
+const WINDOW_MAX_MOVE_M: f64 = 0.002;
+const WINDOW_MAX_TURN_RAD: f64 = 0.0035;
+
+fn same_pose(a: &Iso, b: &Iso) -> bool {
+    (a.translation.vector - b.translation.vector).norm() <= WINDOW_MAX_MOVE_M && a.rotation.angle_to(&b.rotation) <= WINDOW_MAX_TURN_RAD
+}
+
+impl OpenWindow {
+    /// Whether `scan` was taken from the window's pose, with its extrinsic and camera (scans
+    /// without a pose join only a window without one: the sensor is taken to stand still).
+    fn joins(&self, scan: &ScanInput) -> bool {
+        let pose = match (&self.pose, &scan.pose) {
+            (Some(a), Some(b)) => same_pose(a, b),
+            (None, None) => true,
+            _ => false,
+        };
+        pose && same_pose(&self.extrinsic, &scan.extrinsic) && self.camera == scan.camera
+    }
 }
 
 impl Perception {
@@ -317,11 +359,16 @@ impl Perception {
             robot: Robot { t_tool0_camera: params.nbv.t_tool0_camera()?, limits: JointLimits::default(), fov: None },
             scans: 0,
             classes: weights.config.classes.clone(),
+            window: None,
         })
     }
 
     /// One scan through every stage. An error names what was wrong with the scan's messages;
-    /// the state (map, obstacles) is unchanged then.
+    /// the state (map, obstacles) is unchanged then. With `detect.accumulate_scans` above 1 the
+    /// scan joins the open window of scans from its camera pose and is detected with them once
+    /// the window is full; a scan that cannot join (the camera moved, or one of the two has no
+    /// pose) first closes the window, which is detected then (the output's `detected_scans`
+    /// and `detections_stamp` say which scans its detections are of).
     pub fn process(&mut self, scan: &ScanInput) -> Result<ScanOutput, String> {
         let mut times = StageTimes::default();
         let stamp = scan.cloud.header.stamp;
@@ -332,30 +379,15 @@ impl Perception {
         let t = Instant::now();
         let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
         times.colorize = ms(t);
-        let t = Instant::now();
-        let input = crate::infer::detector_input(&colored, self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
-        let mut detections = self.detector.detect(&input.xyz, &input.rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
-        times.detect = ms(t);
-        // Every return, coloured or not, in the camera frame, for the sphere fits.
-        let t = Instant::now();
-        let mut refine_detections = RefineStats::default();
-        let returns = self.params.refine.enabled.then(|| {
-            let mut colour = return_colours(points.xyz.len(), &colored, &self.refine);
-            let t_fill = Instant::now();
-            crate::infer::refine::fill_uncoloured(&mut colour, &points.xyz, [0.0; 3], &self.refine);
-            times.fill = ms(t_fill);
-            let ret_xyz = transform_points(&points.xyz, &scan.extrinsic);
-            let o = scan.extrinsic.translation.vector;
-            refine_detections = crate::infer::refine::refine_detections(&mut detections, &ret_xyz, &colour, [o.x, o.y, o.z], &self.refine);
-            colour
-        });
-        times.refine = ms(t) - times.fill;
         self.scans += 1;
 
         let mut out = ScanOutput {
-            thinned_from: (input.xyz.len() < input.before_thinning).then_some(input.before_thinning),
+            thinned_from: None,
             stamp,
-            detections,
+            has_scan: true,
+            detected_scans: 0,
+            detections_stamp: stamp,
+            detections: Vec::new(),
             colored_xyz: Vec::new(),
             colored_rgb: colored.rgb.clone(),
             colored_frame: self.params.frames.camera.clone(),
@@ -365,7 +397,7 @@ impl Perception {
             nbv: None,
             fruit_points: HashMap::new(),
             times,
-            refine_detections,
+            refine_detections: RefineStats::default(),
             refine_map: RefineStats::default(),
             merged_fruits: 0,
             outside_crop_box: 0,
@@ -378,19 +410,97 @@ impl Perception {
             }
             _ => out.colored_xyz = colored.xyz.clone(),
         }
-        if let Some(t_base_camera) = scan.pose {
-            // The planner's frame is this scan's camera.
-            self.robot.fov = Some(crate::nbv::frame::FieldOfView::from_camera(&scan.camera));
-            self.update_world(&mut out, &points.xyz, returns.as_deref(), &scan.extrinsic, &t_base_camera);
+        if self.window.as_ref().is_some_and(|w| !w.joins(scan)) {
+            let closed = self.window.take().expect("checked");
+            self.detect_window(closed, &mut out)?;
+        }
+        let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp });
+        window.scans.add(&points.xyz, colored);
+        window.last_stamp = stamp;
+        if window.scans.scans >= self.params.detect.accumulate_scans as usize {
+            let full = self.window.take().expect("just filled");
+            self.detect_window(full, &mut out)?;
         }
         out.times.total = scan.received.elapsed().as_secs_f64() * 1e3;
         Ok(out)
     }
 
+    /// Detects the open window of scans, if any, as when the next scan could not join it (the
+    /// end of a bag): an output of its detections and map update with no scan of its own.
+    pub fn flush(&mut self) -> Option<Result<ScanOutput, String>> {
+        let window = self.window.take()?;
+        let started = Instant::now();
+        let mut out = ScanOutput {
+            thinned_from: None,
+            stamp: window.last_stamp,
+            has_scan: false,
+            detected_scans: 0,
+            detections_stamp: window.last_stamp,
+            detections: Vec::new(),
+            colored_xyz: Vec::new(),
+            colored_rgb: Vec::new(),
+            colored_frame: self.params.frames.camera.clone(),
+            colorize_stats: ColorizeStats::default(),
+            non_finite_points: 0,
+            map_updated: false,
+            nbv: None,
+            fruit_points: HashMap::new(),
+            times: StageTimes::default(),
+            refine_detections: RefineStats::default(),
+            refine_map: RefineStats::default(),
+            merged_fruits: 0,
+            outside_crop_box: 0,
+            non_finite_detections: 0,
+        };
+        Some(self.detect_window(window, &mut out).map(|()| {
+            out.times.total = ms(started);
+            out
+        }))
+    }
+
+    /// Scans waiting in the open window for their detection.
+    pub fn scans_awaiting_detection(&self) -> usize {
+        self.window.as_ref().map_or(0, |w| w.scans.scans)
+    }
+
+    /// Detect → refine → map, obstacles and NBV (with a pose) for one window of scans.
+    fn detect_window(&mut self, window: OpenWindow, out: &mut ScanOutput) -> Result<(), String> {
+        let OpenWindow { scans, pose, extrinsic, camera, last_stamp } = window;
+        let n_scans = scans.scans;
+        let (lidar, colored) = (scans.lidar, scans.colored);
+        let t = Instant::now();
+        let input = crate::infer::detector_input(&colored, self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
+        let mut detections = self.detector.detect(&input.xyz, &input.rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
+        out.times.detect = ms(t);
+        // Every return, coloured or not, in the camera frame, for the sphere fits.
+        let t = Instant::now();
+        let returns = self.params.refine.enabled.then(|| {
+            let mut colour = return_colours(lidar.len(), &colored, &self.refine);
+            let t_fill = Instant::now();
+            crate::infer::refine::fill_uncoloured(&mut colour, &lidar, [0.0; 3], &self.refine);
+            out.times.fill = ms(t_fill);
+            let ret_xyz = transform_points(&lidar, &extrinsic);
+            let o = extrinsic.translation.vector;
+            out.refine_detections = crate::infer::refine::refine_detections(&mut detections, &ret_xyz, &colour, [o.x, o.y, o.z], &self.refine);
+            colour
+        });
+        out.times.refine = ms(t) - out.times.fill;
+        out.thinned_from = (input.xyz.len() < input.before_thinning).then_some(input.before_thinning);
+        out.detections = detections;
+        out.detected_scans = n_scans;
+        out.detections_stamp = last_stamp;
+        if let Some(t_base_camera) = pose {
+            // The planner's frame is this window's camera.
+            self.robot.fov = Some(crate::nbv::frame::FieldOfView::from_camera(&camera));
+            self.update_world(out, &lidar, returns.as_deref(), &extrinsic, &t_base_camera);
+        }
+        Ok(())
+    }
+
     /// Map, obstacles and NBV for a scan with a camera pose.
     /// `colour`: what each Lidar return's colour says, when `refine.enabled`.
     fn update_world(&mut self, out: &mut ScanOutput, lidar_xyz: &[[f32; 3]], colour: Option<&[ReturnColour]>, t_camera_lidar: &Iso, t_base_camera: &Iso) {
-        let stamp_s = out.stamp.as_secs_f64();
+        let stamp_s = out.detections_stamp.as_secs_f64();
         let base: Vec<BaseDetection> = out.detections.iter().map(|d| to_base(d, t_base_camera)).collect();
         let t_base_lidar = t_base_camera * t_camera_lidar;
         let base_xyz = transform_points(lidar_xyz, &t_base_lidar);

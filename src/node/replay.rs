@@ -27,8 +27,12 @@ pub struct ReplayReport {
     pub messages_out: u64,
     pub scans: u64,
     pub detections: u64,
-    /// Detections per scan, in order.
+    /// Detections per detector run, in order: one run a scan, or a window of
+    /// `detect.accumulate_scans` scans from one camera pose.
     pub detections_per_scan: Vec<usize>,
+    pub detector_runs: u64,
+    /// Scans the bag ended with in an unfinished window, detected together at its end.
+    pub scans_in_last_window: u64,
     /// Map fruits reported (`map.min_observations` reached) and the candidates besides.
     pub fruits: usize,
     pub candidate_fruits: usize,
@@ -92,55 +96,69 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let mut truth: Option<FruitArray> = None;
     let mut last_log_ns = 0u64;
 
-    let handle = |scans: Vec<super::core::ScanInput>, log_ns: u64, perception: &mut Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
-        for scan in scans {
-            match perception.process(&scan) {
-                Ok(out) => {
-                    let msgs = output_messages(perception, &out);
-                    report.scans += 1;
+    // One output of the pipeline: a scan's, or the last window's (`Perception::flush`).
+    let emit = |result: Result<super::core::ScanOutput, String>, log_ns: u64, perception: &Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
+        match result {
+            Ok(out) => {
+                let msgs = output_messages(perception, &out);
+                report.scans += u64::from(out.has_scan);
+                if out.detected_scans > 0 {
                     report.detections += out.detections.len() as u64;
                     report.detections_per_scan.push(out.detections.len());
-                    report.thinned_scans += u64::from(out.thinned_from.is_some());
-                    report.refine_detections.add(&out.refine_detections);
-                    report.refine_map.add(&out.refine_map);
-                    report.merged_fruits += out.merged_fruits as u64;
-                    report.outside_crop_box += out.outside_crop_box as u64;
-                    report.non_finite_detections += out.non_finite_detections as u64;
+                    report.detector_runs += 1;
+                    // Median latencies are of the outputs the detector ran for.
                     times.push(out.times);
-                    // Outputs are stamped as the cloud; logged just after the input that completed the scan.
-                    let t = log_ns + 1;
-                    writer.write(&resolve(&topics.detections), QosKind::Reliable, t, &msgs.detections)?;
-                    writer.write(&resolve(&topics.colored_points), QosKind::Reliable, t, &msgs.colored)?;
-                    if let Some(m) = &msgs.fruits {
-                        writer.write(&resolve(&topics.fruits), QosKind::Reliable, t, m)?;
-                    }
-                    if let Some(m) = &msgs.markers {
-                        writer.write(&resolve(&topics.markers), QosKind::Reliable, t, m)?;
-                    }
-                    if let (Some(g), Some(n)) = (&msgs.nbv_goal, &msgs.nbv) {
-                        report.nbv_plans += 1;
-                        report.nbv_reachable += u64::from(n.reachable);
-                        writer.write(&resolve(&topics.nbv_goal), QosKind::Reliable, t, g)?;
-                        writer.write(&resolve(&topics.nbv), QosKind::Reliable, t, n)?;
-                    }
-                    let values: Vec<(String, String)> = [
-                        ("latency_ms.decode", out.times.decode),
-                        ("latency_ms.colorize", out.times.colorize),
-                        ("latency_ms.detect", out.times.detect),
-                        ("latency_ms.fill", out.times.fill),
-                        ("latency_ms.refine", out.times.refine),
-                        ("latency_ms.map", out.times.map),
-                        ("latency_ms.obstacles", out.times.obstacles),
-                        ("latency_ms.nbv", out.times.nbv),
-                        ("latency_ms.total", out.times.total),
-                    ]
-                    .iter()
-                    .map(|(k, v)| (k.to_string(), format!("{v:.3}")))
-                    .collect();
-                    writer.write(&resolve(&topics.diagnostics), QosKind::Reliable, t, &diagnostics_msg(out.stamp, &params.node.name, 0, "replay", &values))?;
                 }
-                Err(e) => *report.failed_scans.entry(e).or_default() += 1,
+                report.thinned_scans += u64::from(out.thinned_from.is_some());
+                report.refine_detections.add(&out.refine_detections);
+                report.refine_map.add(&out.refine_map);
+                report.merged_fruits += out.merged_fruits as u64;
+                report.outside_crop_box += out.outside_crop_box as u64;
+                report.non_finite_detections += out.non_finite_detections as u64;
+                // Outputs are stamped as the cloud; logged just after the input that completed the scan.
+                let t = log_ns + 1;
+                if let Some(m) = &msgs.detections {
+                    writer.write(&resolve(&topics.detections), QosKind::Reliable, t, m)?;
+                }
+                if let Some(m) = &msgs.colored {
+                    writer.write(&resolve(&topics.colored_points), QosKind::Reliable, t, m)?;
+                }
+                if let Some(m) = &msgs.fruits {
+                    writer.write(&resolve(&topics.fruits), QosKind::Reliable, t, m)?;
+                }
+                if let Some(m) = &msgs.markers {
+                    writer.write(&resolve(&topics.markers), QosKind::Reliable, t, m)?;
+                }
+                if let (Some(g), Some(n)) = (&msgs.nbv_goal, &msgs.nbv) {
+                    report.nbv_plans += 1;
+                    report.nbv_reachable += u64::from(n.reachable);
+                    writer.write(&resolve(&topics.nbv_goal), QosKind::Reliable, t, g)?;
+                    writer.write(&resolve(&topics.nbv), QosKind::Reliable, t, n)?;
+                }
+                let values: Vec<(String, String)> = [
+                    ("latency_ms.decode", out.times.decode),
+                    ("latency_ms.colorize", out.times.colorize),
+                    ("latency_ms.detect", out.times.detect),
+                    ("latency_ms.fill", out.times.fill),
+                    ("latency_ms.refine", out.times.refine),
+                    ("latency_ms.map", out.times.map),
+                    ("latency_ms.obstacles", out.times.obstacles),
+                    ("latency_ms.nbv", out.times.nbv),
+                    ("latency_ms.total", out.times.total),
+                ]
+                .iter()
+                .map(|(k, v)| (k.to_string(), format!("{v:.3}")))
+                .collect();
+                writer.write(&resolve(&topics.diagnostics), QosKind::Reliable, t, &diagnostics_msg(out.stamp, &params.node.name, 0, "replay", &values))?;
             }
+            Err(e) => *report.failed_scans.entry(e).or_default() += 1,
+        }
+        Ok(())
+    };
+    let handle = |scans: Vec<super::core::ScanInput>, log_ns: u64, perception: &mut Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
+        for scan in scans {
+            let result = perception.process(&scan);
+            emit(result, log_ns, perception, writer, report, times)?;
         }
         Ok(())
     };
@@ -172,6 +190,11 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     }
     let scans = inputs.flush();
     handle(scans, last_log_ns, &mut perception, &mut writer, &mut report, &mut times)?;
+    // Scans still waiting for their detection (`detect.accumulate_scans`) when the bag ends.
+    report.scans_in_last_window = perception.scans_awaiting_detection() as u64;
+    if let Some(result) = perception.flush() {
+        emit(result, last_log_ns, &perception, &mut writer, &mut report, &mut times)?;
+    }
     report.inputs = inputs.counters_now();
     report.fruits = perception.world.map.confirmed().count();
     report.candidate_fruits = perception.world.map.len() - report.fruits;

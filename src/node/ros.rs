@@ -228,6 +228,8 @@ struct Figures {
     outside_crop_box: u64,
     /// Detections not mapped, a non-finite centre, size or score.
     non_finite_detections: u64,
+    /// Scans in the open window, not yet detected (`detect.accumulate_scans`).
+    awaiting_detection: usize,
     last: StageTimes,
     max_total_ms: f64,
 }
@@ -306,8 +308,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                     Ok(out) => {
                         let m = output_messages(&perception, &out);
                         let mut errs = Vec::new();
-                        errs.push(pub_det.publish(m.detections).err().map(|e| format!("detections: {e:?}")));
-                        errs.push(pub_cloud.publish(m.colored).err().map(|e| format!("colored_points: {e:?}")));
+                        if let Some(d) = m.detections {
+                            errs.push(pub_det.publish(d).err().map(|e| format!("detections: {e:?}")));
+                        }
+                        if let Some(c) = m.colored {
+                            errs.push(pub_cloud.publish(c).err().map(|e| format!("colored_points: {e:?}")));
+                        }
                         if let Some(f) = m.fruits {
                             errs.push(pub_fruits.publish(f).err().map(|e| format!("fruits: {e:?}")));
                         }
@@ -326,6 +332,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                         f.thinned += u64::from(out.thinned_from.is_some());
                         f.outside_crop_box += out.outside_crop_box as u64;
                         f.non_finite_detections += out.non_finite_detections as u64;
+                        f.awaiting_detection = perception.scans_awaiting_detection();
                         f.last = out.times;
                         f.max_total_ms = f.max_total_ms.max(out.times.total);
                     }
@@ -390,6 +397,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 ("thinned_clouds".into(), f.thinned.to_string()),
                 ("detections_outside_crop_box".into(), f.outside_crop_box.to_string()),
                 ("detections_non_finite".into(), f.non_finite_detections.to_string()),
+                ("scans_awaiting_detection".into(), f.awaiting_detection.to_string()),
                 ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
                 ("latency_ms.colorize".into(), format!("{:.2}", f.last.colorize)),
                 ("latency_ms.detect".into(), format!("{:.2}", f.last.detect)),

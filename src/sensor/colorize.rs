@@ -278,6 +278,33 @@ impl Colorizer {
 }
 
 /// Transforms points by `T_target_source` (e.g. camera frame to `base_link`).
+/// Consecutive scans from one sensor pose, merged for one detection: their Lidar returns
+/// (Lidar frame) and coloured points, each `source_index` counting into the merged returns.
+#[derive(Debug, Clone, Default)]
+pub struct ScanWindow {
+    pub lidar: Vec<[f32; 3]>,
+    pub colored: ColoredPoints,
+    pub scans: usize,
+}
+
+impl ScanWindow {
+    pub fn add(&mut self, lidar: &[[f32; 3]], colored: ColoredPoints) {
+        let offset = self.lidar.len() as u32;
+        self.lidar.extend_from_slice(lidar);
+        self.colored.xyz.extend(colored.xyz);
+        self.colored.rgb.extend(colored.rgb);
+        self.colored.source_index.extend(colored.source_index.into_iter().map(|i| i + offset));
+        self.colored.hidden_xyz.extend(colored.hidden_xyz);
+        self.scans += 1;
+    }
+
+    /// The merged returns and coloured points; the window starts again empty.
+    pub fn take(&mut self) -> (Vec<[f32; 3]>, ColoredPoints) {
+        let w = std::mem::take(self);
+        (w.lidar, w.colored)
+    }
+}
+
 pub fn transform_points(points: &[[f32; 3]], t_target_source: &Iso) -> Vec<[f32; 3]> {
     let r = t_target_source.rotation.to_rotation_matrix().into_inner();
     let t = t_target_source.translation.vector;
