@@ -2,6 +2,8 @@
 //! (`unshare -n`, loopback only, multicast routed to lo: DESIGN.md's network rule), so no
 //! packet leaves the machine; the DDS part runs only there.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -152,31 +154,6 @@ impl Peer {
     }
 }
 
-struct Demo {
-    clouds: Vec<PointCloud2>,
-    images: Vec<Image>,
-    poses: Vec<PoseStamped>,
-    info: CameraInfo,
-    tf: TFMessage,
-}
-
-fn demo() -> Demo {
-    let r = BagReader::open(DEMO).unwrap();
-    let mut d = Demo { clouds: vec![], images: vec![], poses: vec![], info: CameraInfo::default(), tf: TFMessage::default() };
-    for m in r.messages(&[]).unwrap() {
-        let m = m.unwrap();
-        match m.channel.topic.as_str() {
-            "/livox/lidar" => d.clouds.push(m.decode().unwrap()),
-            "/camera/color/image_raw" => d.images.push(m.decode().unwrap()),
-            "/camera_pose" => d.poses.push(m.decode().unwrap()),
-            "/camera/color/camera_info" => d.info = m.decode().unwrap(),
-            "/tf_static" => d.tf = m.decode().unwrap(),
-            _ => {}
-        }
-    }
-    d
-}
-
 fn restamp<T>(mut m: T, header: impl Fn(&mut T) -> &mut Header, t: Time) -> T {
     header(&mut m).stamp = t;
     m
@@ -203,7 +180,7 @@ fn malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed
     if !in_private_netns("malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed") {
         return;
     }
-    let d = demo();
+    let d = common::demo();
     let node = spawn_node(&["-p", "node.diagnostics_period_s:=0.5", "-p", "node.queue_depth:=8", "-p", "sync.max_pending:=16"]);
     let mut peer = Peer::new("robustness_peer");
     let qos = input_qos();
@@ -303,7 +280,7 @@ fn load_10hz_for_a_minute_stays_bounded() {
         return;
     }
     let seconds: u64 = std::env::var("FF3D_LOAD_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
-    let d = demo();
+    let d = common::demo();
     let node = spawn_node(&["-p", "node.diagnostics_period_s:=1.0"]);
     let mut peer = Peer::new("load_peer");
     let qos = input_qos();

@@ -18,28 +18,6 @@ fn replay(bag: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> serde
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
-/// The demo bag's messages, decoded, by topic.
-struct Demo {
-    clouds: Vec<PointCloud2>,
-    images: Vec<Image>,
-    poses: Vec<PoseStamped>,
-    info: CameraInfo,
-    tf: TFMessage,
-}
-
-fn demo() -> Demo {
-    let reader = BagReader::open(DEMO).unwrap();
-    let msgs: Vec<_> = reader.messages(&[]).unwrap().map(|m| m.unwrap()).collect();
-    let find = |topic: &str| msgs.iter().filter(|m| m.channel.topic == topic).collect::<Vec<_>>();
-    Demo {
-        clouds: find("/livox/lidar").iter().map(|m| m.decode().unwrap()).collect(),
-        images: find("/camera/color/image_raw").iter().map(|m| m.decode().unwrap()).collect(),
-        poses: find("/camera_pose").iter().map(|m| m.decode().unwrap()).collect(),
-        info: find("/camera/color/camera_info")[0].decode().unwrap(),
-        tf: find("/tf_static")[0].decode().unwrap(),
-    }
-}
-
 #[test]
 fn replay_of_the_demo_bag_writes_every_output_topic_and_scores_the_map() {
     let out = common::test_bag_dir().join("replay_demo.mcap");
@@ -71,7 +49,7 @@ fn replay_of_the_demo_bag_writes_every_output_topic_and_scores_the_map() {
 fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     // Not the interop directory: an 80 MB cloud is no test of a decoder.
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    let Demo { clouds, images, poses, info, tf } = demo();
+    let common::Demo { clouds, images, poses, info, tf } = common::demo();
     let bag = dir.join("replay_extreme_in.mcap");
     let mut w = BagWriter::create(&bag).unwrap();
     let mut t = 1_760_000_000_000_000_000u64;
@@ -141,7 +119,7 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
 #[test]
 fn scans_from_one_pose_are_detected_together_with_accumulate_scans() {
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    let Demo { clouds, images, poses, info, tf } = demo();
+    let common::Demo { clouds, images, poses, info, tf } = common::demo();
     // Scans by the demo's view: A A A B C (C), each a new stamp; A's three the same cloud.
     let write = |name: &str, views: &[usize]| {
         let bag = dir.join(name);

@@ -64,3 +64,29 @@ pub fn small_sim_config(lidar_points: usize) -> ff3d::sim::scenario::SimConfig {
     c.lidar.points = lidar_points;
     c
 }
+
+/// The bundled demo bag's messages, decoded, by topic.
+pub struct Demo {
+    pub clouds: Vec<ff3d::msgs::PointCloud2>,
+    pub images: Vec<ff3d::msgs::Image>,
+    pub poses: Vec<ff3d::msgs::PoseStamped>,
+    pub info: ff3d::msgs::CameraInfo,
+    pub tf: ff3d::msgs::TFMessage,
+}
+
+pub fn demo() -> Demo {
+    let r = ff3d::bag::BagReader::open(concat!(env!("CARGO_MANIFEST_DIR"), "/bags/orchard_demo.mcap")).unwrap();
+    let mut d = Demo { clouds: vec![], images: vec![], poses: vec![], info: Default::default(), tf: Default::default() };
+    for m in r.messages(&[]).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/livox/lidar" => d.clouds.push(m.decode().unwrap()),
+            "/camera/color/image_raw" => d.images.push(m.decode().unwrap()),
+            "/camera_pose" => d.poses.push(m.decode().unwrap()),
+            "/camera/color/camera_info" => d.info = m.decode().unwrap(),
+            "/tf_static" => d.tf = m.decode().unwrap(),
+            _ => {}
+        }
+    }
+    d
+}
