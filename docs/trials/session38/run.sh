@@ -11,5 +11,5 @@ acc 7000 &
 acc 8000 &
 wait
 # Stopped early, their stderr kept (*_partial.log): ten scans per window (`accumulate_scans` 10,
-# `min_observations` 2) on seed 7000 after 2 scenes, and the five-scan NBV on seed 9000
-# (`--scans-per-view 5 -p map.min_observations:=3`) after 12 scenes.
+# `min_observations` 2) on seed 7000 after 3 scenes, and the five-scan NBV on seed 9000
+# (`--scans-per-view 5 -p map.min_observations:=3`) after 14 scenes.
