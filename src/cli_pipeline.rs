@@ -341,7 +341,7 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
     if params.detect.accumulate_scans > 1 {
         println!(
-            "  scans           {} processed, detected in {} windows of up to {} scans from one pose ({} detections: {:?} per window; the last window, detected at the bag's end, had {} scans)",
+            "  scans           {} processed, detected in {} windows of up to {} scans from one pose ({} detections: {:?} per window; scans in the last window, detected at the bag's end: {})",
             r.scans, r.detector_runs, params.detect.accumulate_scans, r.detections, r.detections_per_scan, r.scans_in_last_window
         );
     } else {
