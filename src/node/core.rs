@@ -282,6 +282,34 @@ pub struct ScanOutput {
     pub non_finite_detections: usize,
 }
 
+impl ScanOutput {
+    /// An output with nothing detected, coloured or mapped yet: the stages fill it in.
+    fn nothing_yet(stamp: crate::msgs::Time, has_scan: bool, camera_frame: &str) -> Self {
+        ScanOutput {
+            thinned_from: None,
+            stamp,
+            has_scan,
+            detected_scans: 0,
+            detections_stamp: stamp,
+            detections: Vec::new(),
+            colored_xyz: Vec::new(),
+            colored_rgb: Vec::new(),
+            colored_frame: camera_frame.to_string(),
+            colorize_stats: ColorizeStats::default(),
+            non_finite_points: 0,
+            map_updated: false,
+            nbv: None,
+            fruit_points: HashMap::new(),
+            times: StageTimes::default(),
+            refine_detections: RefineStats::default(),
+            refine_map: RefineStats::default(),
+            merged_fruits: 0,
+            outside_crop_box: 0,
+            non_finite_detections: 0,
+        }
+    }
+}
+
 pub struct Perception {
     pub params: Params,
     colorizer: Colorizer,
@@ -382,26 +410,11 @@ impl Perception {
         self.scans += 1;
 
         let mut out = ScanOutput {
-            thinned_from: None,
-            stamp,
-            has_scan: true,
-            detected_scans: 0,
-            detections_stamp: stamp,
-            detections: Vec::new(),
-            colored_xyz: Vec::new(),
             colored_rgb: colored.rgb.clone(),
-            colored_frame: self.params.frames.camera.clone(),
             colorize_stats,
             non_finite_points: cloud_stats.non_finite,
-            map_updated: false,
-            nbv: None,
-            fruit_points: HashMap::new(),
             times,
-            refine_detections: RefineStats::default(),
-            refine_map: RefineStats::default(),
-            merged_fruits: 0,
-            outside_crop_box: 0,
-            non_finite_detections: 0,
+            ..ScanOutput::nothing_yet(stamp, true, &self.params.frames.camera)
         };
         match (&scan.pose, self.params.colorize.output_frame.as_str()) {
             (Some(pose), "base") => {
@@ -430,28 +443,7 @@ impl Perception {
     pub fn flush(&mut self) -> Option<Result<ScanOutput, String>> {
         let window = self.window.take()?;
         let started = Instant::now();
-        let mut out = ScanOutput {
-            thinned_from: None,
-            stamp: window.last_stamp,
-            has_scan: false,
-            detected_scans: 0,
-            detections_stamp: window.last_stamp,
-            detections: Vec::new(),
-            colored_xyz: Vec::new(),
-            colored_rgb: Vec::new(),
-            colored_frame: self.params.frames.camera.clone(),
-            colorize_stats: ColorizeStats::default(),
-            non_finite_points: 0,
-            map_updated: false,
-            nbv: None,
-            fruit_points: HashMap::new(),
-            times: StageTimes::default(),
-            refine_detections: RefineStats::default(),
-            refine_map: RefineStats::default(),
-            merged_fruits: 0,
-            outside_crop_box: 0,
-            non_finite_detections: 0,
-        };
+        let mut out = ScanOutput::nothing_yet(window.last_stamp, false, &self.params.frames.camera);
         Some(self.detect_window(window, &mut out).map(|()| {
             out.times.total = ms(started);
             out
