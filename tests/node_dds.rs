@@ -407,3 +407,91 @@ fn every_parameter_is_declared_on_the_parameter_services() {
     }
     eprintln!("{} parameters listed by /ff3d/list_parameters", names.len());
 }
+
+/// With `detect.accumulate_scans` the open window's scans are not lost when the node stops:
+/// three scans from one pose wait in a window of ten, and SIGINT publishes their detections,
+/// the same as the pipeline in-process gives at its flush (as replay does at a bag's end).
+#[test]
+fn the_open_window_is_detected_and_published_at_shutdown() {
+    if !in_private_netns("the_open_window_is_detected_and_published_at_shutdown") {
+        return;
+    }
+    use ff3d::node::core::{Input, InputStage, Perception};
+    let d = common::demo();
+    let node = spawn_node(&["-p", "detect.accumulate_scans:=10", "-p", "refine.enabled:=false", "-p", "node.diagnostics_period_s:=0.5"]);
+    let mut peer = Peer::new("shutdown_peer");
+    let qos = input_qos();
+    let p_cloud = peer.publisher::<PointCloud2>("/livox/lidar", qos.clone());
+    let p_image = peer.publisher::<Image>("/camera/color/image_raw", qos.clone());
+    let p_info = peer.publisher::<CameraInfo>("/camera/color/camera_info", qos.clone());
+    let p_pose = peer.publisher::<PoseStamped>("/camera_pose", qos.clone());
+    let tfq = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
+    let p_tf = peer.publisher::<TFMessage>("/tf_static", tfq);
+    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+    let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
+    std::thread::sleep(Duration::from_secs(3));
+    p_info.publish(d.info.clone()).unwrap();
+    p_tf.publish(d.tf.clone()).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+
+    // The same scan three times, one pose: one window, not full.
+    let stamps: Vec<Time> = (1..=3).map(|k| Time { sec: 1_800_000_000 + k, nanosec: 0 }).collect();
+    let scan = |t: Time| {
+        (
+            restamp(d.poses[0].clone(), |m| &mut m.header, t),
+            restamp(d.images[0].clone(), |m| &mut m.header, t),
+            restamp(d.clouds[0].clone(), |m| &mut m.header, t),
+        )
+    };
+    for t in &stamps {
+        let (pose, image, cloud) = scan(*t);
+        p_pose.publish(pose).unwrap();
+        p_image.publish(image).unwrap();
+        p_cloud.publish(cloud).unwrap();
+        std::thread::sleep(Duration::from_millis(300));
+    }
+
+    // What the pipeline gives for them in-process, with the node's parameters.
+    let mut params = ff3d::params::Params::default();
+    params.detect.accumulate_scans = 10;
+    params.refine.enabled = false;
+    let mut inputs = InputStage::new(&params).unwrap();
+    let mut perception = Perception::new(&params).unwrap();
+    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
+    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
+    for t in &stamps {
+        let (pose, image, cloud) = scan(*t);
+        scans.extend(inputs.push(Input::Pose(pose)));
+        scans.extend(inputs.push(Input::Image(image)));
+        scans.extend(inputs.push(Input::Cloud(cloud)));
+    }
+    scans.extend(inputs.flush());
+    assert_eq!(scans.len(), 3);
+    for s in &scans {
+        assert_eq!(perception.process(s).unwrap().detected_scans, 0, "a window of ten is not full after three scans");
+    }
+    let flushed = perception.flush().expect("an open window").unwrap();
+    assert_eq!(flushed.detected_scans, 3);
+    let expected = ff3d::node::convert::output_messages(&perception, &flushed).detections.expect("detections of the window");
+    assert!(!expected.detections.is_empty());
+
+    // The node holds the three scans, detecting none of them yet.
+    let until = Instant::now() + Duration::from_secs(60);
+    let mut awaiting = None;
+    while Instant::now() < until && awaiting != Some(3.0) {
+        if let Some(m) = next(&s_diag, Duration::from_millis(500)) {
+            awaiting = diag_value(&m, "scans_awaiting_detection");
+        }
+    }
+    assert_eq!(awaiting, Some(3.0), "the node did not report three scans awaiting detection");
+    assert!(next(&s_det, Duration::from_millis(500)).is_none(), "detections before the window was full");
+
+    // Read while the node stops: its last samples must be taken before its writer goes.
+    let stopping = std::thread::spawn(move || stop(node));
+    let got = next(&s_det, Duration::from_secs(10));
+    let log = stopping.join().unwrap();
+    let got = got.unwrap_or_else(|| panic!("no detections published at shutdown\n{log}"));
+    assert_eq!(got.header.stamp, stamps[2], "the window's detections are stamped with its last scan");
+    assert_eq!(serde_json::to_value(&got).unwrap(), serde_json::to_value(&expected).unwrap(), "the node's shutdown detections differ from the pipeline's flush");
+    assert!(log.contains("at shutdown 3 scans of the open window detected"), "{log}");
+}

@@ -18,7 +18,7 @@ use crate::msgs::{self, RosMessage};
 use crate::params::{ParamValue, Params};
 
 use super::convert::{diagnostics_msg, output_messages};
-use super::core::{Input, InputStage, Perception, ScanInput, StageTimes};
+use super::core::{Input, InputStage, Perception, ScanInput, ScanOutput, StageTimes};
 
 /// What the standard ROS 2 command-line arguments asked for.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -221,6 +221,8 @@ fn spawn_spinner(node: &mut Node, stop: Arc<AtomicBool>) -> Result<std::thread::
 #[derive(Debug, Default, Clone, serde::Serialize)]
 struct Figures {
     scans_processed: u64,
+    /// Detections made: one a scan, or one a window of `detect.accumulate_scans` scans.
+    detector_runs: u64,
     scans_failed: u64,
     /// Clouds thinned to detect.max_points.
     thinned: u64,
@@ -233,6 +235,10 @@ struct Figures {
     last: StageTimes,
     max_total_ms: f64,
 }
+
+/// How long the node stays up after publishing its last window's outputs at shutdown: the
+/// reliable writers' send and first repair round on a local network.
+const SHUTDOWN_LINGER: Duration = Duration::from_millis(500);
 
 /// Runs the node until SIGINT/SIGTERM (or `stop`).
 pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBool>) -> Result<()> {
@@ -299,50 +305,60 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     let log = Arc::new(Mutex::new(RateLog { interval: Duration::from_secs_f64(params.node.log_interval_s), last: HashMap::new() }));
 
     // Worker: the slow part, behind the queue, so DDS reading never waits for the detector.
+    // At shutdown it detects the open window (`detect.accumulate_scans`), as `ff3d replay`
+    // does at a bag's end, and returns what it left: (window scans detected, queued scans).
     let worker = {
         let (queue, figures, failures, log, stop) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone());
         std::thread::spawn(move || {
+            let handle = |result: Result<ScanOutput, String>, perception: &Perception| match result {
+                Ok(out) => {
+                    let m = output_messages(perception, &out);
+                    let mut errs = Vec::new();
+                    if let Some(d) = m.detections {
+                        errs.push(pub_det.publish(d).err().map(|e| format!("detections: {e:?}")));
+                    }
+                    if let Some(c) = m.colored {
+                        errs.push(pub_cloud.publish(c).err().map(|e| format!("colored_points: {e:?}")));
+                    }
+                    if let Some(f) = m.fruits {
+                        errs.push(pub_fruits.publish(f).err().map(|e| format!("fruits: {e:?}")));
+                    }
+                    if let Some(mk) = m.markers {
+                        errs.push(pub_markers.publish(mk).err().map(|e| format!("markers: {e:?}")));
+                    }
+                    if let (Some(g), Some(n)) = (m.nbv_goal, m.nbv) {
+                        errs.push(pub_goal.publish(g).err().map(|e| format!("nbv_goal: {e:?}")));
+                        errs.push(pub_nbv.publish(n).err().map(|e| format!("nbv: {e:?}")));
+                    }
+                    for e in errs.into_iter().flatten() {
+                        log.lock().expect("log lock").warn("publish", &format!("publishing {e}"));
+                    }
+                    let mut f = figures.lock().expect("figures lock");
+                    f.scans_processed += u64::from(out.has_scan);
+                    f.detector_runs += u64::from(out.detected_scans > 0);
+                    f.thinned += u64::from(out.thinned_from.is_some());
+                    f.outside_crop_box += out.outside_crop_box as u64;
+                    f.non_finite_detections += out.non_finite_detections as u64;
+                    f.awaiting_detection = perception.scans_awaiting_detection();
+                    f.last = out.times;
+                    f.max_total_ms = f.max_total_ms.max(out.times.total);
+                }
+                Err(e) => {
+                    log.lock().expect("log lock").warn(&e, &format!("scan skipped: {e}"));
+                    *failures.lock().expect("failures lock").entry(e).or_default() += 1;
+                    figures.lock().expect("figures lock").scans_failed += 1;
+                }
+            };
             while !stop.load(Ordering::Relaxed) {
                 let Some(scan) = queue.pop(Duration::from_millis(100)) else { continue };
-                match perception.process(&scan) {
-                    Ok(out) => {
-                        let m = output_messages(&perception, &out);
-                        let mut errs = Vec::new();
-                        if let Some(d) = m.detections {
-                            errs.push(pub_det.publish(d).err().map(|e| format!("detections: {e:?}")));
-                        }
-                        if let Some(c) = m.colored {
-                            errs.push(pub_cloud.publish(c).err().map(|e| format!("colored_points: {e:?}")));
-                        }
-                        if let Some(f) = m.fruits {
-                            errs.push(pub_fruits.publish(f).err().map(|e| format!("fruits: {e:?}")));
-                        }
-                        if let Some(mk) = m.markers {
-                            errs.push(pub_markers.publish(mk).err().map(|e| format!("markers: {e:?}")));
-                        }
-                        if let (Some(g), Some(n)) = (m.nbv_goal, m.nbv) {
-                            errs.push(pub_goal.publish(g).err().map(|e| format!("nbv_goal: {e:?}")));
-                            errs.push(pub_nbv.publish(n).err().map(|e| format!("nbv: {e:?}")));
-                        }
-                        for e in errs.into_iter().flatten() {
-                            log.lock().expect("log lock").warn("publish", &format!("publishing {e}"));
-                        }
-                        let mut f = figures.lock().expect("figures lock");
-                        f.scans_processed += 1;
-                        f.thinned += u64::from(out.thinned_from.is_some());
-                        f.outside_crop_box += out.outside_crop_box as u64;
-                        f.non_finite_detections += out.non_finite_detections as u64;
-                        f.awaiting_detection = perception.scans_awaiting_detection();
-                        f.last = out.times;
-                        f.max_total_ms = f.max_total_ms.max(out.times.total);
-                    }
-                    Err(e) => {
-                        log.lock().expect("log lock").warn(&e, &format!("scan skipped: {e}"));
-                        *failures.lock().expect("failures lock").entry(e).or_default() += 1;
-                        figures.lock().expect("figures lock").scans_failed += 1;
-                    }
-                }
+                let result = perception.process(&scan);
+                handle(result, &perception);
             }
+            let window = perception.scans_awaiting_detection();
+            if let Some(result) = perception.flush() {
+                handle(result, &perception);
+            }
+            (window, queue.len())
         })
     };
 
@@ -419,9 +435,20 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
             std::thread::sleep(Duration::from_millis(1));
         }
     }
-    worker.join().ok();
+    let (window, queued) = worker.join().unwrap_or((0, 0));
+    if window > 0 {
+        // Reliable readers get the last window's outputs before the participant goes.
+        std::thread::sleep(SHUTDOWN_LINGER);
+    }
     spin_thread.join().ok();
-    eprintln!("[INFO] [ff3d]: stopped");
+    let f = figures.lock().expect("figures lock").clone();
+    let failed: u64 = failures.lock().expect("failures lock").values().sum();
+    eprintln!(
+        "[INFO] [ff3d]: stopped after {} scans ({} detector runs, {failed} scans failed); at shutdown {window} scans of the open window detected, {queued} queued scans and {} clouds waiting for their image or pose not processed",
+        f.scans_processed,
+        f.detector_runs,
+        inputs.pending()
+    );
     Ok(())
 }
 
