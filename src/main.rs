@@ -370,12 +370,39 @@ fn load_params(global: &GlobalArgs) -> Result<Params> {
 
 mod cli_pipeline;
 
-/// A flag set by SIGINT or SIGTERM.
+/// A flag set by SIGINT or SIGTERM; a second one ends the process at once. Call it before
+/// any thread starts: the two signals are blocked in this thread, and so in every thread
+/// started after it, and taken by one thread of their own. A signal handled on a DDS
+/// event-loop thread would interrupt its epoll_wait, and RustDDS ends the loop on that error,
+/// so nothing published after it (the node's last window at shutdown) would be sent.
 fn stop_on_signal() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone()).context("installing the signal handler")?;
-    }
+    use std::sync::atomic::{AtomicBool, Ordering};
+    // SAFETY: plain libc calls on a local, initialised signal set.
+    let set = unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGINT);
+        libc::sigaddset(&mut set, libc::SIGTERM);
+        let rc = libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+        if rc != 0 {
+            bail!("blocking SIGINT and SIGTERM: {}", std::io::Error::from_raw_os_error(rc));
+        }
+        set
+    };
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || loop {
+            let mut sig = 0;
+            // SAFETY: `set` is initialised and `sig` a valid out-pointer.
+            if unsafe { libc::sigwait(&set, &mut sig) } == 0 {
+                if flag.swap(true, Ordering::Relaxed) {
+                    std::process::exit(128 + sig);
+                }
+            }
+        })
+        .context("starting the signal thread")?;
     Ok(stop)
 }
 

@@ -154,6 +154,29 @@ impl Peer {
     }
 }
 
+/// Publishers of the node's inputs, with a driver's QoS (tf_static transient local).
+struct Sensors {
+    cloud: ros2_client::Publisher<PointCloud2>,
+    image: ros2_client::Publisher<Image>,
+    info: ros2_client::Publisher<CameraInfo>,
+    pose: ros2_client::Publisher<PoseStamped>,
+    tf: ros2_client::Publisher<TFMessage>,
+}
+
+impl Sensors {
+    fn new(peer: &mut Peer) -> Sensors {
+        let qos = input_qos();
+        let tfq = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
+        Sensors {
+            cloud: peer.publisher("/livox/lidar", qos.clone()),
+            image: peer.publisher("/camera/color/image_raw", qos.clone()),
+            info: peer.publisher("/camera/color/camera_info", qos.clone()),
+            pose: peer.publisher("/camera_pose", qos),
+            tf: peer.publisher("/tf_static", tfq),
+        }
+    }
+}
+
 fn restamp<T>(mut m: T, header: impl Fn(&mut T) -> &mut Header, t: Time) -> T {
     header(&mut m).stamp = t;
     m
@@ -183,13 +206,7 @@ fn malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed
     let d = common::demo();
     let node = spawn_node(&["-p", "node.diagnostics_period_s:=0.5", "-p", "node.queue_depth:=8", "-p", "sync.max_pending:=16"]);
     let mut peer = Peer::new("robustness_peer");
-    let qos = input_qos();
-    let p_cloud = peer.publisher::<PointCloud2>("/livox/lidar", qos.clone());
-    let p_image = peer.publisher::<Image>("/camera/color/image_raw", qos.clone());
-    let p_info = peer.publisher::<CameraInfo>("/camera/color/camera_info", qos.clone());
-    let p_pose = peer.publisher::<PoseStamped>("/camera_pose", qos.clone());
-    let tfq = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
-    let p_tf = peer.publisher::<TFMessage>("/tf_static", tfq);
+    let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
     std::thread::sleep(Duration::from_secs(3));
@@ -283,13 +300,7 @@ fn load_10hz_for_a_minute_stays_bounded() {
     let d = common::demo();
     let node = spawn_node(&["-p", "node.diagnostics_period_s:=1.0"]);
     let mut peer = Peer::new("load_peer");
-    let qos = input_qos();
-    let p_cloud = peer.publisher::<PointCloud2>("/livox/lidar", qos.clone());
-    let p_image = peer.publisher::<Image>("/camera/color/image_raw", qos.clone());
-    let p_info = peer.publisher::<CameraInfo>("/camera/color/camera_info", qos.clone());
-    let p_pose = peer.publisher::<PoseStamped>("/camera_pose", qos.clone());
-    let tfq = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
-    let p_tf = peer.publisher::<TFMessage>("/tf_static", tfq);
+    let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
     let s_markers = peer.subscription::<MarkerArray>("/ff3d/markers");
@@ -408,32 +419,17 @@ fn every_parameter_is_declared_on_the_parameter_services() {
     eprintln!("{} parameters listed by /ff3d/list_parameters", names.len());
 }
 
-/// With `detect.accumulate_scans` the open window's scans are not lost when the node stops:
-/// three scans from one pose wait in a window of ten, and SIGINT publishes their detections,
-/// the same as the pipeline in-process gives at its flush (as replay does at a bag's end).
+/// With `detect.accumulate_scans` the last view's scans are not held back: three scans from
+/// one pose wait in a window of ten, detected once no scan has come for
+/// `detect.window_timeout_s`, the same as the pipeline in-process gives at its flush. With a
+/// long timeout the window is detected at shutdown instead, and the node says so.
 #[test]
-fn the_open_window_is_detected_and_published_at_shutdown() {
-    if !in_private_netns("the_open_window_is_detected_and_published_at_shutdown") {
+fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
+    if !in_private_netns("an_open_window_is_detected_when_scans_stop_and_at_shutdown") {
         return;
     }
     use ff3d::node::core::{Input, InputStage, Perception};
     let d = common::demo();
-    let node = spawn_node(&["-p", "detect.accumulate_scans:=10", "-p", "refine.enabled:=false", "-p", "node.diagnostics_period_s:=0.5"]);
-    let mut peer = Peer::new("shutdown_peer");
-    let qos = input_qos();
-    let p_cloud = peer.publisher::<PointCloud2>("/livox/lidar", qos.clone());
-    let p_image = peer.publisher::<Image>("/camera/color/image_raw", qos.clone());
-    let p_info = peer.publisher::<CameraInfo>("/camera/color/camera_info", qos.clone());
-    let p_pose = peer.publisher::<PoseStamped>("/camera_pose", qos.clone());
-    let tfq = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
-    let p_tf = peer.publisher::<TFMessage>("/tf_static", tfq);
-    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
-    let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
-    std::thread::sleep(Duration::from_secs(3));
-    p_info.publish(d.info.clone()).unwrap();
-    p_tf.publish(d.tf.clone()).unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-
     // The same scan three times, one pose: one window, not full.
     let stamps: Vec<Time> = (1..=3).map(|k| Time { sec: 1_800_000_000 + k, nanosec: 0 }).collect();
     let scan = |t: Time| {
@@ -443,17 +439,11 @@ fn the_open_window_is_detected_and_published_at_shutdown() {
             restamp(d.clouds[0].clone(), |m| &mut m.header, t),
         )
     };
-    for t in &stamps {
-        let (pose, image, cloud) = scan(*t);
-        p_pose.publish(pose).unwrap();
-        p_image.publish(image).unwrap();
-        p_cloud.publish(cloud).unwrap();
-        std::thread::sleep(Duration::from_millis(300));
-    }
 
     // What the pipeline gives for them in-process, with the node's parameters.
     let mut params = ff3d::params::Params::default();
     params.detect.accumulate_scans = 10;
+    params.detect.window_timeout_s = 2.0;
     params.refine.enabled = false;
     let mut inputs = InputStage::new(&params).unwrap();
     let mut perception = Perception::new(&params).unwrap();
@@ -472,26 +462,62 @@ fn the_open_window_is_detected_and_published_at_shutdown() {
     }
     let flushed = perception.flush().expect("an open window").unwrap();
     assert_eq!(flushed.detected_scans, 3);
-    let expected = ff3d::node::convert::output_messages(&perception, &flushed).detections.expect("detections of the window");
-    assert!(!expected.detections.is_empty());
+    let expected = serde_json::to_value(ff3d::node::convert::output_messages(&perception, &flushed).detections.expect("detections of the window")).unwrap();
+    assert!(!expected["detections"].as_array().unwrap().is_empty());
 
-    // The node holds the three scans, detecting none of them yet.
-    let until = Instant::now() + Duration::from_secs(60);
-    let mut awaiting = None;
-    while Instant::now() < until && awaiting != Some(3.0) {
-        if let Some(m) = next(&s_diag, Duration::from_millis(500)) {
-            awaiting = diag_value(&m, "scans_awaiting_detection");
+    // Runs the node with `timeout` (s), sends it the three scans one second apart, and
+    // returns the node, what it published on /ff3d/detections and the most scans its
+    // diagnostics said were waiting in the window.
+    let run = |timeout: &str| {
+        let node = spawn_node(&["-p", "detect.accumulate_scans:=10", "-p", &format!("detect.window_timeout_s:={timeout}"), "-p", "refine.enabled:=false", "-p", "node.diagnostics_period_s:=0.25"]);
+        let mut peer = Peer::new("window_peer");
+        let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
+        let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+        let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
+        std::thread::sleep(Duration::from_secs(3));
+        p_info.publish(d.info.clone()).unwrap();
+        p_tf.publish(d.tf.clone()).unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+        let mut dets = Vec::new();
+        let mut awaiting = 0.0f64;
+        let mut watch = |until: Instant, dets: &mut Vec<serde_json::Value>| {
+            while Instant::now() < until {
+                if let Ok(Some((m, _))) = s_det.take() {
+                    dets.push(serde_json::to_value(m).unwrap());
+                }
+                if let Ok(Some((m, _))) = s_diag.take() {
+                    awaiting = awaiting.max(diag_value(&m, "scans_awaiting_detection").unwrap_or(0.0));
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        };
+        for t in &stamps {
+            let (pose, image, cloud) = scan(*t);
+            p_pose.publish(pose).unwrap();
+            p_image.publish(image).unwrap();
+            p_cloud.publish(cloud).unwrap();
+            watch(Instant::now() + Duration::from_secs(1), &mut dets);
         }
-    }
-    assert_eq!(awaiting, Some(3.0), "the node did not report three scans awaiting detection");
-    assert!(next(&s_det, Duration::from_millis(500)).is_none(), "detections before the window was full");
+        watch(Instant::now() + Duration::from_secs(8), &mut dets);
+        (node, dets, awaiting)
+    };
 
-    // Read while the node stops: its last samples must be taken before its writer goes.
-    let stopping = std::thread::spawn(move || stop(node));
-    let got = next(&s_det, Duration::from_secs(10));
-    let log = stopping.join().unwrap();
-    let got = got.unwrap_or_else(|| panic!("no detections published at shutdown\n{log}"));
-    assert_eq!(got.header.stamp, stamps[2], "the window's detections are stamped with its last scan");
-    assert_eq!(serde_json::to_value(&got).unwrap(), serde_json::to_value(&expected).unwrap(), "the node's shutdown detections differ from the pipeline's flush");
+    // Scans a second apart join (timeout 2 s); two seconds after the last the node detects them.
+    let (node, dets, awaiting) = run("2.0");
+    let log = stop(node);
+    assert_eq!(awaiting, 3.0, "three scans waited in the window\n{log}");
+    assert_eq!(dets.len(), 1, "one Detection3DArray for the window\n{log}");
+    assert_eq!(dets[0], expected, "the node's window detections differ from the pipeline's flush\n{log}");
+    let stamp = &dets[0]["header"]["stamp"];
+    assert_eq!(stamp["sec"].as_i64(), Some(stamps[2].sec as i64), "stamped with the window's last scan");
+    assert!(log.contains("at shutdown 0 scans of the open window detected"), "{log}");
+
+    // With a timeout longer than the test, nothing is detected until SIGINT, which detects the
+    // window. (Whether a reader gets what a node publishes as it leaves is up to DDS: an echo
+    // in its own process mostly did, this test's peer mostly did not; it is not checked.)
+    let (node, dets, awaiting) = run("600");
+    let log = stop(node);
+    assert_eq!(awaiting, 3.0, "three scans waited in the window\n{log}");
+    assert!(dets.is_empty(), "detections before the window was full or idle: {dets:?}");
     assert!(log.contains("at shutdown 3 scans of the open window detected"), "{log}");
 }

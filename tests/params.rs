@@ -51,6 +51,8 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("detect.grid_shifts:=3").contains("detect.grid_shifts"));
     assert!(bad("detect.accumulate_scans:=0").contains("detect.accumulate_scans"));
     assert!(bad("detect.accumulate_scans:=101").contains("detect.accumulate_scans"));
+    assert!(bad("detect.window_timeout_s:=0").contains("detect.window_timeout_s"));
+    assert!(bad("detect.window_timeout_s:=-1").contains("detect.window_timeout_s"));
     assert!(bad("refine.min_visible:=1.5").contains("refine.min_visible"));
     assert!(bad("refine.min_saturation:=-0.1").contains("refine.min_saturation"));
     assert!(bad("refine.uncoloured_fruit_prior:=1.5").contains("refine.uncoloured_fruit_prior"));

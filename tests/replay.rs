@@ -173,4 +173,8 @@ fn scans_from_one_pose_are_detected_together_with_accumulate_scans() {
     let r = replay(&bag, &dir.join("accumulate_end_out.mcap"), &[&plain[..], &["-p", "detect.accumulate_scans:=2"]].concat());
     assert_eq!((r["detector_runs"].as_u64(), r["scans_in_last_window"].as_u64()), (Some(2), Some(1)), "{r}");
     assert_eq!(r["detections_per_scan"].as_array().unwrap().len(), 2);
+    // Scans 0.5 s apart with `detect.window_timeout_s` 0.4: each comes too late to join the
+    // one before, as when the node detected the window in the pause between them.
+    let r = replay(&bag, &dir.join("accumulate_gap_out.mcap"), &[&plain[..], &["-p", "detect.accumulate_scans:=2", "-p", "detect.window_timeout_s:=0.4"]].concat());
+    assert_eq!((r["detector_runs"].as_u64(), r["scans_in_last_window"].as_u64()), (Some(3), Some(1)), "{r}");
 }

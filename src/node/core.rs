@@ -341,6 +341,8 @@ struct OpenWindow {
     extrinsic: Iso,
     camera: CameraModel,
     last_stamp: crate::msgs::Time,
+    /// When the last scan reached the node (its input stage).
+    last_received: Instant,
 }
 
 /// How far the camera may move between scans of one window (m, rad): a pose reading's jitter
@@ -354,8 +356,13 @@ fn same_pose(a: &Iso, b: &Iso) -> bool {
 
 impl OpenWindow {
     /// Whether `scan` was taken from the window's pose, with its extrinsic and camera (scans
-    /// without a pose join only a window without one: the sensor is taken to stand still).
-    fn joins(&self, scan: &ScanInput) -> bool {
+    /// without a pose join only a window without one: the sensor is taken to stand still),
+    /// and stamped within `timeout_s` of the window's last scan.
+    fn joins(&self, scan: &ScanInput, timeout_s: f64) -> bool {
+        let gap = scan.cloud.header.stamp.as_secs_f64() - self.last_stamp.as_secs_f64();
+        if gap.abs() > timeout_s {
+            return false;
+        }
         let pose = match (&self.pose, &scan.pose) {
             (Some(a), Some(b)) => same_pose(a, b),
             (None, None) => true,
@@ -423,13 +430,14 @@ impl Perception {
             }
             _ => out.colored_xyz = colored.xyz.clone(),
         }
-        if self.window.as_ref().is_some_and(|w| !w.joins(scan)) {
+        if self.window.as_ref().is_some_and(|w| !w.joins(scan, self.params.detect.window_timeout_s)) {
             let closed = self.window.take().expect("checked");
             self.detect_window(closed, &mut out)?;
         }
-        let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp });
+        let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp, last_received: scan.received });
         window.scans.add(&points.xyz, colored);
         window.last_stamp = stamp;
+        window.last_received = scan.received;
         if window.scans.scans >= self.params.detect.accumulate_scans as usize {
             let full = self.window.take().expect("just filled");
             self.detect_window(full, &mut out)?;
@@ -450,6 +458,16 @@ impl Perception {
         }))
     }
 
+    /// [`Perception::flush`] once no scan has joined the open window for
+    /// `detect.window_timeout_s`: the node calls it while it waits for scans.
+    pub fn flush_if_idle(&mut self) -> Option<Result<ScanOutput, String>> {
+        let idle = self.window.as_ref()?.last_received.elapsed().as_secs_f64();
+        if idle < self.params.detect.window_timeout_s {
+            return None;
+        }
+        self.flush()
+    }
+
     /// Scans waiting in the open window for their detection.
     pub fn scans_awaiting_detection(&self) -> usize {
         self.window.as_ref().map_or(0, |w| w.scans.scans)
@@ -457,7 +475,7 @@ impl Perception {
 
     /// Detect → refine → map, obstacles and NBV (with a pose) for one window of scans.
     fn detect_window(&mut self, window: OpenWindow, out: &mut ScanOutput) -> Result<(), String> {
-        let OpenWindow { scans, pose, extrinsic, camera, last_stamp } = window;
+        let OpenWindow { scans, pose, extrinsic, camera, last_stamp, .. } = window;
         let n_scans = scans.scans;
         let (lidar, colored) = (scans.lidar, scans.colored);
         let t = Instant::now();

@@ -297,7 +297,10 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     }
 
     // The spinner (discovery, parameter services, rosout) on its own executor thread.
-    let spin_thread = spawn_spinner(&mut node, stop.clone())?;
+    // The spinner outlives the worker: at shutdown the node stays whole while its last
+    // window's outputs go out.
+    let spin_stop = Arc::new(AtomicBool::new(false));
+    let spin_thread = spawn_spinner(&mut node, spin_stop.clone())?;
 
     let queue: Arc<LatestQueue<ScanInput>> = Arc::new(LatestQueue::new(params.node.queue_depth as usize));
     let figures = Arc::new(Mutex::new(Figures::default()));
@@ -350,7 +353,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 }
             };
             while !stop.load(Ordering::Relaxed) {
-                let Some(scan) = queue.pop(Duration::from_millis(100)) else { continue };
+                let Some(scan) = queue.pop(Duration::from_millis(100)) else {
+                    if let Some(result) = perception.flush_if_idle() {
+                        handle(result, &perception);
+                    }
+                    continue;
+                };
                 let result = perception.process(&scan);
                 handle(result, &perception);
             }
@@ -440,6 +448,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
         // Reliable readers get the last window's outputs before the participant goes.
         std::thread::sleep(SHUTDOWN_LINGER);
     }
+    spin_stop.store(true, Ordering::Relaxed);
     spin_thread.join().ok();
     let f = figures.lock().expect("figures lock").clone();
     let failed: u64 = failures.lock().expect("failures lock").values().sum();
