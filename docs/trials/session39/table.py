@@ -1,0 +1,86 @@
+#!/usr/bin/env python3
+"""The README's two tables of the trials, from the trial JSONs in the repo.
+
+    python3 docs/trials/session39/table.py
+
+Table 2 is the current code only: session 35's (9a81765), which session 36's build (fa7de41),
+session 37's and session 38's (4b72886) run unchanged unless `map.crop_box_m` is set or
+`detect.accumulate_scans` is above 1 (session 38: scene 7000 came out as session 37's run). Its rows pool runs of sessions
+35, 36 and 37 (session 37 reran seed 8000's ten-scan sweep and, of the rows still on session
+33's build, the five-scan NBV on seeds 7000 and 8000; `run.sh`). Session 37 ran on a 2-core AMD EPYC
+VM, sessions 35 and 36 on another machine: the same scene's trial with the same code is not
+bit-identical across them (scene 7000's second view 4 nm apart), so a paired row that spans
+them carries that noise too. Session 38 (the same AMD EPYC machine as 37) added one run: NBV
+with `detect.accumulate_scans` 5 and `map.min_observations` 2 on seeds 7000 and 8000, paired against
+session 35's run of every scan alone. Session 39 (the same machine) added seed 9000 to the
+five-scan NBV (`run.sh`), so that row and the two pairs on it are 90 scenes.
+
+The second table holds the older builds' rows the README's bullets still cite."""
+import os, sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from trialtable import files, load, paired, row  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+TRIALS = os.path.join(HERE, "..")
+S33, S34, S35, S36, S37, S38 = (os.path.join(TRIALS, f"session{n}") for n in (33, 34, 35, 36, 37, 38))
+ALL, TWO = (7000, 8000, 9000), (7000, 8000)
+
+ten = {
+    "nbv": load(files(S35, "nbv_s{seed}_scans10.json", ALL)),
+    "random": load(files(S35, "random_s{seed}_scans10.json", ALL)),
+    "sweep": load(files(S36, "sweep_s{seed}_scans10.json", (7000, 9000)) + files(S37, "sweep_s{seed}_scans10.json", (8000,))),
+    "nbv_box": load(files(S36, "nbv_s{seed}_crop.json", ALL)),
+    "nbv_obs3": load(files(S36, "nbv_s{seed}_mo3.json", TWO)),
+}
+# The random view's poses do not depend on the map: with the box only the scenes whose map had
+# a fruit outside it change, and those (and two controls) were rerun (session 36).
+crop = os.path.join(S36, "random_crop")
+ten["random_box"] = dict(ten["random"])
+ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(crop)) if f.endswith(".json")]))
+five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(HERE, "nbv_s{seed}_scans5.json", (9000,)))}
+ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO))
+old = {
+    "nbv10": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
+    "random10": load(files(S34, "random_s{seed}_scans10.json", ALL)),
+    "nbv5": load(files(S33, "nbv_s{seed}_confnb.json", ALL)),
+    "sweep5": load(files(S33, "sweep_s{seed}_confnb.json", TWO)),
+}
+
+HEAD = ("| scans a pose, `map.min_observations` | planner | scenes | centre error | diameter error | apples found | false positives per trial |\n"
+        "| --- | --- | --- | --- | --- | --- | --- |")
+print(HEAD)
+row("10, 5", "**NBV**", ten["nbv"])
+row("", "random view", ten["random"])
+paired("", "NBV − random, paired", ten["nbv"], ten["random"])
+row("", "fixed sweep", ten["sweep"])
+paired("", "NBV − sweep, paired", ten["nbv"], ten["sweep"])
+row("10, 5, crop box", "**NBV**", ten["nbv_box"])
+paired("", "NBV, with the box − without, paired", ten["nbv_box"], ten["nbv"])
+row("", "random view", ten["random_box"])
+paired("", "NBV − random, paired, both with the box", ten["nbv_box"], ten["random_box"])
+row("10, 3", "NBV", ten["nbv_obs3"])
+paired("10, 3 against 10, 5", "NBV, paired", ten["nbv_obs3"], ten["nbv"])
+row("5, 3", "NBV", five["nbv"])
+paired("10, 5 against 5, 3", "NBV, paired", ten["nbv"], five["nbv"])
+row("10, 2, `detect.accumulate_scans` 5", "NBV", ten["nbv_acc5"])
+paired("the same against 10, 5", "NBV, paired", ten["nbv_acc5"], ten["nbv"])
+paired("the same against 10, 3", "NBV, paired", ten["nbv_acc5"], ten["nbv_obs3"])
+print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
+
+print()
+print(HEAD.replace("| planner |", "| planner (build) |"))
+row("10, 5", "NBV (session 33's build, d0b4d8f)", old["nbv10"])
+paired("", "NBV, current − d0b4d8f, paired", ten["nbv"], old["nbv10"])
+row("", "random view (d0b4d8f)", old["random10"])
+paired("", "NBV − random, paired (d0b4d8f)", old["nbv10"], old["random10"])
+paired("", "random view, current − d0b4d8f, paired (the same views in every scene)", ten["random"], old["random10"])
+row("5, 3", "NBV (d0b4d8f)", old["nbv5"])
+paired("", "NBV, current − d0b4d8f, paired", five["nbv"], old["nbv5"])
+row("", "fixed sweep (d0b4d8f)", old["sweep5"])
+paired("", "NBV − sweep, paired (d0b4d8f)", old["nbv5"], old["sweep5"])
+# Rows whose runs predate docs/trials/session33 (figures from the README of their session).
+print("""| 5, 3 | random view (session 27's build; session 28) | 90 | 4.55 ± 0.23 mm | 3.08 ± 0.17 mm | 83.2 ± 1.4 % | 0.60 |
+| | NBV − random, paired (session 27's build) | 90 | −1.07 ± 0.24 mm (65 of 90) | −0.49 ± 0.17 mm | +5.9 ± 1.4 points | −0.48 |
+| 1, 1 (the paper's protocol, every default) | NBV / random view / fixed sweep (session 27's build) | 30 (7000) | 4.52 / 6.03 / 6.07 mm | 3.50 / 4.39 / 4.40 mm | 82.6 / 77.4 / 80.0 % | 0.47 / 1.40 / 0.87 |
+| 5, 3 | `true_view`: the best views by the scene's true geometry, an upper bound for any planner (session 27's build; session 30) | 90 | 2.89 ± 0.16 mm | 2.48 ± 0.14 mm | 90.5 ± 1.0 % | 0.22 |""")
