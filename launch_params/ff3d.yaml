@@ -45,7 +45,7 @@ ff3d:
       pre_nms: 1000                         # candidates kept per head level before NMS
       grid_shifts: 2                        # test-time grid shifts: passes over each scan (1, 2, 4 or 8), the points shifted by half the finest head spacing, boxes fused; N passes cost N times the latency
       accumulate_scans: 1                   # scans from one camera pose detected together: the detector runs once per this many consecutive scans (sooner when the camera moves) on their merged cloud; 1 detects every scan alone
-      window_timeout_s: 1.0                 # an open window is detected once no scan has joined it for this long (s): by the clock in the node, by the scans' stamps in replay
+      window_timeout_s: 1.0                 # an open window is detected once no scan has joined it for this long (s); a scan stamped more than this after the window's last starts a new one
       max_points: 1000000                   # clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory)
     refine:
       enabled: true                         # fit a sphere to the Lidar returns through and around each detection and each map fruit (all views that detected it); the fit replaces the network's centre and diameter where some view saw the fruit whole enough

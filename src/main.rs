@@ -396,10 +396,14 @@ fn stop_on_signal() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
         .spawn(move || loop {
             let mut sig = 0;
             // SAFETY: `set` is initialised and `sig` a valid out-pointer.
-            if unsafe { libc::sigwait(&set, &mut sig) } == 0 {
-                if flag.swap(true, Ordering::Relaxed) {
-                    std::process::exit(128 + sig);
-                }
+            if unsafe { libc::sigwait(&set, &mut sig) } != 0 {
+                eprintln!("warning: waiting for signals failed; SIGINT/SIGTERM will not stop ff3d");
+                break;
+            }
+            if flag.swap(true, Ordering::Relaxed) {
+                // _exit: no atexit handlers or static destructors (Mesa's) under running threads.
+                // SAFETY: ends the process; nothing after it runs.
+                unsafe { libc::_exit(128 + sig) };
             }
         })
         .context("starting the signal thread")?;

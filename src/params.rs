@@ -236,7 +236,7 @@ params! {
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
         accumulate_scans: u32 = 1, "Scans from one camera pose merged for each detection: the detector runs once per this many consecutive scans (or fewer, when the camera moves) on their merged coloured cloud; 1 detects every scan alone.";
-        window_timeout_s: f64 = 1.0, "An open window of detect.accumulate_scans scans is detected once no scan has joined it for this long (s): the node detects it after this much time without a scan, and a scan stamped more than this after the window's last starts a new one (so replay makes the same windows), so the last view's scans are not held back.";
+        window_timeout_s: f64 = 1.0, "An open window of detect.accumulate_scans scans is detected once no scan has joined it for this long (s), so the last view's scans are not held back: the node detects it after this much time without a scan, and a scan stamped more than this after the window's last (or before it) starts a new one, in the node and in replay alike.";
         grid_shifts: u32 = 2, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency (2: held-out AP@0.5 +0.07 at 2x).";
         max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
     }

@@ -54,7 +54,8 @@ fn spawn_node(extra: &[&str]) -> Child {
 /// SIGINT, as a launch file stops a node; returns its stderr.
 fn stop(mut child: Child) -> String {
     let _ = Command::new("kill").args(["-INT", &child.id().to_string()]).status();
-    let deadline = Instant::now() + Duration::from_secs(10);
+    // A node may detect its open window before it stops (detect.accumulate_scans).
+    let deadline = Instant::now() + Duration::from_secs(30);
     while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -444,6 +445,7 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
     let mut params = ff3d::params::Params::default();
     params.detect.accumulate_scans = 10;
     params.detect.window_timeout_s = 2.0;
+    params.detect.grid_shifts = 1;
     params.refine.enabled = false;
     let mut inputs = InputStage::new(&params).unwrap();
     let mut perception = Perception::new(&params).unwrap();
@@ -451,6 +453,7 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
     scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
     for t in &stamps {
         let (pose, image, cloud) = scan(*t);
+        scans.extend(inputs.push(Input::CameraInfo(d.info.clone())));
         scans.extend(inputs.push(Input::Pose(pose)));
         scans.extend(inputs.push(Input::Image(image)));
         scans.extend(inputs.push(Input::Cloud(cloud)));
@@ -465,11 +468,12 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
     let expected = serde_json::to_value(ff3d::node::convert::output_messages(&perception, &flushed).detections.expect("detections of the window")).unwrap();
     assert!(!expected["detections"].as_array().unwrap().is_empty());
 
-    // Runs the node with `timeout` (s), sends it the three scans one second apart, and
-    // returns the node, what it published on /ff3d/detections and the most scans its
-    // diagnostics said were waiting in the window.
-    let run = |timeout: &str| {
-        let node = spawn_node(&["-p", "detect.accumulate_scans:=10", "-p", &format!("detect.window_timeout_s:={timeout}"), "-p", "refine.enabled:=false", "-p", "node.diagnostics_period_s:=0.25"]);
+    // Runs the node with `timeout` (s), sends it the three scans one second apart (CameraInfo
+    // with each, as a camera driver does), and returns the node, what it published on
+    // /ff3d/detections within `wait` of the last scan (and 2 s after the first of them), and
+    // the most scans its diagnostics said were waiting in the window.
+    let run = |timeout: &str, wait: Duration| {
+        let node = spawn_node(&["-p", "detect.accumulate_scans:=10", "-p", &format!("detect.window_timeout_s:={timeout}"), "-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false", "-p", "node.diagnostics_period_s:=0.25"]);
         let mut peer = Peer::new("window_peer");
         let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
         let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
@@ -480,10 +484,11 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
         std::thread::sleep(Duration::from_millis(500));
         let mut dets = Vec::new();
         let mut awaiting = 0.0f64;
-        let mut watch = |until: Instant, dets: &mut Vec<serde_json::Value>| {
+        let mut watch = |mut until: Instant, dets: &mut Vec<serde_json::Value>| {
             while Instant::now() < until {
                 if let Ok(Some((m, _))) = s_det.take() {
                     dets.push(serde_json::to_value(m).unwrap());
+                    until = until.min(Instant::now() + Duration::from_secs(2));
                 }
                 if let Ok(Some((m, _))) = s_diag.take() {
                     awaiting = awaiting.max(diag_value(&m, "scans_awaiting_detection").unwrap_or(0.0));
@@ -493,17 +498,18 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
         };
         for t in &stamps {
             let (pose, image, cloud) = scan(*t);
+            p_info.publish(d.info.clone()).unwrap();
             p_pose.publish(pose).unwrap();
             p_image.publish(image).unwrap();
             p_cloud.publish(cloud).unwrap();
             watch(Instant::now() + Duration::from_secs(1), &mut dets);
         }
-        watch(Instant::now() + Duration::from_secs(8), &mut dets);
+        watch(Instant::now() + wait, &mut dets);
         (node, dets, awaiting)
     };
 
     // Scans a second apart join (timeout 2 s); two seconds after the last the node detects them.
-    let (node, dets, awaiting) = run("2.0");
+    let (node, dets, awaiting) = run("2.0", Duration::from_secs(60));
     let log = stop(node);
     assert_eq!(awaiting, 3.0, "three scans waited in the window\n{log}");
     assert_eq!(dets.len(), 1, "one Detection3DArray for the window\n{log}");
@@ -515,7 +521,7 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
     // With a timeout longer than the test, nothing is detected until SIGINT, which detects the
     // window. (Whether a reader gets what a node publishes as it leaves is up to DDS: an echo
     // in its own process mostly did, this test's peer mostly did not; it is not checked.)
-    let (node, dets, awaiting) = run("600");
+    let (node, dets, awaiting) = run("600", Duration::from_secs(4));
     let log = stop(node);
     assert_eq!(awaiting, 3.0, "three scans waited in the window\n{log}");
     assert!(dets.is_empty(), "detections before the window was full or idle: {dets:?}");

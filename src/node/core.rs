@@ -341,8 +341,8 @@ struct OpenWindow {
     extrinsic: Iso,
     camera: CameraModel,
     last_stamp: crate::msgs::Time,
-    /// When the last scan reached the node (its input stage).
-    last_received: Instant,
+    /// When the last scan joined (the idle time of [`Perception::flush_if_idle`]).
+    last_joined: Instant,
 }
 
 /// How far the camera may move between scans of one window (m, rad): a pose reading's jitter
@@ -357,10 +357,11 @@ fn same_pose(a: &Iso, b: &Iso) -> bool {
 impl OpenWindow {
     /// Whether `scan` was taken from the window's pose, with its extrinsic and camera (scans
     /// without a pose join only a window without one: the sensor is taken to stand still),
-    /// and stamped within `timeout_s` of the window's last scan.
+    /// and stamped after the window's last scan by at most `timeout_s` (an earlier stamp, as
+    /// after a time reset, starts a new window).
     fn joins(&self, scan: &ScanInput, timeout_s: f64) -> bool {
         let gap = scan.cloud.header.stamp.as_secs_f64() - self.last_stamp.as_secs_f64();
-        if gap.abs() > timeout_s {
+        if !(0.0..=timeout_s).contains(&gap) {
             return false;
         }
         let pose = match (&self.pose, &scan.pose) {
@@ -434,10 +435,10 @@ impl Perception {
             let closed = self.window.take().expect("checked");
             self.detect_window(closed, &mut out)?;
         }
-        let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp, last_received: scan.received });
+        let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp, last_joined: Instant::now() });
         window.scans.add(&points.xyz, colored);
         window.last_stamp = stamp;
-        window.last_received = scan.received;
+        window.last_joined = Instant::now();
         if window.scans.scans >= self.params.detect.accumulate_scans as usize {
             let full = self.window.take().expect("just filled");
             self.detect_window(full, &mut out)?;
@@ -461,7 +462,7 @@ impl Perception {
     /// [`Perception::flush`] once no scan has joined the open window for
     /// `detect.window_timeout_s`: the node calls it while it waits for scans.
     pub fn flush_if_idle(&mut self) -> Option<Result<ScanOutput, String>> {
-        let idle = self.window.as_ref()?.last_received.elapsed().as_secs_f64();
+        let idle = self.window.as_ref()?.last_joined.elapsed().as_secs_f64();
         if idle < self.params.detect.window_timeout_s {
             return None;
         }

@@ -309,7 +309,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
 
     // Worker: the slow part, behind the queue, so DDS reading never waits for the detector.
     // At shutdown it detects the open window (`detect.accumulate_scans`), as `ff3d replay`
-    // does at a bag's end, and returns what it left: (window scans detected, queued scans).
+    // does at a bag's end, and returns what it left: (the window's scans, whether their
+    // detection went through, scans still queued).
     let worker = {
         let (queue, figures, failures, log, stop) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone());
         std::thread::spawn(move || {
@@ -363,10 +364,15 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
                 handle(result, &perception);
             }
             let window = perception.scans_awaiting_detection();
-            if let Some(result) = perception.flush() {
-                handle(result, &perception);
-            }
-            (window, queue.len())
+            let detected = match perception.flush() {
+                Some(result) => {
+                    let ok = result.is_ok();
+                    handle(result, &perception);
+                    ok
+                }
+                None => true,
+            };
+            (window, detected, queue.len())
         })
     };
 
@@ -408,6 +414,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
             let failed: u64 = failures.lock().expect("failures lock").values().sum();
             let values: Vec<(String, String)> = vec![
                 ("scans_processed".into(), f.scans_processed.to_string()),
+                ("detector_runs".into(), f.detector_runs.to_string()),
                 ("scans_failed".into(), failed.to_string()),
                 ("queue_depth".into(), queue.len().to_string()),
                 ("queue_max_depth".into(), queue.max_depth.load(Ordering::Relaxed).to_string()),
@@ -443,7 +450,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
             std::thread::sleep(Duration::from_millis(1));
         }
     }
-    let (window, queued) = worker.join().unwrap_or((0, 0));
+    let (window, detected, queued) = worker.join().unwrap_or((0, true, 0));
     if window > 0 {
         // Reliable readers get the last window's outputs before the participant goes.
         std::thread::sleep(SHUTDOWN_LINGER);
@@ -452,8 +459,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     spin_thread.join().ok();
     let f = figures.lock().expect("figures lock").clone();
     let failed: u64 = failures.lock().expect("failures lock").values().sum();
+    let window = if detected { format!("{window} scans of the open window detected") } else { format!("the detection of the open window's {window} scans failed (above)") };
     eprintln!(
-        "[INFO] [ff3d]: stopped after {} scans ({} detector runs, {failed} scans failed); at shutdown {window} scans of the open window detected, {queued} queued scans and {} clouds waiting for their image or pose not processed",
+        "[INFO] [ff3d]: stopped after {} scans ({} detector runs, {failed} scans failed); at shutdown {window}, {queued} queued scans and {} clouds waiting for their image or pose not processed",
         f.scans_processed,
         f.detector_runs,
         inputs.pending()
