@@ -7,3 +7,9 @@ set -euo pipefail
 BIN=${BIN:-target/release/ff3d}
 OUT=docs/trials/session39
 "$BIN" trial --trials 30 --seed 9000 --scans-per-view 5 -p map.min_observations:=3 --planners nbv --json > "$OUT/nbv_s9000_scans5.json" 2> /tmp/nbv_s9000_scans5.log
+# Then NBV with each pose's ten scans detected together, a fruit reported once two of the three
+# windows detected it; seeds 7000 and 8000 in two lanes (65 and 28 min here, the first beside CI).
+acc10() { "$BIN" trial --trials 30 --seed "$1" --scans-per-view 10 -p map.min_observations:=2 -p detect.accumulate_scans:=10 --planners nbv --json > "$OUT/nbv_s$1_acc10_mo2.json" 2> "/tmp/nbv_s$1_acc10_mo2.log"; }
+acc10 7000 &
+acc10 8000 &
+wait

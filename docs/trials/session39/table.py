@@ -13,7 +13,9 @@ bit-identical across them (scene 7000's second view 4 nm apart), so a paired row
 them carries that noise too. Session 38 (the same AMD EPYC machine as 37) added one run: NBV
 with `detect.accumulate_scans` 5 and `map.min_observations` 2 on seeds 7000 and 8000, paired against
 session 35's run of every scan alone. Session 39 (the same machine) added seed 9000 to the
-five-scan NBV (`run.sh`), so that row and the two pairs on it are 90 scenes.
+five-scan NBV (`run.sh`), so that row and the two pairs on it are 90 scenes, and NBV with
+each pose's ten scans detected together (`detect.accumulate_scans` 10, `map.min_observations`
+2 of the three windows) on seeds 7000 and 8000.
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -40,6 +42,7 @@ ten["random_box"] = dict(ten["random"])
 ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(crop)) if f.endswith(".json")]))
 five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(HERE, "nbv_s{seed}_scans5.json", (9000,)))}
 ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO))
+ten["nbv_acc10"] = load(files(HERE, "nbv_s{seed}_acc10_mo2.json", TWO))
 old = {
     "nbv10": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
     "random10": load(files(S34, "random_s{seed}_scans10.json", ALL)),
@@ -66,6 +69,9 @@ paired("10, 5 against 5, 3", "NBV, paired", ten["nbv"], five["nbv"])
 row("10, 2, `detect.accumulate_scans` 5", "NBV", ten["nbv_acc5"])
 paired("the same against 10, 5", "NBV, paired", ten["nbv_acc5"], ten["nbv"])
 paired("the same against 10, 3", "NBV, paired", ten["nbv_acc5"], ten["nbv_obs3"])
+row("10, 2, `detect.accumulate_scans` 10", "NBV", ten["nbv_acc10"])
+paired("the same against 10, 5", "NBV, paired", ten["nbv_acc10"], ten["nbv"])
+paired("the same against accumulate 5", "NBV, paired", ten["nbv_acc10"], ten["nbv_acc5"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
 
 print()
