@@ -13,3 +13,9 @@ acc10() { "$BIN" trial --trials 30 --seed "$1" --scans-per-view 10 -p map.min_ob
 acc10 7000 &
 acc10 8000 &
 wait
+# Last, session 38's five-scan windows (threshold 2) on seed 9000, in two lanes of 15 scenes
+# (14 min each here).
+acc5() { "$BIN" trial --trials 15 --seed "$1" --scans-per-view 10 -p map.min_observations:=2 -p detect.accumulate_scans:=5 --planners nbv --json > "$OUT/nbv_s$1_acc5_mo2.json" 2> "/tmp/nbv_s$1_acc5_mo2.log"; }
+acc5 9000 &
+acc5 9015 &
+wait

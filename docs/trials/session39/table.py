@@ -15,7 +15,8 @@ with `detect.accumulate_scans` 5 and `map.min_observations` 2 on seeds 7000 and 
 session 35's run of every scan alone. Session 39 (the same machine) added seed 9000 to the
 five-scan NBV (`run.sh`), so that row and the two pairs on it are 90 scenes, and NBV with
 each pose's ten scans detected together (`detect.accumulate_scans` 10, `map.min_observations`
-2 of the three windows) on seeds 7000 and 8000.
+2 of the three windows) on seeds 7000 and 8000, and session 38's five-scan windows on seed 9000
+(two lanes of 15 scenes, 9000 and 9015), so that row is 90 scenes.
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -41,7 +42,7 @@ crop = os.path.join(S36, "random_crop")
 ten["random_box"] = dict(ten["random"])
 ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(crop)) if f.endswith(".json")]))
 five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(HERE, "nbv_s{seed}_scans5.json", (9000,)))}
-ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO))
+ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO) + files(HERE, "nbv_s{seed}_acc5_mo2.json", (9000, 9015)))
 ten["nbv_acc10"] = load(files(HERE, "nbv_s{seed}_acc10_mo2.json", TWO))
 old = {
     "nbv10": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
