@@ -19,3 +19,9 @@ acc5() { "$BIN" trial --trials 15 --seed "$1" --scans-per-view 10 -p map.min_obs
 acc5 9000 &
 acc5 9015 &
 wait
+# Stopped for time after 24 of 30 scenes (stderr in nbv_s9000_mo3_partial.log; compare with
+# python3 docs/trials/session39/partial_mo3.py): threshold 3, every scan alone, seed 9000.
+mo3() { "$BIN" trial --trials 15 --seed "$1" --scans-per-view 10 -p map.min_observations:=3 --planners nbv --json > "$OUT/nbv_s$1_mo3.json" 2> "/tmp/nbv_s$1_mo3.log"; }
+mo3 9000 &
+mo3 9015 &
+wait
