@@ -258,6 +258,9 @@ fn bench_scene(n: usize, m: usize) -> (Vec<Gaussian>, Vec<PlannerFruit>) {
 }
 
 pub fn bench_nbv(n: usize, m: usize, iterations: u32, params: &Params, json: bool) -> Result<()> {
+    if m == 0 || iterations == 0 {
+        bail!("--fruits and --iterations must be at least 1");
+    }
     let nbv = params.nbv.to_nbv()?;
     let (gaussians, fruits) = bench_scene(n, m);
     let t = Instant::now();
@@ -339,6 +342,9 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
         println!("  warning: {w}");
     }
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
+    if r.recorded_outputs > 0 {
+        println!("  recorded        {} messages on this node's output topics in the input (an earlier run's) copied under {}/…", r.recorded_outputs, ff3d::node::replay::RECORDED_PREFIX);
+    }
     if params.detect.accumulate_scans > 1 {
         println!(
             "  scans           {} processed, detected in {} windows of up to {} scans from one pose ({} detections: {:?} per window; scans in the last window, detected at the bag's end: {})",

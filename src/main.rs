@@ -468,7 +468,8 @@ fn run() -> Result<()> {
             return Ok(());
         }
         Command::Echo { topic, type_name, count, timeout, best_effort } => {
-            let n = ff3d::node::ros::echo(topic, type_name, *count, std::time::Duration::from_secs_f64(timeout.max(0.0)), !best_effort)?;
+            let wait = std::time::Duration::try_from_secs_f64(*timeout).map_err(|_| anyhow::anyhow!("--timeout must be a finite number of seconds >= 0, got {timeout}"))?;
+            let n = ff3d::node::ros::echo(topic, type_name, *count, wait, !best_effort)?;
             if n < *count {
                 bail!("{topic}: {n} of {count} messages within {timeout} s");
             }
@@ -693,6 +694,9 @@ fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Res
             "sync:   {} matched ({} without a pose); dropped: {} without image, {} without pose, {} late, {} over queue; {} time resets",
             s.matched, s.matched_without_pose, s.no_image, s.no_pose, s.late, s.queue_full, report.time_resets
         );
+        if report.recorded_outputs > 0 {
+            println!("note:   {} coloured cloud(s) already in the input copied under {}{}", report.recorded_outputs, ff3d::node::replay::RECORDED_PREFIX, params.resolve_topic(&params.topics.colored_points));
+        }
         if report.extrinsic_from_params > 0 {
             println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform)", report.extrinsic_from_params, params.topics.tf_static);
         }

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use yaml_rust2::{Yaml, YamlLoader};
+use yaml_rust2::{Event, Yaml, YamlLoader};
 
 /// A parameter value, as ROS 2's rcl_interfaces/ParameterValue has them.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -374,6 +374,13 @@ impl NbvParamsYaml {
             "beer_lambert" => VisibilityModel::BeerLambert { extinction_per_m: self.extinction_per_m },
             other => return Err(ParamError::Invalid { key: "nbv.model".into(), reason: format!("must be 'paper' or 'beer_lambert', got '{other}'") }),
         };
+        // The planner samples 64 sphere points per start; these keep a plan within memory and
+        // seconds (the defaults are 5 and 12).
+        for (key, v, max) in [("nbv.starts", self.starts, 1000), ("nbv.iterations", self.iterations, 10_000)] {
+            if v > max {
+                return Err(ParamError::Invalid { key: key.into(), reason: format!("must be at most {max}, got {v}") });
+            }
+        }
         Ok(crate::nbv::planner::NbvParams {
             model,
             occlusion_threshold_m: self.occlusion_threshold_m,
@@ -543,8 +550,12 @@ impl Params {
         if self.node.queue_depth == 0 || self.node.sensor_qos_depth == 0 {
             return invalid("node.queue_depth", "node.queue_depth and node.sensor_qos_depth must be at least 1".into());
         }
-        if !(self.node.log_interval_s >= 0.0) || !(self.node.diagnostics_period_s > 0.0) {
-            return invalid("node.diagnostics_period_s", "node.log_interval_s must be >= 0 and node.diagnostics_period_s > 0".into());
+        // Bounded so each is a valid Duration and a clock plus it cannot overflow.
+        if !(self.node.log_interval_s >= 0.0 && self.node.log_interval_s <= 86_400.0) {
+            return invalid("node.log_interval_s", format!("must be 0 to 86400 s, got {:?}", self.node.log_interval_s));
+        }
+        if !(self.node.diagnostics_period_s > 0.0 && self.node.diagnostics_period_s <= 3600.0) {
+            return invalid("node.diagnostics_period_s", format!("must be above 0 and at most 3600 s, got {:?}", self.node.diagnostics_period_s));
         }
         if !(1..=100).contains(&self.detect.accumulate_scans) {
             return invalid("detect.accumulate_scans", format!("must be 1 to 100, got {}", self.detect.accumulate_scans));
@@ -577,7 +588,7 @@ impl Params {
     pub fn apply_file(&mut self, path: &Path, node_name: &str) -> Result<(), ParamError> {
         let file_err = |reason: String| ParamError::File { path: path.display().to_string(), reason };
         let text = std::fs::read_to_string(path).map_err(|e| file_err(e.to_string()))?;
-        let docs = YamlLoader::load_from_str(&text).map_err(|e| file_err(format!("not valid YAML: {e}")))?;
+        let docs = load_yaml(&text).map_err(|e| file_err(format!("not valid YAML: {e}")))?;
         let Some(root) = docs.first() else { return Ok(()) };
         let mut blocks = Vec::new();
         collect_parameter_blocks(root, node_name, &mut Vec::new(), &mut blocks).map_err(file_err)?;
@@ -599,7 +610,7 @@ impl Params {
         for o in overrides {
             let o = o.as_ref();
             let (key, value) = o.split_once(":=").ok_or_else(|| ParamError::BadOverride(o.to_string()))?;
-            let yaml = YamlLoader::load_from_str(value)
+            let yaml = load_yaml(value)
                 .ok()
                 .and_then(|d| d.into_iter().next())
                 .unwrap_or(Yaml::String(value.to_string()));
@@ -644,6 +655,33 @@ fn collect_parameter_blocks<'a>(node: &'a Yaml, node_name: &str, path: &mut Vec<
     Ok(())
 }
 
+/// Lists and maps nested deeper than this are refused: a params file has a few levels, and
+/// yaml-rust2's loader (and the tree's drop) recurse once a level, so a crafted file of some
+/// 40 000 levels would overflow the stack.
+const MAX_YAML_DEPTH: usize = 64;
+
+/// `YamlLoader::load_from_str` after a pass over the parser's events (a loop, no recursion)
+/// that refuses nesting deeper than [`MAX_YAML_DEPTH`].
+fn load_yaml(text: &str) -> Result<Vec<Yaml>, String> {
+    let mut parser = yaml_rust2::parser::Parser::new_from_str(text);
+    let mut depth = 0usize;
+    loop {
+        let (event, mark) = parser.next_token().map_err(|e| e.to_string())?;
+        match event {
+            Event::SequenceStart(..) | Event::MappingStart(..) => {
+                depth += 1;
+                if depth > MAX_YAML_DEPTH {
+                    return Err(format!("lists and maps nested more than {MAX_YAML_DEPTH} deep (line {})", mark.line()));
+                }
+            }
+            Event::SequenceEnd | Event::MappingEnd => depth = depth.saturating_sub(1),
+            Event::StreamEnd => break,
+            _ => {}
+        }
+    }
+    YamlLoader::load_from_str(text).map_err(|e| e.to_string())
+}
+
 fn flatten(node: &Yaml, prefix: &str, out: &mut Vec<(String, ParamValue)>) -> Result<(), String> {
     let Yaml::Hash(map) = node else { return Err(format!("'{prefix}' is not a map")) };
     for (k, v) in map {
@@ -664,6 +702,10 @@ fn yaml_to_value(v: &Yaml) -> Result<ParamValue, String> {
         Yaml::Real(r) => ParamValue::Double(r.parse().map_err(|_| format!("'{r}' is not a number"))?),
         Yaml::String(s) => ParamValue::String(s.clone()),
         Yaml::Array(items) => {
+            // ROS 2 parameters have no nested lists (and refusing them here bounds the recursion).
+            if items.iter().any(|v| matches!(v, Yaml::Array(_) | Yaml::Hash(_))) {
+                return Err("lists may hold numbers, strings or booleans, not lists or maps".into());
+            }
             let values: Vec<ParamValue> = items.iter().map(yaml_to_value).collect::<Result<_, _>>()?;
             if values.iter().all(|v| matches!(v, ParamValue::Integer(_))) && !values.is_empty() {
                 ParamValue::IntegerArray(values.iter().map(|v| if let ParamValue::Integer(i) = v { *i } else { 0 }).collect())

@@ -28,6 +28,9 @@ pub struct ColorizeReport {
     pub extrinsic_from_params: u64,
     /// Clouds whose stamp jumped back by more than a second: the synchronizer started over.
     pub time_resets: u64,
+    /// Messages the input already held on the coloured-cloud topic (an earlier run's), copied
+    /// under `/recorded` (as `ff3d replay` does) so they are not mixed with this run's.
+    pub recorded_outputs: u64,
     /// Set when the bag was damaged: the error, after which reading stopped.
     pub read_error: Option<String>,
 }
@@ -101,6 +104,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     };
 
     let mut last_log_ns = 0;
+    let colored_topic = params.resolve_topic(&topics.colored_points);
     for item in reader.messages(&[])? {
         let msg = match item {
             Ok(m) => m,
@@ -112,7 +116,12 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
         report.messages_in += 1;
         progress(report.messages_in);
         last_log_ns = msg.log_time_ns;
-        writer.copy(&msg)?;
+        if msg.channel.topic == colored_topic {
+            writer.copy_as(&msg, &format!("{}{}", crate::node::replay::RECORDED_PREFIX, msg.channel.topic))?;
+            report.recorded_outputs += 1;
+        } else {
+            writer.copy(&msg)?;
+        }
         let scans = inputs.push_bag_message(&msg);
         handle(scans, msg.log_time_ns, &mut report, &mut writer)?;
     }

@@ -135,3 +135,17 @@ fn not_an_mcap_is_a_clear_error() {
     assert!(err.contains("x.mcap") && err.contains("not a readable MCAP"), "{err}");
     assert!(BagReader::open(dir.join("missing.mcap")).is_err());
 }
+
+#[test]
+fn a_second_type_on_a_topic_is_refused_not_written() {
+    // One MCAP channel has one schema: a message of another type on it would be decoded with
+    // the wrong definition by every reader.
+    let path = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("two_types_one_topic.mcap");
+    let mut w = BagWriter::create(&path).unwrap();
+    w.write("/a", QosKind::Reliable, 1, &PoseStamped::default()).unwrap();
+    let e = w.write("/a", QosKind::Reliable, 2, &TFMessage::default()).unwrap_err();
+    assert!(e.to_string().contains("/a") && e.to_string().contains("tf2_msgs/msg/TFMessage") && e.to_string().contains("geometry_msgs/msg/PoseStamped"), "{e}");
+    w.write("/a", QosKind::Reliable, 3, &PoseStamped::default()).unwrap();
+    w.finish().unwrap();
+    assert_eq!(BagReader::open(&path).unwrap().messages(&[]).unwrap().count(), 2);
+}

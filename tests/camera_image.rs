@@ -44,6 +44,11 @@ fn image_errors_name_the_problem() {
     let mut step = image("rgb8", 3, 4, 4, 0);
     step.step = 11;
     assert!(matches!(decode_image(&step), Err(ImageError::StepTooSmall { .. })));
+    // No pixels: refused at once (a height of 2^32 − 1 with width and step 0 passes the size
+    // checks, and would loop over every empty row).
+    let mut empty = image("rgb8", 3, 4, 4, 0);
+    (empty.width, empty.height, empty.step, empty.data) = (0, u32::MAX, 0, Vec::new());
+    assert_eq!(decode_image(&empty).unwrap_err(), ImageError::Empty { width: 0, height: u32::MAX });
 }
 
 fn info(model: &str, d: Vec<f64>) -> CameraInfo {

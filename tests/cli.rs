@@ -45,6 +45,14 @@ fn synth_info_colorize_round() {
     let cloud = lines.iter().find(|l| l["topic"] == "/ff3d/colored_points").unwrap();
     assert_eq!(cloud["msg"]["header"]["frame_id"], "base_link");
     assert!(cloud["msg"]["data"]["len"].as_u64().unwrap() > 0);
+
+    // Coloured again: the first run's clouds are kept under /recorded, not mixed in.
+    let again = common::scratch_dir("cli-colorize-again").join("twice.mcap");
+    let report = run_json(&["colorize", output.to_str().unwrap(), "--out", again.to_str().unwrap(), "--json"]);
+    assert_eq!((report["clouds_colored"].as_u64(), report["recorded_outputs"].as_u64()), (Some(2), Some(2)), "{report}");
+    let info = run_json(&["info", again.to_str().unwrap(), "--json"]);
+    let count = |topic: &str| info["topics"].as_array().unwrap().iter().find(|t| t["topic"] == topic).map(|t| t["count"].clone());
+    assert_eq!((count("/ff3d/colored_points"), count("/recorded/ff3d/colored_points")), (Some(2.into()), Some(2.into())), "{info}");
 }
 
 #[test]

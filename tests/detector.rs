@@ -60,6 +60,22 @@ fn weight_files_round_trip_and_wrong_files_name_the_tensor() {
     assert!(e.contains("hidden_points_rgb"), "{e}");
     std::fs::write(&p, b"not a model").unwrap();
     assert!(Weights::load(&p).unwrap_err().to_string().contains("not a safetensors file"));
+    // Configs no model has, as a corrupt or crafted file carries them: a clear error at load,
+    // not a wrapped sum, a capacity overflow or billions of graph nodes.
+    let crafted: [(fn(&mut ModelConfig), &str); 5] = [
+        (|c| c.head_levels = usize::MAX, "head_levels"),
+        (|c| c.stage_blocks[0] = 4_000_000_000, "blocks"),
+        (|c| c.decoder_blocks = 1 << 40, "blocks"),
+        (|c| (c.stage_channels, c.stage_blocks) = (vec![8; 40], vec![1; 40]), "40 stages"),
+        (|c| c.voxel_size = 5.0, "voxel_size"),
+    ];
+    for (change, says) in crafted {
+        let mut bad = w.clone();
+        change(&mut bad.config);
+        bad.save(&p).unwrap();
+        let e = Weights::load(&p).unwrap_err().to_string();
+        assert!(e.contains(says), "{says}: {e}");
+    }
     // Every weight of the graph has a documented name.
     for (name, _) in build_graph(&ModelConfig::paper()).unwrap().weights() {
         assert!(name.starts_with("stem.") || name.starts_with("stages.") || name.starts_with("decoder.") || name.starts_with("head."), "{name}");

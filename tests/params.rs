@@ -60,6 +60,11 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("refine.max_diameter_change_m:=-0.01").contains("refine.max_diameter_change_m"));
     assert!(bad("map.refined_weight:=-1").contains("map.refined_weight"));
     assert!(bad("map.min_observations:=0").contains("map.min_observations"));
+    // Values that would panic a Duration or allocate terabytes.
+    assert!(bad("node.log_interval_s:=1e300").contains("node.log_interval_s"));
+    assert!(bad("node.diagnostics_period_s:=1e19").contains("node.diagnostics_period_s"));
+    assert!(bad("nbv.starts:=4000000000").contains("nbv.starts"));
+    assert!(bad("nbv.iterations:=1000000").contains("nbv.iterations"));
     let e = bad("nbv.min_target_distance_m:=1.2");
     assert!(e.contains("nbv.view_distance_m") && e.contains("nbv.min_target_distance_m (1.2)"), "{e}");
     let mut p = Params::default();
@@ -88,6 +93,20 @@ fn ros2_params_file_forms() {
     assert!(p.apply_file(&broken, "ff3d").unwrap_err().to_string().contains("not valid YAML"));
     let mixed = write("mixed.yaml", "ff3d:\n  ros__parameters:\n    extrinsic:\n      translation: [1, a, 2]\n");
     assert!(p.apply_file(&mixed, "ff3d").unwrap_err().to_string().contains("extrinsic.translation"));
+    // Nested lists and maps nested without end: errors, not a stack overflow.
+    let nested = write("nested.yaml", "ff3d:\n  ros__parameters:\n    extrinsic:\n      translation: [[1, 2], 3]\n");
+    let e = p.apply_file(&nested, "ff3d").unwrap_err().to_string();
+    assert!(e.contains("extrinsic.translation") && e.contains("not lists or maps"), "{e}");
+    let list_in_list = format!("ff3d:\n  ros__parameters:\n    sync:\n      slop_s:\n        {}1\n", "- ".repeat(20));
+    let e = p.apply_file(&write("list_in_list.yaml", &list_in_list), "ff3d").unwrap_err().to_string();
+    assert!(e.contains("sync.slop_s") && e.contains("not lists or maps"), "{e}");
+    // 60 000 levels overflowed the stack in the YAML loader before the depth check.
+    let deep_list = format!("ff3d:\n  ros__parameters:\n    sync:\n      slop_s:\n        {}1\n", "- ".repeat(60_000));
+    let e = p.apply_file(&write("deep_list.yaml", &deep_list), "ff3d").unwrap_err().to_string();
+    assert!(e.contains("nested more than 64"), "{e}");
+    let deep_map: String = (0..100).map(|i| format!("{}k{i}:\n", " ".repeat(4 + i))).collect();
+    let e = p.apply_file(&write("deep_map.yaml", &format!("ff3d:\n  ros__parameters:\n{deep_map}{}x: 1\n", " ".repeat(104))), "ff3d").unwrap_err().to_string();
+    assert!(e.contains("nested more than 64"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

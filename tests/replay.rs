@@ -178,3 +178,30 @@ fn scans_from_one_pose_are_detected_together_with_accumulate_scans() {
     let r = replay(&bag, &dir.join("accumulate_gap_out.mcap"), &[&plain[..], &["-p", "detect.accumulate_scans:=2", "-p", "detect.window_timeout_s:=0.4"]].concat());
     assert_eq!((r["detector_runs"].as_u64(), r["scans_in_last_window"].as_u64()), (Some(3), Some(1)), "{r}");
 }
+
+#[test]
+fn replaying_a_bag_with_an_earlier_runs_outputs_keeps_them_apart() {
+    // A bag recorded on the robot with `ros2 bag record -a` holds the node's outputs too:
+    // replayed, they go under /recorded and this run's outputs onto the topics themselves.
+    let first = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("replay_first_pass.mcap");
+    let r1 = replay(DEMO.as_ref(), &first, &[]);
+    assert_eq!(r1["recorded_outputs"], 0, "{r1}");
+    let out = common::test_bag_dir().join("replay_of_a_replay.mcap");
+    let r2 = replay(&first, &out, &[]);
+    let own = ["/ff3d/detections", "/ff3d/colored_points", "/ff3d/fruits", "/ff3d/markers", "/ff3d/nbv_goal", "/ff3d/nbv"];
+    assert_eq!(r2["recorded_outputs"], 3 * own.len() as u64, "{r2}");
+    assert_eq!(r2["scans"], 3);
+    let reader = BagReader::open(&out).unwrap();
+    let mut counts: std::collections::HashMap<String, u64> = Default::default();
+    for m in reader.messages(&[]).unwrap() {
+        *counts.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    for topic in own {
+        assert_eq!(counts.get(topic).copied(), Some(3), "{topic} in {counts:?}");
+        assert_eq!(counts.get(&format!("/recorded{topic}")).copied(), Some(3), "/recorded{topic} in {counts:?}");
+    }
+    assert_eq!(counts.get("/diagnostics").copied(), Some(6), "/diagnostics is shared: the earlier run's 3 and this run's 3");
+    // The same pipeline on the same inputs: this run's detections are the recorded ones.
+    let detections = |topic: &str| -> Vec<Detection3DArray> { reader.messages(&[topic]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect() };
+    assert_eq!(detections("/ff3d/detections"), detections("/recorded/ff3d/detections"));
+}

@@ -208,3 +208,40 @@ fn a_time_reset_matches_the_waiting_cloud_and_keeps_the_new_time_lines_messages(
     assert_eq!(stage.sync_stats().matched_without_pose, 1);
     assert_eq!(stage.pending(), 0);
 }
+
+#[test]
+fn a_bad_transform_in_tf_static_leaves_the_messages_other_transforms() {
+    // robot_state_publisher sends all static transforms in one message: a broken one (a zero
+    // quaternion) placed before the camera's must be counted by its frame and not take the
+    // camera-Lidar extrinsic with it.
+    use ff3d::msgs::TFMessage;
+    use ff3d::node::core::Input;
+    let params = ff3d::params::Params::default();
+    let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+    let (setup, scans) = demo_inputs();
+    for m in setup {
+        let m = match m {
+            Input::TfStatic(tf) => {
+                let mut bad = tf.transforms[0].clone();
+                bad.child_frame_id = "broken_link".into();
+                bad.transform.rotation = ff3d::msgs::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 0.0 };
+                Input::TfStatic(TFMessage { transforms: std::iter::once(bad).chain(tf.transforms).collect() })
+            }
+            other => other,
+        };
+        assert!(stage.push(m).is_empty());
+    }
+    let mut out = Vec::new();
+    for scan in scans {
+        for m in scan {
+            out.extend(stage.push(m));
+        }
+    }
+    assert_eq!(out.len(), 3);
+    assert!(out.iter().all(|s| !s.extrinsic_from_params), "the camera's transform came after the bad one and was kept");
+    assert_eq!(stage.counters.extrinsic_from_params, 0);
+    let rejected: Vec<_> = stage.counters.rejected.iter().collect();
+    assert_eq!(rejected.len(), 1, "{rejected:?}");
+    assert!(rejected[0].0.starts_with("/tf_static: transform ") && rejected[0].0.contains("-> broken_link"), "{rejected:?}");
+    assert_eq!(*rejected[0].1, 1);
+}

@@ -69,7 +69,11 @@ impl BagWriter {
         definition: &str,
         offered_qos_yaml: &str,
     ) -> Result<u16, BagError> {
-        if let Some((id, _)) = self.channels.get(topic) {
+        if let Some((id, declared)) = self.channels.get(topic) {
+            // One channel holds one type: writing another onto it would corrupt the bag.
+            if declared != type_name {
+                return Err(BagError::WrongType { topic: topic.to_string(), actual: type_name.to_string(), expected: declared.clone() });
+            }
             return Ok(*id);
         }
         let err = |source| BagError::Write { path: self.path.clone(), source };
@@ -98,9 +102,14 @@ impl BagWriter {
     /// Copies a message read from another bag, declaring its topic on first sight with the
     /// source's type, definition and offered QoS.
     pub fn copy(&mut self, msg: &super::BagMessage) -> Result<(), BagError> {
+        self.copy_as(msg, &msg.channel.topic)
+    }
+
+    /// [`copy`](Self::copy) onto another topic name.
+    pub fn copy_as(&mut self, msg: &super::BagMessage, topic: &str) -> Result<(), BagError> {
         let ch = &msg.channel;
         let qos = ch.metadata.get("offered_qos_profiles").cloned().unwrap_or_default();
-        let id = self.add_topic(&ch.topic, &ch.type_name, &ch.definition, &qos)?;
+        let id = self.add_topic(topic, &ch.type_name, &ch.definition, &qos)?;
         self.write_raw(id, msg.log_time_ns, msg.publish_time_ns, &msg.data)
     }
 

@@ -20,17 +20,23 @@ pub struct StaticTfTree {
 }
 
 impl StaticTfTree {
-    /// Adds every transform of a TFMessage; a later transform of the same child replaces
-    /// the earlier one (as tf2 does for static transforms).
-    pub fn add_message(&mut self, msg: &TFMessage) -> Result<(), TfError> {
+    /// Adds every valid transform of a TFMessage and returns one error per invalid one (a
+    /// bad transform does not keep the message's others out: robot_state_publisher sends
+    /// all of a robot's static transforms in one message). A later transform of the same
+    /// child replaces the earlier one (as tf2 does for static transforms).
+    pub fn add_message(&mut self, msg: &TFMessage) -> Vec<TfError> {
+        let mut errors = Vec::new();
         for t in &msg.transforms {
             let parent = t.header.frame_id.trim_start_matches('/').to_string();
             let child = t.child_frame_id.trim_start_matches('/').to_string();
-            let iso = transform_to_iso(&t.transform)
-                .map_err(|error| TfError::BadTransform { parent: parent.clone(), child: child.clone(), error })?;
-            self.parent_of.insert(child, (parent, iso));
+            match transform_to_iso(&t.transform) {
+                Ok(iso) => {
+                    self.parent_of.insert(child, (parent, iso));
+                }
+                Err(error) => errors.push(TfError::BadTransform { parent, child, error }),
+            }
         }
-        Ok(())
+        errors
     }
 
     pub fn insert(&mut self, parent: &str, child: &str, t_parent_child: Iso) {

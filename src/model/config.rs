@@ -47,6 +47,11 @@ pub struct ModelConfig {
     pub classes: Vec<String>,
 }
 
+const MAX_STAGES: usize = 8;
+const MAX_CHANNELS: usize = 4096;
+const MAX_BLOCKS: usize = 64;
+const MAX_KEEP: usize = 10_000_000;
+
 /// The colour `train --hidden-points` gives the hidden points: pure blue, far from the red of
 /// fruit and the green of leaves, and absent from a canopy's Lidar returns (sky gives none).
 pub const HIDDEN_POINT_RGB: [f32; 3] = [0.0, 0.0, 1.0];
@@ -127,11 +132,27 @@ impl ModelConfig {
         if n == 0 || self.stage_blocks.len() != n {
             return Err("stage_channels and stage_blocks must have the same, non-zero length".into());
         }
-        if self.decoder_from >= n || self.head_levels == 0 || self.decoder_from + self.head_levels > n {
+        // Bounds far above any model this code trains, so a corrupt or crafted file's config is
+        // an error here rather than a wrapped sum, a huge allocation or a zero stride later.
+        if n > MAX_STAGES {
+            return Err(format!("{n} stages: at most {MAX_STAGES}"));
+        }
+        let fits = self.decoder_from.checked_add(self.head_levels).is_some_and(|end| end <= n);
+        if self.decoder_from >= n || self.head_levels == 0 || !fits {
             return Err(format!("decoder_from {} and head_levels {} do not fit {n} stages", self.decoder_from, self.head_levels));
         }
-        if !(self.voxel_size > 0.0) || self.classes.is_empty() {
-            return Err("voxel_size must be positive and classes non-empty".into());
+        let channels = self.stage_channels.iter().chain([&self.stem_channels, &self.head_channels]);
+        if let Some(c) = channels.into_iter().find(|&&c| c == 0 || c > MAX_CHANNELS) {
+            return Err(format!("{c} channels: every stage, the stem and the head need 1 to {MAX_CHANNELS}"));
+        }
+        if let Some(b) = self.stage_blocks.iter().chain([&self.decoder_blocks]).find(|&&b| b > MAX_BLOCKS) {
+            return Err(format!("{b} blocks: stage_blocks and decoder_blocks take at most {MAX_BLOCKS}"));
+        }
+        if self.prune_keep == 0 || self.prune_keep > MAX_KEEP || self.generate_keep > MAX_KEEP {
+            return Err(format!("prune_keep {} and generate_keep {}: 1 to {MAX_KEEP} and 0 to {MAX_KEEP}", self.prune_keep, self.generate_keep));
+        }
+        if !(self.voxel_size > 0.0 && self.voxel_size <= 1.0) || self.classes.is_empty() {
+            return Err(format!("voxel_size {} must lie in (0, 1] m and classes be non-empty", self.voxel_size));
         }
         if let Some(c) = self.hidden_points_rgb {
             if !c.iter().all(|v| (0.0..=1.0).contains(v)) {

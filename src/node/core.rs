@@ -111,7 +111,7 @@ impl InputStage {
         let topics = self.params.topics.clone();
         let events = match input {
             Input::TfStatic(m) => {
-                if let Err(e) = self.tf.add_message(&m) {
+                for e in self.tf.add_message(&m) {
                     self.counters.reject(&topics.tf_static, e);
                 }
                 Vec::new()

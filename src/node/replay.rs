@@ -56,6 +56,10 @@ pub struct ReplayReport {
     pub inputs: InputCounters,
     /// Scans whose processing failed, by reason.
     pub failed_scans: BTreeMap<String, u64>,
+    /// Messages the input bag held on this node's output topics (an earlier run's outputs, as
+    /// in a bag recorded on the robot with `ros2 bag record -a`), copied under
+    /// [`RECORDED_PREFIX`] so they are kept beside, not mixed with, this run's.
+    pub recorded_outputs: u64,
     /// The map against `/ff3d/ground_truth` (the last truth message), when the bag has one.
     pub accuracy: Option<MapScore>,
     pub read_error: Option<String>,
@@ -81,6 +85,9 @@ fn median_times(all: &[StageTimes]) -> StageTimes {
 }
 
 /// Replays `input` into `output`; `progress(messages read)`.
+/// Where replay copies the input bag's messages on its own output topics.
+pub const RECORDED_PREFIX: &str = "/recorded";
+
 pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, mut progress: impl FnMut(u64)) -> anyhow::Result<ReplayReport> {
     let mut perception = Perception::new(params)?;
     let mut inputs = InputStage::new(params)?;
@@ -95,6 +102,8 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let mut times: Vec<StageTimes> = Vec::new();
     let mut truth: Option<FruitArray> = None;
     let mut last_log_ns = 0u64;
+    // The topics replay writes itself but /diagnostics, which many nodes share.
+    let own_topics: Vec<String> = [&topics.detections, &topics.colored_points, &topics.fruits, &topics.markers, &topics.nbv_goal, &topics.nbv].iter().map(|t| resolve(t)).collect();
 
     // One output of the pipeline: a scan's, or the last window's (`Perception::flush`).
     let emit = |result: Result<super::core::ScanOutput, String>, log_ns: u64, perception: &Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
@@ -176,7 +185,12 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         last_log_ns = msg.log_time_ns;
         let ch = &msg.channel;
         if copy_inputs {
-            writer.copy(&msg)?;
+            if own_topics.contains(&ch.topic) {
+                writer.copy_as(&msg, &format!("{RECORDED_PREFIX}{}", ch.topic))?;
+                report.recorded_outputs += 1;
+            } else {
+                writer.copy(&msg)?;
+            }
         }
         let topic = ch.topic.as_str();
         if topic == topics.ground_truth {

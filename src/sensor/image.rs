@@ -47,6 +47,8 @@ pub enum ImageError {
     StepTooSmall { step: u32, width: u32, channels: u32 },
     #[error("image data has {actual} bytes, but height {height} x step {step} needs {needed}")]
     Truncated { actual: usize, needed: u64, height: u32, step: u32 },
+    #[error("image is {width} x {height} pixels: no pixels")]
+    Empty { width: u32, height: u32 },
 }
 
 /// Decodes rgb8, bgr8, rgba8, bgra8 and mono8 into RGB.
@@ -60,6 +62,10 @@ pub fn decode_image(msg: &Image) -> Result<RgbImage, ImageError> {
         "mono8" | "8UC1" => (1, [0, 0, 0]),
         other => return Err(ImageError::UnsupportedEncoding(other.to_string())),
     };
+    if msg.width == 0 || msg.height == 0 {
+        // Also keeps a 0 x 4e9 image from looping over billions of empty rows.
+        return Err(ImageError::Empty { width: msg.width, height: msg.height });
+    }
     if (msg.step as u64) < msg.width as u64 * channels as u64 {
         return Err(ImageError::StepTooSmall { step: msg.step, width: msg.width, channels });
     }

@@ -1,7 +1,11 @@
 #!/usr/bin/env python3
 """The README's two tables of the trials, from the trial JSONs in the repo.
 
-    python3 docs/trials/session39/table.py
+    python3 docs/trials/table.py
+
+This is the one script the README names; each session that adds runs edits it (git log keeps
+what every session printed). Sessions 34-38 kept a snapshot each in their folders, and session
+39's was this file at docs/trials/session39/table.py (`git show 93d22f6:docs/trials/session39/table.py`).
 
 Table 2 is the current code only: session 35's (9a81765), which session 36's build (fa7de41),
 session 37's and session 38's (4b72886) run unchanged unless `map.crop_box_m` is set or
@@ -16,17 +20,19 @@ session 35's run of every scan alone. Session 39 (the same machine) added seed 9
 five-scan NBV (`run.sh`), so that row and the two pairs on it are 90 scenes, and NBV with
 each pose's ten scans detected together (`detect.accumulate_scans` 10, `map.min_observations`
 2 of the three windows) on seeds 7000 and 8000, and session 38's five-scan windows on seed 9000
-(two lanes of 15 scenes, 9000 and 9015), so that row is 90 scenes.
+(two lanes of 15 scenes, 9000 and 9015), so that row is 90 scenes. Session 40 (a fresh 2-core
+machine; its threshold-3 run on seed 9000 repeated session 39's stopped run's 24 scenes figure
+for figure) added seed 9000 to the threshold-3 row, so it is 90 scenes, and NBV with twenty scans
+a pose on scenes 7000-7014 and 8000-8014.
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from trialtable import files, load, paired, row  # noqa: E402
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-TRIALS = os.path.join(HERE, "..")
-S33, S34, S35, S36, S37, S38 = (os.path.join(TRIALS, f"session{n}") for n in (33, 34, 35, 36, 37, 38))
+TRIALS = os.path.dirname(os.path.abspath(__file__))
+S33, S34, S35, S36, S37, S38, S39, S40 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 41))
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 
 ten = {
@@ -34,16 +40,16 @@ ten = {
     "random": load(files(S35, "random_s{seed}_scans10.json", ALL)),
     "sweep": load(files(S36, "sweep_s{seed}_scans10.json", (7000, 9000)) + files(S37, "sweep_s{seed}_scans10.json", (8000,))),
     "nbv_box": load(files(S36, "nbv_s{seed}_crop.json", ALL)),
-    "nbv_obs3": load(files(S36, "nbv_s{seed}_mo3.json", TWO)),
+    "nbv_obs3": load(files(S36, "nbv_s{seed}_mo3.json", TWO) + files(S40, "nbv_s{seed}_mo3.json", (9000, 9015))),
 }
 # The random view's poses do not depend on the map: with the box only the scenes whose map had
 # a fruit outside it change, and those (and two controls) were rerun (session 36).
 crop = os.path.join(S36, "random_crop")
 ten["random_box"] = dict(ten["random"])
 ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(crop)) if f.endswith(".json")]))
-five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(HERE, "nbv_s{seed}_scans5.json", (9000,)))}
-ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO) + files(HERE, "nbv_s{seed}_acc5_mo2.json", (9000, 9015)))
-ten["nbv_acc10"] = load(files(HERE, "nbv_s{seed}_acc10_mo2.json", TWO))
+five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(S39, "nbv_s{seed}_scans5.json", (9000,)))}
+ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO) + files(S39, "nbv_s{seed}_acc5_mo2.json", (9000, 9015)))
+ten["nbv_acc10"] = load(files(S39, "nbv_s{seed}_acc10_mo2.json", TWO))
 old = {
     "nbv10": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
     "random10": load(files(S34, "random_s{seed}_scans10.json", ALL)),
