@@ -695,7 +695,7 @@ fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Res
             s.matched, s.matched_without_pose, s.no_image, s.no_pose, s.late, s.queue_full, report.time_resets
         );
         if report.recorded_outputs > 0 {
-            println!("note:   {} coloured cloud(s) already in the input copied under {}{}", report.recorded_outputs, ff3d::node::replay::RECORDED_PREFIX, params.resolve_topic(&params.topics.colored_points));
+            println!("note:   {} message(s) of an earlier run's coloured clouds copied under {}/…", report.recorded_outputs, ff3d::node::replay::RECORDED_PREFIX);
         }
         if report.extrinsic_from_params > 0 {
             println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform)", report.extrinsic_from_params, params.topics.tf_static);

@@ -588,7 +588,7 @@ impl Params {
     pub fn apply_file(&mut self, path: &Path, node_name: &str) -> Result<(), ParamError> {
         let file_err = |reason: String| ParamError::File { path: path.display().to_string(), reason };
         let text = std::fs::read_to_string(path).map_err(|e| file_err(e.to_string()))?;
-        let docs = load_yaml(&text).map_err(|e| file_err(format!("not valid YAML: {e}")))?;
+        let docs = load_yaml(&text).map_err(file_err)?;
         let Some(root) = docs.first() else { return Ok(()) };
         let mut blocks = Vec::new();
         collect_parameter_blocks(root, node_name, &mut Vec::new(), &mut blocks).map_err(file_err)?;
@@ -661,13 +661,16 @@ fn collect_parameter_blocks<'a>(node: &'a Yaml, node_name: &str, path: &mut Vec<
 const MAX_YAML_DEPTH: usize = 64;
 
 /// `YamlLoader::load_from_str` after a pass over the parser's events (a loop, no recursion)
-/// that refuses nesting deeper than [`MAX_YAML_DEPTH`].
+/// that refuses nesting deeper than [`MAX_YAML_DEPTH`] and aliases (`*name`): the loader
+/// copies the anchored node at each alias, so a chain of them nests or grows without bound
+/// (ROS 2's own params parser refuses aliases too).
 fn load_yaml(text: &str) -> Result<Vec<Yaml>, String> {
     let mut parser = yaml_rust2::parser::Parser::new_from_str(text);
     let mut depth = 0usize;
     loop {
-        let (event, mark) = parser.next_token().map_err(|e| e.to_string())?;
+        let (event, mark) = parser.next_token().map_err(|e| format!("not valid YAML: {e}"))?;
         match event {
+            Event::Alias(_) => return Err(format!("YAML aliases (*name) are not supported in parameters (line {})", mark.line())),
             Event::SequenceStart(..) | Event::MappingStart(..) => {
                 depth += 1;
                 if depth > MAX_YAML_DEPTH {
@@ -679,7 +682,7 @@ fn load_yaml(text: &str) -> Result<Vec<Yaml>, String> {
             _ => {}
         }
     }
-    YamlLoader::load_from_str(text).map_err(|e| e.to_string())
+    YamlLoader::load_from_str(text).map_err(|e| format!("not valid YAML: {e}"))
 }
 
 fn flatten(node: &Yaml, prefix: &str, out: &mut Vec<(String, ParamValue)>) -> Result<(), String> {

@@ -28,8 +28,9 @@ pub struct ColorizeReport {
     pub extrinsic_from_params: u64,
     /// Clouds whose stamp jumped back by more than a second: the synchronizer started over.
     pub time_resets: u64,
-    /// Messages the input already held on the coloured-cloud topic (an earlier run's), copied
-    /// under `/recorded` (as `ff3d replay` does) so they are not mixed with this run's.
+    /// Messages the input already held on the coloured-cloud topic (an earlier run's) or under
+    /// `/recorded`, copied under `/recorded` (as `ff3d replay` does) so they are not mixed
+    /// with this run's.
     pub recorded_outputs: u64,
     /// Set when the bag was damaged: the error, after which reading stopped.
     pub read_error: Option<String>,
@@ -104,7 +105,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     };
 
     let mut last_log_ns = 0;
-    let colored_topic = params.resolve_topic(&topics.colored_points);
+    let own_topics = [params.resolve_topic(&topics.colored_points)];
     for item in reader.messages(&[])? {
         let msg = match item {
             Ok(m) => m,
@@ -116,8 +117,8 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
         report.messages_in += 1;
         progress(report.messages_in);
         last_log_ns = msg.log_time_ns;
-        if msg.channel.topic == colored_topic {
-            writer.copy_as(&msg, &format!("{}{}", crate::node::replay::RECORDED_PREFIX, msg.channel.topic))?;
+        if let Some(topic) = crate::node::replay::copied_topic(&msg.channel.topic, &own_topics) {
+            writer.copy_as(&msg, &topic)?;
             report.recorded_outputs += 1;
         } else {
             writer.copy(&msg)?;

@@ -107,6 +107,10 @@ fn ros2_params_file_forms() {
     let deep_map: String = (0..100).map(|i| format!("{}k{i}:\n", " ".repeat(4 + i))).collect();
     let e = p.apply_file(&write("deep_map.yaml", &format!("ff3d:\n  ros__parameters:\n{deep_map}{}x: 1\n", " ".repeat(104))), "ff3d").unwrap_err().to_string();
     assert!(e.contains("nested more than 64"), "{e}");
+    // Aliases copy their anchor at each use: a chain of them grows without bound.
+    let alias = write("alias.yaml", "ff3d:\n  ros__parameters:\n    extrinsic:\n      translation: &t [0.1, 0, 0]\n    other: *t\n");
+    let e = p.apply_file(&alias, "ff3d").unwrap_err().to_string();
+    assert!(e.contains("aliases") && e.contains("line 5"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -204,4 +204,18 @@ fn replaying_a_bag_with_an_earlier_runs_outputs_keeps_them_apart() {
     // The same pipeline on the same inputs: this run's detections are the recorded ones.
     let detections = |topic: &str| -> Vec<Detection3DArray> { reader.messages(&[topic]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect() };
     assert_eq!(detections("/ff3d/detections"), detections("/recorded/ff3d/detections"));
+    // Once more: what was under /recorded moves one level down, so no two runs share a topic.
+    let third = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("replay_third_pass.mcap");
+    let r3 = replay(&out, &third, &[]);
+    assert_eq!(r3["recorded_outputs"], 2 * 3 * own.len() as u64, "{r3}");
+    let reader = BagReader::open(&third).unwrap();
+    let mut counts: std::collections::HashMap<String, u64> = Default::default();
+    for m in reader.messages(&[]).unwrap() {
+        *counts.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    for topic in own {
+        for prefix in ["", "/recorded", "/recorded/recorded"] {
+            assert_eq!(counts.get(&format!("{prefix}{topic}")).copied(), Some(3), "{prefix}{topic} in {counts:?}");
+        }
+    }
 }

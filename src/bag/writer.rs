@@ -71,7 +71,7 @@ impl BagWriter {
     ) -> Result<u16, BagError> {
         if let Some((id, declared)) = self.channels.get(topic) {
             // One channel holds one type: writing another onto it would corrupt the bag.
-            if declared != type_name {
+            if crate::msgs::canonical_type_name(declared) != crate::msgs::canonical_type_name(type_name) {
                 return Err(BagError::WrongType { topic: topic.to_string(), actual: type_name.to_string(), expected: declared.clone() });
             }
             return Ok(*id);

@@ -84,10 +84,18 @@ fn median_times(all: &[StageTimes]) -> StageTimes {
     }
 }
 
-/// Replays `input` into `output`; `progress(messages read)`.
 /// Where replay copies the input bag's messages on its own output topics.
 pub const RECORDED_PREFIX: &str = "/recorded";
 
+/// The topic an input message goes to when copied: unchanged, or under [`RECORDED_PREFIX`]
+/// when it is on one of `own_topics` (an earlier run's output) or already under the prefix
+/// (so a replay of a replay of a replay gives `/recorded/recorded/…`, never a shared channel).
+pub fn copied_topic(topic: &str, own_topics: &[String]) -> Option<String> {
+    let recorded = topic.strip_prefix(RECORDED_PREFIX).is_some_and(|rest| rest.starts_with('/'));
+    (recorded || own_topics.iter().any(|t| t == topic)).then(|| format!("{RECORDED_PREFIX}/{}", topic.trim_start_matches('/')))
+}
+
+/// Replays `input` into `output`; `progress(messages read)`.
 pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, mut progress: impl FnMut(u64)) -> anyhow::Result<ReplayReport> {
     let mut perception = Perception::new(params)?;
     let mut inputs = InputStage::new(params)?;
@@ -185,8 +193,8 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         last_log_ns = msg.log_time_ns;
         let ch = &msg.channel;
         if copy_inputs {
-            if own_topics.contains(&ch.topic) {
-                writer.copy_as(&msg, &format!("{RECORDED_PREFIX}{}", ch.topic))?;
+            if let Some(topic) = copied_topic(&ch.topic, &own_topics) {
+                writer.copy_as(&msg, &topic)?;
                 report.recorded_outputs += 1;
             } else {
                 writer.copy(&msg)?;

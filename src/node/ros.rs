@@ -494,8 +494,9 @@ fn raw_publisher(node: &mut Node, topic: &str, type_name: &str) -> Result<Option
 
 /// Publishes a bag's messages with their recorded spacing (scaled by 1/rate).
 pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], stop: Arc<AtomicBool>) -> Result<u64> {
-    if !(1e-3..=1e3).contains(&rate) {
-        bail!("--rate must be 0.001 to 1000, got {rate:?}");
+    // Below 0.001 the waits between messages overflow a Duration.
+    if !(rate >= 1e-3 && rate.is_finite()) {
+        bail!("--rate must be a finite number >= 0.001, got {rate:?}");
     }
     let reader = crate::bag::BagReader::open(bag)?;
     let ctx = context()?;
