@@ -469,6 +469,11 @@ impl Params {
     /// Checks values that a type alone does not pin down.
     pub fn validate(&self) -> Result<(), ParamError> {
         let invalid = |key: &str, reason: String| Err(ParamError::Invalid { key: key.into(), reason });
+        // ROS 2 namespaces are absolute; a relative one would make relative topic names
+        // relative (`left/ff3d/...`) where replay and the node resolve them.
+        if !self.node.namespace.starts_with('/') {
+            return invalid("node.namespace", format!("must start with '/' (ROS 2 namespaces are absolute), got '{}'", self.node.namespace));
+        }
         if !["tf_static", "param"].contains(&self.extrinsic.source.as_str()) {
             return invalid("extrinsic.source", format!("must be 'tf_static' or 'param', got '{}'", self.extrinsic.source));
         }

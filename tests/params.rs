@@ -65,6 +65,7 @@ fn validation_catches_values_a_type_allows() {
     assert!(bad("node.diagnostics_period_s:=1e19").contains("node.diagnostics_period_s"));
     assert!(bad("nbv.starts:=4000000000").contains("nbv.starts"));
     assert!(bad("nbv.iterations:=1000000").contains("nbv.iterations"));
+    assert!(bad("node.namespace:=left").contains("node.namespace"));
     let e = bad("nbv.min_target_distance_m:=1.2");
     assert!(e.contains("nbv.view_distance_m") && e.contains("nbv.min_target_distance_m (1.2)"), "{e}");
     let mut p = Params::default();
