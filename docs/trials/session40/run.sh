@@ -18,3 +18,8 @@ scans20() { "$BIN" trial --trials 15 --seed "$1" --scans-per-view 20 -p map.min_
 scans20 7000 &
 scans20 8000 &
 wait
+# Started at the end of the session to get the next 12 scenes: 7015-7020 and 8015-8020.
+more20() { "$BIN" trial --trials 6 --seed "$1" --scans-per-view 20 -p map.min_observations:=5 --planners nbv --json > "$OUT/nbv_s$1_scans20_mo5.json" 2> "$OUT/nbv_s$1_scans20_mo5.log"; }
+more20 7015 &
+more20 8015 &
+wait
