@@ -50,7 +50,7 @@ ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(
 five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(S39, "nbv_s{seed}_scans5.json", (9000,)))}
 ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO) + files(S39, "nbv_s{seed}_acc5_mo2.json", (9000, 9015)))
 ten["nbv_acc10"] = load(files(S39, "nbv_s{seed}_acc10_mo2.json", TWO))
-twenty = {"nbv": load(files(S40, "nbv_s{seed}_scans20_mo5.json", TWO))}  # scenes 7000-7014, 8000-8014
+twenty = {"nbv": load(files(S40, "nbv_s{seed}_scans20_mo5.json", (7000, 8000, 7015, 8015)))}  # scenes 7000-7020, 8000-8020
 old = {
     "nbv10": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
     "random10": load(files(S34, "random_s{seed}_scans10.json", ALL)),
@@ -80,7 +80,7 @@ paired("the same against 10, 3", "NBV, paired", ten["nbv_acc5"], ten["nbv_obs3"]
 row("10, 2, `detect.accumulate_scans` 10", "NBV", ten["nbv_acc10"])
 paired("the same against 10, 5", "NBV, paired", ten["nbv_acc10"], ten["nbv"])
 paired("the same against accumulate 5", "NBV, paired", ten["nbv_acc10"], ten["nbv_acc5"])
-row("20, 5 (scenes 7000–7014, 8000–8014)", "NBV", twenty["nbv"])
+row("20, 5 (scenes 7000–7020, 8000–8020)", "NBV", twenty["nbv"])
 paired("20, 5 against 10, 5", "NBV, paired", twenty["nbv"], ten["nbv"])
 paired("20, 5 against 10, 3", "NBV, paired", twenty["nbv"], ten["nbv_obs3"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
