@@ -40,7 +40,7 @@ ff3d:
     detect:
       weights: models/ff3d_compact.safetensors  # detector weight file (safetensors; model config in its metadata)
       executor: auto                        # auto (a hardware GPU through wgpu when there is one, else the CPU), gpu (any wgpu adapter, software ones included) or cpu
-      score_threshold: 0.2                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.2 is the best-F1 threshold (IoU 0.25) of the shipped models on the validation set
+      score_threshold: 0.2                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.2 was the best-F1 threshold (IoU 0.25, two passes) of the earlier models on the validation set; the shipped model's is 0.18 there (F1 0.896, ff3d eval)
       iou_threshold: 0.25                   # axis-aligned 3D NMS: drop a detection overlapping a better one by more than this IoU
       pre_nms: 1000                         # candidates kept per head level before NMS
       grid_shifts: 2                        # test-time grid shifts: passes over each scan (1, 2, 4 or 8), the points shifted by half the finest head spacing, boxes fused; N passes cost N times the latency

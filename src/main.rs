@@ -306,6 +306,7 @@ enum Bench {
         config: String,
         #[arg(long)]
         weights: Option<PathBuf>,
+        /// Timed scans per executor (the median is reported).
         #[arg(long, default_value_t = 5)]
         iterations: u32,
         #[arg(long)]
@@ -328,6 +329,7 @@ enum Bench {
         gaussians: usize,
         #[arg(long, default_value_t = 30)]
         fruits: usize,
+        /// Timed repetitions of the occlusion levels (a tenth as many whole optimisations).
         #[arg(long, default_value_t = 200)]
         iterations: u32,
         #[arg(long)]
@@ -335,6 +337,7 @@ enum Bench {
     },
     /// One simulated scan (Lidar points + 1280x720 image), BVH against brute force.
     Sim {
+        /// The simulated scene.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         #[arg(long)]
@@ -427,15 +430,16 @@ fn node_cmd(global: &GlobalArgs, ros_args: &[String]) -> Result<()> {
     }
     params.apply_overrides(&global.params)?;
     params.apply_overrides(&ros.overrides)?;
-    if let Some(n) = ros.node_name {
+    if let Some(n) = ros.node_name.clone() {
         params.node.name = n;
     }
-    if let Some(ns) = ros.namespace {
+    if let Some(ns) = ros.namespace.clone() {
         params.node.namespace = if ns.starts_with('/') { ns } else { format!("/{ns}") };
     }
     params.validate()?;
+    let log_level = ros.log_level(&ff3d::node::ros::logger_name(&params));
     let stop = stop_on_signal()?;
-    ff3d::node::ros::run_node(params, &ros.remaps, stop)
+    ff3d::node::ros::run_node(params, &ros.remaps, log_level, stop)
 }
 
 fn main() {
@@ -459,6 +463,10 @@ fn main() {
 
 fn run() -> Result<()> {
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Play { .. } | Command::Echo { .. }) && (cli.global.params_file.is_some() || !cli.global.params.is_empty()) {
+        // They publish or print a topic as it is; silently ignoring the flags would mislead.
+        bail!("play and echo take no parameters (-p / --params-file): play publishes the bag's topics as recorded (choose them with --topic), echo prints the topic it is given");
+    }
     match &cli.command {
         Command::Node { ros_args } => return node_cmd(&cli.global, ros_args),
         Command::Play { bag, rate, looped, topics } => {

@@ -86,6 +86,13 @@ fn bad_parameters_and_files_are_clear_errors() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.mcap"));
     let params = run_json(&["params", "--json"]);
     assert_eq!(params["sync.slop_s"], 0.05);
+    // play and echo read no parameters: the flags are refused, not silently ignored.
+    for args in [&["play", "bags/orchard_demo.mcap", "-p", "topics.lidar:=/x"][..], &["--params-file", "launch_params/ff3d.yaml", "echo", "/ff3d/detections", "--type", "ff3d_msgs/msg/FruitArray"]] {
+        let out = ff3d().args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} ran");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("play and echo take no parameters"), "{args:?}: {err}");
+    }
     // Growing a model from a file of another architecture is refused before any training.
     let out = ff3d().args(["train", "--config", "paper", "--init-from", "models/ff3d_compact.safetensors", "--data", "/nonexistent", "--out", "/nonexistent/w.safetensors"]).output().unwrap();
     assert!(!out.status.success());

@@ -1,6 +1,6 @@
 //! The ROS 2 command-line arguments a launch file passes to `ff3d node`.
 
-use ff3d::node::ros::parse_ros_args;
+use ff3d::node::ros::{logger_name, parse_ros_args, LogLevel};
 
 fn args(s: &str) -> Vec<String> {
     s.split_whitespace().map(String::from).collect()
@@ -14,11 +14,27 @@ fn launch_file_arguments_are_understood() {
     assert_eq!(r.node_name.as_deref(), Some("picker"));
     assert_eq!(r.namespace.as_deref(), Some("/left"));
     assert_eq!(r.remaps, vec![("/livox/lidar".to_string(), "/lidar/points".to_string())]);
-    assert_eq!(r.log_level.as_deref(), Some("info"));
+    assert_eq!(r.log_levels, vec![(None, LogLevel::Info)]);
     assert_eq!(parse_ros_args(&[]).unwrap(), Default::default());
-    for bad in ["stray", "--ros-args -p novalue", "--ros-args -r nomap", "--ros-args -p"] {
+    for bad in ["stray", "--ros-args -p novalue", "--ros-args -r nomap", "--ros-args -p", "--ros-args --log-level loud", "--ros-args --log-level left.picker:=verbose", "--ros-args --log-level :=warn", "--ros-args --log-level"] {
         assert!(parse_ros_args(&args(bad)).is_err(), "{bad} was accepted");
     }
+}
+
+/// rcl's `--log-level LEVEL` and `--log-level logger:=LEVEL`: the node's own logger is named
+/// by its namespace and name, a named level beats the default, a later one an earlier one.
+#[test]
+fn log_levels_apply_to_the_nodes_logger() {
+    let r = parse_ros_args(&args("--ros-args --log-level WARN --log-level left.picker:=debug --log-level rcl:=error --log-level Fatal")).unwrap();
+    assert_eq!(r.log_level("left.picker"), LogLevel::Debug);
+    assert_eq!(r.log_level("ff3d"), LogLevel::Fatal);
+    assert_eq!(parse_ros_args(&args("--ros-args --log-level unset")).unwrap().log_level("ff3d"), LogLevel::Info);
+    assert_eq!(parse_ros_args(&[]).unwrap().log_level("ff3d"), LogLevel::Info);
+    let mut p = ff3d::params::Params::default();
+    assert_eq!(logger_name(&p), "ff3d");
+    p.node.name = "picker".into();
+    p.node.namespace = "/left/arm".into();
+    assert_eq!(logger_name(&p), "left.arm.picker");
 }
 
 #[test]

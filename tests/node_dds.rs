@@ -420,6 +420,28 @@ fn every_parameter_is_declared_on_the_parameter_services() {
     eprintln!("{} parameters listed by /ff3d/list_parameters", names.len());
 }
 
+/// `--log-level` filters the node's console lines (rcl's flag, which a launch file passes as
+/// `ros_arguments`), and they carry its logger's name.
+#[test]
+fn log_level_filters_the_nodes_lines() {
+    if !in_private_netns("log_level_filters_the_nodes_lines") {
+        return;
+    }
+    // In a namespace (launch_params/ff3d.yaml names the node `ff3d`, so it keeps its name).
+    let rename = ["-r", "__ns:=/left"];
+    let run = |levels: &[&str]| {
+        let node = spawn_node(&[&rename[..], levels].concat());
+        std::thread::sleep(Duration::from_secs(4));
+        stop(node)
+    };
+    let log = run(&["--log-level", "warn", "--log-level", "left.ff3d:=info"]);
+    assert!(log.contains("[INFO] [left.ff3d]: node /left/ff3d on DDS domain"), "{log}");
+    assert!(log.contains("[INFO] [left.ff3d]: stopped after 0 scans"), "{log}");
+    // The same run at warn: the node starts and stops as above, without a line of info.
+    let log = run(&["--log-level", "warn"]);
+    assert!(!log.contains("[INFO]") && !log.contains("error"), "{log}");
+}
+
 /// With `detect.accumulate_scans` the last view's scans are not held back: three scans from
 /// one pose wait in a window of ten, detected once no scan has come for
 /// `detect.window_timeout_s`, the same as the pipeline in-process gives at its flush. With a

@@ -30,7 +30,72 @@ pub struct RosArgs {
     pub remaps: Vec<(String, String)>,
     pub node_name: Option<String>,
     pub namespace: Option<String>,
-    pub log_level: Option<String>,
+    /// `--log-level [logger:=]LEVEL`, in order (a later one for the same logger wins).
+    pub log_levels: Vec<(Option<String>, LogLevel)>,
+}
+
+impl RosArgs {
+    /// The level for the node's logger `logger` (`[namespace.]name`, as rcl names it): the
+    /// last `--log-level` naming it, else the last without a name, else info.
+    pub fn log_level(&self, logger: &str) -> LogLevel {
+        let named = self.log_levels.iter().rev().find(|(n, _)| n.as_deref() == Some(logger));
+        let default = self.log_levels.iter().rev().find(|(n, _)| n.is_none());
+        named.or(default).map_or(LogLevel::default(), |(_, l)| *l)
+    }
+}
+
+/// A ROS 2 logger severity (rcutils'), least severe first; messages below the level are not
+/// printed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord)]
+pub enum LogLevel {
+    Debug,
+    #[default]
+    Info,
+    Warn,
+    Error,
+    Fatal,
+}
+
+impl std::str::FromStr for LogLevel {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<LogLevel> {
+        Ok(match s.to_ascii_lowercase().as_str() {
+            // `unset` defers to the default level, which for this node's logger is info.
+            "debug" => LogLevel::Debug,
+            "info" | "unset" => LogLevel::Info,
+            "warn" => LogLevel::Warn,
+            "error" => LogLevel::Error,
+            "fatal" => LogLevel::Fatal,
+            _ => bail!("--log-level {s}: expected debug, info, warn, error, fatal or unset (optionally logger_name:=LEVEL)"),
+        })
+    }
+}
+
+/// The node's logger name as rcl makes it: the namespace's segments and the name, joined by
+/// dots (`/left` + `picker` → `left.picker`).
+pub fn logger_name(params: &Params) -> String {
+    params.node.namespace.split('/').filter(|s| !s.is_empty()).chain([params.node.name.as_str()]).collect::<Vec<_>>().join(".")
+}
+
+/// The node's stderr log lines, in rcutils' console format, filtered by the level.
+#[derive(Debug, Clone)]
+struct Log {
+    logger: String,
+    level: LogLevel,
+}
+
+impl Log {
+    fn info(&self, message: &str) {
+        if self.level <= LogLevel::Info {
+            eprintln!("[INFO] [{}]: {message}", self.logger);
+        }
+    }
+
+    fn warn(&self, message: &str) {
+        if self.level <= LogLevel::Warn {
+            eprintln!("[WARN] [{}]: {message}", self.logger);
+        }
+    }
 }
 
 /// Parses `--ros-args … [--]` as rcl does: `-p/--param name:=value`, `-r/--remap from:=to`
@@ -62,7 +127,14 @@ pub fn parse_ros_args(args: &[String]) -> Result<RosArgs> {
                 }
             }
             "--params-file" if in_ros => out.params_files.push(PathBuf::from(value(a)?)),
-            "--log-level" if in_ros => out.log_level = Some(value(a)?),
+            "--log-level" if in_ros => {
+                let v = value(a)?;
+                out.log_levels.push(match v.split_once(":=") {
+                    Some((logger, level)) if !logger.is_empty() => (Some(logger.to_string()), level.parse()?),
+                    Some(_) => bail!("--log-level {v}: expected LEVEL or logger_name:=LEVEL"),
+                    None => (None, v.parse()?),
+                });
+            }
             "--enclave" if in_ros => {
                 value(a)?;
             }
@@ -175,6 +247,7 @@ impl<T> LatestQueue<T> {
 
 /// Logs a warning at most once per interval per key, with the count suppressed meanwhile.
 struct RateLog {
+    log: Log,
     interval: Duration,
     last: HashMap<String, (Instant, u64)>,
 }
@@ -185,7 +258,7 @@ impl RateLog {
         let e = self.last.entry(key.to_string()).or_insert((now - self.interval - Duration::from_millis(1), 0));
         if now.duration_since(e.0) >= self.interval {
             let suppressed = if e.1 > 0 { format!(" ({} more since the last report)", e.1) } else { String::new() };
-            eprintln!("[WARN] [ff3d]: {message}{suppressed}");
+            self.log.warn(&format!("{message}{suppressed}"));
             *e = (now, 0);
         } else {
             e.1 += 1;
@@ -241,7 +314,9 @@ struct Figures {
 const SHUTDOWN_LINGER: Duration = Duration::from_millis(500);
 
 /// Runs the node until SIGINT/SIGTERM (or `stop`).
-pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBool>) -> Result<()> {
+/// Runs the node until `stop`; `log_level`: its logger's level (see [`RosArgs::log_level`]).
+pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel, stop: Arc<AtomicBool>) -> Result<()> {
+    let console = Log { logger: logger_name(&params), level: log_level };
     let mut perception = Perception::new(&params)?;
     let mut inputs = InputStage::new(&params)?;
     let remap = |t: String| remaps.iter().find(|(from, _)| *from == t || params.resolve_topic(from) == t).map(|(_, to)| params.resolve_topic(to)).unwrap_or(t);
@@ -279,8 +354,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     let pub_nbv = publisher::<msgs::NextBestView>(&mut node, &topic(&t.nbv), out_qos.clone())?;
     let pub_cloud = publisher::<msgs::PointCloud2>(&mut node, &topic(&t.colored_points), reliable_qos(2))?;
     let pub_diag = publisher::<msgs::DiagnosticArray>(&mut node, &topic(&t.diagnostics), reliable_qos(10))?;
-    eprintln!(
-        "[INFO] [ff3d]: node {} on DDS domain {} (ros2-client, {:?}); detector {}; {}; subscribed to {}, {}, {}, {}, {}",
+    console.info(&format!(
+        "node {} on DDS domain {} (ros2-client, {:?}); detector {}; {}; subscribed to {}, {}, {}, {}, {}",
         node.fully_qualified_name(),
         ctx.domain_id(),
         ros2_client::COMPILED_ROS_DISTRO,
@@ -291,9 +366,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
         topic(&t.camera_info),
         topic(&t.camera_pose),
         topic(&t.tf_static)
-    );
+    ));
     if let Some(w) = &perception.colouring_warning {
-        eprintln!("[WARN] [ff3d]: {}: {w}", params.detect.weights);
+        console.warn(&format!("{}: {w}", params.detect.weights));
     }
 
     // The spinner (discovery, parameter services, rosout) on its own executor thread.
@@ -305,7 +380,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     let queue: Arc<LatestQueue<ScanInput>> = Arc::new(LatestQueue::new(params.node.queue_depth as usize));
     let figures = Arc::new(Mutex::new(Figures::default()));
     let failures = Arc::new(Mutex::new(std::collections::BTreeMap::<String, u64>::new()));
-    let log = Arc::new(Mutex::new(RateLog { interval: Duration::from_secs_f64(params.node.log_interval_s), last: HashMap::new() }));
+    let log = Arc::new(Mutex::new(RateLog { log: console.clone(), interval: Duration::from_secs_f64(params.node.log_interval_s), last: HashMap::new() }));
 
     // Worker: the slow part, behind the queue, so DDS reading never waits for the detector.
     // At shutdown it detects the open window (`detect.accumulate_scans`), as `ff3d replay`
@@ -460,12 +535,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], stop: Arc<AtomicBoo
     let f = figures.lock().expect("figures lock").clone();
     let failed: u64 = failures.lock().expect("failures lock").values().sum();
     let window = if detected { format!("{window} scans of the open window detected") } else { format!("the detection of the open window's {window} scans failed (above)") };
-    eprintln!(
-        "[INFO] [ff3d]: stopped after {} scans ({} detector runs, {failed} scans failed); at shutdown {window}, {queued} queued scans and {} clouds waiting for their image or pose not processed",
+    console.info(&format!(
+        "stopped after {} scans ({} detector runs, {failed} scans failed); at shutdown {window}, {queued} queued scans and {} clouds waiting for their image or pose not processed",
         f.scans_processed,
         f.detector_runs,
         inputs.pending()
-    );
+    ));
     Ok(())
 }
 
