@@ -60,8 +60,8 @@ impl std::str::FromStr for LogLevel {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> Result<LogLevel> {
         Ok(match s.to_ascii_lowercase().as_str() {
-            // `unset` defers to the default level, which for this node's logger is info.
             "debug" => LogLevel::Debug,
+            // `unset` defers to the default level, which for this node's logger is info.
             "info" | "unset" => LogLevel::Info,
             "warn" => LogLevel::Warn,
             "error" => LogLevel::Error,
@@ -313,8 +313,8 @@ struct Figures {
 /// reliable writers' send and first repair round on a local network.
 const SHUTDOWN_LINGER: Duration = Duration::from_millis(500);
 
-/// Runs the node until SIGINT/SIGTERM (or `stop`).
-/// Runs the node until `stop`; `log_level`: its logger's level (see [`RosArgs::log_level`]).
+/// Runs the node until SIGINT/SIGTERM (or `stop`); `log_level`: its logger's level (see
+/// [`RosArgs::log_level`]).
 pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel, stop: Arc<AtomicBool>) -> Result<()> {
     let console = Log { logger: logger_name(&params), level: log_level };
     let mut perception = Perception::new(&params)?;
