@@ -23,7 +23,9 @@ each pose's ten scans detected together (`detect.accumulate_scans` 10, `map.min_
 (two lanes of 15 scenes, 9000 and 9015), so that row is 90 scenes. Session 40 (a fresh 2-core
 machine; its threshold-3 run on seed 9000 repeated session 39's stopped run's 24 scenes figure
 for figure) added seed 9000 to the threshold-3 row, so it is 90 scenes, and NBV with twenty scans
-a pose on scenes 7000-7014 and 8000-8014.
+a pose on scenes 7000-7020 and 8000-8020. Session 41 (the same machine as 40) ran the other 48
+twenty-scan NBV scenes (7021-7029, 8021-8029, 9000-9029), so that row is 90 scenes, and the random
+view with twenty scans on scenes 7000-7014 and 8000-8014 (`docs/trials/session41/run.sh`).
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -32,7 +34,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from trialtable import files, load, paired, row  # noqa: E402
 
 TRIALS = os.path.dirname(os.path.abspath(__file__))
-S33, S34, S35, S36, S37, S38, S39, S40 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 41))
+S33, S34, S35, S36, S37, S38, S39, S40, S41 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 42))
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 
 ten = {
@@ -50,7 +52,11 @@ ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(
 five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(S39, "nbv_s{seed}_scans5.json", (9000,)))}
 ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO) + files(S39, "nbv_s{seed}_acc5_mo2.json", (9000, 9015)))
 ten["nbv_acc10"] = load(files(S39, "nbv_s{seed}_acc10_mo2.json", TWO))
-twenty = {"nbv": load(files(S40, "nbv_s{seed}_scans20_mo5.json", (7000, 8000, 7015, 8015)))}  # scenes 7000-7020, 8000-8020
+twenty = {
+    "nbv": load(files(S40, "nbv_s{seed}_scans20_mo5.json", (7000, 8000, 7015, 8015)) + files(S41, "nbv_s{seed}_scans20_mo5.json", (7021, 8021, 9000, 9008, 9015, 9023))),
+    "random": load(files(S41, "random_s{seed}_scans20_mo5.json", (7000, 7008, 8000, 8008))),  # scenes 7000-7014, 8000-8014
+}
+twenty["nbv_on_random"] = {seed: v for seed, v in twenty["nbv"].items() if seed in twenty["random"]}
 old = {
     "nbv10": load(files(S34, "nbv_s{seed}_scans10.json", TWO) + [os.path.join(S33, "nbv_s9000_scans10_obs5_confnb.json")]),
     "random10": load(files(S34, "random_s{seed}_scans10.json", ALL)),
@@ -80,8 +86,13 @@ paired("the same against 10, 3", "NBV, paired", ten["nbv_acc5"], ten["nbv_obs3"]
 row("10, 2, `detect.accumulate_scans` 10", "NBV", ten["nbv_acc10"])
 paired("the same against 10, 5", "NBV, paired", ten["nbv_acc10"], ten["nbv"])
 paired("the same against accumulate 5", "NBV, paired", ten["nbv_acc10"], ten["nbv_acc5"])
-row("20, 5 (scenes 7000–7020, 8000–8020)", "NBV", twenty["nbv"])
+row("20, 5", "**NBV**", twenty["nbv"])
+row("", "NBV, the random view's scenes (7000–7014, 8000–8014)", twenty["nbv_on_random"])
+row("", "random view (the same scenes)", twenty["random"])
+paired("", "NBV − random, paired", twenty["nbv"], twenty["random"])
+paired("", "ten scans: NBV − random on the same scenes, paired", ten["nbv"], {k: ten["random"][k] for k in twenty["random"]})
 paired("20, 5 against 10, 5", "NBV, paired", twenty["nbv"], ten["nbv"])
+paired("", "random view, paired", twenty["random"], ten["random"])
 paired("20, 5 against 10, 3", "NBV, paired", twenty["nbv"], ten["nbv_obs3"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
 
