@@ -25,7 +25,8 @@ machine; its threshold-3 run on seed 9000 repeated session 39's stopped run's 24
 for figure) added seed 9000 to the threshold-3 row, so it is 90 scenes, and NBV with twenty scans
 a pose on scenes 7000-7020 and 8000-8020. Session 41 (the same machine as 40) ran the other 48
 twenty-scan NBV scenes (7021-7029, 8021-8029, 9000-9029), so that row is 90 scenes, and the random
-view with twenty scans on scenes 7000-7014 and 8000-8014 (`docs/trials/session41/run.sh`).
+view with twenty scans on scenes 7000-7014 and 8000-8014 (`docs/trials/session41/run.sh`; it
+was cut off in those, and session 42 ran the chunks it had not written again, `rerun.sh`).
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -54,7 +55,7 @@ ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO) + files(S39,
 ten["nbv_acc10"] = load(files(S39, "nbv_s{seed}_acc10_mo2.json", TWO))
 twenty = {
     "nbv": load(files(S40, "nbv_s{seed}_scans20_mo5.json", (7000, 8000, 7015, 8015)) + files(S41, "nbv_s{seed}_scans20_mo5.json", (7021, 8021, 9000, 9008, 9015, 9023))),
-    "random": load(files(S41, "random_s{seed}_scans20_mo5.json", (7000, 7008, 8000, 8008))),  # scenes 7000-7014, 8000-8014
+    "random": load(files(S41, "random_s{seed}_scans20_mo5.json", (7000, 7008, 7011, 8000, 8008))),  # scenes 7000-7014, 8000-8014
 }
 twenty["nbv_on_random"] = {seed: v for seed, v in twenty["nbv"].items() if seed in twenty["random"]}
 old = {
