@@ -360,6 +360,12 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     if params.map.crop_box_m.len() == 6 {
         println!("  crop box        {} detections outside map.crop_box_m {:?}, not mapped", r.outside_crop_box, params.map.crop_box_m);
     }
+    if r.non_finite_points > 0 || r.points_outside_detector_grid > 0 {
+        println!(
+            "  points left out {} with a NaN or infinite coordinate, {} beyond the detector grid's reach (kilometres away: a corrupt cloud)",
+            r.non_finite_points, r.points_outside_detector_grid
+        );
+    }
     if r.non_finite_detections > 0 {
         println!("  rejected        {} x detection with a non-finite centre, size or score (not mapped)", r.non_finite_detections);
     }

@@ -425,7 +425,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             });
             let dets = match detector {
                 Detector::Model(model, dp) => {
-                    let input = crate::infer::detector_input(&colored, model.graph.config.hidden_points_rgb, params.detect.max_points as usize);
+                    let input = crate::infer::detector_input(&colored, &model.graph.config, params.detect.max_points as usize);
                     let mut dets = model.detect(&input.xyz, &input.rgb, dp).map_err(|e| e.to_string())?;
                     if let Some(colour) = &colour {
                         let t_camera_lidar = &session.t_camera_lidar_published;

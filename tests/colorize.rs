@@ -85,18 +85,45 @@ fn the_detector_takes_hidden_points_only_when_its_model_was_trained_with_them() 
         source_index: vec![0, 1, 2],
         hidden_xyz: vec![[0.0, 0.1, 1.5], [0.1, 0.1, 1.5]],
     };
-    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, None, usize::MAX);
+    let plain = ff3d::model::config::ModelConfig::compact();
+    let blue = ff3d::model::config::HIDDEN_POINT_RGB;
+    let with_hidden = ff3d::model::config::ModelConfig { hidden_points_rgb: Some(blue), ..plain.clone() };
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &plain, usize::MAX);
     assert_eq!(xyz, colored.xyz);
     assert_eq!(rgb, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]);
-    let blue = ff3d::model::config::HIDDEN_POINT_RGB;
-    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, Some(blue), usize::MAX);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &with_hidden, usize::MAX);
     assert_eq!(xyz.len(), 5);
     assert_eq!(&xyz[3..], &colored.hidden_xyz[..]);
     assert_eq!(&rgb[3..], &[blue, blue]);
     // Thinning spans both kinds of point and keeps at most max_points.
-    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, Some(blue), 3);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &with_hidden, 3);
     assert_eq!((xyz.len(), rgb.len()), (3, 3));
     assert_eq!(xyz, [colored.xyz[0], colored.xyz[2], colored.hidden_xyz[1]]);
+}
+
+#[test]
+fn points_beyond_the_detector_grid_are_left_out_and_counted() {
+    use ff3d::infer::detector_input;
+    use ff3d::sensor::colorize::ColoredPoints;
+    // The voxel hash holds indices below 2^19: at 1 cm that is 5.2 km. A corrupt cloud can put
+    // points farther (or at 1e30 m); voxelize would drop them uncounted.
+    let config = ff3d::model::config::ModelConfig::compact();
+    let reach = ff3d::sparse::grid_reach_m(config.voxel_size);
+    assert!(reach > 5000.0 && reach < 5300.0, "{reach}");
+    let colored = ColoredPoints {
+        xyz: vec![[0.0, 0.0, 1.0], [0.0, 0.0, 1e7], [0.1, 0.0, 1.0], [reach, 0.0, 1.0], [-1e30, 0.0, 1.0], [0.0, reach * 0.99, 2.0]],
+        rgb: vec![[255, 0, 0]; 6],
+        source_index: (0..6).collect(),
+        hidden_xyz: vec![[0.0, 0.0, 2e4], [0.0, 0.1, 1.5]],
+    };
+    let input = detector_input(&colored, &config, usize::MAX);
+    assert_eq!(input.xyz, [colored.xyz[0], colored.xyz[2], colored.xyz[5]]);
+    assert_eq!((input.outside_grid, input.before_thinning), (3, 3));
+    // Every point left is one voxelize keeps; the hidden ones count only when the model takes them.
+    assert_eq!(ff3d::sparse::voxelize(&input.xyz, &input.rgb, config.voxel_size).dropped, 0);
+    let with_hidden = ff3d::model::config::ModelConfig { hidden_points_rgb: Some(ff3d::model::config::HIDDEN_POINT_RGB), ..config };
+    let input = detector_input(&colored, &with_hidden, 2);
+    assert_eq!((input.outside_grid, input.before_thinning, input.xyz.len()), (4, 4, 2));
 }
 
 #[test]

@@ -258,7 +258,10 @@ fn malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed
     sec -= 3600;
     scan(d.clouds[1].clone(), d.images[1].clone(), d.poses[1].clone(), &mut sec);
     sec += 7200;
-    // 7. A 5-million-point cloud (80 MB): the demo cloud repeated. Over best-effort sensor QoS
+    // 7. NaN returns, and a cloud 10^5 times as far (beyond the detector grid): counted.
+    scan(common::edit_cloud_xyz(&d.clouds[1], |i, v| if i < 100 { f32::NAN } else { v }), d.images[1].clone(), d.poses[1].clone(), &mut sec);
+    scan(common::edit_cloud_xyz(&d.clouds[1], |_, v| v * 1e5), d.images[1].clone(), d.poses[1].clone(), &mut sec);
+    // 8. A 5-million-point cloud (80 MB): the demo cloud repeated. Over best-effort sensor QoS
     // it is ~1300 UDP fragments and RustDDS drops the sample when one is lost, so it may
     // never reach the node; when it does, it is thinned to detect.max_points (the replay
     // test checks that path). Either way the node must go on.
@@ -287,6 +290,8 @@ fn malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed
     assert!(v("malformed") >= 2.0, "malformed (no CameraInfo, bad quaternion): {diag:?}\n{log}");
     assert!(v("scans_failed") >= 3.0, "failed scans (short cloud, bad encoding, short image): {diag:?}\n{log}");
     assert!(v("time_resets") >= 1.0, "{diag:?}");
+    assert_eq!(v("points_non_finite"), 100.0, "{diag:?}");
+    assert!(v("points_outside_detector_grid") > 1000.0, "{diag:?}");
     eprintln!("5M-point cloud: thinned_clouds {} (0: lost in DDS transport)", v("thinned_clouds"));
     assert!(v("scans_processed") >= 3.0);
     assert!(log.contains("scan skipped"), "{log}");

@@ -86,20 +86,28 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     bad_pose.pose.orientation.x = 3.0;
     scan(&mut w, cloud0.clone(), image0.clone(), bad_pose, &mut t);
     scan(&mut w, cloud0.clone(), image0.clone(), pose0.clone(), &mut t);
+    // NaN returns (as many drivers send for no return), then the cloud 10^5 times as far: points
+    // beyond the detector grid's reach, each kind counted.
+    scan(&mut w, common::edit_cloud_xyz(&cloud0, |i, v| if i < 100 { f32::NAN } else { v }), image0.clone(), pose0.clone(), &mut t);
+    scan(&mut w, common::edit_cloud_xyz(&cloud0, |_, v| v * 1e5), image0.clone(), pose0.clone(), &mut t);
     w.finish().unwrap();
 
     let out = dir.join("replay_extreme_out.mcap");
     let r = replay(&bag, &out, &["--outputs-only"]);
     assert_eq!(r["thinned_scans"], 1, "{r}");
     assert_eq!(r["non_finite_detections"], 0, "the decoder's detections are finite even for a 5-million-point cloud: {r}");
-    assert_eq!(r["scans"], 4, "huge, empty, bad-pose (camera frame only) and good: {r}");
+    assert_eq!(r["scans"], 6, "huge, empty, bad-pose (camera frame only), good, NaN and far: {r}");
+    assert_eq!(r["non_finite_points"], 100, "{r}");
+    let far = r["points_outside_detector_grid"].as_u64().unwrap();
+    assert!(far > 1000, "the far cloud's coloured points: {r}");
     let failed = r["failed_scans"].as_object().unwrap();
     assert!(failed.keys().any(|k| k.contains("PointCloud2 data has 1000 bytes")), "{r}");
     let rejected = r["inputs"]["rejected"].as_object().unwrap();
     assert!(rejected.keys().any(|k| k.starts_with("/camera_pose")), "{r}");
     let per_scan: Vec<u64> = r["detections_per_scan"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
     assert_eq!(per_scan[1], 0, "the empty cloud gives no detections");
-    assert!(per_scan[0] > 0 && per_scan[3] > 0, "{per_scan:?}");
+    assert!(per_scan[0] > 0 && per_scan[3] > 0 && per_scan[4] > 0, "{per_scan:?}");
+    assert_eq!(per_scan[5], 0, "nothing detected 100 km away: {per_scan:?}");
 
     // A bag cut mid-chunk: what was read is processed and the damage reported.
     let bytes = std::fs::read(DEMO).unwrap();

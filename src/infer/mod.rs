@@ -17,18 +17,25 @@ pub struct DetectorInput {
     pub rgb: Vec<[f32; 3]>,
     /// Points before thinning (more than `xyz.len()` when the scan was thinned).
     pub before_thinning: usize,
+    /// Points left out for lying beyond the detector grid's reach
+    /// ([`crate::sparse::grid_reach_m`]): a Lidar returns no such point, a corrupt cloud may.
+    pub outside_grid: usize,
 }
 
 /// The coloured points and, for a model trained with them (`hidden_points_rgb`), the hidden
-/// ones in that colour; thinned evenly (every k-th point) to at most `max_points`.
-pub fn detector_input(colored: &ColoredPoints, hidden_points_rgb: Option<[f32; 3]>, max_points: usize) -> DetectorInput {
-    let hidden: &[[f32; 3]] = if hidden_points_rgb.is_some() { &colored.hidden_xyz } else { &[] };
-    let hidden_rgb = hidden_points_rgb.unwrap_or_default();
-    let points = colored.xyz.iter().zip(colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0))).chain(hidden.iter().map(|p| (p, hidden_rgb)));
-    let before_thinning = colored.xyz.len() + hidden.len();
+/// ones in that colour, less those beyond the grid's reach at the model's voxel size (counted);
+/// thinned evenly (every k-th point) to at most `max_points`.
+pub fn detector_input(colored: &ColoredPoints, config: &crate::model::config::ModelConfig, max_points: usize) -> DetectorInput {
+    let hidden: &[[f32; 3]] = if config.hidden_points_rgb.is_some() { &colored.hidden_xyz } else { &[] };
+    let hidden_rgb = config.hidden_points_rgb.unwrap_or_default();
+    let reach = crate::sparse::grid_reach_m(config.voxel_size);
+    let inside = |p: &[f32; 3]| p.iter().all(|x| x.abs() < reach);
+    let points = || colored.xyz.iter().zip(colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0))).chain(hidden.iter().map(|p| (p, hidden_rgb))).filter(|(p, _)| inside(p));
+    let outside_grid = colored.xyz.iter().chain(hidden).filter(|p| !inside(p)).count();
+    let before_thinning = colored.xyz.len() + hidden.len() - outside_grid;
     let step = before_thinning.div_ceil(max_points.max(1)).max(1);
-    let (xyz, rgb) = points.step_by(step).map(|(p, c)| (*p, c)).unzip();
-    DetectorInput { xyz, rgb, before_thinning }
+    let (xyz, rgb) = points().step_by(step).map(|(p, c)| (*p, c)).unzip();
+    DetectorInput { xyz, rgb, before_thinning, outside_grid }
 }
 
 /// The detector behind one call site: the CPU (candle) or the GPU (wgpu) executor of the

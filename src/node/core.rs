@@ -260,7 +260,10 @@ pub struct ScanOutput {
     pub colored_rgb: Vec<[u8; 3]>,
     pub colored_frame: String,
     pub colorize_stats: ColorizeStats,
+    /// Lidar points with a NaN or infinite coordinate (many drivers send NaN for no return).
     pub non_finite_points: usize,
+    /// Detector input points beyond its grid's reach (`sparse::grid_reach_m`), not detected.
+    pub outside_detector_grid: usize,
     /// The map after this scan, the obstacle Gaussians and the plan (None without a pose).
     pub map_updated: bool,
     pub nbv: Option<NbvResult>,
@@ -297,6 +300,7 @@ impl ScanOutput {
             colored_frame: camera_frame.to_string(),
             colorize_stats: ColorizeStats::default(),
             non_finite_points: 0,
+            outside_detector_grid: 0,
             map_updated: false,
             nbv: None,
             fruit_points: HashMap::new(),
@@ -480,7 +484,7 @@ impl Perception {
         let n_scans = scans.scans;
         let (lidar, colored) = (scans.lidar, scans.colored);
         let t = Instant::now();
-        let input = crate::infer::detector_input(&colored, self.detector.config().hidden_points_rgb, self.params.detect.max_points as usize);
+        let input = crate::infer::detector_input(&colored, self.detector.config(), self.params.detect.max_points as usize);
         let mut detections = self.detector.detect(&input.xyz, &input.rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
         out.times.detect = ms(t);
         // Every return, coloured or not, in the camera frame, for the sphere fits.
@@ -497,6 +501,7 @@ impl Perception {
         });
         out.times.refine = ms(t) - out.times.fill;
         out.thinned_from = (input.xyz.len() < input.before_thinning).then_some(input.before_thinning);
+        out.outside_detector_grid += input.outside_grid;
         out.detections = detections;
         out.detected_scans = n_scans;
         out.detections_stamp = last_stamp;

@@ -299,6 +299,9 @@ struct Figures {
     scans_failed: u64,
     /// Clouds thinned to detect.max_points.
     thinned: u64,
+    /// Lidar points with a NaN or infinite coordinate; detector input beyond its grid.
+    non_finite_points: u64,
+    outside_detector_grid: u64,
     /// Detections not mapped, their centre outside map.crop_box_m.
     outside_crop_box: u64,
     /// Detections not mapped, a non-finite centre, size or score.
@@ -416,6 +419,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     f.scans_processed += u64::from(out.has_scan);
                     f.detector_runs += u64::from(out.detected_scans > 0);
                     f.thinned += u64::from(out.thinned_from.is_some());
+                    f.non_finite_points += out.non_finite_points as u64;
+                    f.outside_detector_grid += out.outside_detector_grid as u64;
                     f.outside_crop_box += out.outside_crop_box as u64;
                     f.non_finite_detections += out.non_finite_detections as u64;
                     f.awaiting_detection = perception.scans_awaiting_detection();
@@ -501,6 +506,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("malformed".into(), malformed.to_string()),
                 ("messages".into(), inputs.counters.messages.to_string()),
                 ("thinned_clouds".into(), f.thinned.to_string()),
+                ("points_non_finite".into(), f.non_finite_points.to_string()),
+                ("points_outside_detector_grid".into(), f.outside_detector_grid.to_string()),
                 ("detections_outside_crop_box".into(), f.outside_crop_box.to_string()),
                 ("detections_non_finite".into(), f.non_finite_detections.to_string()),
                 ("scans_awaiting_detection".into(), f.awaiting_detection.to_string()),
@@ -516,7 +523,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("latency_ms.total_max".into(), format!("{:.2}", f.max_total_ms)),
                 ("resident_kb".into(), resident_kb().map_or("unknown".into(), |k| k.to_string())),
             ];
-            let level = if malformed > 0 || failed > 0 || f.non_finite_detections > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
+            let level = if malformed > 0 || failed > 0 || f.non_finite_detections > 0 || f.outside_detector_grid > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
             let message = if level == msgs::DiagnosticStatus::OK { "running" } else { "running; some input was rejected (see values)" };
             let now = msgs::Time::from_nanos(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64));
             let _ = pub_diag.publish(diagnostics_msg(now, &params.node.name, level, message, &values));

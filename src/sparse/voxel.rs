@@ -17,6 +17,13 @@ pub struct Voxels {
     pub dropped: usize,
 }
 
+/// How far from the origin (m, on each axis) a point may lie for the detector at `voxel_size`:
+/// the coordinate hash holds voxel indices below `COORD_LIMIT / 2`; the margin leaves room for
+/// the detector's grid shifts and its coarsest strides (about 5 km at 1 cm voxels).
+pub fn grid_reach_m(voxel_size: f32) -> f32 {
+    (COORD_LIMIT / 2 - 1024) as f32 * voxel_size
+}
+
 /// Voxelizes points with colours (0..1). Voxels keep the order of their first point.
 pub fn voxelize(xyz: &[[f32; 3]], rgb: &[[f32; 3]], voxel_size: f32) -> Voxels {
     assert!(voxel_size > 0.0, "voxel size must be positive");

@@ -90,3 +90,18 @@ pub fn demo() -> Demo {
     }
     d
 }
+
+/// The cloud with each x, y and z (float32, little-endian, one row) replaced by
+/// `edit(point index, value)`.
+pub fn edit_cloud_xyz(cloud: &ff3d::msgs::PointCloud2, edit: impl Fn(usize, f32) -> f32) -> ff3d::msgs::PointCloud2 {
+    let mut c = cloud.clone();
+    let offsets: Vec<usize> = ["x", "y", "z"].iter().map(|n| c.fields.iter().find(|f| f.name == *n).expect("an xyz cloud").offset as usize).collect();
+    for i in 0..c.width as usize {
+        for &o in &offsets {
+            let at = i * c.point_step as usize + o;
+            let v = f32::from_le_bytes(c.data[at..at + 4].try_into().expect("4 bytes"));
+            c.data[at..at + 4].copy_from_slice(&edit(i, v).to_le_bytes());
+        }
+    }
+    c
+}
