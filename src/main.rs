@@ -1053,12 +1053,17 @@ fn load_set(dir: &Path, config: &ff3d::model::ModelConfig) -> Result<Vec<ff3d::t
         .iter()
         .map(|n| {
             bar.inc(1);
-            ff3d::train::data::load_scan(dir, n, &config.classes, config.hidden_points_rgb).map_err(anyhow::Error::msg)
+            ff3d::train::data::load_scan(dir, n, config).map_err(anyhow::Error::msg)
         })
         .collect::<Result<Vec<_>>>()?;
     bar.finish_and_clear();
     if scans.is_empty() {
         bail!("{}: the dataset has no scans", dir.display());
+    }
+    let left_out: usize = scans.iter().map(|s| s.left_out).sum();
+    if left_out > 0 {
+        let in_scans = scans.iter().filter(|s| s.left_out > 0).count();
+        eprintln!("warning: {}: {left_out} points left out of {in_scans} scans (a NaN or infinite coordinate or colour, or farther than the voxel grid reaches)", dir.display());
     }
     Ok(scans)
 }

@@ -227,23 +227,34 @@ fn dataset_scan_round_trips() {
     let hidden = labels["hidden_points"].as_u64().unwrap() as usize;
     assert!(hidden > 0, "the scene has points hidden from the camera");
     assert_eq!(std::fs::read(dir.join("scan.hidden.bin")).unwrap().len(), hidden * 12);
-    let classes = ["apple".to_string()];
+    let plain_model = ff3d::model::config::ModelConfig::compact();
+    let blue = ff3d::model::config::HIDDEN_POINT_RGB;
+    let hidden_model = ff3d::model::config::ModelConfig { hidden_points_rgb: Some(blue), ..plain_model.clone() };
     let set = common::scratch_dir("dataset_loaded");
     std::fs::create_dir_all(set.join("scans")).unwrap();
     for ext in ["bin", "json", "hidden.bin"] {
         std::fs::copy(dir.join(format!("scan.{ext}")), set.join(format!("scans/scan.{ext}"))).unwrap();
     }
-    let plain = ff3d::train::data::load_scan(&set, "scan", &classes, None).unwrap();
-    assert_eq!(plain.xyz.len(), n);
-    let blue = ff3d::model::config::HIDDEN_POINT_RGB;
-    let with = ff3d::train::data::load_scan(&set, "scan", &classes, Some(blue)).unwrap();
-    assert_eq!(with.xyz.len(), n + hidden);
+    let plain = ff3d::train::data::load_scan(&set, "scan", &plain_model).unwrap();
+    assert_eq!((plain.xyz.len(), plain.left_out), (n, 0));
+    let with = ff3d::train::data::load_scan(&set, "scan", &hidden_model).unwrap();
+    assert_eq!((with.xyz.len(), with.left_out), (n + hidden, 0));
     assert!(with.rgb[n..].iter().all(|c| *c == blue));
     let added: u32 = with.boxes.iter().zip(&plain.boxes).map(|(a, b)| a.num_points - b.num_points).sum();
     let labelled: u64 = boxes.iter().map(|b| b["hidden_points"].as_u64().unwrap()).sum();
     assert_eq!(added as u64, labelled);
+    // A NaN coordinate, an infinite colour and a point 10 km away (beyond the 1 cm grid's
+    // 5.2 km) are left out and counted; the rest load as before.
+    let mut bad = std::fs::read(set.join("scans/scan.bin")).unwrap();
+    bad[0..4].copy_from_slice(&f32::NAN.to_le_bytes());
+    bad[24 + 16..24 + 20].copy_from_slice(&f32::INFINITY.to_le_bytes());
+    bad[48 + 8..48 + 12].copy_from_slice(&1e4f32.to_le_bytes());
+    std::fs::write(set.join("scans/scan.bin"), &bad).unwrap();
+    let edited = ff3d::train::data::load_scan(&set, "scan", &plain_model).unwrap();
+    assert_eq!((edited.xyz.len(), edited.left_out), (n - 3, 3));
+    assert_eq!(edited.xyz[..], plain.xyz[3..]);
     std::fs::remove_file(set.join("scans/scan.hidden.bin")).unwrap();
-    let err = ff3d::train::data::load_scan(&set, "scan", &classes, Some(blue)).unwrap_err();
+    let err = ff3d::train::data::load_scan(&set, "scan", &hidden_model).unwrap_err();
     assert!(err.contains("scan.hidden.bin"), "{err}");
 }
 

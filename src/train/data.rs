@@ -23,6 +23,9 @@ pub struct Scan {
     pub xyz: Vec<[f32; 3]>,
     pub rgb: Vec<[f32; 3]>,
     pub boxes: Vec<GtBox>,
+    /// Points of the files left out: a NaN or infinite coordinate or colour, or beyond the
+    /// detector grid's reach ([`crate::sparse::grid_reach_m`]).
+    pub left_out: usize,
 }
 
 #[derive(Deserialize)]
@@ -82,10 +85,15 @@ fn scan_path(dir: &Path, name: &str, ext: &str) -> PathBuf {
     dir.join("scans").join(format!("{name}.{ext}"))
 }
 
-/// Loads one scan; boxes of classes not in `classes` are an error naming the class. With
-/// `hidden_points_rgb` (a model that takes the hidden points) the scan's `NAME.hidden.bin` is
-/// appended in that colour, and a box's point count includes its hidden points.
-pub fn load_scan(dir: &Path, name: &str, classes: &[String], hidden_points_rgb: Option<[f32; 3]>) -> Result<Scan, String> {
+/// Loads one scan as `config`'s model takes it; boxes of classes not in its classes are an
+/// error naming the class. With `hidden_points_rgb` (a model that takes the hidden points) the
+/// scan's `NAME.hidden.bin` is appended in that colour, and a box's point count includes its
+/// hidden points. Points the model cannot take are left out and counted (`Scan::left_out`).
+pub fn load_scan(dir: &Path, name: &str, config: &crate::model::config::ModelConfig) -> Result<Scan, String> {
+    let (classes, hidden_points_rgb) = (&config.classes, config.hidden_points_rgb);
+    let reach = crate::sparse::grid_reach_m(config.voxel_size);
+    let usable = |p: &[f32; 3]| p.iter().all(|v| v.abs() < reach);
+    let mut left_out = 0;
     let bin_path = scan_path(dir, name, "bin");
     let bin = std::fs::read(&bin_path).map_err(|e| format!("{}: {e}", bin_path.display()))?;
     if bin.len() % 24 != 0 {
@@ -98,9 +106,11 @@ pub fn load_scan(dir: &Path, name: &str, classes: &[String], hidden_points_rgb: 
     for p in 0..n {
         let o = p * 24;
         let (a, b) = ([f(&bin, o), f(&bin, o + 4), f(&bin, o + 8)], [f(&bin, o + 12), f(&bin, o + 16), f(&bin, o + 20)]);
-        if a.iter().chain(&b).all(|v| v.is_finite()) {
+        if usable(&a) && b.iter().all(|v| v.is_finite()) {
             xyz.push(a);
             rgb.push(b.map(|v| v.clamp(0.0, 1.0)));
+        } else {
+            left_out += 1;
         }
     }
     if let Some(colour) = hidden_points_rgb {
@@ -111,9 +121,11 @@ pub fn load_scan(dir: &Path, name: &str, classes: &[String], hidden_points_rgb: 
         }
         for o in (0..bin.len()).step_by(12) {
             let a = [f(&bin, o), f(&bin, o + 4), f(&bin, o + 8)];
-            if a.iter().all(|v| v.is_finite()) {
+            if usable(&a) {
                 xyz.push(a);
                 rgb.push(colour);
+            } else {
+                left_out += 1;
             }
         }
     }
@@ -131,7 +143,7 @@ pub fn load_scan(dir: &Path, name: &str, classes: &[String], hidden_points_rgb: 
             Ok(GtBox { center: b.center, size: b.size, class, occlusion: b.occlusion.clamp(0.0, 1.0), num_points: if hidden_points_rgb.is_some() { b.num_points.saturating_add(b.hidden_points) } else { b.num_points } })
         })
         .collect::<Result<_, String>>()?;
-    Ok(Scan { name: name.to_string(), xyz, rgb, boxes })
+    Ok(Scan { name: name.to_string(), xyz, rgb, boxes, left_out })
 }
 
 /// Augmentation (paper / FCAF3D style): rotation about the camera's up axis (−y), scaling,
@@ -172,5 +184,5 @@ pub fn augment(scan: &Scan, a: &Augment, rng: &mut impl Rng) -> Scan {
     }
     // Boxes of spheres stay cubes under a rotation about y: rotate the centre, scale the size.
     let boxes = scan.boxes.iter().map(|b| GtBox { center: tf(b.center), size: b.size.map(|v| v * scale), ..b.clone() }).collect();
-    Scan { name: scan.name.clone(), xyz, rgb, boxes }
+    Scan { name: scan.name.clone(), xyz, rgb, boxes, left_out: scan.left_out }
 }
