@@ -108,7 +108,7 @@ fn points_beyond_the_detector_grid_are_left_out_and_counted() {
     // The voxel hash holds indices below 2^19: at 1 cm that is 5.2 km. A corrupt cloud can put
     // points farther (or at 1e30 m); voxelize would drop them uncounted.
     let config = ff3d::model::config::ModelConfig::compact();
-    let reach = ff3d::sparse::grid_reach_m(config.voxel_size);
+    let reach = config.grid_reach_m();
     assert!(reach > 5000.0 && reach < 5300.0, "{reach}");
     let colored = ColoredPoints {
         xyz: vec![[0.0, 0.0, 1.0], [0.0, 0.0, 1e7], [0.1, 0.0, 1.0], [reach, 0.0, 1.0], [-1e30, 0.0, 1.0], [0.0, reach * 0.99, 2.0]],
@@ -121,9 +121,25 @@ fn points_beyond_the_detector_grid_are_left_out_and_counted() {
     assert_eq!((input.outside_grid, input.before_thinning), (3, 3));
     // Every point left is one voxelize keeps; the hidden ones count only when the model takes them.
     assert_eq!(ff3d::sparse::voxelize(&input.xyz, &input.rgb, config.voxel_size).dropped, 0);
-    let with_hidden = ff3d::model::config::ModelConfig { hidden_points_rgb: Some(ff3d::model::config::HIDDEN_POINT_RGB), ..config };
+    let with_hidden = ff3d::model::config::ModelConfig { hidden_points_rgb: Some(ff3d::model::config::HIDDEN_POINT_RGB), ..config.clone() };
     let input = detector_input(&colored, &with_hidden, 2);
     assert_eq!((input.outside_grid, input.before_thinning, input.xyz.len()), (4, 4, 2));
+    // The margin holds the test-time grid shift at its largest: the coarsest finest head any
+    // valid config can have (stem downsample, eight stages, the head on the last).
+    let coarsest = ff3d::model::config::ModelConfig { stem_downsample: true, stage_channels: vec![8; 8], stage_blocks: vec![1; 8], decoder_from: 7, head_levels: 1, ..config.clone() };
+    coarsest.validate().unwrap();
+    for c in [&config, &coarsest] {
+        let edge = f32::from_bits(c.grid_reach_m().to_bits() - 1);
+        let kept = ColoredPoints { xyz: vec![[edge; 3]], rgb: vec![[0, 0, 0]], source_index: vec![0], hidden_xyz: vec![] };
+        let input = detector_input(&kept, c, usize::MAX);
+        assert_eq!(input.outside_grid, 0);
+        let shift = c.half_head_cell() as f32;
+        let shifted: Vec<[f32; 3]> = input.xyz.iter().map(|p| p.map(|x| x + shift)).collect();
+        assert_eq!(ff3d::sparse::voxelize(&shifted, &input.rgb, c.voxel_size).dropped, 0, "{}", c.name);
+        // One finest head stride beyond the margin would not hold it.
+        let beyond: Vec<[f32; 3]> = input.xyz.iter().map(|p| p.map(|x| x + 3.0 * shift)).collect();
+        assert_eq!(ff3d::sparse::voxelize(&beyond, &input.rgb, c.voxel_size).dropped, 1, "{}", c.name);
+    }
 }
 
 #[test]

@@ -18,7 +18,8 @@ pub struct DetectorInput {
     /// Points before thinning (more than `xyz.len()` when the scan was thinned).
     pub before_thinning: usize,
     /// Points left out for lying beyond the detector grid's reach
-    /// ([`crate::sparse::grid_reach_m`]): a Lidar returns no such point, a corrupt cloud may.
+    /// ([`crate::model::config::ModelConfig::grid_reach_m`]): a Lidar returns no such point, a
+    /// corrupt cloud may.
     pub outside_grid: usize,
 }
 
@@ -28,7 +29,7 @@ pub struct DetectorInput {
 pub fn detector_input(colored: &ColoredPoints, config: &crate::model::config::ModelConfig, max_points: usize) -> DetectorInput {
     let hidden: &[[f32; 3]] = if config.hidden_points_rgb.is_some() { &colored.hidden_xyz } else { &[] };
     let hidden_rgb = config.hidden_points_rgb.unwrap_or_default();
-    let reach = crate::sparse::grid_reach_m(config.voxel_size);
+    let reach = config.grid_reach_m();
     let inside = |p: &[f32; 3]| p.iter().all(|x| x.abs() < reach);
     let points = || colored.xyz.iter().zip(colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0))).chain(hidden.iter().map(|p| (p, hidden_rgb))).filter(|(p, _)| inside(p));
     let outside_grid = colored.xyz.iter().chain(hidden).filter(|p| !inside(p)).count();

@@ -127,6 +127,13 @@ impl ModelConfig {
         self.head_strides()[0] as f64 * self.voxel_size as f64 / 2.0
     }
 
+    /// How far from the origin (m, on each axis) a point may lie for this model: voxelization
+    /// keeps indices below [`crate::sparse::MAX_VOXEL_INDEX`], less one finest head stride,
+    /// twice the test-time grid shift (about 5.2 km at 1 cm voxels).
+    pub fn grid_reach_m(&self) -> f32 {
+        (crate::sparse::MAX_VOXEL_INDEX - self.head_strides()[0] as f32) * self.voxel_size
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         let n = self.stage_channels.len();
         if n == 0 || self.stage_blocks.len() != n {

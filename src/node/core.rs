@@ -262,7 +262,7 @@ pub struct ScanOutput {
     pub colorize_stats: ColorizeStats,
     /// Lidar points with a NaN or infinite coordinate (many drivers send NaN for no return).
     pub non_finite_points: usize,
-    /// Detector input points beyond its grid's reach (`sparse::grid_reach_m`), not detected.
+    /// Detector input points beyond its grid's reach (`ModelConfig::grid_reach_m`), not detected.
     pub outside_detector_grid: usize,
     /// The map after this scan, the obstacle Gaussians and the plan (None without a pose).
     pub map_updated: bool,

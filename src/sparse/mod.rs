@@ -20,7 +20,7 @@ pub mod voxel;
 
 pub use hash::CoordHash;
 pub use kmap::{KernelMap, UnionMap};
-pub use voxel::{grid_reach_m, voxelize, Voxels};
+pub use voxel::{voxelize, Voxels, MAX_VOXEL_INDEX};
 
 /// An integer voxel coordinate.
 pub type Coord = [i32; 3];

@@ -17,12 +17,9 @@ pub struct Voxels {
     pub dropped: usize,
 }
 
-/// How far from the origin (m, on each axis) a point may lie for the detector at `voxel_size`:
-/// the coordinate hash holds voxel indices below `COORD_LIMIT / 2`; the margin leaves room for
-/// the detector's grid shifts and its coarsest strides (about 5 km at 1 cm voxels).
-pub fn grid_reach_m(voxel_size: f32) -> f32 {
-    (COORD_LIMIT / 2 - 1024) as f32 * voxel_size
-}
+/// The largest voxel index (in magnitude) [`voxelize`] keeps: half the coordinate hash's
+/// range, so that strided coordinates and kernel offsets stay inside it.
+pub const MAX_VOXEL_INDEX: f32 = (COORD_LIMIT / 2) as f32;
 
 /// Voxelizes points with colours (0..1). Voxels keep the order of their first point.
 pub fn voxelize(xyz: &[[f32; 3]], rgb: &[[f32; 3]], voxel_size: f32) -> Voxels {
@@ -35,7 +32,7 @@ pub fn voxelize(xyz: &[[f32; 3]], rgb: &[[f32; 3]], voxel_size: f32) -> Voxels {
     let inv = 1.0 / voxel_size;
     for (p, c) in xyz.iter().zip(rgb) {
         let v = [(p[0] * inv).floor(), (p[1] * inv).floor(), (p[2] * inv).floor()];
-        if !v.iter().all(|x| x.is_finite() && x.abs() < COORD_LIMIT as f32 / 2.0) {
+        if !v.iter().all(|x| x.is_finite() && x.abs() < MAX_VOXEL_INDEX) {
             dropped += 1;
             continue;
         }

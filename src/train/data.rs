@@ -23,8 +23,9 @@ pub struct Scan {
     pub xyz: Vec<[f32; 3]>,
     pub rgb: Vec<[f32; 3]>,
     pub boxes: Vec<GtBox>,
-    /// Points of the files left out: a NaN or infinite coordinate or colour, or beyond the
-    /// detector grid's reach ([`crate::sparse::grid_reach_m`]).
+    /// Points of the files left out: a NaN or infinite coordinate or colour, or beyond half the
+    /// detector grid's reach ([`crate::model::config::ModelConfig::grid_reach_m`]; half, so that
+    /// augmentation's scaling, rotation and shift keep them inside it).
     pub left_out: usize,
 }
 
@@ -91,7 +92,7 @@ fn scan_path(dir: &Path, name: &str, ext: &str) -> PathBuf {
 /// hidden points. Points the model cannot take are left out and counted (`Scan::left_out`).
 pub fn load_scan(dir: &Path, name: &str, config: &crate::model::config::ModelConfig) -> Result<Scan, String> {
     let (classes, hidden_points_rgb) = (&config.classes, config.hidden_points_rgb);
-    let reach = crate::sparse::grid_reach_m(config.voxel_size);
+    let reach = config.grid_reach_m() / 2.0;
     let usable = |p: &[f32; 3]| p.iter().all(|v| v.abs() < reach);
     let mut left_out = 0;
     let bin_path = scan_path(dir, name, "bin");

@@ -95,6 +95,7 @@ pub fn demo() -> Demo {
 /// `edit(point index, value)`.
 pub fn edit_cloud_xyz(cloud: &ff3d::msgs::PointCloud2, edit: impl Fn(usize, f32) -> f32) -> ff3d::msgs::PointCloud2 {
     let mut c = cloud.clone();
+    assert_eq!(c.height, 1, "one row");
     let offsets: Vec<usize> = ["x", "y", "z"].iter().map(|n| c.fields.iter().find(|f| f.name == *n).expect("an xyz cloud").offset as usize).collect();
     for i in 0..c.width as usize {
         for &o in &offsets {

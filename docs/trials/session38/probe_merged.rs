@@ -51,7 +51,7 @@ fn probe_merged() {
         for scan in 0..10 {
             let view = session.simulate_view(scan, joints).unwrap();
             let (colored, _) = ff3d::sim::output::colorize_view(&session, &view, &params);
-            let input = ff3d::infer::detector_input(&colored, model.graph.config.hidden_points_rgb, params.detect.max_points as usize);
+            let input = ff3d::infer::detector_input(&colored, &model.graph.config, params.detect.max_points as usize);
             let t0 = std::time::Instant::now();
             let dets = model.detect(&input.xyz, &input.rgb, &dp).unwrap();
             times[0] += t0.elapsed().as_secs_f64();
@@ -79,7 +79,7 @@ fn probe_merged() {
                 merged.rgb.extend_from_slice(&c.rgb);
                 merged.hidden_xyz.extend_from_slice(&c.hidden_xyz);
             }
-            let input = ff3d::infer::detector_input(&merged, model.graph.config.hidden_points_rgb, params.detect.max_points as usize);
+            let input = ff3d::infer::detector_input(&merged, &model.graph.config, params.detect.max_points as usize);
             let t0 = std::time::Instant::now();
             let dets = model.detect(&input.xyz, &input.rgb, &dp).unwrap();
             times[k + 1] += t0.elapsed().as_secs_f64();
