@@ -4,15 +4,10 @@
 # the runs are cut in chunks (trial k of a run with --seed S is scene S+k-1, so chunks of one
 # seed range are the scenes one long run would make).
 set -euo pipefail
-BIN=${BIN:-target/release/ff3d}
-OUT=docs/trials/session41
 # Twenty scans a pose (2 s at 10 Hz), threshold 5, every scan alone: the rest of the 90 scenes
 # (session 40 ran 7000-7020 and 8000-8020), then the random-view baseline with the same dwell
 # on the scenes 7000-7014 and 8000-8014.
-run() { # planner first-seed trials
-  "$BIN" trial --trials "$3" --seed "$2" --scans-per-view 20 -p map.min_observations:=5 --planners "$1" --json \
-    > "$OUT/$1_s$2_scans20_mo5.json" 2> "$OUT/$1_s$2_scans20_mo5.log"
-}
+source docs/trials/session41/trial.sh
 lane() { # seed-base-a seed-base-b
   run nbv "$1" 9
   run nbv "$2" 8
