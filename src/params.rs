@@ -465,6 +465,19 @@ impl ColorizeParamsYaml {
     }
 }
 
+/// Whether a running node applies a change of this parameter (`ros2 param set`) from its next
+/// scan. The others are read at start: topics, QoS and names shape the subscriptions, frames
+/// and the extrinsic's source the synchroniser's lookups, `detect.weights` and
+/// `detect.executor` the loaded model, and `obstacles.*` the voxel grid the obstacle Gaussians
+/// have grown on scan by scan.
+pub fn applies_while_running(name: &str) -> bool {
+    match name.split('.').next() {
+        Some("detect") => !matches!(name, "detect.weights" | "detect.executor"),
+        Some("refine" | "map" | "nbv" | "colorize") => true,
+        _ => false,
+    }
+}
+
 impl Params {
     /// Checks values that a type alone does not pin down.
     pub fn validate(&self) -> Result<(), ParamError> {

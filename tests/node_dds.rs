@@ -144,6 +144,22 @@ impl Peer {
         let node = ctx.new_node(NodeName::new("/", name).unwrap(), NodeOptions::new()).unwrap();
         Peer { _ctx: ctx, node }
     }
+    /// Runs the peer's spinner (discovery, for a service client's `wait_for_service`) on a
+    /// thread until the sender is sent to; join the handle then.
+    fn spin(&mut self) -> (smol::channel::Sender<()>, std::thread::JoinHandle<()>) {
+        let spinner = self.node.spinner().unwrap();
+        let (stop_tx, stop_rx) = smol::channel::bounded::<()>(1);
+        let spin = std::thread::spawn(move || {
+            let ex = smol::LocalExecutor::new();
+            let _task = ex.spawn(async move {
+                let _ = spinner.spin().await;
+            });
+            smol::block_on(ex.run(async move {
+                let _ = stop_rx.recv().await;
+            }));
+        });
+        (stop_tx, spin)
+    }
     fn publisher<T: RosMessage + serde::Serialize>(&mut self, topic: &str, qos: QosProfile) -> ros2_client::Publisher<T> {
         let t = self.node.create_topic(&Name::parse(topic).unwrap(), MessageTypeName::new(T::PACKAGE, T::NAME), &qos).unwrap();
         self.node.create_publisher(&t, Some(qos)).unwrap()
@@ -386,17 +402,7 @@ fn every_parameter_is_declared_on_the_parameter_services() {
     let node = spawn_node(&["-p", "detect.score_threshold:=0.2"]);
     let mut peer = Peer::new("param_client");
     // `ros2 param list` asks this service; the spinner runs discovery for wait_for_service.
-    let spinner = peer.node.spinner().unwrap();
-    let (stop_tx, stop_rx) = smol::channel::bounded::<()>(1);
-    let spin = std::thread::spawn(move || {
-        let ex = smol::LocalExecutor::new();
-        let _task = ex.spawn(async move {
-            let _ = spinner.spin().await;
-        });
-        smol::block_on(ex.run(async move {
-            let _ = stop_rx.recv().await;
-        }));
-    });
+    let (stop_tx, spin) = peer.spin();
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let client = peer
         .node
@@ -423,6 +429,97 @@ fn every_parameter_is_declared_on_the_parameter_services() {
         assert!(names.contains(name), "{name} is not declared; the node lists {names:?}");
     }
     eprintln!("{} parameters listed by /ff3d/list_parameters", names.len());
+}
+
+/// `ros2 param set`: the parameters the pipeline applies while running take effect from the
+/// next scan; the others, and values that are invalid as a whole, are refused with the reason
+/// and leave the node as it was.
+#[test]
+fn parameters_set_while_running_apply_from_the_next_scan() {
+    if !in_private_netns("parameters_set_while_running_apply_from_the_next_scan") {
+        return;
+    }
+    use ros2_client::parameters::raw;
+    use ros2_client::rcl_interfaces::{GetParametersRequest, GetParametersResponse, SetParametersRequest, SetParametersResponse};
+    use ros2_client::{ParameterValue as RosValue, ServiceMapping, ServiceTypeName};
+    let d = common::demo();
+    let node = spawn_node(&["-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false"]);
+    let mut peer = Peer::new("param_setter");
+    let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
+    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+    let (stop_tx, spin) = peer.spin();
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
+    let set_client = peer
+        .node
+        .create_client::<SetParametersRequest, SetParametersResponse>(ServiceMapping::Enhanced, &Name::new("/ff3d", "set_parameters").unwrap(), &ServiceTypeName::new("rcl_interfaces", "SetParameters"), qos.clone(), qos.clone())
+        .unwrap();
+    let get_client = peer
+        .node
+        .create_client::<GetParametersRequest, GetParametersResponse>(ServiceMapping::Enhanced, &Name::new("/ff3d", "get_parameters").unwrap(), &ServiceTypeName::new("rcl_interfaces", "GetParameters"), qos.clone(), qos)
+        .unwrap();
+    let set = |name: &str, value: RosValue| {
+        let request = SetParametersRequest { parameter: vec![raw::Parameter { name: name.into(), value: value.into() }] };
+        let call = async {
+            set_client.wait_for_service(&peer.node).await;
+            let id = set_client.async_send_request(request).await.ok()?;
+            set_client.async_receive_response(id).await.ok().map(|r| r.results)
+        };
+        let timeout = async {
+            smol::Timer::after(Duration::from_secs(30)).await;
+            None
+        };
+        smol::block_on(smol::future::or(call, timeout)).unwrap_or_else(|| panic!("no answer from /ff3d/set_parameters within 30 s")).remove(0)
+    };
+    let get = |names: &[&str]| -> Vec<RosValue> {
+        let request = GetParametersRequest { names: names.iter().map(|n| n.to_string()).collect() };
+        smol::block_on(async {
+            get_client.wait_for_service(&peer.node).await;
+            let id = get_client.async_send_request(request).await.unwrap();
+            get_client.async_receive_response(id).await.unwrap().values.into_iter().map(RosValue::from).collect()
+        })
+    };
+    // The services answer once the node has subscribed; then give discovery a moment.
+    assert_eq!(get(&["detect.score_threshold"]), [RosValue::Double(0.2)]);
+    std::thread::sleep(Duration::from_secs(2));
+    p_tf.publish(d.tf.clone()).unwrap();
+    let mut sec = 1_800_000_000;
+    let mut scan = |i: usize| {
+        sec += 1;
+        let t = Time { sec, nanosec: 0 };
+        p_info.publish(d.info.clone()).unwrap();
+        p_pose.publish(restamp(d.poses[i].clone(), |m| &mut m.header, t)).unwrap();
+        p_image.publish(restamp(d.images[i].clone(), |m| &mut m.header, t)).unwrap();
+        p_cloud.publish(restamp(d.clouds[i].clone(), |m| &mut m.header, t)).unwrap();
+        let dets = next(&s_det, Duration::from_secs(60)).expect("no detections for the scan within 60 s");
+        assert_eq!(dets.header.stamp, t);
+        dets.detections.len()
+    };
+    let before = scan(0);
+    assert!(before > 0, "the demo's first scan gave no detection");
+
+    // Start-only parameters, and a value the whole rejects (the reach's minimum above its
+    // maximum), are refused with the reason; nothing changes.
+    let refused = set("topics.lidar", RosValue::String("/other/points".into()));
+    assert!(!refused.successful && refused.reason.contains("read at start"), "{refused:?}");
+    let refused = set("nbv.reach_min_m", RosValue::Double(2.0));
+    assert!(!refused.successful && refused.reason.contains("nbv.reach"), "{refused:?}");
+    let refused = set("detect.score_threshold", RosValue::Double(1.5));
+    assert!(!refused.successful && refused.reason.contains("detect.score_threshold"), "{refused:?}");
+    assert_eq!(get(&["topics.lidar", "nbv.reach_min_m", "detect.score_threshold"]), [RosValue::String("/livox/lidar".into()), RosValue::Double(0.3), RosValue::Double(0.2)]);
+    assert_eq!(scan(0), before, "a refused set changed the detections");
+
+    // A score threshold above every score: the next scan gives no detection; back to the
+    // default, the same scan gives what it gave at first.
+    let ok = set("detect.score_threshold", RosValue::Double(0.99));
+    assert!(ok.successful, "{ok:?}");
+    assert_eq!(get(&["detect.score_threshold"]), [RosValue::Double(0.99)]);
+    assert_eq!(scan(0), 0, "detections above a 0.99 score threshold");
+    assert!(set("detect.score_threshold", RosValue::Double(0.2)).successful);
+    assert_eq!(scan(0), before);
+    let _ = stop_tx.try_send(());
+    spin.join().unwrap();
+    let log = stop(node);
+    assert!(log.contains("parameters set, applied from the next scan: detect.score_threshold = 0.99"), "{log}");
 }
 
 /// `--log-level` filters the node's console lines (rcl's flag, which a launch file passes as

@@ -227,3 +227,49 @@ fn replaying_a_bag_with_an_earlier_runs_outputs_keeps_them_apart() {
         }
     }
 }
+
+/// What a running node does with `ros2 param set` (`Perception::set_params`): a parameter the
+/// pipeline reads at each scan applies from the next one and the map is kept; a start-only
+/// parameter, or a value invalid with the others, is refused by name and nothing changes.
+#[test]
+fn new_parameters_apply_from_the_next_scan_and_keep_the_map() {
+    use ff3d::node::core::{Input, InputStage, Perception};
+    let d = common::demo();
+    let mut params = ff3d::params::Params::default();
+    params.detect.grid_shifts = 1;
+    params.refine.enabled = false;
+    let mut inputs = InputStage::new(&params).unwrap();
+    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
+    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
+    for i in 0..3 {
+        scans.extend(inputs.push(Input::Pose(d.poses[i].clone())));
+        scans.extend(inputs.push(Input::Image(d.images[i].clone())));
+        scans.extend(inputs.push(Input::Cloud(d.clouds[i].clone())));
+    }
+    scans.extend(inputs.flush());
+    assert_eq!(scans.len(), 3);
+    let mut perception = Perception::new(&params).unwrap();
+    assert!(!perception.process(&scans[0]).unwrap().detections.is_empty());
+    let fruits = perception.fruit_ids();
+    assert!(!fruits.is_empty());
+
+    let mut start_only = params.clone();
+    start_only.detect.score_threshold = 0.99;
+    start_only.topics.lidar = "/other/points".into();
+    let e = perception.set_params(&start_only).unwrap_err().to_string();
+    assert!(e.contains("topics.lidar") && e.contains("read at start"), "{e}");
+    let mut invalid = params.clone();
+    invalid.nbv.reach_min_m = 2.0;
+    assert!(perception.set_params(&invalid).unwrap_err().to_string().contains("nbv.reach_min_m"));
+    assert_eq!(perception.params, params, "a refused set changed the parameters");
+
+    let mut strict = params.clone();
+    strict.detect.score_threshold = 0.99;
+    strict.nbv.cull_sigma = 3.0;
+    perception.set_params(&strict).unwrap();
+    let out = perception.process(&scans[1]).unwrap();
+    assert!(out.detections.is_empty(), "{} detections above a 0.99 threshold", out.detections.len());
+    assert_eq!(perception.fruit_ids(), fruits, "the map's fruits were not kept");
+    perception.set_params(&params).unwrap();
+    assert!(!perception.process(&scans[2]).unwrap().detections.is_empty());
+}

@@ -54,6 +54,13 @@ impl World {
         World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), seen_from: HashMap::new(), cull_sigma, fruit_margin_m }
     }
 
+    /// Gaussians farther than this many standard deviations from a ray are skipped from the
+    /// next scan on (`nbv.cull_sigma` changed while running).
+    pub fn set_cull_sigma(&mut self, cull_sigma: f64) {
+        self.cull_sigma = cull_sigma;
+        self.field = OcclusionField::new(self.obstacles.gaussians(), cull_sigma);
+    }
+
     /// One scan: its detections (base_link) join the map, the fruits they matched are refitted
     /// to the returns when `returns.colour` is given, overlapping entries merge, the points off
     /// the fruits grow the obstacle Gaussians, and each detected fruit's occlusion from

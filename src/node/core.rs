@@ -323,6 +323,8 @@ pub struct Perception {
     pub executor_line: String,
     /// Set when the weight file records a training colouring other than `colorize.*`.
     pub colouring_warning: Option<String>,
+    /// The weight file's record of its training set (for `colouring_warning`).
+    weights_provenance: std::collections::BTreeMap<String, String>,
     detect: DetectParams,
     refine: RefineParams,
     /// The fruit map, the obstacle Gaussians (`world.field`: as of the last scan, for
@@ -392,6 +394,7 @@ impl Perception {
             detector,
             executor_line,
             colouring_warning: params.colorize.check_weights(&weights.provenance),
+            weights_provenance: weights.provenance.clone(),
             detect: params.detect.to_detect(),
             refine: params.refine.to_refine(),
             world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.fruit_margin_m),
@@ -401,6 +404,32 @@ impl Perception {
             classes: weights.config.classes.clone(),
             window: None,
         })
+    }
+
+    /// Takes new parameters from the next scan on (a running node's `ros2 param set`); the map,
+    /// the obstacle Gaussians and an open window of scans are kept. Only the parameters
+    /// [`crate::params::applies_while_running`] names may differ from the current ones: the
+    /// error names the first that differs otherwise, or what is invalid, and nothing changes.
+    pub fn set_params(&mut self, params: &Params) -> Result<(), crate::params::ParamError> {
+        params.validate()?;
+        for (now, next) in self.params.entries().into_iter().zip(params.entries()) {
+            if now.value != next.value && !crate::params::applies_while_running(&next.name) {
+                return Err(crate::params::ParamError::Invalid { key: next.name, reason: "is read at start; restart ff3d with the new value".into() });
+            }
+        }
+        let (map, nbv, t_tool0_camera) = (params.map.to_map()?, params.nbv.to_nbv()?, params.nbv.t_tool0_camera()?);
+        self.colorize = params.colorize.to_colorize();
+        self.colouring_warning = params.colorize.check_weights(&self.weights_provenance);
+        self.detect = params.detect.to_detect();
+        self.refine = params.refine.to_refine();
+        self.world.map.params = map;
+        if params.nbv.cull_sigma != self.params.nbv.cull_sigma {
+            self.world.set_cull_sigma(params.nbv.cull_sigma);
+        }
+        self.nbv = nbv;
+        self.robot.t_tool0_camera = t_tool0_camera;
+        self.params = params.clone();
+        Ok(())
     }
 
     /// One scan through every stage. An error names what was wrong with the scan's messages;

@@ -15,7 +15,7 @@ use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName
 use serde::{de::DeserializeOwned, Serialize};
 
 use crate::msgs::{self, RosMessage};
-use crate::params::{ParamValue, Params};
+use crate::params::{applies_while_running, ParamValue, Params};
 
 use super::convert::{diagnostics_msg, output_messages};
 use super::core::{Input, InputStage, Perception, ScanInput, ScanOutput, StageTimes};
@@ -154,6 +154,58 @@ fn to_ros_value(v: &ParamValue) -> RosValue {
         ParamValue::IntegerArray(a) => RosValue::IntegerArray(a.clone()),
         ParamValue::StringArray(a) => RosValue::StringArray(a.clone()),
         ParamValue::BoolArray(a) => RosValue::BooleanArray(a.clone()),
+    }
+}
+
+fn from_ros_value(v: &RosValue) -> Option<ParamValue> {
+    Some(match v {
+        RosValue::Boolean(b) => ParamValue::Bool(*b),
+        RosValue::Integer(i) => ParamValue::Integer(*i),
+        RosValue::Double(d) => ParamValue::Double(*d),
+        RosValue::String(s) => ParamValue::String(s.clone()),
+        RosValue::DoubleArray(a) => ParamValue::DoubleArray(a.clone()),
+        RosValue::IntegerArray(a) => ParamValue::IntegerArray(a.clone()),
+        RosValue::StringArray(a) => ParamValue::StringArray(a.clone()),
+        RosValue::BooleanArray(a) => ParamValue::BoolArray(a.clone()),
+        RosValue::NotSet | RosValue::ByteArray(_) => return None,
+    })
+}
+
+/// The parameters as set through the parameter services, and the names set since the worker
+/// last took them.
+struct SettableParams {
+    state: Mutex<(Params, Vec<String>)>,
+}
+
+impl SettableParams {
+    fn new(params: Params) -> Self {
+        SettableParams { state: Mutex::new((params, Vec::new())) }
+    }
+
+    /// The current parameters with `name` set to `v`, if the whole is valid.
+    fn with_change(&self, name: &str, v: &RosValue) -> Result<Params, String> {
+        let mut next = self.state.lock().expect("parameter lock").0.clone();
+        let value = from_ros_value(v).ok_or_else(|| format!("'{name}': no value given"))?;
+        next.set(name, &value).map_err(|e| e.to_string())?;
+        next.validate().map_err(|e| e.to_string())?;
+        Ok(next)
+    }
+
+    fn set(&self, name: &str, v: &RosValue) -> Result<(), String> {
+        let next = self.with_change(name, v)?;
+        let mut state = self.state.lock().expect("parameter lock");
+        // The store runs this for every declared value at start: no change then.
+        if state.0 != next {
+            state.0 = next;
+            state.1.push(name.to_string());
+        }
+        Ok(())
+    }
+
+    /// The parameters and the names set since the last call, if any were.
+    fn take_changes(&self) -> Option<(Params, Vec<String>)> {
+        let mut state = self.state.lock().expect("parameter lock");
+        (!state.1.is_empty()).then(|| (state.0.clone(), std::mem::take(&mut state.1)))
     }
 }
 
@@ -330,15 +382,24 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     for e in params.entries() {
         options = options.declare_parameter(&e.name, to_ros_value(&e.value));
     }
-    // The pipeline reads its parameters at start; a runtime change would silently not apply.
+    // `ros2 param set`: a parameter the pipeline applies while running is checked with the
+    // others (the set is refused, with the reason, if the whole is invalid) and handed to the
+    // worker, which takes it before its next scan; the rest are read at start, so a change is
+    // refused rather than silently not applied.
+    let settable = Arc::new(SettableParams::new(params.clone()));
     let declared: HashMap<String, RosValue> = params.entries().iter().map(|e| (e.name.clone(), to_ros_value(&e.value))).collect();
+    let check = settable.clone();
     options = options.parameter_validator(Box::new(move |name: &str, v: &RosValue| {
-        if name == "use_sim_time" || declared.get(name) == Some(v) {
+        if name == "use_sim_time" || declared.get(name) == Some(v) && !applies_while_running(name) {
             Ok(())
+        } else if applies_while_running(name) {
+            check.with_change(name, v).map(|_| ())
         } else {
             Err(format!("'{name}' is read at start; restart ff3d with the new value (launch file or --ros-args -p)"))
         }
     }));
+    let apply = settable.clone();
+    options = options.parameter_set_action(Box::new(move |name: &str, v: &RosValue| if applies_while_running(name) { apply.set(name, v) } else { Ok(()) }));
     let ns = params.node.namespace.clone();
     let mut node = ctx.new_node(NodeName::new(&ns, &params.node.name).map_err(|e| anyhow::anyhow!("node name '{}' in namespace '{ns}': {e:?}", params.node.name))?, options).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
 
@@ -390,7 +451,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     // does at a bag's end, and returns what it left: (the window's scans, whether their
     // detection went through, scans still queued).
     let worker = {
-        let (queue, figures, failures, log, stop) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone());
+        let (queue, figures, failures, log, stop, settable, console) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone(), settable.clone(), console.clone());
         std::thread::spawn(move || {
             let handle = |result: Result<ScanOutput, String>, perception: &Perception| match result {
                 Ok(out) => {
@@ -433,8 +494,28 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     figures.lock().expect("figures lock").scans_failed += 1;
                 }
             };
+            // Parameters set since the last scan apply to the next (taken after the wait, so a
+            // set that came during it is not one scan late).
+            let take_params = |perception: &mut Perception| {
+                let Some((next, names)) = settable.take_changes() else { return };
+                let value = |n: &String| next.entries().into_iter().find(|e| &e.name == n).map_or_else(String::new, |e| serde_json::to_string(&e.value).unwrap_or_default());
+                let set: Vec<String> = names.iter().map(|n| format!("{n} = {}", value(n))).collect();
+                let had_warning = perception.colouring_warning.is_some();
+                match perception.set_params(&next) {
+                    Ok(()) => {
+                        console.info(&format!("parameters set, applied from the next scan: {}", set.join(", ")));
+                        if let (false, Some(w)) = (had_warning, &perception.colouring_warning) {
+                            console.warn(&format!("{}: {w}", next.detect.weights));
+                        }
+                    }
+                    // Checked as a whole when set; kept for a change that slipped past.
+                    Err(e) => console.warn(&format!("parameters not applied ({}): {e}", set.join(", "))),
+                }
+            };
             while !stop.load(Ordering::Relaxed) {
-                let Some(scan) = queue.pop(Duration::from_millis(100)) else {
+                let scan = queue.pop(Duration::from_millis(100));
+                take_params(&mut perception);
+                let Some(scan) = scan else {
                     if let Some(result) = perception.flush_if_idle() {
                         handle(result, &perception);
                     }
