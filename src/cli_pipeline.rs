@@ -394,7 +394,7 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
 
 /// The pipeline per scan as the node runs it, without the DDS transport: decode, sync,
 /// colorize, detect, map, obstacles, NBV, output messages and their CDR encoding. The
-/// baseline is the detector alone on the same points, measured in the same run.
+/// baseline is the node's detector alone on the same points, measured in the same run.
 pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Result<()> {
     use ff3d::node::core::{Input, InputStage, Perception};
     let reader = ff3d::bag::BagReader::open(bag)?;
@@ -408,7 +408,6 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
     let mut encode_ms: Vec<f64> = Vec::new();
     let mut detect_only: Vec<f64> = Vec::new();
-    let model = ff3d::infer::cpu::CpuModel::from_weights(&ff3d::model::weights::Weights::load(Path::new(&params.detect.weights))?)?;
     for _ in 0..passes.max(1) {
         // A fresh node per pass: the map and obstacles start empty, as on the robot.
         let mut perception = Perception::new(params)?;
@@ -443,14 +442,17 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 encode_ms.push(te.elapsed().as_secs_f64() * 1e3);
                 totals.push(started.elapsed().as_secs_f64() * 1e3);
                 stages.push(out.times);
-                // Baseline: the detector alone on the same coloured points.
-                let rgb: Vec<[f32; 3]> = out.colored_rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
+                // Baseline: the node's detector (its executor) alone on the same coloured
+                // points, through the same input stage (grid reach, thinning). The output does
+                // not carry the hidden returns a `hidden_points_rgb` model also takes.
                 let xyz: Vec<[f32; 3]> = match scan.pose {
                     Some(p) if out.colored_frame == params.frames.base => ff3d::sensor::colorize::transform_points(&out.colored_xyz, &p.inverse()),
                     _ => out.colored_xyz.clone(),
                 };
+                let colored = ff3d::sensor::colorize::ColoredPoints { xyz, rgb: out.colored_rgb.clone(), source_index: Vec::new(), hidden_xyz: Vec::new() };
                 let td = Instant::now();
-                std::hint::black_box(model.detect(&xyz, &rgb, &params.detect.to_detect())?);
+                let input = ff3d::infer::detector_input(&colored, perception.detector.config(), params.detect.max_points as usize);
+                std::hint::black_box(perception.detector.detect(&input.xyz, &input.rgb, &params.detect.to_detect())?);
                 detect_only.push(td.elapsed().as_secs_f64() * 1e3);
             }
         }

@@ -112,6 +112,19 @@ fn bench_colorize_reports_json() {
     assert!(v["ms_per_frame_median"].as_f64().unwrap() > 0.0 && v["ratio_vs_baseline"].as_f64().unwrap() > 0.0);
 }
 
+/// `bench node`: every scan of the demo bag through the pipeline, the baseline the same
+/// detector on the same points; one pass, one grid shift, no fits, to keep the test short.
+#[test]
+fn bench_node_reports_json() {
+    let v = run_json(&["bench", "node", "bags/orchard_demo.mcap", "--passes", "1", "--json", "-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false"]);
+    assert_eq!(v["scans"], 3);
+    let (total, base) = (v["total_ms"].as_f64().unwrap(), v["detector_only_ms"].as_f64().unwrap());
+    assert!(total > 0.0 && base > 0.0 && v["ratio_total_to_detector"].as_f64().unwrap().is_finite(), "{v}");
+    for stage in ["decode_ms", "colorize_ms", "detect_ms", "refine_ms", "map_ms", "obstacles_ms", "nbv_ms", "messages_ms"] {
+        assert!(v["stages"][stage].as_f64().is_some_and(|x| x >= 0.0), "{stage}: {v}");
+    }
+}
+
 #[test]
 fn a_dataset_records_how_its_clouds_were_coloured() {
     let dir = common::scratch_dir("cli-dataset-colouring");
