@@ -144,22 +144,6 @@ impl Peer {
         let node = ctx.new_node(NodeName::new("/", name).unwrap(), NodeOptions::new()).unwrap();
         Peer { _ctx: ctx, node }
     }
-    /// Runs the peer's spinner (discovery, for a service client's `wait_for_service`) on a
-    /// thread until the sender is sent to; join the handle then.
-    fn spin(&mut self) -> (smol::channel::Sender<()>, std::thread::JoinHandle<()>) {
-        let spinner = self.node.spinner().unwrap();
-        let (stop_tx, stop_rx) = smol::channel::bounded::<()>(1);
-        let spin = std::thread::spawn(move || {
-            let ex = smol::LocalExecutor::new();
-            let _task = ex.spawn(async move {
-                let _ = spinner.spin().await;
-            });
-            smol::block_on(ex.run(async move {
-                let _ = stop_rx.recv().await;
-            }));
-        });
-        (stop_tx, spin)
-    }
     fn publisher<T: RosMessage + serde::Serialize>(&mut self, topic: &str, qos: QosProfile) -> ros2_client::Publisher<T> {
         let t = self.node.create_topic(&Name::parse(topic).unwrap(), MessageTypeName::new(T::PACKAGE, T::NAME), &qos).unwrap();
         self.node.create_publisher(&t, Some(qos)).unwrap()
@@ -209,6 +193,29 @@ fn next<T: 'static + serde::de::DeserializeOwned>(sub: &ros2_client::Subscriptio
         std::thread::sleep(Duration::from_millis(5));
     }
     None
+}
+
+/// A service call, sent again every 3 s for up to 30 s. Not `wait_for_service`: it waits for
+/// a match event of the peer's spinner, and with the many endpoints of these tests that event
+/// was sometimes never seen (one run in three hung); a request sent before the server matched
+/// the client is lost (volatile), and the next one gets through.
+fn call_service<Req: ros2_client::Message + Clone + 'static, Resp: ros2_client::Message + 'static>(client: &ros2_client::Client<Req, Resp>, request: Req, service: &str) -> Resp {
+    smol::block_on(async {
+        for _ in 0..10 {
+            let attempt = async {
+                let id = client.async_send_request(request.clone()).await.ok()?;
+                client.async_receive_response(id).await.ok()
+            };
+            let timeout = async {
+                smol::Timer::after(Duration::from_secs(3)).await;
+                None
+            };
+            if let Some(response) = smol::future::or(attempt, timeout).await {
+                return response;
+            }
+        }
+        panic!("no answer from {service} within 30 s")
+    })
 }
 
 fn diag_value(d: &DiagnosticArray, key: &str) -> Option<f64> {
@@ -401,29 +408,14 @@ fn every_parameter_is_declared_on_the_parameter_services() {
     use ros2_client::{ServiceMapping, ServiceTypeName};
     let node = spawn_node(&["-p", "detect.score_threshold:=0.2"]);
     let mut peer = Peer::new("param_client");
-    // `ros2 param list` asks this service; the spinner runs discovery for wait_for_service.
-    let (stop_tx, spin) = peer.spin();
+    // `ros2 param list` asks this service.
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let client = peer
         .node
         .create_client::<ListParametersRequest, ListParametersResponse>(ServiceMapping::Enhanced, &Name::new("/ff3d", "list_parameters").unwrap(), &ServiceTypeName::new("rcl_interfaces", "ListParameters"), qos.clone(), qos)
         .unwrap();
-    let names: Option<Vec<String>> = smol::block_on(async {
-        let call = async {
-            client.wait_for_service(&peer.node).await;
-            let id = client.async_send_request(ListParametersRequest { prefixes: vec![], depth: 0 }).await.ok()?;
-            client.async_receive_response(id).await.ok().map(|r| r.result.names)
-        };
-        smol::future::or(call, async {
-            smol::Timer::after(Duration::from_secs(30)).await;
-            None
-        })
-        .await
-    });
-    let _ = stop_tx.try_send(());
-    spin.join().unwrap();
-    let log = stop(node);
-    let names = names.unwrap_or_else(|| panic!("no answer from /ff3d/list_parameters within 30 s\n{log}"));
+    let names = call_service(&client, ListParametersRequest { prefixes: vec![], depth: 0 }, "/ff3d/list_parameters").result.names;
+    stop(node);
     let expected: Vec<String> = ff3d::params::Params::default().entries().into_iter().map(|e| e.name).collect();
     for name in &expected {
         assert!(names.contains(name), "{name} is not declared; the node lists {names:?}");
@@ -447,7 +439,6 @@ fn parameters_set_while_running_apply_from_the_next_scan() {
     let mut peer = Peer::new("param_setter");
     let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
-    let (stop_tx, spin) = peer.spin();
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let set_client = peer
         .node
@@ -459,24 +450,11 @@ fn parameters_set_while_running_apply_from_the_next_scan() {
         .unwrap();
     let set = |name: &str, value: RosValue| {
         let request = SetParametersRequest { parameter: vec![raw::Parameter { name: name.into(), value: value.into() }] };
-        let call = async {
-            set_client.wait_for_service(&peer.node).await;
-            let id = set_client.async_send_request(request).await.ok()?;
-            set_client.async_receive_response(id).await.ok().map(|r| r.results)
-        };
-        let timeout = async {
-            smol::Timer::after(Duration::from_secs(30)).await;
-            None
-        };
-        smol::block_on(smol::future::or(call, timeout)).unwrap_or_else(|| panic!("no answer from /ff3d/set_parameters within 30 s")).remove(0)
+        call_service(&set_client, request, "/ff3d/set_parameters").results.remove(0)
     };
     let get = |names: &[&str]| -> Vec<RosValue> {
         let request = GetParametersRequest { names: names.iter().map(|n| n.to_string()).collect() };
-        smol::block_on(async {
-            get_client.wait_for_service(&peer.node).await;
-            let id = get_client.async_send_request(request).await.unwrap();
-            get_client.async_receive_response(id).await.unwrap().values.into_iter().map(RosValue::from).collect()
-        })
+        call_service(&get_client, request, "/ff3d/get_parameters").values.into_iter().map(RosValue::from).collect()
     };
     // The services answer once the node has subscribed; then give discovery a moment.
     assert_eq!(get(&["detect.score_threshold"]), [RosValue::Double(0.2)]);
@@ -516,8 +494,6 @@ fn parameters_set_while_running_apply_from_the_next_scan() {
     assert_eq!(scan(0), 0, "detections above a 0.99 score threshold");
     assert!(set("detect.score_threshold", RosValue::Double(0.2)).successful);
     assert_eq!(scan(0), before);
-    let _ = stop_tx.try_send(());
-    spin.join().unwrap();
     let log = stop(node);
     assert!(log.contains("parameters set, applied from the next scan: detect.score_threshold = 0.99"), "{log}");
 }

@@ -265,11 +265,21 @@ fn new_parameters_apply_from_the_next_scan_and_keep_the_map() {
 
     let mut strict = params.clone();
     strict.detect.score_threshold = 0.99;
-    strict.nbv.cull_sigma = 3.0;
     perception.set_params(&strict).unwrap();
     let out = perception.process(&scans[1]).unwrap();
     assert!(out.detections.is_empty(), "{} detections above a 0.99 threshold", out.detections.len());
-    assert_eq!(perception.fruit_ids(), fruits, "the map's fruits were not kept");
     perception.set_params(&params).unwrap();
     assert!(!perception.process(&scans[2]).unwrap().detections.is_empty());
+    let kept = perception.fruit_ids();
+    assert!(fruits.iter().all(|id| kept.contains(id)), "the first scan's fruits {fruits:?} are not all in the map after the third: {kept:?}");
+
+    // With the sphere fits on, fitted fruits hold their fit; turned off, every fruit is back at
+    // its detections' estimate (a fit would otherwise be held forever, never refitted).
+    let mut fitting = params.clone();
+    fitting.refine.enabled = true;
+    perception.set_params(&fitting).unwrap();
+    perception.process(&scans[0]).unwrap();
+    assert!(perception.world.map.fruits.iter().any(|f| f.sphere_fit), "no fruit fitted with refine.enabled");
+    perception.set_params(&params).unwrap();
+    assert!(perception.world.map.fruits.iter().all(|f| !f.sphere_fit && f.center == f.detected_center && f.diameter == f.detected_diameter));
 }

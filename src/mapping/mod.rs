@@ -137,6 +137,17 @@ impl FruitMap {
         FruitMap { params, fruits: Vec::new(), next_id: 1, returns: HashMap::new() }
     }
 
+    /// Every fruit back to its detections' estimate: the sphere fits are no longer kept up to
+    /// date (`refine.enabled` turned off while running), and a fit is held only until the next
+    /// refit.
+    pub fn drop_sphere_fits(&mut self) {
+        for f in &mut self.fruits {
+            f.center = f.detected_center;
+            f.diameter = f.detected_diameter;
+            f.sphere_fit = false;
+        }
+    }
+
     /// Merges one view's detections (base_link). Detections are taken in score order; each
     /// matches the free map fruit of the same class it overlaps most (IoU above
     /// `merge_iou`), else starts a new fruit. A map fruit takes at most one detection per view,

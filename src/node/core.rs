@@ -407,7 +407,9 @@ impl Perception {
     }
 
     /// Takes new parameters from the next scan on (a running node's `ros2 param set`); the map,
-    /// the obstacle Gaussians and an open window of scans are kept. Only the parameters
+    /// the obstacle Gaussians and an open window of scans (coloured as they came) are kept,
+    /// the map's fruits back at their detections' estimates when `refine.enabled` goes off.
+    /// Only the parameters
     /// [`crate::params::applies_while_running`] names may differ from the current ones: the
     /// error names the first that differs otherwise, or what is invalid, and nothing changes.
     pub fn set_params(&mut self, params: &Params) -> Result<(), crate::params::ParamError> {
@@ -423,6 +425,9 @@ impl Perception {
         self.detect = params.detect.to_detect();
         self.refine = params.refine.to_refine();
         self.world.map.params = map;
+        if self.params.refine.enabled && !params.refine.enabled {
+            self.world.map.drop_sphere_fits();
+        }
         if params.nbv.cull_sigma != self.params.nbv.cull_sigma {
             self.world.set_cull_sigma(params.nbv.cull_sigma);
         }

@@ -499,6 +499,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             let take_params = |perception: &mut Perception| {
                 let Some((next, names)) = settable.take_changes() else { return };
                 let value = |n: &String| next.entries().into_iter().find(|e| &e.name == n).map_or_else(String::new, |e| serde_json::to_string(&e.value).unwrap_or_default());
+                let mut names = names;
+                names.sort();
+                names.dedup();
                 let set: Vec<String> = names.iter().map(|n| format!("{n} = {}", value(n))).collect();
                 let had_warning = perception.colouring_warning.is_some();
                 match perception.set_params(&next) {
@@ -524,6 +527,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 let result = perception.process(&scan);
                 handle(result, &perception);
             }
+            take_params(&mut perception);
             let window = perception.scans_awaiting_detection();
             let detected = match perception.flush() {
                 Some(result) => {
