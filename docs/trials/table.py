@@ -27,6 +27,10 @@ a pose on scenes 7000-7020 and 8000-8020. Session 41 (the same machine as 40) ra
 twenty-scan NBV scenes (7021-7029, 8021-8029, 9000-9029), so that row is 90 scenes, and the random
 view with twenty scans on scenes 7000-7014 and 8000-8014 (`docs/trials/session41/run.sh`; it
 was cut off in those, and session 42 ran the chunks it had not written again, `rerun.sh`).
+Session 43 (another machine; the trials' code as session 35's but for the detector input's grid
+filter, which simulated clouds never reach) ran NBV with one detector pass a scan
+(`detect.grid_shifts` 1) on seeds 7000 and 8000 (`docs/trials/session43/run.sh`), paired with
+session 35's runs of the default two passes.
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -35,7 +39,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from trialtable import files, load, paired, row  # noqa: E402
 
 TRIALS = os.path.dirname(os.path.abspath(__file__))
-S33, S34, S35, S36, S37, S38, S39, S40, S41 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 42))
+S33, S34, S35, S36, S37, S38, S39, S40, S41, S42, S43 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 44))
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 
 ten = {
@@ -53,6 +57,7 @@ ten["random_box"].update(load([os.path.join(crop, f) for f in sorted(os.listdir(
 five = {"nbv": load(files(S37, "nbv_s{seed}_scans5.json", TWO) + files(S39, "nbv_s{seed}_scans5.json", (9000,)))}
 ten["nbv_acc5"] = load(files(S38, "nbv_s{seed}_acc5_mo2.json", TWO) + files(S39, "nbv_s{seed}_acc5_mo2.json", (9000, 9015)))
 ten["nbv_acc10"] = load(files(S39, "nbv_s{seed}_acc10_mo2.json", TWO))
+ten["nbv_gs1"] = load(files(S43, "nbv_s{seed}_scans10_gs1.json", (7000, 7008, 7015, 7023, 8000, 8008, 8015, 8023)))
 twenty = {
     "nbv": load(files(S40, "nbv_s{seed}_scans20_mo5.json", (7000, 8000, 7015, 8015)) + files(S41, "nbv_s{seed}_scans20_mo5.json", (7021, 8021, 9000, 9008, 9015, 9023))),
     "random": load(files(S41, "random_s{seed}_scans20_mo5.json", (7000, 7008, 7011, 8000, 8008))),  # scenes 7000-7014, 8000-8014
@@ -87,6 +92,8 @@ paired("the same against 10, 3", "NBV, paired", ten["nbv_acc5"], ten["nbv_obs3"]
 row("10, 2, `detect.accumulate_scans` 10", "NBV", ten["nbv_acc10"])
 paired("the same against 10, 5", "NBV, paired", ten["nbv_acc10"], ten["nbv"])
 paired("the same against accumulate 5", "NBV, paired", ten["nbv_acc10"], ten["nbv_acc5"])
+row("10, 5, one detector pass (`detect.grid_shifts` 1)", "NBV", ten["nbv_gs1"])
+paired("the same against two passes (the default)", "NBV, paired", ten["nbv_gs1"], ten["nbv"])
 row("20, 5", "**NBV**", twenty["nbv"])
 row("", "NBV, the random view's scenes (7000–7014, 8000–8014)", twenty["nbv_on_random"])
 row("", "random view (the same scenes)", twenty["random"])

@@ -12,7 +12,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 from trialtable import load, paired, row  # noqa: E402
 
 one = sorted(p for p in glob.glob(os.path.join(HERE, "nbv_s*_scans10_gs1.json")) if os.path.getsize(p))
-two = [os.path.join(HERE, "..", "session35", "nbv_s7000_scans10.json")]
+two = [os.path.join(HERE, "..", "session35", f"nbv_s{s}_scans10.json") for s in (7000, 8000)]
 a, b = load(one), load(two)
 b = {s: v for s, v in b.items() if s in a}
 print("| setting | planner | scenes | centre | diameter | found | FP |")
