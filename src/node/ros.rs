@@ -197,12 +197,14 @@ impl SettableParams {
         // The store runs this for every declared value at start: no change then.
         if state.0 != next {
             state.0 = next;
-            state.1.push(name.to_string());
+            if !state.1.iter().any(|n| n == name) {
+                state.1.push(name.to_string());
+            }
         }
         Ok(())
     }
 
-    /// The parameters and the names set since the last call, if any were.
+    /// The parameters and the names set since the last call (each once), if any were.
     fn take_changes(&self) -> Option<(Params, Vec<String>)> {
         let mut state = self.state.lock().expect("parameter lock");
         (!state.1.is_empty()).then(|| (state.0.clone(), std::mem::take(&mut state.1)))
@@ -390,10 +392,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let declared: HashMap<String, RosValue> = params.entries().iter().map(|e| (e.name.clone(), to_ros_value(&e.value))).collect();
     let check = settable.clone();
     options = options.parameter_validator(Box::new(move |name: &str, v: &RosValue| {
-        if name == "use_sim_time" || declared.get(name) == Some(v) && !applies_while_running(name) {
+        if name == "use_sim_time" {
             Ok(())
         } else if applies_while_running(name) {
             check.with_change(name, v).map(|_| ())
+        } else if declared.get(name) == Some(v) {
+            Ok(())
         } else {
             Err(format!("'{name}' is read at start; restart ff3d with the new value (launch file or --ros-args -p)"))
         }
@@ -498,10 +502,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             // set that came during it is not one scan late).
             let take_params = |perception: &mut Perception| {
                 let Some((next, names)) = settable.take_changes() else { return };
-                let value = |n: &String| next.entries().into_iter().find(|e| &e.name == n).map_or_else(String::new, |e| serde_json::to_string(&e.value).unwrap_or_default());
-                let mut names = names;
-                names.sort();
-                names.dedup();
+                let entries = next.entries();
+                let value = |n: &String| entries.iter().find(|e| &e.name == n).map_or_else(String::new, |e| serde_json::to_string(&e.value).unwrap_or_default());
                 let set: Vec<String> = names.iter().map(|n| format!("{n} = {}", value(n))).collect();
                 let had_warning = perception.colouring_warning.is_some();
                 match perception.set_params(&next) {
