@@ -399,28 +399,73 @@ fn load_10hz_for_a_minute_stays_bounded() {
     assert!(last < first * 1.25 + 20_000.0, "resident memory's median grew from {first} kB to {last} kB\n{log}");
 }
 
+/// `ros2 param list` and `describe`: every parameter is declared, with its description and
+/// whether it is read at start (read only); `set_parameters_atomically` is checked as a whole.
 #[test]
-fn every_parameter_is_declared_on_the_parameter_services() {
-    if !in_private_netns("every_parameter_is_declared_on_the_parameter_services") {
+fn every_parameter_is_declared_described_and_set_atomically_on_the_parameter_services() {
+    if !in_private_netns("every_parameter_is_declared_described_and_set_atomically_on_the_parameter_services") {
         return;
     }
-    use ros2_client::rcl_interfaces::{ListParametersRequest, ListParametersResponse};
-    use ros2_client::{ServiceMapping, ServiceTypeName};
+    use ros2_client::parameters::raw;
+    use ros2_client::rcl_interfaces::{
+        DescribeParametersRequest, DescribeParametersResponse, GetParametersRequest, GetParametersResponse, ListParametersRequest, ListParametersResponse, SetParametersAtomicallyResponse,
+        SetParametersRequest,
+    };
+    use ros2_client::{ParameterValue as RosValue, ServiceMapping, ServiceTypeName};
     let node = spawn_node(&["-p", "detect.score_threshold:=0.2"]);
     let mut peer = Peer::new("param_client");
-    // `ros2 param list` asks this service.
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
-    let client = peer
-        .node
-        .create_client::<ListParametersRequest, ListParametersResponse>(ServiceMapping::Enhanced, &Name::new("/ff3d", "list_parameters").unwrap(), &ServiceTypeName::new("rcl_interfaces", "ListParameters"), qos.clone(), qos)
-        .unwrap();
-    let names = call_service(&client, ListParametersRequest { prefixes: vec![], depth: 0 }, "/ff3d/list_parameters").result.names;
-    stop(node);
-    let expected: Vec<String> = ff3d::params::Params::default().entries().into_iter().map(|e| e.name).collect();
-    for name in &expected {
-        assert!(names.contains(name), "{name} is not declared; the node lists {names:?}");
+    macro_rules! client {
+        ($req:ty, $resp:ty, $service:literal, $type:literal) => {
+            peer.node.create_client::<$req, $resp>(ServiceMapping::Enhanced, &Name::new("/ff3d", $service).unwrap(), &ServiceTypeName::new("rcl_interfaces", $type), qos.clone(), qos.clone()).unwrap()
+        };
     }
-    eprintln!("{} parameters listed by /ff3d/list_parameters", names.len());
+    let list = client!(ListParametersRequest, ListParametersResponse, "list_parameters", "ListParameters");
+    let describe = client!(DescribeParametersRequest, DescribeParametersResponse, "describe_parameters", "DescribeParameters");
+    let atomic = client!(SetParametersRequest, SetParametersAtomicallyResponse, "set_parameters_atomically", "SetParametersAtomically");
+    let get = client!(GetParametersRequest, GetParametersResponse, "get_parameters", "GetParameters");
+
+    // `ros2 param list` asks this service.
+    let names = call_service(&list, ListParametersRequest { prefixes: vec![], depth: 0 }, "/ff3d/list_parameters").result.names;
+    let entries = ff3d::params::Params::default().entries();
+    for e in &entries {
+        assert!(names.contains(&e.name), "{} is not declared; the node lists {names:?}", e.name);
+    }
+    let nbv = call_service(&list, ListParametersRequest { prefixes: vec!["nbv".into()], depth: 2 }, "/ff3d/list_parameters").result;
+    assert_eq!(nbv.names.len(), entries.iter().filter(|e| e.name.starts_with("nbv.")).count(), "{nbv:?}");
+    assert_eq!(nbv.prefixes, ["nbv"]);
+
+    // `ros2 param describe`: the description and whether it can be set while running.
+    let request = DescribeParametersRequest { names: entries.iter().map(|e| e.name.clone()).collect() };
+    let described = call_service(&describe, request, "/ff3d/describe_parameters").values;
+    assert_eq!(described.len(), entries.len());
+    for (e, d) in entries.iter().zip(&described) {
+        assert_eq!((&d.name, d.description.as_str()), (&e.name, e.description));
+        assert_eq!(d.read_only, !ff3d::params::applies_while_running(&e.name), "{}", e.name);
+        assert_ne!(d.r#type, raw::ParameterType::NOT_SET, "{}", e.name);
+    }
+    let unknown = DescribeParametersRequest { names: vec!["detect.score_threshold".into(), "no.such_parameter".into()] };
+    assert!(call_service(&describe, unknown, "/ff3d/describe_parameters").values.is_empty(), "rclcpp describes nothing when a name is not declared");
+
+    // A minimum above today's maximum is valid only with the new maximum: set together, in
+    // that order, both are made; with a start-only change in the request, nothing is.
+    let parameter = |name: &str, value: RosValue| raw::Parameter { name: name.into(), value: value.into() };
+    let reach = |min: f64, max: f64| vec![parameter("nbv.reach_min_m", RosValue::Double(min)), parameter("nbv.reach_max_m", RosValue::Double(max))];
+    let values = |names: &[&str]| -> Vec<RosValue> {
+        let request = GetParametersRequest { names: names.iter().map(|n| n.to_string()).collect() };
+        call_service(&get, request, "/ff3d/get_parameters").values.into_iter().map(RosValue::from).collect()
+    };
+    let ok = call_service(&atomic, SetParametersRequest { parameter: reach(0.85, 0.9) }, "/ff3d/set_parameters_atomically").result;
+    assert!(ok.successful, "{ok:?}");
+    assert_eq!(values(&["nbv.reach_min_m", "nbv.reach_max_m"]), [RosValue::Double(0.85), RosValue::Double(0.9)]);
+    let mut mixed = reach(0.3, 0.8);
+    mixed.push(parameter("topics.lidar", RosValue::String("/other/points".into())));
+    let refused = call_service(&atomic, SetParametersRequest { parameter: mixed }, "/ff3d/set_parameters_atomically").result;
+    assert!(!refused.successful && refused.reason.contains("read at start") && refused.reason.contains("nothing set"), "{refused:?}");
+    assert_eq!(values(&["nbv.reach_min_m", "nbv.reach_max_m", "topics.lidar"]), [RosValue::Double(0.85), RosValue::Double(0.9), RosValue::String("/livox/lidar".into())]);
+    let log = stop(node);
+    assert!(log.contains("parameters set, applied from the next scan: nbv.reach_min_m = 0.85, nbv.reach_max_m = 0.9"), "{log}");
+    eprintln!("{} parameters listed and described by /ff3d", names.len());
 }
 
 /// `ros2 param set`: the parameters the pipeline applies while running take effect from the

@@ -1,7 +1,8 @@
 //! The ROS 2 node and its offline twin: `core` (the pipeline stages as plain data), `convert`
-//! (outputs to messages), `replay` (bags), `ros` (ros2-client wiring), `play` (bags to DDS).
+//! (outputs to messages), `replay` (bags), `ros` (ros2-client wiring), `parameters` (its parameter services), `play` (bags to DDS).
 
 pub mod convert;
 pub mod core;
+pub mod parameters;
 pub mod replay;
 pub mod ros;

@@ -11,13 +11,14 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _, Result};
 use ros2_client::dds::rustdds::Topic;
 use ros2_client::qos::{Durability, History, WhenFull};
-use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue as RosValue, QosProfile};
+use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
 use serde::{de::DeserializeOwned, Serialize};
 
 use crate::msgs::{self, RosMessage};
-use crate::params::{applies_while_running, ParamValue, Params};
+use crate::params::Params;
 
 use super::convert::{diagnostics_msg, output_messages};
+use super::parameters::{ParameterServices, SettableParams};
 use super::core::{Input, InputStage, Perception, ScanInput, ScanOutput, StageTimes};
 
 /// What the standard ROS 2 command-line arguments asked for.
@@ -142,73 +143,6 @@ pub fn parse_ros_args(args: &[String]) -> Result<RosArgs> {
         }
     }
     Ok(out)
-}
-
-fn to_ros_value(v: &ParamValue) -> RosValue {
-    match v {
-        ParamValue::Bool(b) => RosValue::Boolean(*b),
-        ParamValue::Integer(i) => RosValue::Integer(*i),
-        ParamValue::Double(d) => RosValue::Double(*d),
-        ParamValue::String(s) => RosValue::String(s.clone()),
-        ParamValue::DoubleArray(a) => RosValue::DoubleArray(a.clone()),
-        ParamValue::IntegerArray(a) => RosValue::IntegerArray(a.clone()),
-        ParamValue::StringArray(a) => RosValue::StringArray(a.clone()),
-        ParamValue::BoolArray(a) => RosValue::BooleanArray(a.clone()),
-    }
-}
-
-fn from_ros_value(v: &RosValue) -> Option<ParamValue> {
-    Some(match v {
-        RosValue::Boolean(b) => ParamValue::Bool(*b),
-        RosValue::Integer(i) => ParamValue::Integer(*i),
-        RosValue::Double(d) => ParamValue::Double(*d),
-        RosValue::String(s) => ParamValue::String(s.clone()),
-        RosValue::DoubleArray(a) => ParamValue::DoubleArray(a.clone()),
-        RosValue::IntegerArray(a) => ParamValue::IntegerArray(a.clone()),
-        RosValue::StringArray(a) => ParamValue::StringArray(a.clone()),
-        RosValue::BooleanArray(a) => ParamValue::BoolArray(a.clone()),
-        RosValue::NotSet | RosValue::ByteArray(_) => return None,
-    })
-}
-
-/// The parameters as set through the parameter services, and the names set since the worker
-/// last took them.
-struct SettableParams {
-    state: Mutex<(Params, Vec<String>)>,
-}
-
-impl SettableParams {
-    fn new(params: Params) -> Self {
-        SettableParams { state: Mutex::new((params, Vec::new())) }
-    }
-
-    /// The current parameters with `name` set to `v`, if the whole is valid.
-    fn with_change(&self, name: &str, v: &RosValue) -> Result<Params, String> {
-        let mut next = self.state.lock().expect("parameter lock").0.clone();
-        let value = from_ros_value(v).ok_or_else(|| format!("'{name}': no value given"))?;
-        next.set(name, &value).map_err(|e| e.to_string())?;
-        next.validate().map_err(|e| e.to_string())?;
-        Ok(next)
-    }
-
-    fn set(&self, name: &str, v: &RosValue) -> Result<(), String> {
-        let next = self.with_change(name, v)?;
-        let mut state = self.state.lock().expect("parameter lock");
-        // The store runs this for every declared value at start: no change then.
-        if state.0 != next {
-            state.0 = next;
-            if !state.1.iter().any(|n| n == name) {
-                state.1.push(name.to_string());
-            }
-        }
-        Ok(())
-    }
-
-    /// The parameters and the names set since the last call (each once), if any were.
-    fn take_changes(&self) -> Option<(Params, Vec<String>)> {
-        let mut state = self.state.lock().expect("parameter lock");
-        (!state.1.is_empty()).then(|| (state.0.clone(), std::mem::take(&mut state.1)))
-    }
 }
 
 /// `ROS_DOMAIN_ID` (0 when unset); anything but 0..=232 is an error.
@@ -380,32 +314,15 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let topic = |t: &str| remap(params.resolve_topic(t));
 
     let ctx = context()?;
-    let mut options = NodeOptions::new().enable_rosout(true);
-    for e in params.entries() {
-        options = options.declare_parameter(&e.name, to_ros_value(&e.value));
-    }
     // `ros2 param set`: a parameter the pipeline applies while running is checked with the
     // others (the set is refused, with the reason, if the whole is invalid) and handed to the
     // worker, which takes it before its next scan; the rest are read at start, so a change is
     // refused rather than silently not applied.
     let settable = Arc::new(SettableParams::new(params.clone()));
-    let declared: HashMap<String, RosValue> = params.entries().iter().map(|e| (e.name.clone(), to_ros_value(&e.value))).collect();
-    let check = settable.clone();
-    options = options.parameter_validator(Box::new(move |name: &str, v: &RosValue| {
-        if name == "use_sim_time" {
-            Ok(())
-        } else if applies_while_running(name) {
-            check.with_change(name, v).map(|_| ())
-        } else if declared.get(name) == Some(v) {
-            Ok(())
-        } else {
-            Err(format!("'{name}' is read at start; restart ff3d with the new value (launch file or --ros-args -p)"))
-        }
-    }));
-    let apply = settable.clone();
-    options = options.parameter_set_action(Box::new(move |name: &str, v: &RosValue| if applies_while_running(name) { apply.set(name, v) } else { Ok(()) }));
+    let options = super::parameters::node_options(&params, &settable);
     let ns = params.node.namespace.clone();
     let mut node = ctx.new_node(NodeName::new(&ns, &params.node.name).map_err(|e| anyhow::anyhow!("node name '{}' in namespace '{ns}': {e:?}", params.node.name))?, options).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
+    let parameter_services = ParameterServices::new(&mut node, &params, settable.clone())?;
 
     let t = &params.topics;
     let sensor = sensor_qos(&params);
@@ -567,6 +484,11 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         take(sub_info.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CameraInfo(m))), &t.camera_info, &mut inputs);
         take(sub_pose.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Pose(m))), &t.camera_pose, &mut inputs);
         take(sub_tf.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::TfStatic(m))), &t.tf_static, &mut inputs);
+        let (answered, errors) = parameter_services.serve(&node);
+        got |= answered > 0;
+        for e in errors {
+            log.lock().expect("log lock").warn("parameter services", &e);
+        }
         let malformed = inputs.counters.malformed();
         if malformed > rejected_seen {
             if let Some((reason, _)) = inputs.counters.rejected.iter().last() {

@@ -1,0 +1,351 @@
+//! The node's parameters over ROS 2: declared with ros2-client (its store keeps the values and
+//! publishes `/parameter_events`), the six parameter services served here. ros2-client's own
+//! services describe every parameter as writable with no description; these answer `ros2 param
+//! describe` with each parameter's description and whether it is read at start (read only),
+//! and check a `set_parameters_atomically` request as a whole.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use anyhow::Result;
+use ros2_client::parameters::raw;
+use ros2_client::rcl_interfaces::{
+    DescribeParametersRequest, DescribeParametersResponse, GetParameterTypesRequest, GetParameterTypesResponse, GetParametersRequest, GetParametersResponse, ListParametersRequest,
+    ListParametersResponse, ListParametersResult, SetParametersAtomicallyResponse, SetParametersRequest, SetParametersResponse,
+};
+use ros2_client::{Name, Node, NodeOptions, Parameter, ParameterValue as RosValue, QosProfile, Server, ServiceMapping, ServiceTypeName};
+use ros2_client::qos::History;
+
+use crate::params::{applies_while_running, ParamValue, Params};
+
+/// ROS 2's own parameter (rclcpp declares it on every node); ros2-client declares it too.
+const USE_SIM_TIME: &str = "use_sim_time";
+
+pub fn to_ros_value(v: &ParamValue) -> RosValue {
+    match v {
+        ParamValue::Bool(b) => RosValue::Boolean(*b),
+        ParamValue::Integer(i) => RosValue::Integer(*i),
+        ParamValue::Double(d) => RosValue::Double(*d),
+        ParamValue::String(s) => RosValue::String(s.clone()),
+        ParamValue::DoubleArray(a) => RosValue::DoubleArray(a.clone()),
+        ParamValue::IntegerArray(a) => RosValue::IntegerArray(a.clone()),
+        ParamValue::StringArray(a) => RosValue::StringArray(a.clone()),
+        ParamValue::BoolArray(a) => RosValue::BooleanArray(a.clone()),
+    }
+}
+
+fn from_ros_value(v: &RosValue) -> Option<ParamValue> {
+    Some(match v {
+        RosValue::Boolean(b) => ParamValue::Bool(*b),
+        RosValue::Integer(i) => ParamValue::Integer(*i),
+        RosValue::Double(d) => ParamValue::Double(*d),
+        RosValue::String(s) => ParamValue::String(s.clone()),
+        RosValue::DoubleArray(a) => ParamValue::DoubleArray(a.clone()),
+        RosValue::IntegerArray(a) => ParamValue::IntegerArray(a.clone()),
+        RosValue::StringArray(a) => ParamValue::StringArray(a.clone()),
+        RosValue::BooleanArray(a) => ParamValue::BoolArray(a.clone()),
+        RosValue::NotSet | RosValue::ByteArray(_) => return None,
+    })
+}
+
+/// The parameters as set through the parameter services, and the names set since the worker
+/// last took them.
+pub struct SettableParams {
+    state: Mutex<(Params, Vec<String>)>,
+    /// The values at start, for the parameters read only then.
+    declared: HashMap<String, RosValue>,
+}
+
+impl SettableParams {
+    pub fn new(params: Params) -> Self {
+        let declared = params.entries().iter().map(|e| (e.name.clone(), to_ros_value(&e.value))).collect();
+        SettableParams { state: Mutex::new((params, Vec::new())), declared }
+    }
+
+    /// The current parameters with the `changes` made, if each may change and the whole is valid.
+    fn with_changes(&self, changes: &[(&str, &RosValue)]) -> Result<Params, String> {
+        let mut next = self.state.lock().expect("parameter lock").0.clone();
+        for &(name, v) in changes {
+            if name == USE_SIM_TIME {
+                continue;
+            }
+            if !applies_while_running(name) {
+                if self.declared.get(name) == Some(v) {
+                    continue;
+                }
+                return Err(format!("'{name}' is read at start; restart ff3d with the new value (launch file or --ros-args -p)"));
+            }
+            let value = from_ros_value(v).ok_or_else(|| format!("'{name}': no value given"))?;
+            next.set(name, &value).map_err(|e| e.to_string())?;
+        }
+        next.validate().map_err(|e| e.to_string())?;
+        Ok(next)
+    }
+
+    /// ros2-client's validator: one value, checked with all the others.
+    pub fn check(&self, name: &str, v: &RosValue) -> Result<(), String> {
+        self.with_changes(&[(name, v)]).map(|_| ())
+    }
+
+    /// Makes the `changes`, if [`SettableParams::with_changes`] allows them, and records the
+    /// names whose value changed for the worker.
+    fn set_all(&self, changes: &[(&str, &RosValue)]) -> Result<(), String> {
+        let next = self.with_changes(changes)?;
+        let mut state = self.state.lock().expect("parameter lock");
+        // The store runs the set action for every declared value at start: no change then.
+        if state.0 != next {
+            state.0 = next;
+            for &(name, _) in changes {
+                if applies_while_running(name) && !state.1.iter().any(|n| n == name) {
+                    state.1.push(name.to_string());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// ros2-client's set action, after the validator passed.
+    pub fn set(&self, name: &str, v: &RosValue) -> Result<(), String> {
+        self.set_all(&[(name, v)])
+    }
+
+    /// The parameters and the names set since the last call (each once), if any were.
+    pub fn take_changes(&self) -> Option<(Params, Vec<String>)> {
+        let mut state = self.state.lock().expect("parameter lock");
+        (!state.1.is_empty()).then(|| (state.0.clone(), std::mem::take(&mut state.1)))
+    }
+}
+
+/// Node options declaring every parameter with its value, the start-only ones refusing a
+/// change, the others checked with the rest and handed to `settable`. ros2-client's parameter
+/// services are off: [`ParameterServices`] serves them.
+pub fn node_options(params: &Params, settable: &Arc<SettableParams>) -> NodeOptions {
+    let mut options = NodeOptions::new().enable_rosout(true).start_parameter_services(false);
+    for e in params.entries() {
+        options = options.declare_parameter(&e.name, to_ros_value(&e.value));
+    }
+    let check = settable.clone();
+    options = options.parameter_validator(Box::new(move |name: &str, v: &RosValue| check.check(name, v)));
+    let apply = settable.clone();
+    options.parameter_set_action(Box::new(move |name: &str, v: &RosValue| apply.set(name, v)))
+}
+
+/// What `ros2 param describe` shows of one parameter.
+struct Description {
+    text: String,
+    read_only: bool,
+    constraints: String,
+}
+
+/// The six services of `ros2 param` (list, get, set, describe, dump and load use them) and
+/// rqt's parameter editor.
+pub struct ParameterServices {
+    get: Server<GetParametersRequest, GetParametersResponse>,
+    get_types: Server<GetParameterTypesRequest, GetParameterTypesResponse>,
+    set: Server<SetParametersRequest, SetParametersResponse>,
+    set_atomically: Server<SetParametersRequest, SetParametersAtomicallyResponse>,
+    list: Server<ListParametersRequest, ListParametersResponse>,
+    describe: Server<DescribeParametersRequest, DescribeParametersResponse>,
+    descriptions: HashMap<String, Description>,
+    settable: Arc<SettableParams>,
+}
+
+impl ParameterServices {
+    pub fn new(node: &mut Node, params: &Params, settable: Arc<SettableParams>) -> Result<Self> {
+        // rclcpp's service QoS: reliable, volatile, keep last 10.
+        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
+        let fqn = node.fully_qualified_name();
+        macro_rules! server {
+            ($service:literal, $type:literal) => {{
+                let name = Name::new(&fqn, $service).map_err(|e| anyhow::anyhow!("service name {fqn}/{}: {e:?}", $service))?;
+                node.create_server(ServiceMapping::Enhanced, &name, &ServiceTypeName::new("rcl_interfaces", $type), qos.clone(), qos.clone()).map_err(|e| anyhow::anyhow!("{fqn}/{}: {e:?}", $service))?
+            }};
+        }
+        let mut descriptions: HashMap<String, Description> = params
+            .entries()
+            .into_iter()
+            .map(|e| {
+                let running = applies_while_running(&e.name);
+                let constraints = if running { "applies from the next scan; checked with the other parameters when set" } else { "read at start: set it in the params file or with --ros-args -p" };
+                (e.name, Description { text: e.description.to_string(), read_only: !running, constraints: constraints.to_string() })
+            })
+            .collect();
+        descriptions.insert(
+            USE_SIM_TIME.into(),
+            Description { text: "ROS 2's: log stamps from /clock; ff3d stamps its outputs with their input's stamp either way".into(), read_only: false, constraints: String::new() },
+        );
+        Ok(ParameterServices {
+            get: server!("get_parameters", "GetParameters"),
+            get_types: server!("get_parameter_types", "GetParameterTypes"),
+            set: server!("set_parameters", "SetParameters"),
+            set_atomically: server!("set_parameters_atomically", "SetParametersAtomically"),
+            list: server!("list_parameters", "ListParameters"),
+            describe: server!("describe_parameters", "DescribeParameters"),
+            descriptions,
+            settable,
+        })
+    }
+
+    /// Answers the requests waiting, without blocking. Returns how many were answered and the
+    /// errors met (a request that could not be read or answered), for the caller to log.
+    pub fn serve(&self, node: &Node) -> (usize, Vec<String>) {
+        let mut answered = 0;
+        let mut errors = Vec::new();
+        macro_rules! each_request {
+            ($server:expr, $service:literal, |$req:ident| $answer:expr) => {
+                loop {
+                    match $server.receive_request() {
+                        Ok(Some((id, $req))) => {
+                            answered += 1;
+                            if let Err(e) = $server.send_response(id, $answer) {
+                                errors.push(format!("{}: answering: {e:?}", $service));
+                            }
+                        }
+                        Ok(None) => break,
+                        Err(e) => {
+                            errors.push(format!("{}: unreadable request: {e:?}", $service));
+                            break;
+                        }
+                    }
+                }
+            };
+        }
+        each_request!(self.get, "get_parameters", |req| GetParametersResponse { values: req.names.iter().map(|n| raw::ParameterValue::from(node.get_parameter(n).unwrap_or(RosValue::NotSet))).collect() });
+        each_request!(self.get_types, "get_parameter_types", |req| GetParameterTypesResponse {
+            values: req.names.iter().map(|n| RosValue::to_parameter_type_raw(&node.get_parameter(n).unwrap_or(RosValue::NotSet))).collect()
+        });
+        each_request!(self.list, "list_parameters", |req| ListParametersResponse { result: list_parameters(&node.list_parameters(), &req.prefixes, req.depth) });
+        each_request!(self.describe, "describe_parameters", |req| DescribeParametersResponse { values: self.descriptors(node, &req.names) });
+        // Each value alone, in order, as rclcpp does.
+        each_request!(self.set, "set_parameters", |req| SetParametersResponse {
+            results: req.parameter.into_iter().map(Parameter::from).map(|p| raw::SetParametersResult::from(self.set_one(node, &p.name, p.value))).collect()
+        });
+        each_request!(self.set_atomically, "set_parameters_atomically", |req| SetParametersAtomicallyResponse {
+            result: self.set_together(node, req.parameter.into_iter().map(Parameter::from).collect()).into()
+        });
+        (answered, errors)
+    }
+
+    fn set_one(&self, node: &Node, name: &str, value: RosValue) -> Result<(), String> {
+        if !node.has_parameter(name) {
+            return Err(format!("'{name}' is not a parameter of this node"));
+        }
+        // ros2-client's store runs the validator and the set action, and publishes the event.
+        node.set_parameter(name, value)
+    }
+
+    /// All of `parameters` or none: checked as a whole, so the order within the request does
+    /// not matter (`nbv.reach_min_m` and `nbv.reach_max_m` raised together).
+    fn set_together(&self, node: &Node, parameters: Vec<Parameter>) -> Result<(), String> {
+        if let Some(p) = parameters.iter().find(|p| !node.has_parameter(&p.name)) {
+            return Err(format!("'{}' is not a parameter of this node; nothing set", p.name));
+        }
+        let changes: Vec<(&str, &RosValue)> = parameters.iter().map(|p| (p.name.as_str(), &p.value)).collect();
+        self.settable.set_all(&changes).map_err(|e| format!("{e}; nothing set"))?;
+        // Each value into the store (and /parameter_events): the validator sees the whole
+        // already made, so none is refused for the order.
+        for p in parameters {
+            node.set_parameter(&p.name, p.value)?;
+        }
+        Ok(())
+    }
+
+    /// rclcpp answers nothing when a name is not declared; so does this.
+    fn descriptors(&self, node: &Node, names: &[String]) -> Vec<raw::ParameterDescriptor> {
+        let described: Option<Vec<raw::ParameterDescriptor>> = names
+            .iter()
+            .map(|name| {
+                let value = node.get_parameter(name)?;
+                let d = self.descriptions.get(name);
+                Some(raw::ParameterDescriptor {
+                    name: name.clone(),
+                    r#type: RosValue::to_parameter_type_raw(&value),
+                    description: d.map_or_else(String::new, |d| d.text.clone()),
+                    additional_constraints: d.map_or_else(String::new, |d| d.constraints.clone()),
+                    read_only: d.is_some_and(|d| d.read_only),
+                    dynamic_typing: false,
+                    floating_point_range: Vec::new(),
+                    integer_range: Vec::new(),
+                })
+            })
+            .collect();
+        described.unwrap_or_default()
+    }
+}
+
+/// `ListParameters` as rclcpp answers it: with no prefix, the names with fewer than `depth`
+/// dots (`depth` 0: all); with prefixes, the names equal to one, or under `prefix.` with fewer
+/// than `depth` dots after the prefix (so 2 lists its direct children); and the namespaces (up
+/// to the last dot) of the names listed.
+pub fn list_parameters(names: &[String], prefixes: &[String], depth: u64) -> ListParametersResult {
+    let within_depth = |s: &str| depth == 0 || (s.matches('.').count() as u64) < depth;
+    let mut result = ListParametersResult { names: Vec::new(), prefixes: Vec::new() };
+    let mut sorted = names.to_vec();
+    sorted.sort();
+    for name in sorted {
+        let listed = if prefixes.is_empty() {
+            within_depth(&name)
+        } else {
+            prefixes.iter().any(|p| name == *p || name.strip_prefix(p.as_str()).is_some_and(|rest| rest.starts_with('.') && within_depth(rest)))
+        };
+        if listed {
+            if let Some((namespace, _)) = name.rsplit_once('.') {
+                if !result.prefixes.iter().any(|p| p == namespace) {
+                    result.prefixes.push(namespace.to_string());
+                }
+            }
+            result.names.push(name);
+        }
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn list_follows_rclcpp() {
+        let all = names(&["use_sim_time", "detect.score_threshold", "detect.weights", "nbv.reach_min_m", "a.b.c"]);
+        let r = list_parameters(&all, &[], 0);
+        assert_eq!(r.names.len(), 5);
+        assert_eq!(r.prefixes, names(&["a.b", "detect", "nbv"]));
+        // Depth 1: no dot at all.
+        assert_eq!(list_parameters(&all, &[], 1).names, names(&["use_sim_time"]));
+        assert_eq!(list_parameters(&all, &[], 2).names, names(&["detect.score_threshold", "detect.weights", "nbv.reach_min_m", "use_sim_time"]));
+        // Under a prefix the depth counts the dot after it too: 2 lists its direct children.
+        assert!(list_parameters(&all, &names(&["detect"]), 1).names.is_empty());
+        let r = list_parameters(&all, &names(&["detect"]), 2);
+        assert_eq!(r.names, names(&["detect.score_threshold", "detect.weights"]));
+        assert_eq!(r.prefixes, names(&["detect"]));
+        // "a" at depth 2 reaches a.b but not a.b.c; a prefix matches whole segments only.
+        assert!(list_parameters(&all, &names(&["a"]), 2).names.is_empty());
+        assert_eq!(list_parameters(&all, &names(&["a"]), 3).names, names(&["a.b.c"]));
+        assert!(list_parameters(&all, &names(&["det"]), 0).names.is_empty());
+        assert_eq!(list_parameters(&all, &names(&["nbv.reach_min_m"]), 1).names, names(&["nbv.reach_min_m"]));
+    }
+
+    #[test]
+    fn changes_are_checked_as_a_whole() {
+        let settable = SettableParams::new(Params::default());
+        let (min, max) = (RosValue::Double(0.85), RosValue::Double(0.9));
+        // Alone, a minimum above today's maximum is refused; with the maximum, both are made.
+        assert!(settable.check("nbv.reach_min_m", &min).unwrap_err().contains("nbv.reach"));
+        settable.set_all(&[("nbv.reach_min_m", &min), ("nbv.reach_max_m", &max)]).unwrap();
+        let (params, set) = settable.take_changes().unwrap();
+        assert_eq!((params.nbv.reach_min_m, params.nbv.reach_max_m), (0.85, 0.9));
+        assert_eq!(set, names(&["nbv.reach_min_m", "nbv.reach_max_m"]));
+        // A start-only change refuses the whole; its start value passes.
+        let lidar = RosValue::String("/other".into());
+        let err = settable.set_all(&[("detect.score_threshold", &RosValue::Double(0.5)), ("topics.lidar", &lidar)]).unwrap_err();
+        assert!(err.contains("read at start"), "{err}");
+        assert!(settable.take_changes().is_none());
+        let start = to_ros_value(&ParamValue::String(Params::default().topics.lidar));
+        settable.set_all(&[("topics.lidar", &start), (USE_SIM_TIME, &RosValue::Boolean(true))]).unwrap();
+        assert!(settable.take_changes().is_none(), "an unchanged value is no change");
+    }
+}
