@@ -132,6 +132,7 @@ fn trial_runs_the_closed_loop_and_reports_json() {
         assert!(r["detected"].as_u64().unwrap() <= 9);
         assert!(r["obstacle_gaussians"].as_u64().unwrap() > 100);
         assert_eq!(r["non_finite_detections"], 0);
+        assert_eq!(r["points_outside_detector_grid"], 0, "counted as replay counts it");
     }
     // No bar to draw (--json, stderr a pipe): one line per trial on stderr, with its score.
     let stderr = String::from_utf8_lossy(&out.stderr);
