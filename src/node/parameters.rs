@@ -130,6 +130,18 @@ pub fn node_options(params: &Params, settable: &Arc<SettableParams>) -> NodeOpti
     options.parameter_set_action(Box::new(move |name: &str, v: &RosValue| apply.set(name, v)))
 }
 
+/// The request/reply mapping of services for the ROS 2 middleware `RMW_IMPLEMENTATION` names,
+/// so that `ros2 param` works from that middleware: rmw_cyclonedds_cpp puts its own header in
+/// the payload; rmw_fastrtps_cpp (Jazzy's and Humble's default, and what an unset variable
+/// means) uses RPC over DDS's enhanced mapping, as rmw_connextdds does with
+/// `RMW_CONNEXT_REQUEST_REPLY_MAPPING=extended`. Topics do not depend on it.
+pub fn service_mapping(rmw_implementation: Option<&str>) -> ServiceMapping {
+    match rmw_implementation.map(str::trim) {
+        Some("rmw_cyclonedds_cpp") => ServiceMapping::Cyclone,
+        _ => ServiceMapping::Enhanced,
+    }
+}
+
 /// What `ros2 param describe` shows of one parameter.
 struct Description {
     text: String,
@@ -146,19 +158,20 @@ pub struct ParameterServices {
     set_atomically: Server<SetParametersRequest, SetParametersAtomicallyResponse>,
     list: Server<ListParametersRequest, ListParametersResponse>,
     describe: Server<DescribeParametersRequest, DescribeParametersResponse>,
+    pub mapping: ServiceMapping,
     descriptions: HashMap<String, Description>,
     settable: Arc<SettableParams>,
 }
 
 impl ParameterServices {
-    pub fn new(node: &mut Node, params: &Params, settable: Arc<SettableParams>) -> Result<Self> {
+    pub fn new(node: &mut Node, params: &Params, settable: Arc<SettableParams>, mapping: ServiceMapping) -> Result<Self> {
         // rclcpp's service QoS: reliable, volatile, keep last 10.
         let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
         let fqn = node.fully_qualified_name();
         macro_rules! server {
             ($service:literal, $type:literal) => {{
                 let name = Name::new(&fqn, $service).map_err(|e| anyhow::anyhow!("service name {fqn}/{}: {e:?}", $service))?;
-                node.create_server(ServiceMapping::Enhanced, &name, &ServiceTypeName::new("rcl_interfaces", $type), qos.clone(), qos.clone()).map_err(|e| anyhow::anyhow!("{fqn}/{}: {e:?}", $service))?
+                node.create_server(mapping, &name, &ServiceTypeName::new("rcl_interfaces", $type), qos.clone(), qos.clone()).map_err(|e| anyhow::anyhow!("{fqn}/{}: {e:?}", $service))?
             }};
         }
         let mut descriptions: HashMap<String, Description> = params
@@ -181,6 +194,7 @@ impl ParameterServices {
             set_atomically: server!("set_parameters_atomically", "SetParametersAtomically"),
             list: server!("list_parameters", "ListParameters"),
             describe: server!("describe_parameters", "DescribeParameters"),
+            mapping,
             descriptions,
             settable,
         })
@@ -327,6 +341,14 @@ mod tests {
         assert_eq!(list_parameters(&all, &names(&["a"]), 3).names, names(&["a.b.c"]));
         assert!(list_parameters(&all, &names(&["det"]), 0).names.is_empty());
         assert_eq!(list_parameters(&all, &names(&["nbv.reach_min_m"]), 1).names, names(&["nbv.reach_min_m"]));
+    }
+
+    #[test]
+    fn the_service_mapping_follows_rmw_implementation() {
+        assert_eq!(service_mapping(Some("rmw_cyclonedds_cpp")), ServiceMapping::Cyclone);
+        for rmw in [None, Some("rmw_fastrtps_cpp"), Some("rmw_fastrtps_dynamic_cpp"), Some("rmw_connextdds"), Some("")] {
+            assert_eq!(service_mapping(rmw), ServiceMapping::Enhanced, "{rmw:?}");
+        }
     }
 
     #[test]

@@ -322,7 +322,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let options = super::parameters::node_options(&params, &settable);
     let ns = params.node.namespace.clone();
     let mut node = ctx.new_node(NodeName::new(&ns, &params.node.name).map_err(|e| anyhow::anyhow!("node name '{}' in namespace '{ns}': {e:?}", params.node.name))?, options).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
-    let parameter_services = ParameterServices::new(&mut node, &params, settable.clone())?;
+    let mapping = super::parameters::service_mapping(std::env::var("RMW_IMPLEMENTATION").ok().as_deref());
+    let parameter_services = ParameterServices::new(&mut node, &params, settable.clone(), mapping)?;
 
     let t = &params.topics;
     let sensor = sensor_qos(&params);
@@ -340,10 +341,11 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let pub_cloud = publisher::<msgs::PointCloud2>(&mut node, &topic(&t.colored_points), reliable_qos(2))?;
     let pub_diag = publisher::<msgs::DiagnosticArray>(&mut node, &topic(&t.diagnostics), reliable_qos(10))?;
     console.info(&format!(
-        "node {} on DDS domain {} (ros2-client, {:?}); detector {}; {}; subscribed to {}, {}, {}, {}, {}",
+        "node {} on DDS domain {} (ros2-client, {:?}; parameter services in {}'s mapping); detector {}; {}; subscribed to {}, {}, {}, {}, {}",
         node.fully_qualified_name(),
         ctx.domain_id(),
         ros2_client::COMPILED_ROS_DISTRO,
+        if parameter_services.mapping == ros2_client::ServiceMapping::Cyclone { "rmw_cyclonedds_cpp" } else { "rmw_fastrtps_cpp" },
         params.detect.weights,
         perception.executor_line,
         topic(&t.lidar),

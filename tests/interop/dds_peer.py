@@ -4,7 +4,10 @@ package from PyPI): a Cyclone publisher drives `ff3d node` with the demo bag's P
 Image, CameraInfo, PoseStamped and /tf_static, and Cyclone subscribers decode the node's
 vision_msgs/Detection3DArray and visualization_msgs/MarkerArray on the standard ROS 2 topic
 and type names (rt/..., pkg::msg::dds_::Name_). The detections must equal what `ff3d replay`
-writes for the same bag (decoded independently with mcap-ros2-support).
+writes for the same bag (decoded independently with mcap-ros2-support). The node runs with
+RMW_IMPLEMENTATION=rmw_cyclonedds_cpp, and the peer calls its parameter services as
+rmw_cyclonedds does (rq/.../rr/... topics, a client id and sequence number before the request):
+`ros2 param describe`, `get` and a refused `set` from a Cyclone DDS ROS 2 install.
 
 Run it inside a private network namespace (DESIGN.md's network rule), e.g.
   unshare -n sh -c 'ip link set lo up; ip route add 224.0.0.0/4 dev lo; \
@@ -25,7 +28,7 @@ from dataclasses import dataclass
 from cyclonedds.core import Qos, Policy
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint8, uint32
+from cyclonedds.idl.types import array, float32, float64, int32, int64, sequence, uint8, uint32, uint64
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
@@ -256,6 +259,162 @@ class MarkerArray(IdlStruct, typename=ros("visualization_msgs", "MarkerArray")):
     markers: sequence[Marker]
 
 
+# --------------------------------------------------------------------- parameter services
+# rcl_interfaces, and the request/reply wrapping of rmw_cyclonedds_cpp: its header (the
+# client's id, a sequence number) comes first in the payload, and the reply echoes it.
+def srv(name: str, part: str) -> str:
+    return f"rcl_interfaces::srv::dds_::{name}_{part}_"
+
+
+@dataclass
+class ParameterValue(IdlStruct, typename=ros("rcl_interfaces", "ParameterValue")):
+    type: uint8
+    bool_value: bool
+    integer_value: int64
+    double_value: float64
+    string_value: str
+    byte_array_value: sequence[uint8]
+    bool_array_value: sequence[bool]
+    integer_array_value: sequence[int64]
+    double_array_value: sequence[float64]
+    string_array_value: sequence[str]
+
+
+@dataclass
+class Parameter(IdlStruct, typename=ros("rcl_interfaces", "Parameter")):
+    name: str
+    value: ParameterValue
+
+
+@dataclass
+class FloatingPointRange(IdlStruct, typename=ros("rcl_interfaces", "FloatingPointRange")):
+    from_value: float64
+    to_value: float64
+    step: float64
+
+
+@dataclass
+class IntegerRange(IdlStruct, typename=ros("rcl_interfaces", "IntegerRange")):
+    from_value: int64
+    to_value: int64
+    step: uint64
+
+
+@dataclass
+class ParameterDescriptor(IdlStruct, typename=ros("rcl_interfaces", "ParameterDescriptor")):
+    name: str
+    type: uint8
+    description: str
+    additional_constraints: str
+    read_only: bool
+    dynamic_typing: bool
+    floating_point_range: sequence[FloatingPointRange, 1]
+    integer_range: sequence[IntegerRange, 1]
+
+
+@dataclass
+class SetParametersResult(IdlStruct, typename=ros("rcl_interfaces", "SetParametersResult")):
+    successful: bool
+    reason: str
+
+
+@dataclass
+class DescribeRequest(IdlStruct, typename=srv("DescribeParameters", "Request")):
+    client_id: uint64
+    sequence_number: int64
+    names: sequence[str]
+
+
+@dataclass
+class DescribeResponse(IdlStruct, typename=srv("DescribeParameters", "Response")):
+    client_id: uint64
+    sequence_number: int64
+    descriptors: sequence[ParameterDescriptor]
+
+
+@dataclass
+class GetRequest(IdlStruct, typename=srv("GetParameters", "Request")):
+    client_id: uint64
+    sequence_number: int64
+    names: sequence[str]
+
+
+@dataclass
+class GetResponse(IdlStruct, typename=srv("GetParameters", "Response")):
+    client_id: uint64
+    sequence_number: int64
+    values: sequence[ParameterValue]
+
+
+@dataclass
+class SetRequest(IdlStruct, typename=srv("SetParameters", "Request")):
+    client_id: uint64
+    sequence_number: int64
+    parameters: sequence[Parameter]
+
+
+@dataclass
+class SetResponse(IdlStruct, typename=srv("SetParameters", "Response")):
+    client_id: uint64
+    sequence_number: int64
+    results: sequence[SetParametersResult]
+
+
+CLIENT_ID = 0x0F3D_0F3D_1234_5678
+
+
+def call(dp, service: str, req_type, resp_type, make_request, sequence_number: int, timeout: float = 30.0):
+    """One call of `service` (e.g. /ff3d/describe_parameters): the request sent again every 2 s
+    until the answer with its client id and sequence number comes (volatile, as rmw's)."""
+    qos = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(10))
+    writer = DataWriter(dp, Topic(dp, f"rq{service}Request", req_type), qos=qos)
+    reader = DataReader(dp, Topic(dp, f"rr{service}Reply", resp_type), qos=qos)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if writer.get_matched_subscriptions() and reader.get_matched_publications():
+            writer.write(make_request(CLIENT_ID, sequence_number))
+            resend = time.monotonic() + 2.0
+            while time.monotonic() < min(resend, deadline):
+                for r in reader.take(N=10):
+                    if (r.client_id, r.sequence_number) == (CLIENT_ID, sequence_number):
+                        return r
+                time.sleep(0.05)
+        else:
+            time.sleep(0.1)
+    return None
+
+
+def check_parameter_services(dp, ff3d: str, problems: list) -> dict:
+    """`ros2 param describe`, `get` and `set` as a Cyclone DDS ROS 2 install sends them."""
+    listed = subprocess.run([ff3d, "params"], check=True, capture_output=True, text=True).stdout
+    meaning = {line.split()[0]: line for line in listed.splitlines() if line.strip()}
+    names = ["detect.score_threshold", "topics.lidar"]
+    r = call(dp, "/ff3d/describe_parameters", DescribeRequest, DescribeResponse, lambda c, s: DescribeRequest(c, s, names), 1)
+    if r is None:
+        problems.append("no answer from /ff3d/describe_parameters in rmw_cyclonedds's mapping")
+        return {}
+    got = {d.name: d for d in r.descriptors}
+    if sorted(got) != sorted(names):
+        problems.append(f"describe_parameters answered {sorted(got)} for {names}")
+        return {}
+    for name, read_only in [("detect.score_threshold", False), ("topics.lidar", True)]:
+        d = got[name]
+        if not d.description or d.description not in meaning.get(name, ""):
+            problems.append(f"{name}: description {d.description!r} is not ff3d params' {meaning.get(name)!r}")
+        if d.read_only != read_only:
+            problems.append(f"{name}: read_only {d.read_only}, expected {read_only}")
+    if got["detect.score_threshold"].type != 3 or got["topics.lidar"].type != 4:
+        problems.append(f"descriptor types {got['detect.score_threshold'].type}, {got['topics.lidar'].type}: expected 3 (double), 4 (string)")
+    v = call(dp, "/ff3d/get_parameters", GetRequest, GetResponse, lambda c, s: GetRequest(c, s, names), 2)
+    if v is None or [(x.type, x.double_value, x.string_value) for x in v.values] != [(3, 0.2, ""), (4, 0.0, "/livox/lidar")]:
+        problems.append(f"get_parameters answered {v}")
+    value = ParameterValue(4, False, 0, 0.0, "/other/points", [], [], [], [], [])
+    s = call(dp, "/ff3d/set_parameters", SetRequest, SetResponse, lambda c, q: SetRequest(c, q, [Parameter("topics.lidar", value)]), 3)
+    if s is None or len(s.results) != 1 or s.results[0].successful or "read at start" not in s.results[0].reason:
+        problems.append(f"set_parameters of a start-only parameter answered {s}")
+    return {"described": len(r.descriptors), "refused_set_reason": s.results[0].reason if s and s.results else None}
+
+
 # --------------------------------------------------------------------- bag -> IDL
 def header(h) -> Header:
     return Header(Time(h.stamp.sec, h.stamp.nanosec), h.frame_id)
@@ -304,7 +463,7 @@ def main() -> int:  # noqa: C901 (one linear script)
     subprocess.run([args.ff3d, "replay", args.bag, "--out", out, "--outputs-only", "--json"], check=True, stdout=subprocess.DEVNULL)
     expected = [m.ros_msg for m in read_ros2_messages(out, topics=["/ff3d/detections"])]
 
-    node = subprocess.Popen([args.ff3d, "node"], stderr=subprocess.PIPE, text=True)
+    node = subprocess.Popen([args.ff3d, "node"], stderr=subprocess.PIPE, text=True, env=dict(os.environ, RMW_IMPLEMENTATION="rmw_cyclonedds_cpp"))
     try:
         dp = DomainParticipant(0)
         reliable = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(10))
@@ -356,8 +515,9 @@ def main() -> int:  # noqa: C901 (one linear script)
                 problems.append("the first marker is not DELETEALL")
             if not {"fruits", "obstacles", "nbv"} <= {m.ns for m in mk}:
                 problems.append(f"marker namespaces {sorted({m.ns for m in mk})}")
+        parameters = check_parameter_services(dp, args.ff3d, problems)
         summary = {"detection_arrays": len(dets), "detections": sum(len(a.detections) for a in dets), "marker_arrays": len(markers),
-                   "markers_last": len(markers[-1].markers) if markers else 0, "problems": problems}
+                   "markers_last": len(markers[-1].markers) if markers else 0, "parameter_services": parameters, "problems": problems}
         print(json.dumps(summary))
     finally:
         node.send_signal(signal.SIGINT)
