@@ -41,7 +41,8 @@ fn in_private_netns(test: &str) -> bool {
 
 fn ff3d(args: &[&str]) -> Command {
     let mut c = Command::new(BIN);
-    c.current_dir(ROOT).args(args);
+    // The tests' clients use the default service mapping, whatever this shell's ROS setup says.
+    c.current_dir(ROOT).args(args).env_remove("RMW_IMPLEMENTATION");
     c
 }
 

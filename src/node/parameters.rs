@@ -51,31 +51,61 @@ fn from_ros_value(v: &RosValue) -> Option<ParamValue> {
 /// The parameters as set through the parameter services, and the names set since the worker
 /// last took them.
 pub struct SettableParams {
-    state: Mutex<(Params, Vec<String>)>,
-    /// The values at start, for the parameters read only then.
+    state: Mutex<SetState>,
+    /// The values at start: their types, and the values of the parameters read only then.
     declared: HashMap<String, RosValue>,
+}
+
+#[derive(Clone)]
+struct SetState {
+    params: Params,
+    /// Names whose value changed since the worker last took them, in the order set.
+    changed: Vec<String>,
+}
+
+fn type_name(v: &RosValue) -> &'static str {
+    match v {
+        RosValue::NotSet => "not set",
+        RosValue::Boolean(_) => "a bool",
+        RosValue::Integer(_) => "an integer",
+        RosValue::Double(_) => "a double",
+        RosValue::String(_) => "a string",
+        RosValue::ByteArray(_) => "a byte array",
+        RosValue::BooleanArray(_) => "a bool array",
+        RosValue::IntegerArray(_) => "an integer array",
+        RosValue::DoubleArray(_) => "a double array",
+        RosValue::StringArray(_) => "a string array",
+    }
 }
 
 impl SettableParams {
     pub fn new(params: Params) -> Self {
         let declared = params.entries().iter().map(|e| (e.name.clone(), to_ros_value(&e.value))).collect();
-        SettableParams { state: Mutex::new((params, Vec::new())), declared }
+        SettableParams { state: Mutex::new(SetState { params, changed: Vec::new() }), declared }
     }
 
-    /// The current parameters with the `changes` made, if each may change and the whole is valid.
-    fn with_changes(&self, changes: &[(&str, &RosValue)]) -> Result<Params, String> {
-        let mut next = self.state.lock().expect("parameter lock").0.clone();
+    /// `base` with the `changes` made, if each is of its parameter's type and may change now,
+    /// and the whole is valid: the rules of ros2-client's store (declared, same type) and ff3d's.
+    fn changed(&self, base: &Params, changes: &[(&str, &RosValue)]) -> Result<Params, String> {
+        let mut next = base.clone();
         for &(name, v) in changes {
             if name == USE_SIM_TIME {
+                if !matches!(v, RosValue::Boolean(_)) {
+                    return Err(format!("'{name}' is a bool, not {}", type_name(v)));
+                }
                 continue;
             }
+            let declared = self.declared.get(name).ok_or_else(|| format!("'{name}' is not a parameter of this node"))?;
+            if std::mem::discriminant(declared) != std::mem::discriminant(v) {
+                return Err(format!("'{name}' is {}, not {} (a ROS 2 parameter keeps its type)", type_name(declared), type_name(v)));
+            }
             if !applies_while_running(name) {
-                if self.declared.get(name) == Some(v) {
+                if declared == v {
                     continue;
                 }
                 return Err(format!("'{name}' is read at start; restart ff3d with the new value (launch file or --ros-args -p)"));
             }
-            let value = from_ros_value(v).ok_or_else(|| format!("'{name}': no value given"))?;
+            let value = from_ros_value(v).ok_or_else(|| format!("'{name}': {} is not a value ff3d takes", type_name(v)))?;
             next.set(name, &value).map_err(|e| e.to_string())?;
         }
         next.validate().map_err(|e| e.to_string())?;
@@ -84,23 +114,23 @@ impl SettableParams {
 
     /// ros2-client's validator: one value, checked with all the others.
     pub fn check(&self, name: &str, v: &RosValue) -> Result<(), String> {
-        self.with_changes(&[(name, v)]).map(|_| ())
+        let state = self.state.lock().expect("parameter lock");
+        self.changed(&state.params, &[(name, v)]).map(|_| ())
     }
 
-    /// Makes the `changes`, if [`SettableParams::with_changes`] allows them, and records the
-    /// names whose value changed for the worker.
+    /// Makes the `changes`, if [`SettableParams::changed`] allows them, and records for the
+    /// worker the names whose value changed.
     fn set_all(&self, changes: &[(&str, &RosValue)]) -> Result<(), String> {
-        let next = self.with_changes(changes)?;
         let mut state = self.state.lock().expect("parameter lock");
-        // The store runs the set action for every declared value at start: no change then.
-        if state.0 != next {
-            state.0 = next;
-            for &(name, _) in changes {
-                if applies_while_running(name) && !state.1.iter().any(|n| n == name) {
-                    state.1.push(name.to_string());
-                }
+        let next = self.changed(&state.params, changes)?;
+        let (before, after) = (state.params.entries(), next.entries());
+        for (old, new) in before.iter().zip(&after) {
+            // The store runs the set action for every declared value at start: no change then.
+            if old.value != new.value && !state.changed.contains(&new.name) {
+                state.changed.push(new.name.clone());
             }
         }
+        state.params = next;
         Ok(())
     }
 
@@ -112,7 +142,15 @@ impl SettableParams {
     /// The parameters and the names set since the last call (each once), if any were.
     pub fn take_changes(&self) -> Option<(Params, Vec<String>)> {
         let mut state = self.state.lock().expect("parameter lock");
-        (!state.1.is_empty()).then(|| (state.0.clone(), std::mem::take(&mut state.1)))
+        (!state.changed.is_empty()).then(|| (state.params.clone(), std::mem::take(&mut state.changed)))
+    }
+
+    fn snapshot(&self) -> SetState {
+        self.state.lock().expect("parameter lock").clone()
+    }
+
+    fn restore(&self, snapshot: SetState) {
+        *self.state.lock().expect("parameter lock") = snapshot;
     }
 }
 
@@ -133,8 +171,8 @@ pub fn node_options(params: &Params, settable: &Arc<SettableParams>) -> NodeOpti
 /// The request/reply mapping of services for the ROS 2 middleware `RMW_IMPLEMENTATION` names,
 /// so that `ros2 param` works from that middleware: rmw_cyclonedds_cpp puts its own header in
 /// the payload; rmw_fastrtps_cpp (Jazzy's and Humble's default, and what an unset variable
-/// means) uses RPC over DDS's enhanced mapping, as rmw_connextdds does with
-/// `RMW_CONNEXT_REQUEST_REPLY_MAPPING=extended`. Topics do not depend on it.
+/// means) uses RPC over DDS's enhanced mapping, as rmw_connextdds does by default. Topics do
+/// not depend on it.
 pub fn service_mapping(rmw_implementation: Option<&str>) -> ServiceMapping {
     match rmw_implementation.map(str::trim) {
         Some("rmw_cyclonedds_cpp") => ServiceMapping::Cyclone,
@@ -249,17 +287,31 @@ impl ParameterServices {
     }
 
     /// All of `parameters` or none: checked as a whole, so the order within the request does
-    /// not matter (`nbv.reach_min_m` and `nbv.reach_max_m` raised together).
+    /// not matter (`nbv.reach_min_m` and `nbv.reach_max_m` raised together). Unlike rclcpp,
+    /// `/parameter_events` gets one event per value (ros2-client has no atomic set to call).
     fn set_together(&self, node: &Node, parameters: Vec<Parameter>) -> Result<(), String> {
-        if let Some(p) = parameters.iter().find(|p| !node.has_parameter(&p.name)) {
-            return Err(format!("'{}' is not a parameter of this node; nothing set", p.name));
+        for (i, p) in parameters.iter().enumerate() {
+            if parameters[..i].iter().any(|q| q.name == p.name) {
+                return Err(format!("'{}' is given twice; nothing set", p.name));
+            }
         }
+        let before = self.settable.snapshot();
         let changes: Vec<(&str, &RosValue)> = parameters.iter().map(|p| (p.name.as_str(), &p.value)).collect();
         self.settable.set_all(&changes).map_err(|e| format!("{e}; nothing set"))?;
-        // Each value into the store (and /parameter_events): the validator sees the whole
-        // already made, so none is refused for the order.
+        // Each value into the store (and /parameter_events): names unique, types checked and
+        // the whole already made, the validator refuses none. Were one refused, the values
+        // before it are put back.
+        let mut written: Vec<(String, RosValue)> = Vec::new();
         for p in parameters {
-            node.set_parameter(&p.name, p.value)?;
+            let old = node.get_parameter(&p.name).unwrap_or(RosValue::NotSet);
+            if let Err(e) = node.set_parameter(&p.name, p.value) {
+                self.settable.restore(before);
+                for (name, old) in written.into_iter().rev() {
+                    let _ = node.set_parameter(&name, old);
+                }
+                return Err(format!("'{}': {e}; nothing set", p.name));
+            }
+            written.push((p.name, old));
         }
         Ok(())
     }
@@ -369,5 +421,14 @@ mod tests {
         let start = to_ros_value(&ParamValue::String(Params::default().topics.lidar));
         settable.set_all(&[("topics.lidar", &start), (USE_SIM_TIME, &RosValue::Boolean(true))]).unwrap();
         assert!(settable.take_changes().is_none(), "an unchanged value is no change");
+        // Only the values that changed are recorded.
+        settable.set_all(&[("nbv.reach_min_m", &min), ("detect.score_threshold", &RosValue::Double(0.3))]).unwrap();
+        assert_eq!(settable.take_changes().unwrap().1, names(&["detect.score_threshold"]));
+        // ros2-client's store keeps a parameter's type; so does the check, so that the two agree.
+        for (name, v) in [("nbv.reach_max_m", RosValue::Integer(1)), ("map.crop_box_m", RosValue::IntegerArray(vec![0; 6])), (USE_SIM_TIME, RosValue::Integer(1)), ("topics.lidar", RosValue::StringArray(vec![]))] {
+            let err = settable.check(name, &v).unwrap_err();
+            assert!(err.contains("is a") || err.contains("is an"), "{name}: {err}");
+        }
+        assert!(settable.check("no.such_parameter", &RosValue::Double(1.0)).unwrap_err().contains("not a parameter"));
     }
 }

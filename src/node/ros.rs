@@ -261,7 +261,8 @@ pub fn resident_kb() -> Option<u64> {
     Some(pages * 4)
 }
 
-/// Runs the node's spinner (discovery, graph, parameter services, rosout) on a thread of
+/// Runs the node's spinner (discovery, graph, /clock, rosout; ros2-client's parameter services
+/// for `play` and `echo`, the node serves its own) on a thread of
 /// its own until `stop`.
 fn spawn_spinner(node: &mut Node, stop: Arc<AtomicBool>) -> Result<std::thread::JoinHandle<()>> {
     let spinner = node.spinner().map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
@@ -322,7 +323,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let options = super::parameters::node_options(&params, &settable);
     let ns = params.node.namespace.clone();
     let mut node = ctx.new_node(NodeName::new(&ns, &params.node.name).map_err(|e| anyhow::anyhow!("node name '{}' in namespace '{ns}': {e:?}", params.node.name))?, options).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
-    let mapping = super::parameters::service_mapping(std::env::var("RMW_IMPLEMENTATION").ok().as_deref());
+    let rmw = std::env::var("RMW_IMPLEMENTATION").ok().filter(|r| !r.trim().is_empty());
+    let mapping = super::parameters::service_mapping(rmw.as_deref());
     let parameter_services = ParameterServices::new(&mut node, &params, settable.clone(), mapping)?;
 
     let t = &params.topics;
@@ -341,11 +343,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let pub_cloud = publisher::<msgs::PointCloud2>(&mut node, &topic(&t.colored_points), reliable_qos(2))?;
     let pub_diag = publisher::<msgs::DiagnosticArray>(&mut node, &topic(&t.diagnostics), reliable_qos(10))?;
     console.info(&format!(
-        "node {} on DDS domain {} (ros2-client, {:?}; parameter services in {}'s mapping); detector {}; {}; subscribed to {}, {}, {}, {}, {}",
+        "node {} on DDS domain {} (ros2-client, {:?}; RMW_IMPLEMENTATION {}: parameter services in {}); detector {}; {}; subscribed to {}, {}, {}, {}, {}",
         node.fully_qualified_name(),
         ctx.domain_id(),
         ros2_client::COMPILED_ROS_DISTRO,
-        if parameter_services.mapping == ros2_client::ServiceMapping::Cyclone { "rmw_cyclonedds_cpp" } else { "rmw_fastrtps_cpp" },
+        rmw.as_deref().unwrap_or("unset"),
+        if parameter_services.mapping == ros2_client::ServiceMapping::Cyclone { "rmw_cyclonedds_cpp's mapping" } else { "the enhanced mapping (rmw_fastrtps_cpp's)" },
         params.detect.weights,
         perception.executor_line,
         topic(&t.lidar),
@@ -354,11 +357,15 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         topic(&t.camera_pose),
         topic(&t.tf_static)
     ));
+    if let Some(r) = rmw.as_deref().filter(|r| r.contains("zenoh")) {
+        console.warn(&format!("RMW_IMPLEMENTATION={r}: ff3d speaks DDS only (ros2-client); nodes on Zenoh do not see its topics or services"));
+    }
     if let Some(w) = &perception.colouring_warning {
         console.warn(&format!("{}: {w}", params.detect.weights));
     }
 
-    // The spinner (discovery, parameter services, rosout) on its own executor thread.
+    // The spinner (discovery, /clock, rosout) on its own executor thread; the parameter
+    // services are answered by the reader loop below.
     // The spinner outlives the worker: at shutdown the node stays whole while its last
     // window's outputs go out.
     let spin_stop = Arc::new(AtomicBool::new(false));

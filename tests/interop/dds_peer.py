@@ -360,6 +360,27 @@ class SetResponse(IdlStruct, typename=srv("SetParameters", "Response")):
     results: sequence[SetParametersResult]
 
 
+@dataclass
+class ListRequest(IdlStruct, typename=srv("ListParameters", "Request")):
+    client_id: uint64
+    sequence_number: int64
+    prefixes: sequence[str]
+    depth: uint64
+
+
+@dataclass
+class ListParametersResult(IdlStruct, typename=ros("rcl_interfaces", "ListParametersResult")):
+    names: sequence[str]
+    prefixes: sequence[str]
+
+
+@dataclass
+class ListResponse(IdlStruct, typename=srv("ListParameters", "Response")):
+    client_id: uint64
+    sequence_number: int64
+    result: ListParametersResult
+
+
 CLIENT_ID = 0x0F3D_0F3D_1234_5678
 
 
@@ -385,9 +406,13 @@ def call(dp, service: str, req_type, resp_type, make_request, sequence_number: i
 
 
 def check_parameter_services(dp, ff3d: str, problems: list) -> dict:
-    """`ros2 param describe`, `get` and `set` as a Cyclone DDS ROS 2 install sends them."""
+    """`ros2 param list`, `describe`, `get` and `set` as a Cyclone DDS ROS 2 install sends them."""
     listed = subprocess.run([ff3d, "params"], check=True, capture_output=True, text=True).stdout
     meaning = {line.split()[0]: line for line in listed.splitlines() if line.strip()}
+    declared = set(json.loads(subprocess.run([ff3d, "params", "--json"], check=True, capture_output=True, text=True).stdout)) | {"use_sim_time"}
+    listing = call(dp, "/ff3d/list_parameters", ListRequest, ListResponse, lambda c, s: ListRequest(c, s, [], 0), 0)
+    if listing is None or set(listing.result.names) != declared:
+        problems.append(f"list_parameters answered {listing and sorted(set(listing.result.names) ^ declared)} apart from ff3d params")
     names = ["detect.score_threshold", "topics.lidar"]
     r = call(dp, "/ff3d/describe_parameters", DescribeRequest, DescribeResponse, lambda c, s: DescribeRequest(c, s, names), 1)
     if r is None:
@@ -412,7 +437,14 @@ def check_parameter_services(dp, ff3d: str, problems: list) -> dict:
     s = call(dp, "/ff3d/set_parameters", SetRequest, SetResponse, lambda c, q: SetRequest(c, q, [Parameter("topics.lidar", value)]), 3)
     if s is None or len(s.results) != 1 or s.results[0].successful or "read at start" not in s.results[0].reason:
         problems.append(f"set_parameters of a start-only parameter answered {s}")
-    return {"described": len(r.descriptors), "refused_set_reason": s.results[0].reason if s and s.results else None}
+    value = ParameterValue(3, False, 0, 0.25, "", [], [], [], [], [])
+    ok = call(dp, "/ff3d/set_parameters", SetRequest, SetResponse, lambda c, q: SetRequest(c, q, [Parameter("detect.score_threshold", value)]), 4)
+    if ok is None or len(ok.results) != 1 or not ok.results[0].successful:
+        problems.append(f"set_parameters of detect.score_threshold 0.25 answered {ok}")
+    v = call(dp, "/ff3d/get_parameters", GetRequest, GetResponse, lambda c, q: GetRequest(c, q, ["detect.score_threshold"]), 5)
+    if v is None or [x.double_value for x in v.values] != [0.25]:
+        problems.append(f"after the set, get_parameters answered {v}")
+    return {"listed": len(declared), "described": len(r.descriptors), "refused_set_reason": s.results[0].reason if s and s.results else None}
 
 
 # --------------------------------------------------------------------- bag -> IDL
