@@ -25,10 +25,10 @@ struct Cli {
 
 #[derive(Args)]
 struct GlobalArgs {
-    /// ROS 2 params file (default: launch_params/ff3d.yaml when it exists).
+    /// ROS 2 params file (default: launch_params/ff3d.yaml when it exists; play and echo take none).
     #[arg(long, global = true)]
     params_file: Option<PathBuf>,
-    /// Override one parameter, `key:=value` (repeatable).
+    /// Override one parameter, `key:=value` (repeatable; play and echo take none).
     #[arg(long = "param", short = 'p', global = true, value_name = "KEY:=VALUE")]
     params: Vec<String>,
 }
@@ -259,7 +259,7 @@ enum Command {
         /// (the rosette's coverage grows with each scan).
         #[arg(long, default_value_t = 1)]
         scans_per_view: usize,
-        /// Scene seed of the first trial (trial k uses seed + k).
+        /// Scene seed of the first trial (trial k uses scene seed + k − 1).
         #[arg(long, default_value_t = 5000)]
         seed: u64,
         /// Ground truth with detector-like noise and misses instead of the trained detector.
@@ -277,7 +277,7 @@ enum Command {
         /// Simulation config (JSON; any subset of `ff3d sim-config` output).
         #[arg(long)]
         scene: Option<PathBuf>,
-        /// Bar chart of the per-planner means (default: out/trial.png).
+        /// Chart of each planner's centre error, trial by trial (default: out/trial.png).
         #[arg(long)]
         png: Option<PathBuf>,
         #[arg(long)]

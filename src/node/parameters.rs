@@ -180,6 +180,10 @@ pub fn service_mapping(rmw_implementation: Option<&str>) -> ServiceMapping {
     }
 }
 
+/// Requests a service answers in one call of [`ParameterServices::serve`]: the reader loop
+/// goes back to the input topics in between.
+pub const REQUESTS_PER_SERVE: usize = 16;
+
 /// What `ros2 param describe` shows of one parameter.
 struct Description {
     text: String,
@@ -238,14 +242,15 @@ impl ParameterServices {
         })
     }
 
-    /// Answers the requests waiting, without blocking. Returns how many were answered and the
-    /// errors met (a request that could not be read or answered), for the caller to log.
+    /// Answers the requests waiting (at most [`REQUESTS_PER_SERVE`] a service), without
+    /// blocking. Returns how many were answered and the errors met (a request that could not be
+    /// read, which is consumed, or answered), for the caller to log and count.
     pub fn serve(&self, node: &Node) -> (usize, Vec<String>) {
         let mut answered = 0;
         let mut errors = Vec::new();
         macro_rules! each_request {
             ($server:expr, $service:literal, |$req:ident| $answer:expr) => {
-                loop {
+                for _ in 0..REQUESTS_PER_SERVE {
                     match $server.receive_request() {
                         Ok(Some((id, $req))) => {
                             answered += 1;
@@ -254,10 +259,7 @@ impl ParameterServices {
                             }
                         }
                         Ok(None) => break,
-                        Err(e) => {
-                            errors.push(format!("{}: unreadable request: {e:?}", $service));
-                            break;
-                        }
+                        Err(e) => errors.push(format!("{}: unreadable request: {e:?}", $service)),
                     }
                 }
             };

@@ -473,6 +473,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let diag_period = Duration::from_secs_f64(params.node.diagnostics_period_s);
     let mut next_diag = Instant::now() + diag_period;
     let mut rejected_seen = 0u64;
+    let mut parameter_requests_failed = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let mut got = false;
         let mut take = |input: Option<Result<Input, String>>, name: &str, inputs: &mut InputStage| match input {
@@ -494,9 +495,10 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         take(sub_pose.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Pose(m))), &t.camera_pose, &mut inputs);
         take(sub_tf.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::TfStatic(m))), &t.tf_static, &mut inputs);
         let (answered, errors) = parameter_services.serve(&node);
-        got |= answered > 0;
+        got |= answered > 0 || !errors.is_empty();
+        parameter_requests_failed += errors.len() as u64;
         for e in errors {
-            log.lock().expect("log lock").warn("parameter services", &e);
+            log.lock().expect("log lock").warn("parameter services", &format!("parameter request failed ({parameter_requests_failed} so far): {e}"));
         }
         let malformed = inputs.counters.malformed();
         if malformed > rejected_seen {
@@ -523,6 +525,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("time_resets".into(), inputs.counters.time_resets.to_string()),
                 ("malformed".into(), malformed.to_string()),
                 ("messages".into(), inputs.counters.messages.to_string()),
+                ("parameter_requests_failed".into(), parameter_requests_failed.to_string()),
                 ("thinned_clouds".into(), f.thinned.to_string()),
                 ("points_non_finite".into(), f.non_finite_points.to_string()),
                 ("points_outside_detector_grid".into(), f.outside_detector_grid.to_string()),
@@ -541,7 +544,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("latency_ms.total_max".into(), format!("{:.2}", f.max_total_ms)),
                 ("resident_kb".into(), resident_kb().map_or("unknown".into(), |k| k.to_string())),
             ];
-            let level = if malformed > 0 || failed > 0 || f.non_finite_detections > 0 || f.outside_detector_grid > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
+            let level = if malformed > 0 || parameter_requests_failed > 0 || failed > 0 || f.non_finite_detections > 0 || f.outside_detector_grid > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
             let message = if level == msgs::DiagnosticStatus::OK { "running" } else { "running; some input was rejected (see values)" };
             let now = msgs::Time::from_nanos(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64));
             let _ = pub_diag.publish(diagnostics_msg(now, &params.node.name, level, message, &values));

@@ -381,6 +381,14 @@ class ListResponse(IdlStruct, typename=srv("ListParameters", "Response")):
     result: ListParametersResult
 
 
+@dataclass
+class TruncatedDescribeRequest(IdlStruct, typename=srv("DescribeParameters", "Request")):
+    """A describe request whose names promise a million strings and bring none."""
+    client_id: uint64
+    sequence_number: int64
+    name_count: uint32
+
+
 CLIENT_ID = 0x0F3D_0F3D_1234_5678
 
 
@@ -444,6 +452,18 @@ def check_parameter_services(dp, ff3d: str, problems: list) -> dict:
     v = call(dp, "/ff3d/get_parameters", GetRequest, GetResponse, lambda c, q: GetRequest(c, q, ["detect.score_threshold"]), 5)
     if v is None or [x.double_value for x in v.values] != [0.25]:
         problems.append(f"after the set, get_parameters answered {v}")
+    # A request that cannot be decoded is counted and logged; the next one is answered.
+    bad_dp = DomainParticipant(0)
+    qos = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(10))
+    bad = DataWriter(bad_dp, Topic(bad_dp, "rq/ff3d/describe_parametersRequest", TruncatedDescribeRequest), qos=qos)
+    deadline = time.monotonic() + 30.0
+    while not bad.get_matched_subscriptions() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    bad.write(TruncatedDescribeRequest(CLIENT_ID, 100, 1_000_000))
+    time.sleep(1.0)
+    after = call(dp, "/ff3d/describe_parameters", DescribeRequest, DescribeResponse, lambda c, q: DescribeRequest(c, q, ["detect.score_threshold"]), 6)
+    if after is None or len(after.descriptors) != 1:
+        problems.append(f"after a truncated request, describe_parameters answered {after}")
     return {"listed": len(declared), "described": len(r.descriptors), "refused_set_reason": s.results[0].reason if s and s.results else None}
 
 
@@ -549,8 +569,7 @@ def main() -> int:  # noqa: C901 (one linear script)
                 problems.append(f"marker namespaces {sorted({m.ns for m in mk})}")
         parameters = check_parameter_services(dp, args.ff3d, problems)
         summary = {"detection_arrays": len(dets), "detections": sum(len(a.detections) for a in dets), "marker_arrays": len(markers),
-                   "markers_last": len(markers[-1].markers) if markers else 0, "parameter_services": parameters, "problems": problems}
-        print(json.dumps(summary))
+                   "markers_last": len(markers[-1].markers) if markers else 0, "parameter_services": parameters}
     finally:
         node.send_signal(signal.SIGINT)
         try:
@@ -558,8 +577,12 @@ def main() -> int:  # noqa: C901 (one linear script)
         except subprocess.TimeoutExpired:
             node.kill()
             _, err = node.communicate()
-        if problems:
-            sys.stderr.write(err)
+    if "parameter request failed (1 so far): describe_parameters: unreadable request" not in err:
+        problems.append("the node did not report the truncated describe_parameters request")
+    summary["problems"] = problems
+    print(json.dumps(summary))
+    if problems:
+        sys.stderr.write(err)
     return 1 if problems else 0
 
 
