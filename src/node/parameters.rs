@@ -89,6 +89,10 @@ impl SettableParams {
     fn changed(&self, base: &Params, changes: &[(&str, &RosValue)]) -> Result<Params, String> {
         let mut next = base.clone();
         for &(name, v) in changes {
+            // `ros2 param delete` sends a value not set.
+            if matches!(v, RosValue::NotSet) {
+                return Err(format!("'{name}' is declared by ff3d and cannot be deleted"));
+            }
             if name == USE_SIM_TIME {
                 if !matches!(v, RosValue::Boolean(_)) {
                     return Err(format!("'{name}' is a bool, not {}", type_name(v)));
@@ -432,5 +436,8 @@ mod tests {
             assert!(err.contains("is a") || err.contains("is an"), "{name}: {err}");
         }
         assert!(settable.check("no.such_parameter", &RosValue::Double(1.0)).unwrap_err().contains("not a parameter"));
+        for name in ["detect.score_threshold", "topics.lidar", USE_SIM_TIME] {
+            assert!(settable.check(name, &RosValue::NotSet).unwrap_err().contains("cannot be deleted"), "{name}");
+        }
     }
 }
