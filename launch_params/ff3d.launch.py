@@ -2,6 +2,7 @@
 
     ros2 launch launch_params/ff3d.launch.py ur_type:=ur5 robot_ip:=192.168.1.102
     ros2 launch launch_params/ff3d.launch.py with_arm_driver:=false     # perception only
+    ros2 launch launch_params/ff3d.launch.py with_arm_driver:=false use_sim_time:=true   # beside ros2 bag play --clock
 
 ff3d is a plain executable (cargo build --release); it takes the standard ROS 2 arguments
 a launch file passes (--ros-args --params-file, -p, -r __node:=, -r __ns:=, -r from:=to).
@@ -33,6 +34,7 @@ def generate_launch_description():
         DeclareLaunchArgument("ur_type", default_value="ur5"),
         DeclareLaunchArgument("robot_ip", default_value="192.168.1.102"),
         DeclareLaunchArgument("rviz", default_value="false", description="start RViz2 with launch_params/ff3d.rviz"),
+        DeclareLaunchArgument("use_sim_time", default_value="false", description="follow /clock (a bag played with ros2 bag play --clock)"),
     ]
     ff3d = Node(
         executable=LaunchConfiguration("ff3d_executable"),
@@ -41,7 +43,7 @@ def generate_launch_description():
         # launch_ros appends --ros-args --params-file ... -r __node:=ff3d -r __ns:=... itself;
         # the leading "node" is ff3d's subcommand.
         arguments=["node"],
-        parameters=[LaunchConfiguration("params_file")],
+        parameters=[LaunchConfiguration("params_file"), {"use_sim_time": LaunchConfiguration("use_sim_time")}],
         remappings=[("/livox/lidar", LaunchConfiguration("lidar_topic"))],
         output="screen",
     )

@@ -147,13 +147,28 @@ macro_rules! params {
             }
         )*
 
-        /// Every ff3d parameter, grouped by the first part of its dotted name.
+        /// Every ff3d parameter, grouped by the first part of its dotted name, and ROS 2's
+        /// own `use_sim_time`.
         #[derive(Debug, Clone, PartialEq, Default)]
-        pub struct Params { $( pub $section: $Section, )* }
+        pub struct Params {
+            $( pub $section: $Section, )*
+            /// ROS 2's parameter (every rclcpp node has it; a launch file with `use_sim_time`
+            /// passes it to every node): the node's clock follows `/clock`. Not one of ff3d's
+            /// own, so not in [`Params::entries`]; ros2-client declares it.
+            pub use_sim_time: bool,
+        }
 
         impl Params {
             /// Sets one parameter by its dotted name.
             pub fn set(&mut self, key: &str, value: &ParamValue) -> Result<(), ParamError> {
+                if key == USE_SIM_TIME {
+                    self.use_sim_time = <bool as ParamType>::from_value(value).ok_or_else(|| ParamError::WrongType {
+                        key: key.to_string(),
+                        expected: <bool as ParamType>::EXPECTED,
+                        got: format!("{} {}", value.type_name(), describe(value)),
+                    })?;
+                    return Ok(());
+                }
                 $( $(
                     if key == concat!(stringify!($section), ".", stringify!($field)) {
                         self.$section.$field = <$ty as ParamType>::from_value(value).ok_or_else(|| ParamError::WrongType {
@@ -180,6 +195,9 @@ macro_rules! params {
         }
     };
 }
+
+/// ROS 2's own parameter for simulated time, taken beside ff3d's (see [`Params::use_sim_time`]).
+pub const USE_SIM_TIME: &str = "use_sim_time";
 
 fn describe(v: &ParamValue) -> String {
     serde_json::to_string(v).unwrap_or_default()

@@ -544,6 +544,37 @@ fn parameters_set_while_running_apply_from_the_next_scan() {
     assert!(log.contains("parameters set, applied from the next scan: detect.score_threshold = 0.99"), "{log}");
 }
 
+/// `use_sim_time`, which a launch file with `use_sim_time` passes to every node, is taken
+/// (it was an unknown parameter), and the node's clock then follows `/clock`: the diagnostics
+/// are stamped with its time.
+#[test]
+fn use_sim_time_stamps_the_diagnostics_with_clock() {
+    if !in_private_netns("use_sim_time_stamps_the_diagnostics_with_clock") {
+        return;
+    }
+    let node = spawn_node(&["-p", "use_sim_time:=true", "-p", "node.diagnostics_period_s:=0.2"]);
+    let mut peer = Peer::new("clock_peer");
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
+    let topic = peer.node.create_topic(&Name::parse("/clock").unwrap(), MessageTypeName::new("rosgraph_msgs", "Clock"), &qos).unwrap();
+    // rosgraph_msgs/Clock is one builtin_interfaces/Time.
+    let clock: ros2_client::Publisher<Time> = peer.node.create_publisher(&topic, Some(qos)).unwrap();
+    let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
+    let sim = Time { sec: 1234, nanosec: 500_000_000 };
+    let mut stamps = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline && !stamps.contains(&sim) {
+        clock.publish(sim).unwrap();
+        while let Ok(Some((d, _))) = s_diag.take() {
+            stamps.push(d.header.stamp);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let log = stop(node);
+    assert!(stamps.contains(&sim), "no diagnostics stamped with /clock's {sim:?}; stamps {stamps:?}\n{log}");
+    // Before the first /clock a simulated clock reads 0; never the system's time.
+    assert!(stamps.iter().all(|t| *t == sim || t.sec == 0), "{stamps:?}");
+}
+
 /// `--log-level` filters the node's console lines (rcl's flag, which a launch file passes as
 /// `ros_arguments`), and they carry its logger's name.
 #[test]

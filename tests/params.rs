@@ -34,6 +34,12 @@ fn overrides_and_type_errors_name_the_key() {
     assert!(matches!(p.apply_overrides(&["colorize.zbuffer_cell_px:=-3"]), Err(ParamError::WrongType { .. })));
     assert!(matches!(p.apply_overrides(&["sync.slop_s=1"]), Err(ParamError::BadOverride(_))));
     assert_eq!(p.set("sync.require_pose", &ParamValue::Bool(true)), Ok(()));
+    // ROS 2's own use_sim_time (a launch file passes it to every node) is taken, as a bool,
+    // and is not one of ff3d's parameters.
+    p.apply_overrides(&["use_sim_time:=true"]).unwrap();
+    assert!(p.use_sim_time);
+    assert!(matches!(p.apply_overrides(&["use_sim_time:=1"]), Err(ParamError::WrongType { key, .. }) if key == "use_sim_time"));
+    assert!(p.entries().iter().all(|e| e.name != "use_sim_time"));
 }
 
 #[test]

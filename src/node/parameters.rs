@@ -16,10 +16,8 @@ use ros2_client::rcl_interfaces::{
 use ros2_client::{Name, Node, NodeOptions, Parameter, ParameterValue as RosValue, QosProfile, Server, ServiceMapping, ServiceTypeName};
 use ros2_client::qos::History;
 
-use crate::params::{applies_while_running, ParamValue, Params};
+use crate::params::{applies_while_running, ParamValue, Params, USE_SIM_TIME};
 
-/// ROS 2's own parameter (rclcpp declares it on every node); ros2-client declares it too.
-const USE_SIM_TIME: &str = "use_sim_time";
 
 pub fn to_ros_value(v: &ParamValue) -> RosValue {
     match v {
@@ -231,7 +229,11 @@ impl ParameterServices {
             .collect();
         descriptions.insert(
             USE_SIM_TIME.into(),
-            Description { text: "ROS 2's: log stamps from /clock; ff3d stamps its outputs with their input's stamp either way".into(), read_only: false, constraints: String::new() },
+            Description {
+                text: "ROS 2's: the node's clock follows /clock (the diagnostics' stamps); ff3d stamps its other outputs with their input's stamp either way".into(),
+                read_only: false,
+                constraints: String::new(),
+            },
         );
         Ok(ParameterServices {
             get: server!("get_parameters", "GetParameters"),

@@ -326,6 +326,10 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let rmw = std::env::var("RMW_IMPLEMENTATION").ok().filter(|r| !r.trim().is_empty());
     let mapping = super::parameters::service_mapping(rmw.as_deref());
     let parameter_services = ParameterServices::new(&mut node, &params, settable.clone(), mapping)?;
+    if params.use_sim_time {
+        // ros2-client's store keeps use_sim_time itself; its set switches the node's clock.
+        node.set_parameter(crate::params::USE_SIM_TIME, ros2_client::ParameterValue::Boolean(true)).map_err(|e| anyhow::anyhow!("use_sim_time: {e}"))?;
+    }
 
     let t = &params.topics;
     let sensor = sensor_qos(&params);
@@ -546,7 +550,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             ];
             let level = if malformed > 0 || parameter_requests_failed > 0 || failed > 0 || f.non_finite_detections > 0 || f.outside_detector_grid > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
             let message = if level == msgs::DiagnosticStatus::OK { "running" } else { "running; some input was rejected (see values)" };
-            let now = msgs::Time::from_nanos(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64));
+            // The node's clock: /clock's time with use_sim_time (0 until the first), else the system's.
+            let now = msgs::Time::from_nanos(node.time_now().to_nanos().max(0) as u64);
             let _ = pub_diag.publish(diagnostics_msg(now, &params.node.name, level, message, &values));
         }
         if !got {
