@@ -162,20 +162,12 @@ macro_rules! params {
             /// Sets one parameter by its dotted name.
             pub fn set(&mut self, key: &str, value: &ParamValue) -> Result<(), ParamError> {
                 if key == USE_SIM_TIME {
-                    self.use_sim_time = <bool as ParamType>::from_value(value).ok_or_else(|| ParamError::WrongType {
-                        key: key.to_string(),
-                        expected: <bool as ParamType>::EXPECTED,
-                        got: format!("{} {}", value.type_name(), describe(value)),
-                    })?;
+                    self.use_sim_time = typed(key, value)?;
                     return Ok(());
                 }
                 $( $(
                     if key == concat!(stringify!($section), ".", stringify!($field)) {
-                        self.$section.$field = <$ty as ParamType>::from_value(value).ok_or_else(|| ParamError::WrongType {
-                            key: key.to_string(),
-                            expected: <$ty as ParamType>::EXPECTED,
-                            got: format!("{} {}", value.type_name(), describe(value)),
-                        })?;
+                        self.$section.$field = typed(key, value)?;
                         return Ok(());
                     }
                 )* )*
@@ -198,6 +190,11 @@ macro_rules! params {
 
 /// ROS 2's own parameter for simulated time, taken beside ff3d's (see [`Params::use_sim_time`]).
 pub const USE_SIM_TIME: &str = "use_sim_time";
+
+/// `value` as the type of parameter `key`, or the error naming both.
+fn typed<T: ParamType>(key: &str, value: &ParamValue) -> Result<T, ParamError> {
+    T::from_value(value).ok_or_else(|| ParamError::WrongType { key: key.to_string(), expected: T::EXPECTED, got: format!("{} {}", value.type_name(), describe(value)) })
+}
 
 fn describe(v: &ParamValue) -> String {
     serde_json::to_string(v).unwrap_or_default()

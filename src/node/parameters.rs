@@ -186,12 +186,8 @@ pub fn service_mapping(rmw_implementation: Option<&str>) -> ServiceMapping {
 /// goes back to the input topics in between.
 pub const REQUESTS_PER_SERVE: usize = 16;
 
-/// What `ros2 param describe` shows of one parameter.
-struct Description {
-    text: String,
-    read_only: bool,
-    constraints: String,
-}
+/// `ros2 param describe`'s text for ROS 2's own parameter (ff3d's come from `Params::entries`).
+const USE_SIM_TIME_DESCRIPTION: &str = "ROS 2's: the node's clock follows /clock (the diagnostics' stamps); ff3d stamps its other outputs with their input's stamp either way";
 
 /// The six services of `ros2 param` (list, get, set, describe, dump and load use them) and
 /// rqt's parameter editor.
@@ -202,8 +198,8 @@ pub struct ParameterServices {
     set_atomically: Server<SetParametersRequest, SetParametersAtomicallyResponse>,
     list: Server<ListParametersRequest, ListParametersResponse>,
     describe: Server<DescribeParametersRequest, DescribeParametersResponse>,
-    pub mapping: ServiceMapping,
-    descriptions: HashMap<String, Description>,
+    /// Each parameter's description, by name.
+    descriptions: HashMap<String, &'static str>,
     settable: Arc<SettableParams>,
 }
 
@@ -218,23 +214,8 @@ impl ParameterServices {
                 node.create_server(mapping, &name, &ServiceTypeName::new("rcl_interfaces", $type), qos.clone(), qos.clone()).map_err(|e| anyhow::anyhow!("{fqn}/{}: {e:?}", $service))?
             }};
         }
-        let mut descriptions: HashMap<String, Description> = params
-            .entries()
-            .into_iter()
-            .map(|e| {
-                let running = applies_while_running(&e.name);
-                let constraints = if running { "applies from the next scan; checked with the other parameters when set" } else { "read at start: set it in the params file or with --ros-args -p" };
-                (e.name, Description { text: e.description.to_string(), read_only: !running, constraints: constraints.to_string() })
-            })
-            .collect();
-        descriptions.insert(
-            USE_SIM_TIME.into(),
-            Description {
-                text: "ROS 2's: the node's clock follows /clock (the diagnostics' stamps); ff3d stamps its other outputs with their input's stamp either way".into(),
-                read_only: false,
-                constraints: String::new(),
-            },
-        );
+        let mut descriptions: HashMap<String, &'static str> = params.entries().into_iter().map(|e| (e.name, e.description)).collect();
+        descriptions.insert(USE_SIM_TIME.into(), USE_SIM_TIME_DESCRIPTION);
         Ok(ParameterServices {
             get: server!("get_parameters", "GetParameters"),
             get_types: server!("get_parameter_types", "GetParameterTypes"),
@@ -242,7 +223,6 @@ impl ParameterServices {
             set_atomically: server!("set_parameters_atomically", "SetParametersAtomically"),
             list: server!("list_parameters", "ListParameters"),
             describe: server!("describe_parameters", "DescribeParameters"),
-            mapping,
             descriptions,
             settable,
         })
@@ -330,13 +310,19 @@ impl ParameterServices {
             .iter()
             .map(|name| {
                 let value = node.get_parameter(name)?;
-                let d = self.descriptions.get(name);
+                let ff3d_own = name != USE_SIM_TIME;
+                let running = applies_while_running(name);
+                let constraints = match (ff3d_own, running) {
+                    (false, _) => "",
+                    (true, true) => "applies from the next scan; checked with the other parameters when set",
+                    (true, false) => "read at start: set it in the params file or with --ros-args -p",
+                };
                 Some(raw::ParameterDescriptor {
                     name: name.clone(),
                     r#type: RosValue::to_parameter_type_raw(&value),
-                    description: d.map_or_else(String::new, |d| d.text.clone()),
-                    additional_constraints: d.map_or_else(String::new, |d| d.constraints.clone()),
-                    read_only: d.is_some_and(|d| d.read_only),
+                    description: self.descriptions.get(name).copied().unwrap_or_default().to_string(),
+                    additional_constraints: constraints.to_string(),
+                    read_only: ff3d_own && !running,
                     dynamic_typing: false,
                     floating_point_range: Vec::new(),
                     integer_range: Vec::new(),

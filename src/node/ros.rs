@@ -352,7 +352,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         ctx.domain_id(),
         ros2_client::COMPILED_ROS_DISTRO,
         rmw.as_deref().unwrap_or("unset"),
-        if parameter_services.mapping == ros2_client::ServiceMapping::Cyclone { "rmw_cyclonedds_cpp's mapping" } else { "the enhanced mapping (rmw_fastrtps_cpp's)" },
+        if mapping == ros2_client::ServiceMapping::Cyclone { "rmw_cyclonedds_cpp's mapping" } else { "the enhanced mapping (rmw_fastrtps_cpp's)" },
         params.detect.weights,
         perception.executor_line,
         topic(&t.lidar),
