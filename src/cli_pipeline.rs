@@ -429,6 +429,9 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             };
             for scan in inputs.push(input) {
                 let out = perception.process(&scan).map_err(anyhow::Error::msg)?;
+                if let Some(e) = &out.closed_window_error {
+                    bail!("{e}");
+                }
                 let te = Instant::now();
                 let msgs = ff3d::node::convert::output_messages(&perception, &out);
                 let mut bytes = msgs.detections.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len()) + msgs.colored.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len());

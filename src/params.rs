@@ -22,6 +22,15 @@ pub enum ParamValue {
 }
 
 impl ParamValue {
+    /// An integer's or a double's value; None for the other types.
+    pub fn as_number(&self) -> Option<f64> {
+        match self {
+            ParamValue::Integer(i) => Some(*i as f64),
+            ParamValue::Double(d) => Some(*d),
+            _ => None,
+        }
+    }
+
     pub fn type_name(&self) -> &'static str {
         match self {
             ParamValue::Bool(_) => "bool",
@@ -186,6 +195,28 @@ macro_rules! params {
             }
         }
     };
+}
+
+/// The numeric parameters whose values must lie in a closed range `[low, high]`: checked by
+/// [`Params::validate`] and given in the parameter descriptors (`ros2 param describe`'s min and
+/// max, rqt_reconfigure's sliders). Open bounds (above 0) and bounds between parameters are
+/// checked in `validate` alone, as ROS 2's ranges cannot say them.
+pub const CLOSED_RANGES: &[(&str, f64, f64)] = &[
+    ("detect.score_threshold", 0.0, 1.0),
+    ("detect.iou_threshold", 0.0, 1.0),
+    ("detect.accumulate_scans", 1.0, 100.0),
+    ("refine.min_red_ratio", 0.0, 1.0),
+    ("refine.min_saturation", 0.0, 1.0),
+    ("refine.uncoloured_fruit_prior", 0.0, 1.0),
+    ("refine.min_visible", 0.0, 1.0),
+    ("nbv.view_novelty", 0.0, 1.0),
+    // Bounded so each is a valid Duration and a clock plus it cannot overflow.
+    ("node.log_interval_s", 0.0, 86_400.0),
+];
+
+/// Parameter `name`'s closed range, if it has one ([`CLOSED_RANGES`]).
+pub fn closed_range(name: &str) -> Option<(f64, f64)> {
+    CLOSED_RANGES.iter().find(|(key, _, _)| *key == name).map(|&(_, lo, hi)| (lo, hi))
 }
 
 /// ROS 2's own parameter for simulated time, taken beside ff3d's (see [`Params::use_sim_time`]).
@@ -532,13 +563,11 @@ impl Params {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }
         }
-        for (key, v) in [("refine.min_red_ratio", self.refine.min_red_ratio), ("refine.min_saturation", self.refine.min_saturation), ("refine.uncoloured_fruit_prior", self.refine.uncoloured_fruit_prior), ("refine.min_visible", self.refine.min_visible), ("nbv.view_novelty", self.nbv.view_novelty)] {
-            if !(0.0..=1.0).contains(&v) {
-                return invalid(key, format!("must be within 0..1, got {v}"));
+        for entry in self.entries() {
+            let (Some((lo, hi)), Some(v)) = (closed_range(&entry.name), entry.value.as_number()) else { continue };
+            if !(lo..=hi).contains(&v) {
+                return invalid(&entry.name, format!("must be {lo} to {hi}, got {v}"));
             }
-        }
-        if !(0.0..=1.0).contains(&self.detect.score_threshold) || !(0.0..=1.0).contains(&self.detect.iou_threshold) {
-            return invalid("detect.score_threshold", "detect.score_threshold and detect.iou_threshold must be within 0..1".into());
         }
         self.map.to_map()?;
         self.nbv.to_nbv()?;
@@ -583,15 +612,8 @@ impl Params {
         if self.node.queue_depth == 0 || self.node.sensor_qos_depth == 0 {
             return invalid("node.queue_depth", "node.queue_depth and node.sensor_qos_depth must be at least 1".into());
         }
-        // Bounded so each is a valid Duration and a clock plus it cannot overflow.
-        if !(self.node.log_interval_s >= 0.0 && self.node.log_interval_s <= 86_400.0) {
-            return invalid("node.log_interval_s", format!("must be 0 to 86400 s, got {:?}", self.node.log_interval_s));
-        }
         if !(self.node.diagnostics_period_s > 0.0 && self.node.diagnostics_period_s <= 3600.0) {
             return invalid("node.diagnostics_period_s", format!("must be above 0 and at most 3600 s, got {:?}", self.node.diagnostics_period_s));
-        }
-        if !(1..=100).contains(&self.detect.accumulate_scans) {
-            return invalid("detect.accumulate_scans", format!("must be 1 to 100, got {}", self.detect.accumulate_scans));
         }
         if !(self.detect.window_timeout_s > 0.0 && self.detect.window_timeout_s <= 3600.0) {
             return invalid("detect.window_timeout_s", format!("must be above 0 and at most 3600 s, got {}", self.detect.window_timeout_s));

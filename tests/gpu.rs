@@ -11,6 +11,8 @@ use ff3d::model::weights::Weights;
 use ff3d::model::ModelConfig;
 use rand::{Rng, SeedableRng};
 
+mod common;
+
 fn context(test: &str) -> Option<Arc<GpuContext>> {
     match GpuContext::new() {
         Ok(c) => {
@@ -332,4 +334,69 @@ fn union_adds_run_inside_the_conv_before_them_and_decoder_blocks_match() {
         let worst = compare(&cpu, &gpu, &xyz, &rgb, &format!("decoder blocks, tiled {tiled}"));
         eprintln!("tiled {tiled}: {unions} union-adds fused; worst relative head difference {worst:.2e}");
     }
+}
+
+/// A window of scans (`detect.accumulate_scans`) too large for the GPU fails its detection;
+/// the scan that closed it is kept, starts the next window and is detected with it, and the
+/// output says why the window was not. Here the binding limit is lowered to what one scan needs,
+/// and the window is two scans of one pose with different returns.
+#[test]
+fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
+    use ff3d::node::core::{Input, InputStage, Perception, ScanInput};
+    let mut params = ff3d::params::Params::default();
+    params.detect.executor = "cpu".into();
+    params.detect.grid_shifts = 1;
+    params.detect.accumulate_scans = 3;
+    params.detect.window_timeout_s = 3600.0;
+    params.refine.enabled = false;
+    let d = common::demo();
+    let mut inputs = InputStage::new(&params).unwrap();
+    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
+    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
+    for i in 0..2 {
+        scans.extend(inputs.push(Input::Pose(d.poses[i].clone())));
+        scans.extend(inputs.push(Input::Image(d.images[i].clone())));
+        scans.extend(inputs.push(Input::Cloud(d.clouds[i].clone())));
+    }
+    scans.extend(inputs.flush());
+    assert_eq!(scans.len(), 2);
+    let (first, other_view) = (&scans[0], &scans[1]);
+    assert!(first.pose.unwrap().translation.vector.metric_distance(&other_view.pose.unwrap().translation.vector) > 0.01, "the demo's views share a pose");
+    // The first pose again, 0.1 s later, with the other view's returns.
+    let mut cloud = (*other_view.cloud).clone();
+    cloud.header.stamp = ff3d::msgs::Time::from_nanos(first.cloud.header.stamp.to_nanos() + 100_000_000);
+    let second = ScanInput { cloud: Arc::new(cloud), ..first.clone() };
+
+    // What the other view alone needs of the GPU, and the CPU's detections of it.
+    let w = Weights::load(std::path::Path::new(&params.detect.weights)).unwrap();
+    let image = ff3d::sensor::image::decode_image(&other_view.image).unwrap();
+    let (points, _) = ff3d::sensor::pointcloud::read_points(&other_view.cloud).unwrap();
+    let (colored, _) = ff3d::sensor::colorize::colorize(&points.xyz, &other_view.extrinsic, &other_view.camera, &image, &params.colorize.to_colorize()).unwrap();
+    let input = ff3d::infer::detector_input(&colored, &w.config, params.detect.max_points as usize);
+    let dp = params.detect.to_detect();
+    let Some(ctx) = context("window") else { return };
+    let (_, stats) = GpuModel::from_weights(ctx, &w).unwrap().detect_timed(&input.xyz, &input.rgb, &dp).unwrap();
+    let expected = CpuModel::from_weights(&w).unwrap().detect(&input.xyz, &input.rgb, &dp).unwrap();
+    assert!(!expected.is_empty());
+
+    let mut perception = Perception::new(&params).unwrap();
+    let Some(small) = fresh("window", false, Some(stats.max_whole_binding)) else { return };
+    perception.detector = ff3d::infer::Detector::Gpu(GpuModel::from_weights(small, &w).unwrap());
+    for scan in [first, &second] {
+        let out = perception.process(scan).unwrap();
+        assert_eq!((out.detected_scans, out.closed_window_error.as_deref()), (0, None));
+    }
+    let out = perception.process(other_view).unwrap();
+    let why = out.closed_window_error.as_deref().expect("the two-scan window fitted the limit one scan needs");
+    assert!(why.contains("detecting the window this scan closed") && why.contains("max_storage_buffer_binding_size"), "{why}");
+    assert_eq!(out.detected_scans, 0);
+    assert!(!out.colored_xyz.is_empty(), "the closing scan's coloured cloud is still output");
+    assert_eq!(perception.scans_awaiting_detection(), 1);
+    let last = perception.flush().expect("the closing scan's window").unwrap();
+    assert_eq!((last.detected_scans, last.detections.len()), (1, expected.len()));
+    for (a, b) in last.detections.iter().zip(&expected) {
+        let d = (0..3).map(|k| (a.center[k] - b.center[k]).abs()).fold(0.0, f64::max);
+        assert!(d < 1e-4 && (a.score - b.score).abs() < 1e-4, "{a:?} vs {b:?}");
+    }
+    eprintln!("window refused: {why}; the closing scan's {} detections equal the CPU's", expected.len());
 }

@@ -444,7 +444,18 @@ fn every_parameter_is_declared_described_and_set_atomically_on_the_parameter_ser
         assert_eq!((&d.name, d.description.as_str()), (&e.name, e.description));
         assert_eq!(d.read_only, !ff3d::params::applies_while_running(&e.name), "{}", e.name);
         assert_ne!(d.r#type, raw::ParameterType::NOT_SET, "{}", e.name);
+        // A closed range in the descriptor (`ros2 param describe`'s min and max), by type.
+        let range = ff3d::params::closed_range(&e.name);
+        let float_range: Vec<(f64, f64)> = d.floating_point_range.iter().map(|r| (r.from_value, r.to_value)).collect();
+        let int_range: Vec<(f64, f64)> = d.integer_range.iter().map(|r| (r.from_value as f64, r.to_value as f64)).collect();
+        match &e.value {
+            ff3d::params::ParamValue::Double(_) => assert_eq!((float_range, int_range.is_empty()), (range.into_iter().collect(), true), "{}", e.name),
+            ff3d::params::ParamValue::Integer(_) => assert_eq!((int_range, float_range.is_empty()), (range.into_iter().collect(), true), "{}", e.name),
+            _ => assert!(float_range.is_empty() && int_range.is_empty(), "{}", e.name),
+        }
     }
+    let score = described.iter().find(|d| d.name == "detect.score_threshold").unwrap();
+    assert_eq!((score.floating_point_range[0].from_value, score.floating_point_range[0].to_value), (0.0, 1.0));
     let unknown = DescribeParametersRequest { names: vec!["detect.score_threshold".into(), "no.such_parameter".into()] };
     assert!(call_service(&describe, unknown, "/ff3d/describe_parameters").values.is_empty(), "rclcpp describes nothing when a name is not declared");
 
@@ -456,6 +467,7 @@ fn every_parameter_is_declared_described_and_set_atomically_on_the_parameter_ser
         let request = GetParametersRequest { names: names.iter().map(|n| n.to_string()).collect() };
         call_service(&get, request, "/ff3d/get_parameters").values.into_iter().map(RosValue::from).collect()
     };
+    assert!(values(&["detect.score_threshold", "no.such_parameter"]).is_empty(), "rclcpp gets nothing when a name is not declared");
     let ok = call_service(&atomic, SetParametersRequest { parameter: reach(0.85, 0.9) }, "/ff3d/set_parameters_atomically").result;
     assert!(ok.successful, "{ok:?}");
     assert_eq!(values(&["nbv.reach_min_m", "nbv.reach_max_m"]), [RosValue::Double(0.85), RosValue::Double(0.9)]);

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use ff3d::params::{ParamError, ParamValue, Params};
+use ff3d::params::{ParamError, ParamValue, Params, CLOSED_RANGES};
 
 const YAML: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/launch_params/ff3d.yaml");
 
@@ -40,6 +40,38 @@ fn overrides_and_type_errors_name_the_key() {
     assert!(p.use_sim_time);
     assert!(matches!(p.apply_overrides(&["use_sim_time:=1"]), Err(ParamError::WrongType { key, .. }) if key == "use_sim_time"));
     assert!(p.entries().iter().all(|e| e.name != "use_sim_time"));
+}
+
+/// Each closed range (shared by `validate` and the parameter descriptors) is what `validate`
+/// enforces: its ends accepted, a value just beyond either refused naming the parameter.
+#[test]
+fn closed_ranges_are_the_ones_validate_enforces() {
+    let defaults: std::collections::HashMap<String, ParamValue> = Params::default().entries().into_iter().map(|e| (e.name, e.value)).collect();
+    assert!(!CLOSED_RANGES.is_empty());
+    for &(name, lo, hi) in CLOSED_RANGES {
+        let default = defaults.get(name).unwrap_or_else(|| panic!("{name} is not a parameter"));
+        let value = |v: f64| match default {
+            ParamValue::Integer(_) => ParamValue::Integer(v as i64),
+            ParamValue::Double(_) => ParamValue::Double(v),
+            other => panic!("{name} is a {}, not a number", other.type_name()),
+        };
+        let step = if matches!(default, ParamValue::Integer(_)) { 1.0 } else { 1e-6 * (hi - lo) };
+        assert!(lo < hi && (lo..=hi).contains(&default.as_number().unwrap()), "{name}: default outside {lo}..{hi}");
+        for (v, ok) in [(lo, true), (hi, true), (lo - step, false), (hi + step, false), (f64::NAN, false)] {
+            if v.is_nan() && matches!(default, ParamValue::Integer(_)) {
+                continue;
+            }
+            let mut p = Params::default();
+            if p.set(name, &value(v)).is_err() {
+                assert!(!ok, "{name} = {v} refused by its type");
+                continue;
+            }
+            match p.validate() {
+                Ok(()) => assert!(ok, "{name} = {v} accepted outside {lo}..{hi}"),
+                Err(e) => assert!(!ok && e.to_string().contains(name), "{name} = {v}: {e}"),
+            }
+        }
+    }
 }
 
 #[test]

@@ -283,6 +283,10 @@ pub struct ScanOutput {
     pub outside_crop_box: usize,
     /// Detections not mapped: a non-finite centre, size or score, or a diameter not above zero.
     pub non_finite_detections: usize,
+    /// Why the detection of the window this scan closed early failed (a GPU refusing a merged
+    /// cloud too large for it, say): that window's scans are not detected, this one is kept,
+    /// and the caller counts the failure as it counts a failed scan.
+    pub closed_window_error: Option<String>,
 }
 
 impl ScanOutput {
@@ -293,6 +297,7 @@ impl ScanOutput {
             stamp,
             has_scan,
             detected_scans: 0,
+            closed_window_error: None,
             detections_stamp: stamp,
             detections: Vec::new(),
             colored_xyz: Vec::new(),
@@ -437,12 +442,14 @@ impl Perception {
         Ok(())
     }
 
-    /// One scan through every stage. An error names what was wrong with the scan's messages;
-    /// the state (map, obstacles) is unchanged then. With `detect.accumulate_scans` above 1 the
-    /// scan joins the open window of scans from its camera pose and is detected with them once
-    /// the window is full; a scan that cannot join (the camera moved, or one of the two has no
-    /// pose) first closes the window, which is detected then (the output's `detected_scans`
-    /// and `detections_stamp` say which scans its detections are of).
+    /// One scan through every stage. An error names what was wrong with the scan's messages
+    /// (or why the detector failed on it); the map and obstacles are unchanged then. With
+    /// `detect.accumulate_scans` above 1 the scan joins the open window of scans from its
+    /// camera pose and is detected with them once the window is full; a scan that cannot join
+    /// (the camera moved, or one of the two has no pose) first closes the window, which is
+    /// detected then (the output's `detected_scans` and `detections_stamp` say which scans its
+    /// detections are of). Should that detection fail, the scan still starts the next window
+    /// and the output says why in `closed_window_error`.
     pub fn process(&mut self, scan: &ScanInput) -> Result<ScanOutput, String> {
         let mut times = StageTimes::default();
         let stamp = scan.cloud.header.stamp;
@@ -471,7 +478,9 @@ impl Perception {
         }
         if self.window.as_ref().is_some_and(|w| !w.joins(scan, self.params.detect.window_timeout_s)) {
             let closed = self.window.take().expect("checked");
-            self.detect_window(closed, &mut out)?;
+            if let Err(e) = self.detect_window(closed, &mut out) {
+                out.closed_window_error = Some(format!("detecting the window this scan closed: {e}"));
+            }
         }
         let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp, last_joined: Instant::now() });
         window.scans.add(&points.xyz, colored);
@@ -479,7 +488,14 @@ impl Perception {
         window.last_joined = Instant::now();
         if window.scans.scans >= self.params.detect.accumulate_scans as usize {
             let full = self.window.take().expect("just filled");
-            self.detect_window(full, &mut out)?;
+            if let Err(e) = self.detect_window(full, &mut out) {
+                // Not reached after a failed closing (this scan alone cannot fill a window
+                // of two or more), but neither failure is dropped if it were.
+                return Err(match out.closed_window_error {
+                    Some(closed) => format!("{closed}; then {e}"),
+                    None => e,
+                });
+            }
         }
         out.times.total = scan.received.elapsed().as_secs_f64() * 1e3;
         Ok(out)

@@ -16,7 +16,7 @@ use ros2_client::rcl_interfaces::{
 use ros2_client::{Name, Node, NodeOptions, Parameter, ParameterValue as RosValue, QosProfile, Server, ServiceMapping, ServiceTypeName};
 use ros2_client::qos::History;
 
-use crate::params::{applies_while_running, ParamValue, Params, USE_SIM_TIME};
+use crate::params::{applies_while_running, closed_range, ParamValue, Params, USE_SIM_TIME};
 
 
 pub fn to_ros_value(v: &ParamValue) -> RosValue {
@@ -250,10 +250,8 @@ impl ParameterServices {
                 }
             };
         }
-        each_request!(self.get, "get_parameters", |req| GetParametersResponse { values: req.names.iter().map(|n| raw::ParameterValue::from(node.get_parameter(n).unwrap_or(RosValue::NotSet))).collect() });
-        each_request!(self.get_types, "get_parameter_types", |req| GetParameterTypesResponse {
-            values: req.names.iter().map(|n| RosValue::to_parameter_type_raw(&node.get_parameter(n).unwrap_or(RosValue::NotSet))).collect()
-        });
+        each_request!(self.get, "get_parameters", |req| GetParametersResponse { values: declared_values(node, &req.names).iter().map(|v| raw::ParameterValue::from(v.clone())).collect() });
+        each_request!(self.get_types, "get_parameter_types", |req| GetParameterTypesResponse { values: declared_values(node, &req.names).iter().map(RosValue::to_parameter_type_raw).collect() });
         each_request!(self.list, "list_parameters", |req| ListParametersResponse { result: list_parameters(&node.list_parameters(), &req.prefixes, req.depth) });
         each_request!(self.describe, "describe_parameters", |req| DescribeParametersResponse { values: self.descriptors(node, &req.names) });
         // Each value alone, in order, as rclcpp does.
@@ -324,13 +322,25 @@ impl ParameterServices {
                     additional_constraints: constraints.to_string(),
                     read_only: ff3d_own && !running,
                     dynamic_typing: false,
-                    floating_point_range: Vec::new(),
-                    integer_range: Vec::new(),
+                    floating_point_range: match (closed_range(name), &value) {
+                        (Some((from_value, to_value)), RosValue::Double(_)) => vec![raw::FloatingPointRange { from_value, to_value, step: 0.0 }],
+                        _ => Vec::new(),
+                    },
+                    integer_range: match (closed_range(name), &value) {
+                        (Some((from, to)), RosValue::Integer(_)) => vec![raw::IntegerRange { from_value: from as i64, to_value: to as i64, step: 1 }],
+                        _ => Vec::new(),
+                    },
                 })
             })
             .collect();
         described.unwrap_or_default()
     }
+}
+
+/// The values of `names`, or none when one is not declared: rclcpp's get and get-types
+/// services answer an empty list then (ros2-client's answered "not set" for that name).
+fn declared_values(node: &Node, names: &[String]) -> Vec<RosValue> {
+    names.iter().map(|name| node.get_parameter(name)).collect::<Option<Vec<_>>>().unwrap_or_default()
 }
 
 /// `ListParameters` as rclcpp answers it: with no prefix, the names with fewer than `depth`

@@ -387,8 +387,17 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let worker = {
         let (queue, figures, failures, log, stop, settable, console) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone(), settable.clone(), console.clone());
         std::thread::spawn(move || {
+            // A scan, or the window of scans a scan closed, that could not be processed.
+            let failed = |e: &str, line: String| {
+                log.lock().expect("log lock").warn(e, &line);
+                *failures.lock().expect("failures lock").entry(e.to_string()).or_default() += 1;
+                figures.lock().expect("figures lock").scans_failed += 1;
+            };
             let handle = |result: Result<ScanOutput, String>, perception: &Perception| match result {
                 Ok(out) => {
+                    if let Some(e) = &out.closed_window_error {
+                        failed(e, format!("scans not detected: {e}"));
+                    }
                     let m = output_messages(perception, &out);
                     let mut errs = Vec::new();
                     if let Some(d) = m.detections {
@@ -422,11 +431,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     f.last = out.times;
                     f.max_total_ms = f.max_total_ms.max(out.times.total);
                 }
-                Err(e) => {
-                    log.lock().expect("log lock").warn(&e, &format!("scan skipped: {e}"));
-                    *failures.lock().expect("failures lock").entry(e).or_default() += 1;
-                    figures.lock().expect("figures lock").scans_failed += 1;
-                }
+                Err(e) => failed(&e, format!("scan skipped: {e}")),
             };
             // Parameters set since the last scan apply to the next (taken after the wait, so a
             // set that came during it is not one scan late).

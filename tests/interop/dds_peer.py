@@ -438,6 +438,9 @@ def check_parameter_services(dp, ff3d: str, problems: list) -> dict:
             problems.append(f"{name}: read_only {d.read_only}, expected {read_only}")
     if got["detect.score_threshold"].type != 3 or got["topics.lidar"].type != 4:
         problems.append(f"descriptor types {got['detect.score_threshold'].type}, {got['topics.lidar'].type}: expected 3 (double), 4 (string)")
+    ranges = {name: [(r.from_value, r.to_value) for r in got[name].floating_point_range] for name in names}
+    if ranges != {"detect.score_threshold": [(0.0, 1.0)], "topics.lidar": []}:
+        problems.append(f"descriptor ranges {ranges}: expected 0 to 1 for detect.score_threshold, none for topics.lidar")
     v = call(dp, "/ff3d/get_parameters", GetRequest, GetResponse, lambda c, s: GetRequest(c, s, names), 2)
     if v is None or [(x.type, x.double_value, x.string_value) for x in v.values] != [(3, 0.2, ""), (4, 0.0, "/livox/lidar")]:
         problems.append(f"get_parameters answered {v}")
@@ -452,6 +455,9 @@ def check_parameter_services(dp, ff3d: str, problems: list) -> dict:
     v = call(dp, "/ff3d/get_parameters", GetRequest, GetResponse, lambda c, q: GetRequest(c, q, ["detect.score_threshold"]), 5)
     if v is None or [x.double_value for x in v.values] != [0.25]:
         problems.append(f"after the set, get_parameters answered {v}")
+    v = call(dp, "/ff3d/get_parameters", GetRequest, GetResponse, lambda c, q: GetRequest(c, q, ["detect.score_threshold", "no.such_parameter"]), 7)
+    if v is None or v.values:
+        problems.append(f"get_parameters of an undeclared name answered {v}, rclcpp answers nothing")
     # A request that cannot be decoded is counted and logged; the next one is answered.
     bad_dp = DomainParticipant(0)
     qos = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(10))
