@@ -429,7 +429,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             };
             for scan in inputs.push(input) {
                 let out = perception.process(&scan).map_err(anyhow::Error::msg)?;
-                if let Some(e) = &out.closed_window_error {
+                if let Some(e) = &out.detection_error {
                     bail!("{e}");
                 }
                 let te = Instant::now();

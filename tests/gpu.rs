@@ -338,7 +338,7 @@ fn union_adds_run_inside_the_conv_before_them_and_decoder_blocks_match() {
 
 /// A window of scans (`detect.accumulate_scans`) too large for the GPU fails its detection;
 /// the scan that closed it is kept, starts the next window and is detected with it, and the
-/// output says why the window was not. Here the binding limit is lowered to what one scan needs,
+/// output says why the window was not (as it does for a window the scan fills). Here the binding limit is lowered to what one scan needs,
 /// and the window is two scans of one pose with different returns.
 #[test]
 fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
@@ -384,10 +384,10 @@ fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
     perception.detector = ff3d::infer::Detector::Gpu(GpuModel::from_weights(small, &w).unwrap());
     for scan in [first, &second] {
         let out = perception.process(scan).unwrap();
-        assert_eq!((out.detected_scans, out.closed_window_error.as_deref()), (0, None));
+        assert_eq!((out.detected_scans, out.detection_error.as_deref()), (0, None));
     }
     let out = perception.process(other_view).unwrap();
-    let why = out.closed_window_error.as_deref().expect("the two-scan window fitted the limit one scan needs");
+    let why = out.detection_error.as_deref().expect("the two-scan window fitted the limit one scan needs");
     assert!(why.contains("detecting the window this scan closed") && why.contains("max_storage_buffer_binding_size"), "{why}");
     assert_eq!(out.detected_scans, 0);
     assert!(!out.colored_xyz.is_empty(), "the closing scan's coloured cloud is still output");
@@ -398,5 +398,14 @@ fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
         let d = (0..3).map(|k| (a.center[k] - b.center[k]).abs()).fold(0.0, f64::max);
         assert!(d < 1e-4 && (a.score - b.score).abs() < 1e-4, "{a:?} vs {b:?}");
     }
+    // A window the scan fills that fails: the scan's own output (its coloured cloud) stands.
+    let mut pairs = params.clone();
+    pairs.detect.accumulate_scans = 2;
+    perception.set_params(&pairs).unwrap();
+    assert!(perception.process(first).unwrap().detection_error.is_none());
+    let out = perception.process(&second).unwrap();
+    let filled = out.detection_error.as_deref().expect("the filled two-scan window fitted the limit");
+    assert!(filled.starts_with("detector: ") && filled.contains("max_storage_buffer_binding_size"), "{filled}");
+    assert!(out.detected_scans == 0 && !out.colored_xyz.is_empty() && perception.scans_awaiting_detection() == 0);
     eprintln!("window refused: {why}; the closing scan's {} detections equal the CPU's", expected.len());
 }

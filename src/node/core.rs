@@ -283,10 +283,12 @@ pub struct ScanOutput {
     pub outside_crop_box: usize,
     /// Detections not mapped: a non-finite centre, size or score, or a diameter not above zero.
     pub non_finite_detections: usize,
-    /// Why the detection of the window this scan closed early failed (a GPU refusing a merged
-    /// cloud too large for it, say): that window's scans are not detected, this one is kept,
-    /// and the caller counts the failure as it counts a failed scan.
-    pub closed_window_error: Option<String>,
+    /// Why the detection this scan led to failed (the detector's error: a GPU refusing a
+    /// merged cloud too large for it, say), of the window it closed early or of the one it
+    /// filled (with `detect.accumulate_scans` 1, of itself): those scans are not detected, the
+    /// rest of the output stands (the coloured cloud, the counts), a scan that starts a new
+    /// window is kept in it, and the caller counts the failure as a failed scan.
+    pub detection_error: Option<String>,
 }
 
 impl ScanOutput {
@@ -297,7 +299,7 @@ impl ScanOutput {
             stamp,
             has_scan,
             detected_scans: 0,
-            closed_window_error: None,
+            detection_error: None,
             detections_stamp: stamp,
             detections: Vec::new(),
             colored_xyz: Vec::new(),
@@ -442,14 +444,14 @@ impl Perception {
         Ok(())
     }
 
-    /// One scan through every stage. An error names what was wrong with the scan's messages
-    /// (or why the detector failed on it); the map and obstacles are unchanged then. With
+    /// One scan through every stage. An error names what was wrong with the scan's messages;
+    /// the map and obstacles are unchanged then, as they are when the detection fails
+    /// (`detection_error`). With
     /// `detect.accumulate_scans` above 1 the scan joins the open window of scans from its
     /// camera pose and is detected with them once the window is full; a scan that cannot join
     /// (the camera moved, or one of the two has no pose) first closes the window, which is
     /// detected then (the output's `detected_scans` and `detections_stamp` say which scans its
-    /// detections are of). Should that detection fail, the scan still starts the next window
-    /// and the output says why in `closed_window_error`.
+    /// detections are of); should that detection fail, the scan still starts the next window.
     pub fn process(&mut self, scan: &ScanInput) -> Result<ScanOutput, String> {
         let mut times = StageTimes::default();
         let stamp = scan.cloud.header.stamp;
@@ -479,7 +481,7 @@ impl Perception {
         if self.window.as_ref().is_some_and(|w| !w.joins(scan, self.params.detect.window_timeout_s)) {
             let closed = self.window.take().expect("checked");
             if let Err(e) = self.detect_window(closed, &mut out) {
-                out.closed_window_error = Some(format!("detecting the window this scan closed: {e}"));
+                out.detection_error = Some(format!("detecting the window this scan closed: {e}"));
             }
         }
         let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp, last_joined: Instant::now() });
@@ -489,9 +491,9 @@ impl Perception {
         if window.scans.scans >= self.params.detect.accumulate_scans as usize {
             let full = self.window.take().expect("just filled");
             if let Err(e) = self.detect_window(full, &mut out) {
-                // Not reached after a failed closing (this scan alone cannot fill a window
-                // of two or more), but neither failure is dropped if it were.
-                return Err(match out.closed_window_error {
+                // After a failed closing this scan alone cannot fill a window of two or more;
+                // neither error is dropped if it did.
+                out.detection_error = Some(match out.detection_error.take() {
                     Some(closed) => format!("{closed}; then {e}"),
                     None => e,
                 });

@@ -122,7 +122,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let emit = |result: Result<super::core::ScanOutput, String>, log_ns: u64, perception: &Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
         match result {
             Ok(out) => {
-                if let Some(e) = &out.closed_window_error {
+                if let Some(e) = &out.detection_error {
                     *report.failed_scans.entry(e.clone()).or_default() += 1;
                 }
                 let msgs = output_messages(perception, &out);

@@ -395,7 +395,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             };
             let handle = |result: Result<ScanOutput, String>, perception: &Perception| match result {
                 Ok(out) => {
-                    if let Some(e) = &out.closed_window_error {
+                    if let Some(e) = &out.detection_error {
                         failed(e, format!("scans not detected: {e}"));
                     }
                     let m = output_messages(perception, &out);
