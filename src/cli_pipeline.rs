@@ -341,6 +341,9 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     if let Some(w) = &r.colouring_warning {
         println!("  warning: {w}");
     }
+    if let Some(w) = &r.image_transport_hint {
+        println!("  warning: {w}");
+    }
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
     if r.recorded_outputs > 0 {
         println!("  recorded        {} messages on this node's output topics in the input (an earlier run's) copied under {}/…", r.recorded_outputs, ff3d::node::replay::RECORDED_PREFIX);
@@ -404,6 +407,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         raw.push((m.channel.topic.clone(), m.data.clone()));
     }
     let t = &params.topics;
+    let image_topic = params.image_topic();
     let mut totals: Vec<f64> = Vec::new();
     let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
     let mut encode_ms: Vec<f64> = Vec::new();
@@ -416,8 +420,11 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             let started = Instant::now();
             let input = if *topic == t.lidar {
                 Input::Cloud(ff3d::msgs::decode(data)?)
-            } else if *topic == t.image {
-                Input::Image(ff3d::msgs::decode(data)?)
+            } else if *topic == image_topic {
+                match t.image_transport.as_str() {
+                    "compressed" => Input::CompressedImage(ff3d::msgs::decode(data)?),
+                    _ => Input::Image(ff3d::msgs::decode(data)?),
+                }
             } else if *topic == t.camera_info {
                 Input::CameraInfo(ff3d::msgs::decode(data)?)
             } else if *topic == t.camera_pose {

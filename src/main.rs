@@ -741,7 +741,7 @@ fn synth(out: &Path, params: &Params, scans: u32, width: u32, height: u32) -> Re
         let (points, _) = scene.lidar_scan(240, 135, 0.62, 0.36);
         let info = scene.camera.to_camera_info(Header::new(stamp, &params.frames.camera));
         writer.write(&params.topics.camera_info, QosKind::Reliable, t, &info)?;
-        writer.write(&params.topics.image, QosKind::SensorData, t + 1_000_000, &image.to_msg(Header::new(stamp, &params.frames.camera)))?;
+        ff3d::sim::output::write_camera_image(&mut writer, params, t + 1_000_000, &image, Header::new(stamp, &params.frames.camera))?;
         writer.write(&params.topics.camera_pose, QosKind::Reliable, t + 1_000_000, &PoseStamped { header: Header::new(stamp, &params.frames.base), pose: iso_to_pose(&t_base_camera) })?;
         let cloud = build_cloud(Header::new(stamp, &params.frames.lidar), &points, Some(&vec![1.0; points.len()]), None);
         writer.write(&params.topics.lidar, QosKind::SensorData, t + 2_000_000, &cloud)?;

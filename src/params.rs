@@ -238,7 +238,8 @@ fn s(v: &str) -> String {
 params! {
     topics => TopicParams {
         lidar: String = s("/livox/lidar"), "Lidar point cloud (sensor_msgs/PointCloud2) in the Lidar frame.";
-        image: String = s("/camera/color/image_raw"), "Camera image (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8 or mono8).";
+        image: String = s("/camera/color/image_raw"), "Camera image (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8 or mono8), the base topic of topics.image_transport.";
+        image_transport: String = s("raw"), "How the camera image comes, as image_transport names it: 'raw' (sensor_msgs/Image on topics.image) or 'compressed' (sensor_msgs/CompressedImage, JPEG or PNG, on topics.image + '/compressed'; in a bag too).";
         camera_info: String = s("/camera/color/camera_info"), "Camera intrinsics (sensor_msgs/CameraInfo) of the image topic.";
         camera_pose: String = s("/camera_pose"), "Camera optical frame pose in the base frame (geometry_msgs/PoseStamped).";
         tf_static: String = s("/tf_static"), "Static transforms (tf2_msgs/TFMessage), source of the Lidar-camera extrinsic.";
@@ -624,10 +625,22 @@ impl Params {
         if !["auto", "gpu", "cpu"].contains(&self.detect.executor.as_str()) {
             return invalid("detect.executor", format!("must be 'auto', 'gpu' or 'cpu', got '{}'", self.detect.executor));
         }
+        if !["raw", "compressed"].contains(&self.topics.image_transport.as_str()) {
+            return invalid("topics.image_transport", format!("must be 'raw' or 'compressed', got '{}'", self.topics.image_transport));
+        }
         if !["base", "camera"].contains(&self.colorize.output_frame.as_str()) {
             return invalid("colorize.output_frame", format!("must be 'base' or 'camera', got '{}'", self.colorize.output_frame));
         }
         Ok(())
+    }
+
+    /// The topic the camera image comes on: `topics.image`, or image_transport's
+    /// `topics.image/compressed` for the compressed transport.
+    pub fn image_topic(&self) -> String {
+        match self.topics.image_transport.as_str() {
+            "compressed" => format!("{}/compressed", self.topics.image.trim_end_matches('/')),
+            _ => self.topics.image.clone(),
+        }
     }
 
     /// The extrinsic given as parameters, `T_camera_lidar`.

@@ -9,7 +9,6 @@ use crate::msgs::Header;
 use crate::node::core::{InputStage, ScanInput};
 use crate::params::Params;
 use crate::sensor::colorize::{transform_points, ColorizeStats};
-use crate::sensor::image::decode_image;
 use crate::sensor::pointcloud::{build_cloud, read_points};
 use crate::sensor::sync::SyncStats;
 
@@ -65,10 +64,10 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     let mut colorizer = crate::sensor::colorize::Colorizer::default();
     let mut handle = |scans: Vec<ScanInput>, log_ns: u64, report: &mut ColorizeReport, writer: &mut BagWriter| -> Result<(), BagError> {
         for scan in scans {
-            let image = match decode_image(&scan.image) {
+            let image = match scan.image.decode() {
                 Ok(i) => i,
                 Err(e) => {
-                    report.reject(&topics.image, e);
+                    report.reject(&params.image_topic(), e);
                     continue;
                 }
             };
@@ -83,7 +82,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
             let (colored, stats) = match colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &colorize_params) {
                 Ok(c) => c,
                 Err(e) => {
-                    report.reject(&topics.image, e);
+                    report.reject(&params.image_topic(), e);
                     continue;
                 }
             };

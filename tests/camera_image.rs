@@ -1,8 +1,8 @@
 //! Image decoding and the camera model.
 
-use ff3d::msgs::{CameraInfo, Header, Image};
+use ff3d::msgs::{CameraInfo, CompressedImage, Header, Image};
 use ff3d::sensor::camera::{CameraError, CameraModel, Distortion};
-use ff3d::sensor::image::{decode_image, ImageError};
+use ff3d::sensor::image::{decode_compressed, decode_image, ImageError, RgbImage};
 
 fn image(encoding: &str, channels: usize, width: u32, height: u32, pad: usize) -> Image {
     let step = width as usize * channels + pad;
@@ -49,6 +49,74 @@ fn image_errors_name_the_problem() {
     let mut empty = image("rgb8", 3, 4, 4, 0);
     (empty.width, empty.height, empty.step, empty.data) = (0, u32::MAX, 0, Vec::new());
     assert_eq!(decode_image(&empty).unwrap_err(), ImageError::Empty { width: 0, height: u32::MAX });
+}
+
+/// A smooth test picture (JPEG keeps smooth pictures close).
+fn picture(width: u32, height: u32) -> RgbImage {
+    let mut img = RgbImage::new(width, height);
+    for y in 0..height {
+        for x in 0..width {
+            img.set_pixel(x, y, [(2 * x) as u8, (3 * y) as u8, (x + y) as u8]);
+        }
+    }
+    img
+}
+
+fn compressed(format: &str, data: Vec<u8>) -> CompressedImage {
+    CompressedImage { header: Header::default(), format: format.into(), data }
+}
+
+/// PNG through the `image` crate's encoder, as the tests' independent writer.
+fn png(img: &RgbImage) -> Vec<u8> {
+    let mut out = Vec::new();
+    image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut out), &img.data, img.width, img.height, image::ExtendedColorType::Rgb8).unwrap();
+    out
+}
+
+#[test]
+fn decodes_compressed_images_as_image_transport_sends_them() {
+    let img = picture(64, 48);
+    // PNG is lossless: exactly the picture, under each format string image_transport writes
+    // (and none: the signature tells).
+    for format in ["png", "rgb8; png compressed bgr8", "bgr8; png compressed bgr8", ""] {
+        assert_eq!(decode_compressed(&compressed(format, png(&img))).unwrap(), img, "format '{format}'");
+    }
+    // JPEG at image_transport's quality: close to the picture everywhere.
+    let jpeg = img.to_jpeg_msg(Header::default()).unwrap();
+    assert_eq!(jpeg.format, "rgb8; jpeg compressed bgr8");
+    for format in [jpeg.format.as_str(), "jpeg", ""] {
+        let back = decode_compressed(&compressed(format, jpeg.data.clone())).unwrap();
+        assert_eq!((back.width, back.height), (64, 48));
+        let worst = back.data.iter().zip(&img.data).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        assert!(worst <= 12, "format '{format}': a channel {worst} off");
+    }
+    // Grey JPEG (a mono8 camera): the same value in each channel.
+    let mut grey = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut grey, 95).encode(&[128u8; 16 * 16], 16, 16, image::ExtendedColorType::L8).unwrap();
+    let back = decode_compressed(&compressed("mono8; jpeg compressed mono8", grey)).unwrap();
+    assert!(back.data.chunks(3).all(|p| p[0] == p[1] && p[1] == p[2] && p[0].abs_diff(128) <= 2));
+}
+
+#[test]
+fn compressed_image_errors_name_the_problem() {
+    let img = picture(32, 32);
+    for format in ["theora", "16UC1; compressedDepth png"] {
+        let e = decode_compressed(&compressed(format, png(&img))).unwrap_err();
+        assert_eq!(e, ImageError::UnsupportedFormat(format.into()));
+        assert!(e.to_string().contains(format));
+    }
+    assert_eq!(decode_compressed(&compressed("", vec![1, 2, 3])).unwrap_err(), ImageError::UnsupportedFormat(String::new()));
+    // Truncated, or not what the format says.
+    let mut jpeg = img.to_jpeg_msg(Header::default()).unwrap();
+    jpeg.data.truncate(jpeg.data.len() / 3);
+    assert!(matches!(decode_compressed(&jpeg), Err(ImageError::Undecodable { .. })), "{:?}", decode_compressed(&jpeg));
+    let e = decode_compressed(&compressed("jpeg", png(&img))).unwrap_err();
+    assert!(matches!(&e, ImageError::Undecodable { format, .. } if format == "jpeg"), "{e}");
+    // A header claiming 65535 x 65535 pixels (12 GB of RGB) is refused, not allocated.
+    let mut huge = img.to_jpeg_msg(Header::default()).unwrap();
+    let sof = huge.data.windows(2).position(|w| w == [0xFF, 0xC0]).expect("a baseline JPEG frame header");
+    huge.data[sof + 5..sof + 9].copy_from_slice(&[0xFF, 0xFF, 0xFF, 0xFF]);
+    assert!(matches!(decode_compressed(&huge), Err(ImageError::Undecodable { .. })), "{:?}", decode_compressed(&huge).map(|i| (i.width, i.height)));
 }
 
 fn info(model: &str, d: Vec<f64>) -> CameraInfo {

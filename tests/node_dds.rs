@@ -716,3 +716,71 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
     assert!(dets.is_empty(), "detections before the window was full or idle: {dets:?}");
     assert!(log.contains("at shutdown 3 scans of the open window detected"), "{log}");
 }
+
+/// `topics.image_transport: compressed`: the node subscribes to sensor_msgs/CompressedImage on
+/// `<image>/compressed`, as image_transport's compressed subscriber does. A PNG of the demo's
+/// image gives the raw image's detections; one that does not decode is counted, and the next
+/// good scan is still detected.
+#[test]
+fn compressed_images_over_dds_give_the_raw_images_detections() {
+    if !in_private_netns("compressed_images_over_dds_give_the_raw_images_detections") {
+        return;
+    }
+    use ff3d::node::core::{Input, InputStage, Perception};
+    let d = common::demo();
+    let t = Time { sec: 1_800_000_000, nanosec: 0 };
+    let (pose, image, cloud) = (restamp(d.poses[0].clone(), |m| &mut m.header, t), restamp(d.images[0].clone(), |m| &mut m.header, t), restamp(d.clouds[0].clone(), |m| &mut m.header, t));
+
+    // The raw image's detections in process, with the node's parameters.
+    let mut params = ff3d::params::Params::default();
+    params.detect.grid_shifts = 1;
+    params.refine.enabled = false;
+    let mut inputs = InputStage::new(&params).unwrap();
+    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
+    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
+    scans.extend(inputs.push(Input::Pose(pose.clone())));
+    scans.extend(inputs.push(Input::Image(image.clone())));
+    scans.extend(inputs.push(Input::Cloud(cloud.clone())));
+    scans.extend(inputs.flush());
+    let mut perception = Perception::new(&params).unwrap();
+    let out = perception.process(&scans[0]).unwrap();
+    let expected = serde_json::to_value(ff3d::node::convert::output_messages(&perception, &out).detections.unwrap()).unwrap();
+    assert!(!expected["detections"].as_array().unwrap().is_empty());
+
+    let node = spawn_node(&["-p", "topics.image_transport:=compressed", "-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false", "-p", "node.diagnostics_period_s:=0.25"]);
+    let mut peer = Peer::new("compressed_camera");
+    let Sensors { cloud: p_cloud, info: p_info, pose: p_pose, tf: p_tf, .. } = Sensors::new(&mut peer);
+    let p_png = peer.publisher::<CompressedImage>("/camera/color/image_raw/compressed", input_qos());
+    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+    let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
+    std::thread::sleep(Duration::from_secs(3));
+    p_info.publish(d.info.clone()).unwrap();
+    p_tf.publish(d.tf.clone()).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let send = |png: CompressedImage, t: Time| {
+        p_pose.publish(restamp(pose.clone(), |m| &mut m.header, t)).unwrap();
+        p_png.publish(restamp(png, |m| &mut m.header, t)).unwrap();
+        p_cloud.publish(restamp(cloud.clone(), |m| &mut m.header, t)).unwrap();
+    };
+    // First a PNG cut short, then the whole one.
+    let png = common::png_compressed(&image);
+    let mut cut = png.clone();
+    cut.data.truncate(cut.data.len() / 2);
+    send(cut, Time { sec: t.sec - 1, nanosec: 0 });
+    std::thread::sleep(Duration::from_millis(500));
+    send(png, t);
+    let got = next(&s_det, Duration::from_secs(60)).expect("no detections from the compressed image within 60 s");
+    assert_eq!(serde_json::to_value(&got).unwrap(), expected, "detections from the PNG differ from the raw image's");
+    let mut failed = 0.0f64;
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until {
+        if let Ok(Some((m, _))) = s_diag.take() {
+            failed = failed.max(diag_value(&m, "scans_failed").unwrap_or(0.0));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let log = stop(node);
+    assert_eq!(failed, 1.0, "the cut PNG is not counted as a failed scan\n{log}");
+    assert!(log.contains("/camera/color/image_raw/compressed: compressed image (rgb8; png compressed bgr8) does not decode"), "{log}");
+    assert!(log.contains("subscribed to /livox/lidar, /camera/color/image_raw/compressed"), "{log}");
+}

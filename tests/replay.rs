@@ -283,3 +283,47 @@ fn new_parameters_apply_from_the_next_scan_and_keep_the_map() {
     perception.set_params(&params).unwrap();
     assert!(perception.world.map.fruits.iter().all(|f| !f.sphere_fit && f.center == f.detected_center && f.diameter == f.detected_diameter));
 }
+
+/// The demo bag with its images as image_transport's compressed plugin sends PNG (lossless),
+/// on `/camera/color/image_raw/compressed`; everything else as recorded.
+fn demo_with_png_images(path: &std::path::Path) {
+    let reader = BagReader::open(DEMO).unwrap();
+    let mut w = BagWriter::create(path).unwrap();
+    for m in reader.messages(&[]).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/camera/color/image_raw" {
+            w.copy(&m).unwrap();
+            continue;
+        }
+        let png = common::png_compressed(&m.decode().unwrap());
+        w.write("/camera/color/image_raw/compressed", QosKind::SensorData, m.log_time_ns, &png).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// `topics.image_transport: compressed` reads the images as image_transport's compressed
+/// transport carries them: lossless PNG gives the raw images' outputs exactly. Left at raw on
+/// such a bag, replay makes no scan and says what to set.
+#[test]
+fn compressed_images_replay_as_the_raw_ones() {
+    let bag = common::test_bag_dir().join("demo_png_images.mcap");
+    demo_with_png_images(&bag);
+    let fast = ["-p", "detect.grid_shifts:=1"];
+    let dir = common::scratch_dir("compressed_images");
+    let raw_out = dir.join("raw.mcap");
+    let png_out = common::test_bag_dir().join("replay_png_images.mcap");
+    let raw = replay(DEMO.as_ref(), &raw_out, &fast);
+    let png = replay(&bag, &png_out, &[fast[0], fast[1], "-p", "topics.image_transport:=compressed"]);
+    assert_eq!(png["scans"], 3, "{png}");
+    for key in ["detections", "detections_per_scan", "fruits", "accuracy", "inputs"] {
+        assert_eq!(png[key], raw[key], "{key}");
+    }
+    let detections = |out: &std::path::Path| -> Vec<Vec<u8>> { BagReader::open(out).unwrap().messages(&["/ff3d/detections"]).unwrap().map(|m| m.unwrap().data.clone()).collect() };
+    assert_eq!(detections(&png_out), detections(&raw_out));
+    assert!(png.get("image_transport_hint").is_none());
+
+    let unset = replay(&bag, &dir.join("unset.mcap"), &fast);
+    assert_eq!(unset["scans"], 0);
+    let hint = unset["image_transport_hint"].as_str().expect("a hint");
+    assert!(hint.contains("/camera/color/image_raw/compressed") && hint.contains("-p topics.image_transport:=compressed"), "{hint}");
+}

@@ -299,3 +299,34 @@ fn forty_apples_and_neighbour_trees_fit_and_bad_configs_are_errors() {
     let c = ff3d::sim::scenario::load_config(Some(&p)).unwrap();
     assert_eq!((c.scene.apples, c.lidar.pattern.as_str(), c.scene.leaves), (12, "raster", 1400));
 }
+
+/// With `topics.image_transport: compressed` the simulated robot records its images as
+/// image_transport's compressed plugin does (JPEG, quality 95, on `…/image_raw/compressed`), and
+/// replay with the same setting maps the apples about as from the raw images.
+#[test]
+fn a_bag_with_jpeg_images_replays_about_as_the_raw_one() {
+    let dir = common::test_bag_dir();
+    let s = Session::new(&small_config(), 3).unwrap();
+    let views = s.run_scan_path(2, |_| {}).unwrap();
+    let mut raw_params = Params::default();
+    raw_params.detect.grid_shifts = 1;
+    let mut jpeg_params = raw_params.clone();
+    jpeg_params.topics.image_transport = "compressed".into();
+    let (raw_bag, jpeg_bag) = (dir.join("sim_raw_images.mcap"), dir.join("sim_jpeg_images.mcap"));
+    write_bag(&s, &views, &raw_params, &raw_bag).unwrap();
+    write_bag(&s, &views, &jpeg_params, &jpeg_bag).unwrap();
+    let channels = ff3d::bag::BagReader::open(&jpeg_bag).unwrap().channels();
+    let image = channels.iter().find(|c| c.topic.contains("image")).unwrap();
+    assert_eq!((image.topic.as_str(), image.type_name.as_str()), ("/camera/color/image_raw/compressed", "sensor_msgs/msg/CompressedImage"));
+    assert_eq!(channels.iter().filter(|c| c.topic.contains("image")).count(), 1);
+    assert!(std::fs::metadata(&jpeg_bag).unwrap().len() < std::fs::metadata(&raw_bag).unwrap().len());
+
+    let scratch = common::scratch_dir("jpeg_images");
+    let run = |bag: &std::path::Path, params: &Params, out: &str| ff3d::node::replay::replay(bag, &scratch.join(out), params, false, |_| {}).unwrap();
+    let (raw, jpeg) = (run(&raw_bag, &raw_params, "raw.mcap"), run(&jpeg_bag, &jpeg_params, "jpeg.mcap"));
+    assert_eq!((jpeg.scans, jpeg.inputs.rejected.len()), (2, 0), "{:?}", jpeg.inputs.rejected);
+    let (r, j) = (raw.accuracy.unwrap(), jpeg.accuracy.unwrap());
+    assert!(r.found > 0 && j.found + 1 >= r.found, "found {} from JPEG, {} from raw", j.found, r.found);
+    assert!((jpeg.detections as f64 - raw.detections as f64).abs() <= 0.2 * raw.detections as f64 + 1.0, "{} detections from JPEG, {} from raw", jpeg.detections, raw.detections);
+    eprintln!("raw: {} detections, {} of {} found; JPEG: {} detections, {} found", raw.detections, r.found, r.apples, jpeg.detections, j.found);
+}

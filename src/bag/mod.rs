@@ -25,4 +25,6 @@ pub enum BagError {
     Decode { topic: String, log_time_ns: u64, source: crate::msgs::CdrError },
     #[error("message on {topic} has type {actual}, expected {expected}")]
     WrongType { topic: String, actual: String, expected: String },
+    #[error("encoding the message on {topic}: {reason}")]
+    Encode { topic: String, reason: String },
 }

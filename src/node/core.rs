@@ -12,13 +12,13 @@ use crate::infer::refine::{return_colours, RefineParams, RefineStats, ReturnColo
 use crate::infer::{DetectParams, Detection, Detector};
 use crate::mapping::world::{ScanReturns, World};
 use crate::mapping::{to_base, BaseDetection};
-use crate::msgs::{CameraInfo, Image, PointCloud2, PoseStamped, TFMessage};
+use crate::msgs::{CameraInfo, CompressedImage, Image, PointCloud2, PoseStamped, TFMessage};
 use crate::nbv::planner::{plan, NbvParams, NbvResult, Robot};
 use crate::nbv::ur5::{self, JointLimits};
 use crate::params::Params;
 use crate::sensor::camera::CameraModel;
 use crate::sensor::colorize::{transform_points, ColorizeParams, ColorizeStats, Colorizer, ScanWindow};
-use crate::sensor::image::decode_image;
+use crate::sensor::image::CameraFrame;
 use crate::sensor::pointcloud::read_points;
 use crate::sensor::sync::{ApproxSync, DropReason, SyncEvent, SyncStats};
 
@@ -27,6 +27,8 @@ use crate::sensor::sync::{ApproxSync, DropReason, SyncEvent, SyncStats};
 pub enum Input {
     Cloud(PointCloud2),
     Image(Image),
+    /// image_transport's `compressed` (`topics.image_transport`).
+    CompressedImage(CompressedImage),
     CameraInfo(CameraInfo),
     Pose(PoseStamped),
     TfStatic(TFMessage),
@@ -36,7 +38,7 @@ pub enum Input {
 #[derive(Debug, Clone)]
 pub struct ScanInput {
     pub cloud: Arc<PointCloud2>,
-    pub image: Arc<Image>,
+    pub image: Arc<CameraFrame>,
     /// T_base_camera, when a pose matched.
     pub pose: Option<Iso>,
     pub camera: CameraModel,
@@ -79,7 +81,7 @@ pub struct InputStage {
     params: Params,
     tf: StaticTfTree,
     camera: Option<CameraModel>,
-    sync: ApproxSync<Cloud, Arc<Image>, Iso>,
+    sync: ApproxSync<Cloud, Arc<CameraFrame>, Iso>,
     fallback_extrinsic: Iso,
     last_cloud_ns: Option<u64>,
     pub counters: InputCounters,
@@ -123,7 +125,8 @@ impl InputStage {
                 }
                 Vec::new()
             }
-            Input::Image(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(img)),
+            Input::Image(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(CameraFrame::Raw(img))),
+            Input::CompressedImage(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(CameraFrame::Compressed(img))),
             Input::Pose(p) => match pose_to_iso(&p.pose) {
                 Ok(iso) => self.sync.push_pose(p.header.stamp.to_nanos(), iso),
                 Err(e) => {
@@ -156,8 +159,11 @@ impl InputStage {
         let topic = msg.channel.topic.as_str();
         let input = if topic == topics.lidar {
             msg.decode::<PointCloud2>().map(Input::Cloud)
-        } else if topic == topics.image {
-            msg.decode::<Image>().map(Input::Image)
+        } else if topic == self.params.image_topic() {
+            match topics.image_transport.as_str() {
+                "compressed" => msg.decode::<CompressedImage>().map(Input::CompressedImage),
+                _ => msg.decode::<Image>().map(Input::Image),
+            }
         } else if topic == topics.camera_info {
             msg.decode::<CameraInfo>().map(Input::CameraInfo)
         } else if topic == topics.camera_pose {
@@ -192,7 +198,7 @@ impl InputStage {
         InputCounters { sync: self.sync.stats, ..self.counters.clone() }
     }
 
-    fn to_scans(&mut self, events: Vec<SyncEvent<Cloud, Arc<Image>, Iso>>) -> Vec<ScanInput> {
+    fn to_scans(&mut self, events: Vec<SyncEvent<Cloud, Arc<CameraFrame>, Iso>>) -> Vec<ScanInput> {
         let mut out = Vec::new();
         for e in events {
             let m = match e {
@@ -220,6 +226,20 @@ impl InputStage {
         }
         out
     }
+}
+
+/// When a bag has no message on the camera image topic of `topics.image_transport` but has
+/// the other transport's: what to set (a bag recorded with the compressed images only, say).
+pub fn image_transport_hint(channels: &[crate::bag::ChannelInfo], params: &Params) -> Option<String> {
+    let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
+    let expected = params.image_topic();
+    if has(&expected) {
+        return None;
+    }
+    let mut other = params.clone();
+    other.topics.image_transport = if params.topics.image_transport == "compressed" { "raw" } else { "compressed" }.into();
+    let found = other.image_topic();
+    has(&found).then(|| format!("the bag has no {expected} but has {found}: set topics.image_transport to '{0}' (-p topics.image_transport:={0})", other.topics.image_transport))
 }
 
 /// Milliseconds per stage of one scan.
@@ -456,11 +476,11 @@ impl Perception {
         let mut times = StageTimes::default();
         let stamp = scan.cloud.header.stamp;
         let t = Instant::now();
-        let image = decode_image(&scan.image).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
+        let image = scan.image.decode().map_err(|e| format!("{}: {e}", self.params.image_topic()))?;
         let (points, cloud_stats) = read_points(&scan.cloud).map_err(|e| format!("{}: {e}", self.params.topics.lidar))?;
         times.decode = ms(t);
         let t = Instant::now();
-        let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.topics.image))?;
+        let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.image_topic()))?;
         times.colorize = ms(t);
         self.scans += 1;
 

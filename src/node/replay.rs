@@ -23,6 +23,10 @@ pub struct ReplayReport {
     /// Set when the weight file records a training colouring other than `colorize.*`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub colouring_warning: Option<String>,
+    /// Set when no scan was made and the bag has the camera image only in the other
+    /// transport (`topics.image_transport`): what to set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub image_transport_hint: Option<String>,
     pub messages_in: u64,
     pub messages_out: u64,
     pub scans: u64,
@@ -236,6 +240,9 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         let truth: Vec<([f64; 3], f64)> = t.fruits.iter().map(|f| ([f.center.x, f.center.y, f.center.z], f.diameter)).collect();
         score_map(&truth, perception.world.map.confirmed())
     });
+    if report.scans == 0 {
+        report.image_transport_hint = super::core::image_transport_hint(&reader.channels(), params);
+    }
     report.messages_out = writer.message_count();
     writer.finish()?;
     Ok(report)

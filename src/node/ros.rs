@@ -334,7 +334,14 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let t = &params.topics;
     let sensor = sensor_qos(&params);
     let sub_cloud = subscription::<msgs::PointCloud2>(&mut node, &topic(&t.lidar), sensor.clone())?;
-    let sub_image = subscription::<msgs::Image>(&mut node, &topic(&t.image), sensor.clone())?;
+    // image_transport's: the base topic resolved and remapped, then its transport's suffix
+    // (which a remap of the whole name may move too).
+    let image_topic = match t.image_transport.as_str() {
+        "compressed" => remap(format!("{}/compressed", topic(&t.image))),
+        _ => topic(&t.image),
+    };
+    let sub_image = (t.image_transport == "raw").then(|| subscription::<msgs::Image>(&mut node, &image_topic, sensor.clone())).transpose()?;
+    let sub_compressed = (t.image_transport == "compressed").then(|| subscription::<msgs::CompressedImage>(&mut node, &image_topic, sensor.clone())).transpose()?;
     let sub_info = subscription::<msgs::CameraInfo>(&mut node, &topic(&t.camera_info), sensor.clone())?;
     let sub_pose = subscription::<msgs::PoseStamped>(&mut node, &topic(&t.camera_pose), sensor.clone())?;
     let sub_tf = subscription::<msgs::TFMessage>(&mut node, &topic(&t.tf_static), tf_static_qos())?;
@@ -356,7 +363,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         params.detect.weights,
         perception.executor_line,
         topic(&t.lidar),
-        topic(&t.image),
+        image_topic,
         topic(&t.camera_info),
         topic(&t.camera_pose),
         topic(&t.tf_static)
@@ -499,7 +506,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             None => {}
         };
         take(sub_cloud.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Cloud(m))), &t.lidar, &mut inputs);
-        take(sub_image.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Image(m))), &t.image, &mut inputs);
+        if let Some(sub) = &sub_image {
+            take(sub.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Image(m))), &image_topic, &mut inputs);
+        }
+        if let Some(sub) = &sub_compressed {
+            take(sub.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CompressedImage(m))), &image_topic, &mut inputs);
+        }
         take(sub_info.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CameraInfo(m))), &t.camera_info, &mut inputs);
         take(sub_pose.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Pose(m))), &t.camera_pose, &mut inputs);
         take(sub_tf.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::TfStatic(m))), &t.tf_static, &mut inputs);

@@ -1,6 +1,7 @@
-//! `sensor_msgs/Image` to a packed RGB buffer, honouring `step` (row padding).
+//! `sensor_msgs/Image` (honouring `step`, the row padding) and `sensor_msgs/CompressedImage`
+//! (JPEG or PNG, as image_transport's `compressed` plugin publishes) to a packed RGB buffer.
 
-use crate::msgs::{Header, Image};
+use crate::msgs::{CompressedImage, Header, Image};
 
 /// A packed 8-bit RGB image, row-major, no padding.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,6 +24,16 @@ impl RgbImage {
     pub fn set_pixel(&mut self, x: u32, y: u32, rgb: [u8; 3]) {
         let i = (y as usize * self.width as usize + x as usize) * 3;
         self.data[i..i + 3].copy_from_slice(&rgb);
+    }
+
+    /// A JPEG CompressedImage message of this buffer, as image_transport's compressed plugin
+    /// sends an rgb8 image (format `rgb8; jpeg compressed bgr8`, quality [`JPEG_QUALITY`]).
+    pub fn to_jpeg_msg(&self, header: Header) -> Result<CompressedImage, ImageError> {
+        let mut data = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, JPEG_QUALITY)
+            .encode(&self.data, self.width, self.height, image::ExtendedColorType::Rgb8)
+            .map_err(|e| ImageError::Unencodable { width: self.width, height: self.height, reason: e.to_string() })?;
+        Ok(CompressedImage { header, format: "rgb8; jpeg compressed bgr8".into(), data })
     }
 
     /// An `rgb8` Image message of this buffer.
@@ -49,6 +60,79 @@ pub enum ImageError {
     Truncated { actual: usize, needed: u64, height: u32, step: u32 },
     #[error("image is {width} x {height} pixels: no pixels")]
     Empty { width: u32, height: u32 },
+    #[error("compressed image format '{0}' is not supported (supported: jpeg and png, as image_transport's compressed plugin sends them)")]
+    UnsupportedFormat(String),
+    #[error("compressed image ({format}) does not decode: {reason}")]
+    Undecodable { format: String, reason: String },
+    #[error("a {width} x {height} image does not encode as JPEG: {reason}")]
+    Unencodable { width: u32, height: u32, reason: String },
+}
+
+/// JPEG quality of image_transport's compressed plugin by default.
+pub const JPEG_QUALITY: u8 = 95;
+
+/// A camera frame as it arrived: raw, or compressed (image_transport's `compressed`), which is
+/// decoded only when a scan uses it.
+#[derive(Debug, Clone)]
+pub enum CameraFrame {
+    Raw(Image),
+    Compressed(CompressedImage),
+}
+
+impl CameraFrame {
+    pub fn header(&self) -> &Header {
+        match self {
+            CameraFrame::Raw(m) => &m.header,
+            CameraFrame::Compressed(m) => &m.header,
+        }
+    }
+
+    pub fn decode(&self) -> Result<RgbImage, ImageError> {
+        match self {
+            CameraFrame::Raw(m) => decode_image(m),
+            CameraFrame::Compressed(m) => decode_compressed(m),
+        }
+    }
+}
+
+/// Largest compressed image decoded, per side (pixels), and its decoding's memory: a crafted
+/// header cannot make it allocate more.
+const MAX_COMPRESSED_SIDE: u32 = 16_384;
+const MAX_COMPRESSED_ALLOC: u64 = 1 << 30;
+
+/// Decodes a JPEG or PNG `sensor_msgs/CompressedImage` into RGB. The format field is
+/// image_transport's: `jpeg` or `png`, or `ENCODING; jpeg compressed ENCODING` (the colours
+/// are stored as RGB either way); empty, the data's own signature tells. Depth images
+/// (`compressedDepth`) are refused.
+pub fn decode_compressed(msg: &CompressedImage) -> Result<RgbImage, ImageError> {
+    let format = msg.format.to_ascii_lowercase();
+    let codec = if format.contains("compresseddepth") {
+        return Err(ImageError::UnsupportedFormat(msg.format.clone()));
+    } else if format.contains("jpeg") || format.contains("jpg") {
+        image::ImageFormat::Jpeg
+    } else if format.contains("png") {
+        image::ImageFormat::Png
+    } else if format.trim().is_empty() {
+        match image::guess_format(&msg.data) {
+            Ok(f @ (image::ImageFormat::Jpeg | image::ImageFormat::Png)) => f,
+            _ => return Err(ImageError::UnsupportedFormat(msg.format.clone())),
+        }
+    } else {
+        return Err(ImageError::UnsupportedFormat(msg.format.clone()));
+    };
+    let undecodable = |reason: String| ImageError::Undecodable { format: msg.format.clone(), reason };
+    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(&msg.data), codec);
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_COMPRESSED_SIDE);
+    limits.max_image_height = Some(MAX_COMPRESSED_SIDE);
+    limits.max_alloc = Some(MAX_COMPRESSED_ALLOC);
+    reader.limits(limits);
+    let decoded = reader.decode().map_err(|e| undecodable(e.to_string()))?.into_rgb8();
+    let (width, height) = decoded.dimensions();
+    if width == 0 || height == 0 {
+        return Err(ImageError::Empty { width, height });
+    }
+    Ok(RgbImage { width, height, data: decoded.into_raw() })
 }
 
 /// Decodes rgb8, bgr8, rgba8, bgra8 and mono8 into RGB.

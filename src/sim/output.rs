@@ -47,6 +47,19 @@ pub fn truth_message(view: &View, frame: &str) -> FruitArray {
     }
 }
 
+/// Writes a camera image as `topics.image_transport` says: an rgb8 Image on `topics.image`, or
+/// a JPEG CompressedImage on `topics.image/compressed`.
+pub fn write_camera_image(w: &mut BagWriter, params: &Params, log_time_ns: u64, image: &RgbImage, header: Header) -> Result<(), BagError> {
+    match params.topics.image_transport.as_str() {
+        "compressed" => {
+            let topic = params.image_topic();
+            let msg = image.to_jpeg_msg(header).map_err(|e| BagError::Encode { topic: topic.clone(), reason: e.to_string() })?;
+            w.write(&topic, QosKind::SensorData, log_time_ns, &msg)
+        }
+        _ => w.write(&params.topics.image, QosKind::SensorData, log_time_ns, &image.to_msg(header)),
+    }
+}
+
 /// Writes a session's views as a bag with the robot's topics (names from `params`).
 pub fn write_bag(session: &Session, views: &[View], params: &Params, path: &Path) -> Result<u64, BagError> {
     let topics = &params.topics;
@@ -65,7 +78,7 @@ pub fn write_bag(session: &Session, views: &[View], params: &Params, path: &Path
         let stamp = Time::from_nanos(t);
         let cam_header = Header::new(stamp, &frames.camera);
         w.write(&topics.camera_info, QosKind::Reliable, t + 1_000_000, &session.camera.to_camera_info(cam_header.clone()))?;
-        w.write(&topics.image, QosKind::SensorData, t + 2_000_000, &view.render.image.to_msg(cam_header))?;
+        write_camera_image(&mut w, params, t + 2_000_000, &view.render.image, cam_header)?;
         let pose = PoseStamped { header: Header::new(stamp, &frames.base), pose: iso_to_pose(&view.t_base_camera) };
         w.write(&topics.camera_pose, QosKind::Reliable, t + 2_500_000, &pose)?;
         let cloud = build_cloud(Header::new(stamp, &frames.lidar), &view.lidar.points, Some(&view.lidar.intensity), None);

@@ -106,3 +106,12 @@ pub fn edit_cloud_xyz(cloud: &ff3d::msgs::PointCloud2, edit: impl Fn(usize, f32)
     }
     c
 }
+
+/// `image` as image_transport's compressed plugin sends it in PNG (lossless): format
+/// `rgb8; png compressed bgr8`, the same header. PNG written by the `image` crate's encoder.
+pub fn png_compressed(image: &ff3d::msgs::Image) -> ff3d::msgs::CompressedImage {
+    let rgb = ff3d::sensor::image::decode_image(image).expect("a raw image");
+    let mut data = Vec::new();
+    image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut data), &rgb.data, rgb.width, rgb.height, image::ExtendedColorType::Rgb8).expect("PNG encoding");
+    ff3d::msgs::CompressedImage { header: image.header.clone(), format: "rgb8; png compressed bgr8".into(), data }
+}
