@@ -5,7 +5,7 @@ ff3d:
   ros__parameters:
     topics:
       lidar: /livox/lidar                   # Lidar point cloud (sensor_msgs/PointCloud2) in the Lidar frame
-      image: /camera/color/image_raw        # camera image (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8)
+      image: /camera/color/image_raw        # camera image (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8); image_transport's base topic
       image_transport: raw                  # 'raw', or 'compressed': sensor_msgs/CompressedImage (JPEG, PNG) on image + /compressed
       camera_info: /camera/color/camera_info  # intrinsics (sensor_msgs/CameraInfo) of the image topic
       camera_pose: /camera_pose             # camera optical frame pose in the base frame (geometry_msgs/PoseStamped)

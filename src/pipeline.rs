@@ -64,7 +64,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     let mut colorizer = crate::sensor::colorize::Colorizer::default();
     let mut handle = |scans: Vec<ScanInput>, log_ns: u64, report: &mut ColorizeReport, writer: &mut BagWriter| -> Result<(), BagError> {
         for scan in scans {
-            let image = match scan.image.decode() {
+            let image = match scan.image.decode((scan.camera.width, scan.camera.height)) {
                 Ok(i) => i,
                 Err(e) => {
                     report.reject(&params.image_topic(), e);

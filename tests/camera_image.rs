@@ -79,13 +79,13 @@ fn decodes_compressed_images_as_image_transport_sends_them() {
     // PNG is lossless: exactly the picture, under each format string image_transport writes
     // (and none: the signature tells).
     for format in ["png", "rgb8; png compressed bgr8", "bgr8; png compressed bgr8", ""] {
-        assert_eq!(decode_compressed(&compressed(format, png(&img))).unwrap(), img, "format '{format}'");
+        assert_eq!(decode_compressed(&compressed(format, png(&img)), None).unwrap(), img, "format '{format}'");
     }
     // JPEG at image_transport's quality: close to the picture everywhere.
     let jpeg = img.to_jpeg_msg(Header::default()).unwrap();
     assert_eq!(jpeg.format, "rgb8; jpeg compressed bgr8");
     for format in [jpeg.format.as_str(), "jpeg", ""] {
-        let back = decode_compressed(&compressed(format, jpeg.data.clone())).unwrap();
+        let back = decode_compressed(&compressed(format, jpeg.data.clone()), Some((64, 48))).unwrap();
         assert_eq!((back.width, back.height), (64, 48));
         let worst = back.data.iter().zip(&img.data).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
         assert!(worst <= 12, "format '{format}': a channel {worst} off");
@@ -93,7 +93,7 @@ fn decodes_compressed_images_as_image_transport_sends_them() {
     // Grey JPEG (a mono8 camera): the same value in each channel.
     let mut grey = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut grey, 95).encode(&[128u8; 16 * 16], 16, 16, image::ExtendedColorType::L8).unwrap();
-    let back = decode_compressed(&compressed("mono8; jpeg compressed mono8", grey)).unwrap();
+    let back = decode_compressed(&compressed("mono8; jpeg compressed mono8", grey), None).unwrap();
     assert!(back.data.chunks(3).all(|p| p[0] == p[1] && p[1] == p[2] && p[0].abs_diff(128) <= 2));
 }
 
@@ -101,22 +101,41 @@ fn decodes_compressed_images_as_image_transport_sends_them() {
 fn compressed_image_errors_name_the_problem() {
     let img = picture(32, 32);
     for format in ["theora", "16UC1; compressedDepth png"] {
-        let e = decode_compressed(&compressed(format, png(&img))).unwrap_err();
+        let e = decode_compressed(&compressed(format, png(&img)), None).unwrap_err();
         assert_eq!(e, ImageError::UnsupportedFormat(format.into()));
         assert!(e.to_string().contains(format));
     }
-    assert_eq!(decode_compressed(&compressed("", vec![1, 2, 3])).unwrap_err(), ImageError::UnsupportedFormat(String::new()));
-    // Truncated, or not what the format says.
-    let mut jpeg = img.to_jpeg_msg(Header::default()).unwrap();
-    jpeg.data.truncate(jpeg.data.len() / 3);
-    assert!(matches!(decode_compressed(&jpeg), Err(ImageError::Undecodable { .. })), "{:?}", decode_compressed(&jpeg));
-    let e = decode_compressed(&compressed("jpeg", png(&img))).unwrap_err();
+    assert_eq!(decode_compressed(&compressed("", vec![1, 2, 3]), None).unwrap_err(), ImageError::UnsupportedFormat(String::new()));
+    // Cut short: in its headers, and in its image data (where the decoder alone would fill
+    // the rest with grey and succeed).
+    let jpeg = img.to_jpeg_msg(Header::default()).unwrap();
+    for keep in [jpeg.data.len() / 3, jpeg.data.len() - 20, jpeg.data.len() - 1] {
+        let mut cut = jpeg.clone();
+        cut.data.truncate(keep);
+        let e = decode_compressed(&cut, None).unwrap_err();
+        assert!(matches!(&e, ImageError::Undecodable { reason, .. } if reason.contains("cut short")), "{keep} bytes: {e}");
+    }
+    let mut padded = jpeg.clone();
+    padded.data.extend_from_slice(&[0, 0, 0]);
+    assert_eq!(decode_compressed(&padded, None).unwrap(), decode_compressed(&jpeg, None).unwrap(), "trailing zero padding");
+    // Not what the format says.
+    let e = decode_compressed(&compressed("jpeg", png(&img)), None).unwrap_err();
     assert!(matches!(&e, ImageError::Undecodable { format, .. } if format == "jpeg"), "{e}");
-    // A header claiming 65535 x 65535 pixels (12 GB of RGB) is refused, not allocated.
-    let mut huge = img.to_jpeg_msg(Header::default()).unwrap();
-    let sof = huge.data.windows(2).position(|w| w == [0xFF, 0xC0]).expect("a baseline JPEG frame header");
-    huge.data[sof + 5..sof + 9].copy_from_slice(&[0xFF, 0xFF, 0xFF, 0xFF]);
-    assert!(matches!(decode_compressed(&huge), Err(ImageError::Undecodable { .. })), "{:?}", decode_compressed(&huge).map(|i| (i.width, i.height)));
+    let mut cut_png = compressed("png", png(&img));
+    cut_png.data.truncate(cut_png.data.len() - 20);
+    assert!(matches!(decode_compressed(&cut_png, None), Err(ImageError::Undecodable { .. })));
+    // Another size than the camera's: refused before decoding.
+    assert_eq!(decode_compressed(&jpeg, Some((1280, 720))).unwrap_err(), ImageError::SizeMismatch { width: 32, height: 32, camera_width: 1280, camera_height: 720 });
+    // Headers claiming 65535 x 65535 pixels (12 GB of RGB), or 16385 x 16 (over the side
+    // limit, a few hundred kB): refused, not allocated.
+    let sof = jpeg.data.windows(2).position(|w| w == [0xFF, 0xC0]).expect("a baseline JPEG frame header");
+    for (height, width) in [(0xFFFFu16, 0xFFFFu16), (16, 16_385)] {
+        let mut huge = jpeg.clone();
+        huge.data[sof + 5..sof + 7].copy_from_slice(&height.to_be_bytes());
+        huge.data[sof + 7..sof + 9].copy_from_slice(&width.to_be_bytes());
+        let e = decode_compressed(&huge, None).unwrap_err();
+        assert!(matches!(&e, ImageError::Undecodable { reason, .. } if reason.to_lowercase().contains("limit")), "{width} x {height}: {e}");
+    }
 }
 
 fn info(model: &str, d: Vec<f64>) -> CameraInfo {

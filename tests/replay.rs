@@ -327,3 +327,39 @@ fn compressed_images_replay_as_the_raw_ones() {
     let hint = unset["image_transport_hint"].as_str().expect("a hint");
     assert!(hint.contains("/camera/color/image_raw/compressed") && hint.contains("-p topics.image_transport:=compressed"), "{hint}");
 }
+
+/// `detect.accumulate_scans` lowered to 1 while a window is open: the scan that closes it
+/// would also fill its own window; each window's detections get an output of their own (the
+/// second waits for the next scan or the flush), none overwritten.
+#[test]
+fn a_window_filled_right_after_one_closed_keeps_both_outputs() {
+    use ff3d::node::core::{Input, InputStage, Perception};
+    let d = common::demo();
+    let mut params = ff3d::params::Params::default();
+    params.detect.grid_shifts = 1;
+    params.refine.enabled = false;
+    params.detect.accumulate_scans = 3;
+    let mut inputs = InputStage::new(&params).unwrap();
+    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
+    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
+    for i in 0..2 {
+        scans.extend(inputs.push(Input::Pose(d.poses[i].clone())));
+        scans.extend(inputs.push(Input::Image(d.images[i].clone())));
+        scans.extend(inputs.push(Input::Cloud(d.clouds[i].clone())));
+    }
+    scans.extend(inputs.flush());
+    // Each scan detected alone, for reference.
+    let mut single = params.clone();
+    single.detect.accumulate_scans = 1;
+    let alone: Vec<usize> = scans.iter().map(|s| Perception::new(&single).unwrap().process(s).unwrap().detections.len()).collect();
+    assert!(alone.iter().all(|&n| n > 0));
+
+    let mut perception = Perception::new(&params).unwrap();
+    assert_eq!(perception.process(&scans[0]).unwrap().detected_scans, 0);
+    perception.set_params(&single).unwrap();
+    let closed = perception.process(&scans[1]).unwrap();
+    assert_eq!((closed.detected_scans, closed.detections.len(), closed.detections_stamp), (1, alone[0], scans[0].cloud.header.stamp));
+    assert_eq!(perception.scans_awaiting_detection(), 1, "the second scan's window was detected into the same output");
+    let held = perception.flush().unwrap().unwrap();
+    assert_eq!((held.detected_scans, held.detections.len(), held.detections_stamp), (1, alone[1], scans[1].cloud.header.stamp));
+}

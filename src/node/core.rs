@@ -476,7 +476,7 @@ impl Perception {
         let mut times = StageTimes::default();
         let stamp = scan.cloud.header.stamp;
         let t = Instant::now();
-        let image = scan.image.decode().map_err(|e| format!("{}: {e}", self.params.image_topic()))?;
+        let image = scan.image.decode((scan.camera.width, scan.camera.height)).map_err(|e| format!("{}: {e}", self.params.image_topic()))?;
         let (points, cloud_stats) = read_points(&scan.cloud).map_err(|e| format!("{}: {e}", self.params.topics.lidar))?;
         times.decode = ms(t);
         let t = Instant::now();
@@ -508,11 +508,12 @@ impl Perception {
         window.scans.add(&points.xyz, colored);
         window.last_stamp = stamp;
         window.last_joined = Instant::now();
-        if window.scans.scans >= self.params.detect.accumulate_scans as usize {
+        // One output carries one window's detections: a window this scan fills right after
+        // closing another (possible only once `detect.accumulate_scans` was lowered to 1 while
+        // a window was open) waits for the next scan or the idle timeout.
+        if window.scans.scans >= self.params.detect.accumulate_scans as usize && out.detected_scans == 0 {
             let full = self.window.take().expect("just filled");
             if let Err(e) = self.detect_window(full, &mut out) {
-                // After a failed closing this scan alone cannot fill a window of two or more;
-                // neither error is dropped if it did.
                 out.detection_error = Some(match out.detection_error.take() {
                     Some(closed) => format!("{closed}; then {e}"),
                     None => e,

@@ -64,6 +64,8 @@ pub enum ImageError {
     UnsupportedFormat(String),
     #[error("compressed image ({format}) does not decode: {reason}")]
     Undecodable { format: String, reason: String },
+    #[error("compressed image is {width} x {height} pixels, the camera's (CameraInfo) {camera_width} x {camera_height}")]
+    SizeMismatch { width: u32, height: u32, camera_width: u32, camera_height: u32 },
     #[error("a {width} x {height} image does not encode as JPEG: {reason}")]
     Unencodable { width: u32, height: u32, reason: String },
 }
@@ -87,10 +89,13 @@ impl CameraFrame {
         }
     }
 
-    pub fn decode(&self) -> Result<RgbImage, ImageError> {
+    /// The frame in RGB. `camera_size` (CameraInfo's width and height): a compressed image
+    /// of another size is refused before it is decoded (a raw one is checked where it is
+    /// used, by the colouriser).
+    pub fn decode(&self, camera_size: (u32, u32)) -> Result<RgbImage, ImageError> {
         match self {
             CameraFrame::Raw(m) => decode_image(m),
-            CameraFrame::Compressed(m) => decode_compressed(m),
+            CameraFrame::Compressed(m) => decode_compressed(m, Some(camera_size)),
         }
     }
 }
@@ -98,13 +103,16 @@ impl CameraFrame {
 /// Largest compressed image decoded, per side (pixels), and its decoding's memory: a crafted
 /// header cannot make it allocate more.
 const MAX_COMPRESSED_SIDE: u32 = 16_384;
-const MAX_COMPRESSED_ALLOC: u64 = 1 << 30;
+const MAX_COMPRESSED_ALLOC: u64 = 256 << 20;
 
 /// Decodes a JPEG or PNG `sensor_msgs/CompressedImage` into RGB. The format field is
 /// image_transport's: `jpeg` or `png`, or `ENCODING; jpeg compressed ENCODING` (the colours
 /// are stored as RGB either way); empty, the data's own signature tells. Depth images
-/// (`compressedDepth`) are refused.
-pub fn decode_compressed(msg: &CompressedImage) -> Result<RgbImage, ImageError> {
+/// (`compressedDepth`) are refused, so is an image whose header gives another size than
+/// `expected_size` (checked before decoding), and a JPEG cut short (its decoder would fill
+/// the missing part with grey).
+pub fn decode_compressed(msg: &CompressedImage, expected_size: Option<(u32, u32)>) -> Result<RgbImage, ImageError> {
+    use image::ImageDecoder;
     let format = msg.format.to_ascii_lowercase();
     let codec = if format.contains("compresseddepth") {
         return Err(ImageError::UnsupportedFormat(msg.format.clone()));
@@ -121,17 +129,27 @@ pub fn decode_compressed(msg: &CompressedImage) -> Result<RgbImage, ImageError> 
         return Err(ImageError::UnsupportedFormat(msg.format.clone()));
     };
     let undecodable = |reason: String| ImageError::Undecodable { format: msg.format.clone(), reason };
+    // A JPEG ends with its EOI marker (OpenCV, and so image_transport, always write it);
+    // trailing zero bytes are padding.
+    if codec == image::ImageFormat::Jpeg && !msg.data.iter().rposition(|&b| b != 0).is_some_and(|end| end >= 1 && msg.data[end - 1..=end] == [0xFF, 0xD9]) {
+        return Err(undecodable(format!("no end-of-image marker: cut short ({} bytes)", msg.data.len())));
+    }
     let mut reader = image::ImageReader::with_format(std::io::Cursor::new(&msg.data), codec);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_COMPRESSED_SIDE);
     limits.max_image_height = Some(MAX_COMPRESSED_SIDE);
     limits.max_alloc = Some(MAX_COMPRESSED_ALLOC);
-    reader.limits(limits);
-    let decoded = reader.decode().map_err(|e| undecodable(e.to_string()))?.into_rgb8();
-    let (width, height) = decoded.dimensions();
+    reader.limits(limits.clone());
+    let decoder = reader.into_decoder().map_err(|e| undecodable(e.to_string()))?;
+    let (width, height) = decoder.dimensions();
     if width == 0 || height == 0 {
         return Err(ImageError::Empty { width, height });
     }
+    if let Some((camera_width, camera_height)) = expected_size.filter(|&size| size != (width, height)) {
+        return Err(ImageError::SizeMismatch { width, height, camera_width, camera_height });
+    }
+    limits.reserve(decoder.total_bytes()).map_err(|e| undecodable(e.to_string()))?;
+    let decoded = image::DynamicImage::from_decoder(decoder).map_err(|e| undecodable(e.to_string()))?.into_rgb8();
     Ok(RgbImage { width, height, data: decoded.into_raw() })
 }
 
