@@ -468,7 +468,8 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         }
     }
     if totals.is_empty() {
-        bail!("{}: no synchronized scan to time", bag.display());
+        let hint = ff3d::node::core::image_transport_hint(&ff3d::bag::BagReader::open(bag)?.channels(), params).map(|h| format!(" ({h})")).unwrap_or_default();
+        bail!("{}: no synchronized scan to time{hint}", bag.display());
     }
     let med = |v: &[f64]| median(v.to_vec());
     let stage = |f: &dyn Fn(&ff3d::node::core::StageTimes) -> f64| med(&stages.iter().map(f).collect::<Vec<_>>());

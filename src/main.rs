@@ -711,6 +711,9 @@ fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Res
         for (what, n) in &report.rejected {
             println!("rejected {n}x {what}");
         }
+        if let Some(w) = &report.image_transport_hint {
+            println!("warning: {w}");
+        }
     }
     if let Some(e) = &report.read_error {
         bail!("input bag is damaged; everything before the damage was processed: {e}");

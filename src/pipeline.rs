@@ -33,6 +33,10 @@ pub struct ColorizeReport {
     pub recorded_outputs: u64,
     /// Set when the bag was damaged: the error, after which reading stopped.
     pub read_error: Option<String>,
+    /// Set when no cloud was coloured and the bag has the camera image only in the other
+    /// transport (`topics.image_transport`): what to set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub image_transport_hint: Option<String>,
 }
 
 impl ColorizeReport {
@@ -132,6 +136,9 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     report.time_resets = inputs.counters.time_resets;
     for (reason, n) in &inputs.counters.rejected {
         *report.rejected.entry(reason.clone()).or_default() += n;
+    }
+    if report.clouds_colored == 0 {
+        report.image_transport_hint = crate::node::core::image_transport_hint(&reader.channels(), params);
     }
     report.messages_out = writer.message_count();
     writer.finish()?;

@@ -326,6 +326,12 @@ fn compressed_images_replay_as_the_raw_ones() {
     assert_eq!(unset["scans"], 0);
     let hint = unset["image_transport_hint"].as_str().expect("a hint");
     assert!(hint.contains("/camera/color/image_raw/compressed") && hint.contains("-p topics.image_transport:=compressed"), "{hint}");
+    // `ff3d colorize` and `ff3d bench node` say the same.
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["colorize", bag.to_str().unwrap(), "--out", dir.join("colored.mcap").to_str().unwrap(), "--json"]).output().unwrap();
+    let colorized: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((colorized["clouds_colored"].as_u64(), colorized["image_transport_hint"].as_str()), (Some(0), Some(hint)));
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["bench", "node", bag.to_str().unwrap(), "--passes", "1"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(hint), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 /// `detect.accumulate_scans` lowered to 1 while a window is open: the scan that closes it
