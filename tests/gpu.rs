@@ -342,7 +342,7 @@ fn union_adds_run_inside_the_conv_before_them_and_decoder_blocks_match() {
 /// and the window is two scans of one pose with different returns.
 #[test]
 fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
-    use ff3d::node::core::{Input, InputStage, Perception, ScanInput};
+    use ff3d::node::core::{Perception, ScanInput};
     let mut params = ff3d::params::Params::default();
     params.detect.executor = "cpu".into();
     params.detect.grid_shifts = 1;
@@ -350,16 +350,7 @@ fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
     params.detect.window_timeout_s = 3600.0;
     params.refine.enabled = false;
     let d = common::demo();
-    let mut inputs = InputStage::new(&params).unwrap();
-    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
-    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
-    for i in 0..2 {
-        scans.extend(inputs.push(Input::Pose(d.poses[i].clone())));
-        scans.extend(inputs.push(Input::Image(d.images[i].clone())));
-        scans.extend(inputs.push(Input::Cloud(d.clouds[i].clone())));
-    }
-    scans.extend(inputs.flush());
-    assert_eq!(scans.len(), 2);
+    let scans = common::demo_scans(&d, &params, 2);
     let (first, other_view) = (&scans[0], &scans[1]);
     assert!(first.pose.unwrap().translation.vector.metric_distance(&other_view.pose.unwrap().translation.vector) > 0.01, "the demo's views share a pose");
     // The first pose again, 0.1 s later, with the other view's returns.

@@ -233,21 +233,12 @@ fn replaying_a_bag_with_an_earlier_runs_outputs_keeps_them_apart() {
 /// parameter, or a value invalid with the others, is refused by name and nothing changes.
 #[test]
 fn new_parameters_apply_from_the_next_scan_and_keep_the_map() {
-    use ff3d::node::core::{Input, InputStage, Perception};
+    use ff3d::node::core::Perception;
     let d = common::demo();
     let mut params = ff3d::params::Params::default();
     params.detect.grid_shifts = 1;
     params.refine.enabled = false;
-    let mut inputs = InputStage::new(&params).unwrap();
-    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
-    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
-    for i in 0..3 {
-        scans.extend(inputs.push(Input::Pose(d.poses[i].clone())));
-        scans.extend(inputs.push(Input::Image(d.images[i].clone())));
-        scans.extend(inputs.push(Input::Cloud(d.clouds[i].clone())));
-    }
-    scans.extend(inputs.flush());
-    assert_eq!(scans.len(), 3);
+    let scans = common::demo_scans(&d, &params, 3);
     let mut perception = Perception::new(&params).unwrap();
     assert!(!perception.process(&scans[0]).unwrap().detections.is_empty());
     let fruits = perception.fruit_ids();
@@ -339,21 +330,13 @@ fn compressed_images_replay_as_the_raw_ones() {
 /// second waits for the next scan or the flush), none overwritten.
 #[test]
 fn a_window_filled_right_after_one_closed_keeps_both_outputs() {
-    use ff3d::node::core::{Input, InputStage, Perception};
+    use ff3d::node::core::Perception;
     let d = common::demo();
     let mut params = ff3d::params::Params::default();
     params.detect.grid_shifts = 1;
     params.refine.enabled = false;
     params.detect.accumulate_scans = 3;
-    let mut inputs = InputStage::new(&params).unwrap();
-    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
-    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
-    for i in 0..2 {
-        scans.extend(inputs.push(Input::Pose(d.poses[i].clone())));
-        scans.extend(inputs.push(Input::Image(d.images[i].clone())));
-        scans.extend(inputs.push(Input::Cloud(d.clouds[i].clone())));
-    }
-    scans.extend(inputs.flush());
+    let scans = common::demo_scans(&d, &params, 2);
     // Each scan detected alone, for reference.
     let mut single = params.clone();
     single.detect.accumulate_scans = 1;

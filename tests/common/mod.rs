@@ -91,6 +91,22 @@ pub fn demo() -> Demo {
     d
 }
 
+/// The demo's first `views` scans, synchronized by the pipeline's input stage with `params`.
+pub fn demo_scans(d: &Demo, params: &ff3d::params::Params, views: usize) -> Vec<ff3d::node::core::ScanInput> {
+    use ff3d::node::core::{Input, InputStage};
+    let mut inputs = InputStage::new(params).unwrap();
+    let mut scans = inputs.push(Input::CameraInfo(d.info.clone()));
+    scans.extend(inputs.push(Input::TfStatic(d.tf.clone())));
+    for i in 0..views {
+        scans.extend(inputs.push(Input::Pose(d.poses[i].clone())));
+        scans.extend(inputs.push(Input::Image(d.images[i].clone())));
+        scans.extend(inputs.push(Input::Cloud(d.clouds[i].clone())));
+    }
+    scans.extend(inputs.flush());
+    assert_eq!(scans.len(), views, "the demo's scans");
+    scans
+}
+
 /// The cloud with each x, y and z (float32, little-endian, one row) replaced by
 /// `edit(point index, value)`.
 pub fn edit_cloud_xyz(cloud: &ff3d::msgs::PointCloud2, edit: impl Fn(usize, f32) -> f32) -> ff3d::msgs::PointCloud2 {
