@@ -341,7 +341,7 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     if let Some(w) = &r.colouring_warning {
         println!("  warning: {w}");
     }
-    if let Some(w) = &r.image_transport_hint {
+    for w in r.image_transport_hint.iter().chain(&r.missing_inputs) {
         println!("  warning: {w}");
     }
     println!("  messages        {} in, {} out", r.messages_in, r.messages_out);
@@ -406,8 +406,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         let m = m?;
         raw.push((m.channel.topic.clone(), m.data.clone()));
     }
-    let t = &params.topics;
-    let image_topic = params.image_topic();
+    let t = params.input_topics();
     let mut totals: Vec<f64> = Vec::new();
     let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
     let mut encode_ms: Vec<f64> = Vec::new();
@@ -420,8 +419,8 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             let started = Instant::now();
             let input = if *topic == t.lidar {
                 Input::Cloud(ff3d::msgs::decode(data)?)
-            } else if *topic == image_topic {
-                match t.image_transport.as_str() {
+            } else if *topic == t.image {
+                match params.topics.image_transport.as_str() {
                     "compressed" => Input::CompressedImage(ff3d::msgs::decode(data)?),
                     _ => Input::Image(ff3d::msgs::decode(data)?),
                 }
@@ -468,7 +467,9 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         }
     }
     if totals.is_empty() {
-        let hint = ff3d::node::core::image_transport_hint(&ff3d::bag::BagReader::open(bag)?.channels(), params).map(|h| format!(" ({h})")).unwrap_or_default();
+        let channels = ff3d::bag::BagReader::open(bag)?.channels();
+        let hints: Vec<String> = ff3d::node::core::image_transport_hint(&channels, params).into_iter().chain(ff3d::node::core::missing_inputs(&channels, &params.input_topics(), params)).collect();
+        let hint = if hints.is_empty() { String::new() } else { format!(" ({})", hints.join("; ")) };
         bail!("{}: no synchronized scan to time{hint}", bag.display());
     }
     let med = |v: &[f64]| median(v.to_vec());

@@ -706,12 +706,12 @@ fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Res
             println!("note:   {} message(s) of an earlier run's coloured clouds copied under {}/…", report.recorded_outputs, ff3d::node::replay::RECORDED_PREFIX);
         }
         if report.extrinsic_from_params > 0 {
-            println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform)", report.extrinsic_from_params, params.topics.tf_static);
+            println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform)", report.extrinsic_from_params, params.resolve_topic(&params.topics.tf_static));
         }
         for (what, n) in &report.rejected {
             println!("rejected {n}x {what}");
         }
-        if let Some(w) = &report.image_transport_hint {
+        for w in report.image_transport_hint.iter().chain(&report.missing_inputs) {
             println!("warning: {w}");
         }
     }
@@ -733,7 +733,8 @@ fn synth(out: &Path, params: &Params, scans: u32, width: u32, height: u32) -> Re
             transform: iso_to_transform(&t_camera_lidar),
         }],
     };
-    writer.write(&params.topics.tf_static, QosKind::Latched, start_ns, &tf)?;
+    let topics = params.input_topics();
+    writer.write(&topics.tf_static, QosKind::Latched, start_ns, &tf)?;
     // The camera looks along base +x from 0.5 m up: optical z = base x, x = -y, y = -z.
     let t_base_camera = ff3d::geometry::iso_from_parts([0.0, 0.0, 0.5], [-0.5, 0.5, -0.5, 0.5])?;
     for i in 0..scans {
@@ -743,11 +744,11 @@ fn synth(out: &Path, params: &Params, scans: u32, width: u32, height: u32) -> Re
         let image = scene.render();
         let (points, _) = scene.lidar_scan(240, 135, 0.62, 0.36);
         let info = scene.camera.to_camera_info(Header::new(stamp, &params.frames.camera));
-        writer.write(&params.topics.camera_info, QosKind::Reliable, t, &info)?;
+        writer.write(&topics.camera_info, QosKind::Reliable, t, &info)?;
         ff3d::sim::output::write_camera_image(&mut writer, params, t + 1_000_000, &image, Header::new(stamp, &params.frames.camera))?;
-        writer.write(&params.topics.camera_pose, QosKind::Reliable, t + 1_000_000, &PoseStamped { header: Header::new(stamp, &params.frames.base), pose: iso_to_pose(&t_base_camera) })?;
+        writer.write(&topics.camera_pose, QosKind::Reliable, t + 1_000_000, &PoseStamped { header: Header::new(stamp, &params.frames.base), pose: iso_to_pose(&t_base_camera) })?;
         let cloud = build_cloud(Header::new(stamp, &params.frames.lidar), &points, Some(&vec![1.0; points.len()]), None);
-        writer.write(&params.topics.lidar, QosKind::SensorData, t + 2_000_000, &cloud)?;
+        writer.write(&topics.lidar, QosKind::SensorData, t + 2_000_000, &cloud)?;
     }
     let n = writer.message_count();
     writer.finish()?;

@@ -374,6 +374,18 @@ impl Params {
     }
 }
 
+/// The full names of the topics ff3d reads ([`Params::input_topics`]); the node's are after
+/// its `-r` remaps.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InputTopics {
+    pub lidar: String,
+    /// With the image transport's suffix (`topics.image_transport`).
+    pub image: String,
+    pub camera_info: String,
+    pub camera_pose: String,
+    pub tf_static: String,
+}
+
 impl ObstacleParamsYaml {
     pub fn to_obstacles(&self) -> crate::nbv::gaussian::ObstacleParams {
         crate::nbv::gaussian::ObstacleParams { voxel_size: self.voxel_size_m, min_points: self.min_points, min_scale: self.min_scale_m }
@@ -634,12 +646,28 @@ impl Params {
         Ok(())
     }
 
-    /// The topic the camera image comes on: `topics.image`, or image_transport's
-    /// `topics.image/compressed` for the compressed transport.
+    /// The topic the camera image comes on, resolved ([`Params::resolve_topic`]):
+    /// `topics.image`, or image_transport's `topics.image/compressed` for the compressed
+    /// transport.
     pub fn image_topic(&self) -> String {
+        let base = self.resolve_topic(&self.topics.image);
         match self.topics.image_transport.as_str() {
-            "compressed" => format!("{}/compressed", self.topics.image.trim_end_matches('/')),
-            _ => self.topics.image.clone(),
+            "compressed" => format!("{}/compressed", base.trim_end_matches('/')),
+            _ => base,
+        }
+    }
+
+    /// The input topics resolved as the node subscribes them before any `-r` remap. Bags are
+    /// read and written with these, so a params file with relative names (`livox/lidar` under
+    /// `node.namespace` `/left`) replays as the node runs.
+    pub fn input_topics(&self) -> InputTopics {
+        let t = &self.topics;
+        InputTopics {
+            lidar: self.resolve_topic(&t.lidar),
+            image: self.image_topic(),
+            camera_info: self.resolve_topic(&t.camera_info),
+            camera_pose: self.resolve_topic(&t.camera_pose),
+            tf_static: self.resolve_topic(&t.tf_static),
         }
     }
 

@@ -37,6 +37,10 @@ pub struct ColorizeReport {
     /// transport (`topics.image_transport`): what to set.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub image_transport_hint: Option<String>,
+    /// Set when no scan was made: each input the bag has no topic for, with the bag's topics
+    /// of its type.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub missing_inputs: Vec<String>,
 }
 
 impl ColorizeReport {
@@ -64,6 +68,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     let mut writer = BagWriter::create(output)?;
     let mut report = ColorizeReport::default();
     let topics = &params.topics;
+    let input_topics = inputs.topics.clone();
     let colorize_params = params.colorize.to_colorize();
     let mut colorizer = crate::sensor::colorize::Colorizer::default();
     let mut handle = |scans: Vec<ScanInput>, log_ns: u64, report: &mut ColorizeReport, writer: &mut BagWriter| -> Result<(), BagError> {
@@ -71,14 +76,14 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
             let image = match scan.image.decode((scan.camera.width, scan.camera.height)) {
                 Ok(i) => i,
                 Err(e) => {
-                    report.reject(&params.image_topic(), e);
+                    report.reject(&input_topics.image, e);
                     continue;
                 }
             };
             let (points, cloud_stats) = match read_points(&scan.cloud) {
                 Ok(p) => p,
                 Err(e) => {
-                    report.reject(&topics.lidar, e);
+                    report.reject(&input_topics.lidar, e);
                     continue;
                 }
             };
@@ -86,7 +91,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
             let (colored, stats) = match colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &colorize_params) {
                 Ok(c) => c,
                 Err(e) => {
-                    report.reject(&params.image_topic(), e);
+                    report.reject(&input_topics.image, e);
                     continue;
                 }
             };
@@ -139,6 +144,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     }
     if report.clouds_colored == 0 {
         report.image_transport_hint = crate::node::core::image_transport_hint(&reader.channels(), params);
+        report.missing_inputs = crate::node::core::missing_inputs(&reader.channels(), &inputs.topics, params);
     }
     report.messages_out = writer.message_count();
     writer.finish()?;

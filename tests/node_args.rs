@@ -49,6 +49,19 @@ fn output_topics_resolve_against_the_node_name_and_namespace() {
 }
 
 #[test]
+fn input_topics_resolve_as_the_node_subscribes_them() {
+    let mut p = ff3d::params::Params::default();
+    let t = p.input_topics();
+    assert_eq!((t.lidar.as_str(), t.image.as_str(), t.tf_static.as_str()), ("/livox/lidar", "/camera/color/image_raw", "/tf_static"));
+    p.node.namespace = "/left".into();
+    (p.topics.lidar, p.topics.image, p.topics.camera_pose) = ("livox/lidar".into(), "camera/image/".into(), "~/pose".into());
+    p.topics.image_transport = "compressed".into();
+    let t = p.input_topics();
+    assert_eq!((t.lidar.as_str(), t.image.as_str(), t.camera_pose.as_str()), ("/left/livox/lidar", "/left/camera/image/compressed", "/left/ff3d/pose"));
+    assert_eq!((t.camera_info.as_str(), t.tf_static.as_str()), ("/camera/color/camera_info", "/tf_static"), "absolute names stay");
+}
+
+#[test]
 fn ros_domain_id_is_honoured_and_checked() {
     // One test touches the variable, so there is no race with other tests in this file.
     std::env::set_var("ROS_DOMAIN_ID", "42");

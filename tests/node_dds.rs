@@ -601,8 +601,10 @@ fn log_level_filters_the_nodes_lines() {
         std::thread::sleep(Duration::from_secs(4));
         stop(node)
     };
-    let log = run(&["--log-level", "warn", "--log-level", "left.ff3d:=info"]);
+    // A relative input name resolves under the namespace, a remapped one to its target.
+    let log = run(&["--log-level", "warn", "--log-level", "left.ff3d:=info", "-p", "topics.lidar:=livox/lidar", "-r", "/camera/color/image_raw:=/cam/image"]);
     assert!(log.contains("[INFO] [left.ff3d]: node /left/ff3d on DDS domain"), "{log}");
+    assert!(log.contains("subscribed to /left/livox/lidar, /cam/image, /camera/color/camera_info, /camera_pose, /tf_static"), "{log}");
     assert!(log.contains("[INFO] [left.ff3d]: stopped after 0 scans"), "{log}");
     // The same run at warn: the node starts and stops as above, without a line of info.
     let log = run(&["--log-level", "warn"]);

@@ -352,3 +352,70 @@ fn a_window_filled_right_after_one_closed_keeps_both_outputs() {
     let held = perception.flush().unwrap().unwrap();
     assert_eq!((held.detected_scans, held.detections.len(), held.detections_stamp), (1, alone[1], scans[1].cloud.header.stamp));
 }
+
+/// A params file with relative input topic names under a namespace (`node.namespace: /left`,
+/// `topics.lidar: livox/lidar`) reads the topics the node subscribes with it
+/// (`/left/livox/lidar`): replay, colorize and bench node find the demo's scans on a bag
+/// recorded under `/left`, replay's outputs are the plain bag's, and a message that does not
+/// decode is counted under its full name.
+#[test]
+fn relative_topic_names_are_read_under_the_namespace_as_the_node_subscribes_them() {
+    let dir = common::scratch_dir("relative_topics");
+    let params_file = dir.join("left.yaml");
+    std::fs::write(
+        &params_file,
+        "ff3d:\n  ros__parameters:\n    node:\n      namespace: /left\n    detect:\n      grid_shifts: 1\n    topics:\n      lidar: livox/lidar\n      image: camera/color/image_raw\n      camera_info: camera/color/camera_info\n      camera_pose: camera_pose\n      tf_static: tf_static\n      ground_truth: ff3d/ground_truth\n",
+    )
+    .unwrap();
+    let (clean, broken) = (dir.join("left.mcap"), dir.join("left_broken.mcap"));
+    for (path, garbage) in [(&clean, false), (&broken, true)] {
+        let mut w = BagWriter::create(path).unwrap();
+        for m in BagReader::open(DEMO).unwrap().messages(&[]).unwrap() {
+            let m = m.unwrap();
+            let topic = format!("/left{}", m.channel.topic);
+            w.copy_as(&m, &topic).unwrap();
+            if garbage && m.channel.topic == "/tf_static" {
+                let ch = &m.channel;
+                let id = w.add_topic(&topic, &ch.type_name, &ch.definition, "").unwrap();
+                w.write_raw(id, m.log_time_ns, m.log_time_ns, &[0, 1, 0, 0, 9]).unwrap();
+            }
+        }
+        w.finish().unwrap();
+    }
+    let with_file = ["--params-file", params_file.to_str().unwrap()];
+    let plain = replay(DEMO.as_ref(), &dir.join("plain_out.mcap"), &["-p", "detect.grid_shifts:=1"]);
+    let out = dir.join("left_out.mcap");
+    let left = replay(&broken, &out, &with_file);
+    assert_eq!(left["scans"], 3, "{left}");
+    for key in ["detections", "detections_per_scan", "fruits", "accuracy"] {
+        assert_eq!(left[key], plain[key], "{key}");
+    }
+    let rejected = left["inputs"]["rejected"].as_object().unwrap();
+    assert!(rejected.len() == 1 && rejected.keys().all(|k| k.starts_with("/left/tf_static: ")), "{rejected:?}");
+    // `~/` outputs are the node's under its namespace.
+    let reader = BagReader::open(&out).unwrap();
+    assert_eq!(reader.messages(&["/left/ff3d/detections"]).unwrap().count(), 3);
+
+    let run = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(args).args(with_file).output().unwrap();
+    let o = run(&["colorize", clean.to_str().unwrap(), "--out", dir.join("colored.mcap").to_str().unwrap(), "--json"]);
+    let colorized: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(colorized["clouds_colored"], 3, "{colorized}");
+    let o = run(&["bench", "node", clean.to_str().unwrap(), "--passes", "1", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bench: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(bench["scans"], 3, "{bench}");
+
+    // Without the file no scan is made, and each command names the inputs it lacks and the
+    // bag's topics of their types.
+    let unset = replay(&clean, &dir.join("unset.mcap"), &[]);
+    assert_eq!(unset["scans"], 0);
+    let missing: Vec<&str> = unset["missing_inputs"].as_array().expect("missing inputs").iter().map(|m| m.as_str().unwrap()).collect();
+    assert_eq!(missing.len(), 3, "{missing:?}");
+    assert_eq!(missing[0], "the bag has no /livox/lidar (topics.lidar); its sensor_msgs/msg/PointCloud2 topics: /left/livox/lidar");
+    assert!(missing[1].starts_with("the bag has no /camera/color/image_raw (topics.image); its sensor_msgs/msg/Image topics: /left/camera/color/image_raw"), "{missing:?}");
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["colorize", clean.to_str().unwrap(), "--out", dir.join("unset_colored.mcap").to_str().unwrap(), "--json"]).output().unwrap();
+    let colorized: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(colorized["missing_inputs"], unset["missing_inputs"]);
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["bench", "node", clean.to_str().unwrap(), "--passes", "1"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(missing[0]), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -329,4 +329,14 @@ fn a_bag_with_jpeg_images_replays_about_as_the_raw_one() {
     assert!(r.found > 0 && j.found + 1 >= r.found, "found {} from JPEG, {} from raw", j.found, r.found);
     assert!((jpeg.detections as f64 - raw.detections as f64).abs() <= 0.2 * raw.detections as f64 + 1.0, "{} detections from JPEG, {} from raw", jpeg.detections, raw.detections);
     eprintln!("raw: {} detections, {} of {} found; JPEG: {} detections, {} found", raw.detections, r.found, r.apples, jpeg.detections, j.found);
+
+    // Relative names are written as the node resolves them, under its namespace.
+    let mut left = jpeg_params.clone();
+    left.node.namespace = "/left".into();
+    (left.topics.lidar, left.topics.image, left.topics.camera_info, left.topics.camera_pose, left.topics.tf_static, left.topics.ground_truth) = ("livox/lidar".into(), "camera/color/image_raw".into(), "camera/color/camera_info".into(), "camera_pose".into(), "tf_static".into(), "ff3d/ground_truth".into());
+    let left_bag = scratch.join("left.mcap");
+    write_bag(&s, &views, &left, &left_bag).unwrap();
+    let mut topics: Vec<String> = ff3d::bag::BagReader::open(&left_bag).unwrap().channels().into_iter().map(|c| c.topic).collect();
+    topics.sort();
+    assert_eq!(topics, ["/left/camera/color/camera_info", "/left/camera/color/image_raw/compressed", "/left/camera_pose", "/left/ff3d/ground_truth", "/left/livox/lidar", "/left/tf_static"]);
 }

@@ -15,7 +15,7 @@ use crate::mapping::{to_base, BaseDetection};
 use crate::msgs::{CameraInfo, CompressedImage, Image, PointCloud2, PoseStamped, TFMessage};
 use crate::nbv::planner::{plan, NbvParams, NbvResult, Robot};
 use crate::nbv::ur5::{self, JointLimits};
-use crate::params::Params;
+use crate::params::{InputTopics, Params};
 use crate::sensor::camera::CameraModel;
 use crate::sensor::colorize::{transform_points, ColorizeParams, ColorizeStats, Colorizer, ScanWindow};
 use crate::sensor::image::CameraFrame;
@@ -84,6 +84,9 @@ pub struct InputStage {
     sync: ApproxSync<Cloud, Arc<CameraFrame>, Iso>,
     fallback_extrinsic: Iso,
     last_cloud_ns: Option<u64>,
+    /// The topics read and named in the counters: [`Params::input_topics`], or the node's
+    /// remapped ones.
+    pub topics: InputTopics,
     pub counters: InputCounters,
 }
 
@@ -98,6 +101,7 @@ impl InputStage {
             sync: ApproxSync::new(params.sync.slop_s, params.sync.require_pose, params.sync.max_pending as usize),
             fallback_extrinsic,
             last_cloud_ns: None,
+            topics: params.input_topics(),
             counters: InputCounters::default(),
         })
     }
@@ -110,7 +114,7 @@ impl InputStage {
     /// Feeds one message; returns the scans it completed.
     pub fn push(&mut self, input: Input) -> Vec<ScanInput> {
         self.counters.messages += 1;
-        let topics = self.params.topics.clone();
+        let topics = &self.topics;
         let events = match input {
             Input::TfStatic(m) => {
                 for e in self.tf.add_message(&m) {
@@ -155,12 +159,12 @@ impl InputStage {
     /// Feeds one bag message: those on the input topics are decoded and pushed (one that does
     /// not decode is counted under its topic), the rest ignored. Returns the scans completed.
     pub fn push_bag_message(&mut self, msg: &crate::bag::BagMessage) -> Vec<ScanInput> {
-        let topics = &self.params.topics;
+        let topics = &self.topics;
         let topic = msg.channel.topic.as_str();
         let input = if topic == topics.lidar {
             msg.decode::<PointCloud2>().map(Input::Cloud)
-        } else if topic == self.params.image_topic() {
-            match topics.image_transport.as_str() {
+        } else if topic == topics.image {
+            match self.params.topics.image_transport.as_str() {
                 "compressed" => msg.decode::<CompressedImage>().map(Input::CompressedImage),
                 _ => msg.decode::<Image>().map(Input::Image),
             }
@@ -208,7 +212,7 @@ impl InputStage {
             };
             let (received, cloud) = m.cloud.value;
             let Some(camera) = self.camera.clone() else {
-                self.counters.reject(&self.params.topics.lidar, "no CameraInfo received yet");
+                self.counters.reject(&self.topics.lidar, "no CameraInfo received yet");
                 continue;
             };
             let lidar_frame = if cloud.header.frame_id.is_empty() { self.params.frames.lidar.clone() } else { cloud.header.frame_id.clone() };
@@ -240,6 +244,32 @@ pub fn image_transport_hint(channels: &[crate::bag::ChannelInfo], params: &Param
     other.topics.image_transport = if params.topics.image_transport == "compressed" { "raw" } else { "compressed" }.into();
     let found = other.image_topic();
     has(&found).then(|| format!("the bag has no {expected} but has {found}: set topics.image_transport to '{0}' (-p topics.image_transport:={0})", other.topics.image_transport))
+}
+
+/// When a bag made no scan: each input a scan needs that the bag has no message channel for,
+/// with the bag's topics of that type (a topic renamed on the robot, a namespace not set). The
+/// image is left to [`image_transport_hint`] when that applies.
+pub fn missing_inputs(channels: &[crate::bag::ChannelInfo], topics: &InputTopics, params: &Params) -> Vec<String> {
+    use crate::msgs::{canonical_type_name, RosMessage};
+    let image_type = if params.topics.image_transport == "compressed" { CompressedImage::type_name() } else { Image::type_name() };
+    let mut needed = vec![("topics.lidar", &topics.lidar, PointCloud2::type_name()), ("topics.camera_info", &topics.camera_info, CameraInfo::type_name())];
+    if image_transport_hint(channels, params).is_none() {
+        needed.insert(1, ("topics.image", &topics.image, image_type));
+    }
+    if params.sync.require_pose {
+        needed.push(("topics.camera_pose", &topics.camera_pose, PoseStamped::type_name()));
+    }
+    needed
+        .into_iter()
+        .filter(|(_, topic, _)| !channels.iter().any(|c| &c.topic == *topic))
+        .map(|(param, topic, type_name)| {
+            let mut same_type: Vec<&str> = channels.iter().filter(|c| canonical_type_name(&c.type_name) == type_name).map(|c| c.topic.as_str()).collect();
+            same_type.sort_unstable();
+            same_type.dedup();
+            let has = if same_type.is_empty() { format!("it has no {type_name} topic") } else { format!("its {type_name} topics: {}", same_type.join(", ")) };
+            format!("the bag has no {topic} ({param}); {has}")
+        })
+        .collect()
 }
 
 /// Milliseconds per stage of one scan.
@@ -364,6 +394,8 @@ pub struct Perception {
     pub classes: Vec<String>,
     /// Scans from one camera pose waiting for their detection (`detect.accumulate_scans`).
     window: Option<OpenWindow>,
+    /// The topics a scan's decode and colouring errors are named by (as [`InputStage::topics`]).
+    pub topics: InputTopics,
 }
 
 /// Consecutive scans from one camera pose, detected together.
@@ -430,6 +462,7 @@ impl Perception {
             scans: 0,
             classes: weights.config.classes.clone(),
             window: None,
+            topics: params.input_topics(),
         })
     }
 
@@ -476,11 +509,11 @@ impl Perception {
         let mut times = StageTimes::default();
         let stamp = scan.cloud.header.stamp;
         let t = Instant::now();
-        let image = scan.image.decode((scan.camera.width, scan.camera.height)).map_err(|e| format!("{}: {e}", self.params.image_topic()))?;
-        let (points, cloud_stats) = read_points(&scan.cloud).map_err(|e| format!("{}: {e}", self.params.topics.lidar))?;
+        let image = scan.image.decode((scan.camera.width, scan.camera.height)).map_err(|e| format!("{}: {e}", self.topics.image))?;
+        let (points, cloud_stats) = read_points(&scan.cloud).map_err(|e| format!("{}: {e}", self.topics.lidar))?;
         times.decode = ms(t);
         let t = Instant::now();
-        let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.params.image_topic()))?;
+        let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.topics.image))?;
         times.colorize = ms(t);
         self.scans += 1;
 

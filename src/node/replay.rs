@@ -27,6 +27,10 @@ pub struct ReplayReport {
     /// transport (`topics.image_transport`): what to set.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub image_transport_hint: Option<String>,
+    /// Set when no scan was made: each input the bag has no topic for, with the bag's topics
+    /// of its type.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub missing_inputs: Vec<String>,
     pub messages_in: u64,
     pub messages_out: u64,
     pub scans: u64,
@@ -120,6 +124,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let mut truth: Option<FruitArray> = None;
     let mut last_log_ns = 0u64;
     // The topics replay writes itself but /diagnostics, which many nodes share.
+    let ground_truth_topic = resolve(&topics.ground_truth);
     let own_topics: Vec<String> = [&topics.detections, &topics.colored_points, &topics.fruits, &topics.markers, &topics.nbv_goal, &topics.nbv].iter().map(|t| resolve(t)).collect();
 
     // One output of the pipeline: a scan's, or the last window's (`Perception::flush`).
@@ -215,7 +220,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
             }
         }
         let topic = ch.topic.as_str();
-        if topic == topics.ground_truth {
+        if topic == ground_truth_topic {
             match msg.decode::<FruitArray>() {
                 Ok(t) => truth = Some(t),
                 Err(e) => inputs.counters.reject(topic, e),
@@ -242,6 +247,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     });
     if report.scans == 0 {
         report.image_transport_hint = super::core::image_transport_hint(&reader.channels(), params);
+        report.missing_inputs = super::core::missing_inputs(&reader.channels(), &inputs.topics, params);
     }
     report.messages_out = writer.message_count();
     writer.finish()?;

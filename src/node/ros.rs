@@ -333,18 +333,27 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
 
     let t = &params.topics;
     let sensor = sensor_qos(&params);
-    let sub_cloud = subscription::<msgs::PointCloud2>(&mut node, &topic(&t.lidar), sensor.clone())?;
-    // image_transport's: the base topic resolved and remapped, then its transport's suffix
-    // (which a remap of the whole name may move too).
-    let image_topic = match t.image_transport.as_str() {
-        "compressed" => remap(format!("{}/compressed", topic(&t.image))),
-        _ => topic(&t.image),
+    // The input topics as subscribed: resolved, then remapped; image_transport's base topic
+    // resolved and remapped, then its transport's suffix (which a remap of the whole name may
+    // move too). The failure counters and log lines name these.
+    let input_topics = crate::params::InputTopics {
+        lidar: topic(&t.lidar),
+        image: match t.image_transport.as_str() {
+            "compressed" => remap(format!("{}/compressed", topic(&t.image))),
+            _ => topic(&t.image),
+        },
+        camera_info: topic(&t.camera_info),
+        camera_pose: topic(&t.camera_pose),
+        tf_static: topic(&t.tf_static),
     };
-    let sub_image = (t.image_transport == "raw").then(|| subscription::<msgs::Image>(&mut node, &image_topic, sensor.clone())).transpose()?;
-    let sub_compressed = (t.image_transport == "compressed").then(|| subscription::<msgs::CompressedImage>(&mut node, &image_topic, sensor.clone())).transpose()?;
-    let sub_info = subscription::<msgs::CameraInfo>(&mut node, &topic(&t.camera_info), sensor.clone())?;
-    let sub_pose = subscription::<msgs::PoseStamped>(&mut node, &topic(&t.camera_pose), sensor.clone())?;
-    let sub_tf = subscription::<msgs::TFMessage>(&mut node, &topic(&t.tf_static), tf_static_qos())?;
+    inputs.topics = input_topics.clone();
+    perception.topics = input_topics.clone();
+    let sub_cloud = subscription::<msgs::PointCloud2>(&mut node, &input_topics.lidar, sensor.clone())?;
+    let sub_image = (t.image_transport == "raw").then(|| subscription::<msgs::Image>(&mut node, &input_topics.image, sensor.clone())).transpose()?;
+    let sub_compressed = (t.image_transport == "compressed").then(|| subscription::<msgs::CompressedImage>(&mut node, &input_topics.image, sensor.clone())).transpose()?;
+    let sub_info = subscription::<msgs::CameraInfo>(&mut node, &input_topics.camera_info, sensor.clone())?;
+    let sub_pose = subscription::<msgs::PoseStamped>(&mut node, &input_topics.camera_pose, sensor.clone())?;
+    let sub_tf = subscription::<msgs::TFMessage>(&mut node, &input_topics.tf_static, tf_static_qos())?;
     let out_qos = reliable_qos(10);
     let pub_det = publisher::<msgs::Detection3DArray>(&mut node, &topic(&t.detections), out_qos.clone())?;
     let pub_fruits = publisher::<msgs::FruitArray>(&mut node, &topic(&t.fruits), out_qos.clone())?;
@@ -362,11 +371,11 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         if mapping == ros2_client::ServiceMapping::Cyclone { "rmw_cyclonedds_cpp's mapping" } else { "the enhanced mapping (rmw_fastrtps_cpp's)" },
         params.detect.weights,
         perception.executor_line,
-        topic(&t.lidar),
-        image_topic,
-        topic(&t.camera_info),
-        topic(&t.camera_pose),
-        topic(&t.tf_static)
+        input_topics.lidar,
+        input_topics.image,
+        input_topics.camera_info,
+        input_topics.camera_pose,
+        input_topics.tf_static
     ));
     if let Some(r) = rmw.as_deref().filter(|r| r.contains("zenoh")) {
         console.warn(&format!("RMW_IMPLEMENTATION={r}: ff3d speaks DDS only (ros2-client); nodes on Zenoh do not see its topics or services"));
@@ -505,16 +514,16 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             }
             None => {}
         };
-        take(sub_cloud.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Cloud(m))), &t.lidar, &mut inputs);
+        take(sub_cloud.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Cloud(m))), &input_topics.lidar, &mut inputs);
         if let Some(sub) = &sub_image {
-            take(sub.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Image(m))), &image_topic, &mut inputs);
+            take(sub.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Image(m))), &input_topics.image, &mut inputs);
         }
         if let Some(sub) = &sub_compressed {
-            take(sub.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CompressedImage(m))), &image_topic, &mut inputs);
+            take(sub.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CompressedImage(m))), &input_topics.image, &mut inputs);
         }
-        take(sub_info.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CameraInfo(m))), &t.camera_info, &mut inputs);
-        take(sub_pose.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Pose(m))), &t.camera_pose, &mut inputs);
-        take(sub_tf.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::TfStatic(m))), &t.tf_static, &mut inputs);
+        take(sub_info.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CameraInfo(m))), &input_topics.camera_info, &mut inputs);
+        take(sub_pose.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Pose(m))), &input_topics.camera_pose, &mut inputs);
+        take(sub_tf.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::TfStatic(m))), &input_topics.tf_static, &mut inputs);
         let (answered, errors) = parameter_services.serve(&node);
         got |= answered > 0 || !errors.is_empty();
         parameter_requests_failed += errors.len() as u64;

@@ -50,19 +50,20 @@ pub fn truth_message(view: &View, frame: &str) -> FruitArray {
 /// Writes a camera image as `topics.image_transport` says: an rgb8 Image on `topics.image`, or
 /// a JPEG CompressedImage on `topics.image/compressed`.
 pub fn write_camera_image(w: &mut BagWriter, params: &Params, log_time_ns: u64, image: &RgbImage, header: Header) -> Result<(), BagError> {
+    let topic = params.image_topic();
     match params.topics.image_transport.as_str() {
         "compressed" => {
-            let topic = params.image_topic();
             let msg = image.to_jpeg_msg(header).map_err(|e| BagError::Encode { topic: topic.clone(), reason: e.to_string() })?;
             w.write(&topic, QosKind::SensorData, log_time_ns, &msg)
         }
-        _ => w.write(&params.topics.image, QosKind::SensorData, log_time_ns, &image.to_msg(header)),
+        _ => w.write(&topic, QosKind::SensorData, log_time_ns, &image.to_msg(header)),
     }
 }
 
-/// Writes a session's views as a bag with the robot's topics (names from `params`).
+/// Writes a session's views as a bag with the robot's topics (names from `params`, resolved as
+/// the node resolves them).
 pub fn write_bag(session: &Session, views: &[View], params: &Params, path: &Path) -> Result<u64, BagError> {
-    let topics = &params.topics;
+    let topics = params.input_topics();
     let frames = &params.frames;
     let mut w = BagWriter::create(path)?;
     let tf = TFMessage {
@@ -83,7 +84,7 @@ pub fn write_bag(session: &Session, views: &[View], params: &Params, path: &Path
         w.write(&topics.camera_pose, QosKind::Reliable, t + 2_500_000, &pose)?;
         let cloud = build_cloud(Header::new(stamp, &frames.lidar), &view.lidar.points, Some(&view.lidar.intensity), None);
         w.write(&topics.lidar, QosKind::SensorData, t + 3_000_000, &cloud)?;
-        w.write(&topics.ground_truth, QosKind::Reliable, t + 3_500_000, &truth_message(view, &frames.base))?;
+        w.write(&params.resolve_topic(&params.topics.ground_truth), QosKind::Reliable, t + 3_500_000, &truth_message(view, &frames.base))?;
     }
     let n = w.message_count();
     w.finish()?;
