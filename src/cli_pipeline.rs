@@ -165,10 +165,11 @@ pub fn trial_cmd(run: &TrialRun<'_>, scene: Option<&Path>, png: Option<&Path>, p
             })
             .collect();
         let coverage = (coverage_views > 0).then(|| serde_json::json!({ "views": coverage_views, "seeable_fraction": seeable_fraction, "seeable_in_views_fraction": seeable_in_views_fraction, "scenes": coverage }));
-        println!("{}", serde_json::json!({ "detector": detector_name, "trials": trials, "apples": apples, "views": views, "scans_per_view": scans_per_view, "seed": seed, "mean": summary, "results": results, "coverage": coverage, "png": chart.is_ok().then(|| png.display().to_string()) }));
+        println!("{}", serde_json::json!({ "detector": detector_name, "trials": trials, "apples": apples, "views": views, "scans_per_view": scans_per_view, "seed": seed, "image_transport": params.topics.image_transport, "mean": summary, "results": results, "coverage": coverage, "png": chart.is_ok().then(|| png.display().to_string()) }));
         return Ok(());
     }
-    println!("{trials} trials, {apples} apples, {views} views of {scans_per_view} scan(s), detector {detector_name}, seeds {seed}..{}", seed + trials as u64);
+    let transport = if params.topics.image_transport == "compressed" { ", camera images through JPEG at quality 95 (topics.image_transport: compressed)" } else { "" };
+    println!("{trials} trials, {apples} apples, {views} views of {scans_per_view} scan(s), detector {detector_name}, seeds {seed}..{}{transport}", seed + trials as u64);
     let mut header = format!("{:>5}", "trial");
     for p in &planners {
         header += &format!(" | {:>8} {:>8} {:>6}", format!("{} pos", p.name()), "diam", "found");

@@ -330,6 +330,14 @@ fn a_bag_with_jpeg_images_replays_about_as_the_raw_one() {
     assert!((jpeg.detections as f64 - raw.detections as f64).abs() <= 0.2 * raw.detections as f64 + 1.0, "{} detections from JPEG, {} from raw", jpeg.detections, raw.detections);
     eprintln!("raw: {} detections, {} of {} found; JPEG: {} detections, {} found", raw.detections, r.found, r.apples, jpeg.detections, j.found);
 
+    // Trials and training sets colour through the same JPEG round trip (`delivered_image`):
+    // close to the render, not equal to it; the raw transport is the render itself.
+    let render = &views[0].render.image;
+    let through_jpeg = ff3d::sim::output::delivered_image(render, &jpeg_params).unwrap();
+    let mean_abs = through_jpeg.data.iter().zip(&render.data).map(|(a, b)| a.abs_diff(*b) as f64).sum::<f64>() / render.data.len() as f64;
+    assert!(through_jpeg.data != render.data && mean_abs < 3.0, "mean absolute difference {mean_abs}");
+    assert!(matches!(ff3d::sim::output::delivered_image(render, &raw_params).unwrap(), std::borrow::Cow::Borrowed(_)));
+
     // Relative names are written as the node resolves them, under its namespace.
     let mut left = jpeg_params.clone();
     left.node.namespace = "/left".into();

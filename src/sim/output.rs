@@ -93,8 +93,20 @@ pub fn write_bag(session: &Session, views: &[View], params: &Params, path: &Path
 
 /// Colours a view's Lidar points the way the robot does: with the published extrinsic.
 pub fn colorize_view(session: &Session, view: &View, params: &Params) -> (ColoredPoints, ColorizeStats) {
-    colorize(&view.lidar.points, &session.t_camera_lidar_published, &session.camera, &view.render.image, &params.colorize.to_colorize())
+    let image = delivered_image(&view.render.image, params).expect("a simulated image encodes as JPEG and decodes back");
+    colorize(&view.lidar.points, &session.t_camera_lidar_published, &session.camera, &image, &params.colorize.to_colorize())
         .expect("the simulated image matches its camera")
+}
+
+/// A rendered camera image as the node receives it: the render itself, or with
+/// `topics.image_transport: compressed` the render through JPEG at quality 95 (what `ff3d sim`
+/// records) and back, so trials and training sets see the compression the robot's images have.
+pub fn delivered_image<'a>(image: &'a RgbImage, params: &Params) -> Result<std::borrow::Cow<'a, RgbImage>, crate::sensor::image::ImageError> {
+    if params.topics.image_transport != "compressed" {
+        return Ok(std::borrow::Cow::Borrowed(image));
+    }
+    let msg = image.to_jpeg_msg(Header::default())?;
+    crate::sensor::image::decode_compressed(&msg, Some((image.width, image.height))).map(std::borrow::Cow::Owned)
 }
 
 /// Points this near a fruit's sphere count as the fruit's own in the occlusion estimate
