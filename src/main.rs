@@ -933,6 +933,8 @@ fn dataset_cmd(seeds: &str, views: usize, apple_views: usize, out: &Path, scene:
         "views_per_seed": views,
         "apple_views_per_seed": apple_views,
         "colorize": params.colorize.record(), // ff3d::params::TRAINING_COLORIZE_KEY
+        // `compressed`: the renders went through JPEG at quality 95 before colouring.
+        "image_transport": params.topics.image_transport,
         "sim_config": config,
         "scans": index,
     });
