@@ -1,6 +1,6 @@
 """What the sessions' table.py scripts share: loading trial JSONs by scene and printing the
 README's table rows (mean ± standard error over the scenes, and paired differences)."""
-import json, math, os
+import collections, json, math, os
 
 FIGURES = ("centre_error_mm", "diameter_error_mm", "found_fraction", "false_positives")
 
@@ -38,3 +38,12 @@ def paired(label, planner, a, b):
 
 def files(directory, pattern, seeds):
     return [os.path.join(directory, pattern.format(seed=s)) for s in seeds]
+
+def fates(paths, seeds):
+    """The apples' fates (found, unconfirmed, ...) counted over the given scenes of the runs."""
+    c = collections.Counter()
+    for p in paths:
+        for r in json.load(open(p))["results"]:
+            if r["seed"] in seeds:
+                c.update(x["fate"] for x in r["apple_outcomes"])
+    return dict(sorted(c.items()))

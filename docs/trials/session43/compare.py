@@ -5,11 +5,11 @@ fates in each.
 
     python3 docs/trials/session43/compare.py
 """
-import collections, glob, json, os, sys
+import glob, os, sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
-from trialtable import load, paired, row  # noqa: E402
+from trialtable import fates, load, paired, row  # noqa: E402
 
 one = sorted(p for p in glob.glob(os.path.join(HERE, "nbv_s*_scans10_gs1.json")) if os.path.getsize(p))
 two = [os.path.join(HERE, "..", "session35", f"nbv_s{s}_scans10.json") for s in (7000, 8000)]
@@ -20,14 +20,6 @@ print("| --- | --- | --- | --- | --- | --- | --- |")
 row("one pass (`detect.grid_shifts` 1)", "NBV", a)
 row("two passes (default; session 35)", "NBV", b)
 paired("one − two, paired", "NBV", a, b)
-
-def fates(paths, seeds):
-    c = collections.Counter()
-    for p in paths:
-        for r in json.load(open(p))["results"]:
-            if r["seed"] in seeds:
-                c.update(x["fate"] for x in r["apple_outcomes"])
-    return dict(c)
 
 print("fates, one pass:", fates(one, set(a)))
 print("fates, two passes:", fates(two, set(a)))
