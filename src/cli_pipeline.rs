@@ -469,7 +469,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     }
     if totals.is_empty() {
         let channels = ff3d::bag::BagReader::open(bag)?.channels();
-        let hints: Vec<String> = ff3d::node::core::image_transport_hint(&channels, params).into_iter().chain(ff3d::node::core::missing_inputs(&channels, &params.input_topics(), params)).collect();
+        let hints: Vec<String> = ff3d::node::core::image_transport_hint(&channels, params).into_iter().chain(ff3d::node::core::missing_inputs(&channels, &t, params)).collect();
         let hint = if hints.is_empty() { String::new() } else { format!(" ({})", hints.join("; ")) };
         bail!("{}: no synchronized scan to time{hint}", bag.display());
     }

@@ -143,8 +143,9 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
         *report.rejected.entry(reason.clone()).or_default() += n;
     }
     if report.clouds_colored == 0 {
-        report.image_transport_hint = crate::node::core::image_transport_hint(&reader.channels(), params);
-        report.missing_inputs = crate::node::core::missing_inputs(&reader.channels(), &inputs.topics, params);
+        let channels = reader.channels();
+        report.image_transport_hint = crate::node::core::image_transport_hint(&channels, params);
+        report.missing_inputs = crate::node::core::missing_inputs(&channels, &inputs.topics, params);
     }
     report.messages_out = writer.message_count();
     writer.finish()?;

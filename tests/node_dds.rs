@@ -165,6 +165,15 @@ struct Sensors {
     tf: ros2_client::Publisher<TFMessage>,
 }
 
+/// Gives the node time to discover the peer, then sends the camera's intrinsics and extrinsic
+/// (the latched /tf_static) ahead of the scans.
+fn discover_then_send_camera(info: &ros2_client::Publisher<CameraInfo>, tf: &ros2_client::Publisher<TFMessage>, d: &common::Demo) {
+    std::thread::sleep(Duration::from_secs(3));
+    info.publish(d.info.clone()).unwrap();
+    tf.publish(d.tf.clone()).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+}
+
 impl Sensors {
     fn new(peer: &mut Peer) -> Sensors {
         let qos = input_qos();
@@ -669,10 +678,7 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
         let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
         let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
         let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
-        std::thread::sleep(Duration::from_secs(3));
-        p_info.publish(d.info.clone()).unwrap();
-        p_tf.publish(d.tf.clone()).unwrap();
-        std::thread::sleep(Duration::from_millis(500));
+        discover_then_send_camera(&p_info, &p_tf, &d);
         let mut dets = Vec::new();
         let mut awaiting = 0.0f64;
         let mut watch = |mut until: Instant, dets: &mut Vec<serde_json::Value>| {
@@ -755,10 +761,7 @@ fn compressed_images_over_dds_give_the_raw_images_detections() {
     let p_png = peer.publisher::<CompressedImage>("/camera/color/image_raw/compressed", input_qos());
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
-    std::thread::sleep(Duration::from_secs(3));
-    p_info.publish(d.info.clone()).unwrap();
-    p_tf.publish(d.tf.clone()).unwrap();
-    std::thread::sleep(Duration::from_millis(500));
+    discover_then_send_camera(&p_info, &p_tf, &d);
     let send = |png: CompressedImage, t: Time| {
         p_pose.publish(restamp(pose.clone(), |m| &mut m.header, t)).unwrap();
         p_png.publish(restamp(png, |m| &mut m.header, t)).unwrap();

@@ -246,8 +246,9 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         score_map(&truth, perception.world.map.confirmed())
     });
     if report.scans == 0 {
-        report.image_transport_hint = super::core::image_transport_hint(&reader.channels(), params);
-        report.missing_inputs = super::core::missing_inputs(&reader.channels(), &inputs.topics, params);
+        let channels = reader.channels();
+        report.image_transport_hint = super::core::image_transport_hint(&channels, params);
+        report.missing_inputs = super::core::missing_inputs(&channels, &inputs.topics, params);
     }
     report.messages_out = writer.message_count();
     writer.finish()?;
