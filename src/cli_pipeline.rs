@@ -452,14 +452,12 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 encode_ms.push(te.elapsed().as_secs_f64() * 1e3);
                 totals.push(started.elapsed().as_secs_f64() * 1e3);
                 stages.push(out.times);
-                // Baseline: the node's detector (its executor) alone on the same coloured
-                // points, through the same input stage (grid reach, thinning). The output does
-                // not carry the hidden returns a `hidden_points_rgb` model also takes.
-                let xyz: Vec<[f32; 3]> = match scan.pose {
-                    Some(p) if out.colored_frame == params.frames.base => ff3d::sensor::colorize::transform_points(&out.colored_xyz, &p.inverse()),
-                    _ => out.colored_xyz.clone(),
-                };
-                let colored = ff3d::sensor::colorize::ColoredPoints { xyz, rgb: out.colored_rgb.clone(), source_index: Vec::new(), hidden_xyz: Vec::new() };
+                // Baseline: the node's detector (its executor) alone on the scan's detector
+                // input, through the same input stage (grid reach, thinning): the scan coloured
+                // again here, so a `hidden_points_rgb` model gets its hidden returns too.
+                let image = scan.image.decode((scan.camera.width, scan.camera.height))?;
+                let (points, _) = ff3d::sensor::pointcloud::read_points(&scan.cloud)?;
+                let (colored, _) = ff3d::sensor::colorize::colorize(&points.xyz, &scan.extrinsic, &scan.camera, &image, &params.colorize.to_colorize())?;
                 let td = Instant::now();
                 let input = ff3d::infer::detector_input(&colored, perception.detector.config(), params.detect.max_points as usize);
                 std::hint::black_box(perception.detector.detect(&input.xyz, &input.rgb, &params.detect.to_detect())?);
