@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Session 47: NBV, ten scans a pose, threshold 5, with the detector fine-tuned on arc and apple
 views with the hidden returns (`runs/ff3d_hidden_apple.safetensors`, not shipped) against
-session 35's run of the shipped detector on the same scenes; and the apples' fates in each.
+session 35's run of the shipped detector on the same scenes, the same model with
+`detect.score_threshold` 0.1 (`_score010`); and the apples' fates in each.
 
     python3 docs/trials/session47/compare.py
 """
@@ -20,5 +21,12 @@ print("| --- | --- | --- | --- | --- | --- | --- |")
 row("fine-tuned with hidden returns, arc + apple views", "NBV", a)
 row("shipped (session 35)", "NBV", b)
 paired("fine-tuned − shipped, paired", "NBV", a, b)
+low = sorted(p for p in glob.glob(os.path.join(HERE, "nbv_s*_scans10_hidden_apple_score010.json")) if os.path.getsize(p))
+c = load(low)
+if c:
+    row("the same, `detect.score_threshold` 0.1", "NBV", c)
+    paired("the same at 0.1 − shipped, paired", "NBV", c, b)
 print("fates, fine-tuned:", fates(tuned, set(a)))
+if c:
+    print("fates, fine-tuned at 0.1:", fates(low, set(c)))
 print("fates, shipped:", fates(shipped, set(a)))
