@@ -8,7 +8,7 @@ same threshold where session 47 ran it; and the apples' fates in each.
 
     python3 docs/trials/session48/compare.py
 """
-import glob, os, sys
+import collections, glob, json, os, sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)
@@ -43,6 +43,28 @@ for path in sorted(glob.glob(os.path.join(HERE, "nbv_s7000_scans10_hidden_fresh_
         row(f"shipped, `{tag[1:]}` (session 47)", "NBV", ship_same)
         paired(f"from scratch `{tag[1:]}` − shipped `{tag[1:]}`, paired", "NBV", other, ship_same)
     print(f"fates, from scratch `{tag[1:]}`:", fates(runs(HERE, "_hidden_fresh" + tag), set(other)))
+def outcomes(paths):
+    """(scene, apple id) -> fate."""
+    return {(r["seed"], a["id"]): a["fate"] for p in paths for r in json.load(open(p))["results"] for a in r["apple_outcomes"]}
+
+def apple_by_apple(label, a_paths, b_paths):
+    a, b = outcomes(a_paths), outcomes(b_paths)
+    common = set(a) & set(b)
+    gained = collections.Counter(b[k] for k in common if a[k] == "found" and b[k] != "found")
+    lost = collections.Counter(a[k] for k in common if b[k] == "found" and a[k] != "found")
+    print(f"{label}: finds {sum(gained.values())} the other missed (their fate there {dict(sorted(gained.items()))}), "
+          f"misses {sum(lost.values())} the other found (fate here {dict(sorted(lost.items()))})")
+
+apple_by_apple("from scratch vs shipped", fresh_paths, shipped_paths)
+apple_by_apple("from scratch vs session 47's fine-tune", fresh_paths, finetuned_paths)
+# The apples none of the three detectors found, and how hidden they were at best.
+runs3 = [outcomes(x) for x in (fresh_paths, shipped_paths, finetuned_paths)]
+best = {(r["seed"], a["id"]): (a["least_occlusion"], a["max_lidar_points"]) for p in shipped_paths for r in json.load(open(p))["results"] for a in r["apple_outcomes"]}
+common = set.intersection(*(set(o) for o in runs3))
+missed_by_all = sorted(k for k in common if all(o[k] != "found" for o in runs3))
+print(f"found by at least one of the three: {len(common) - len(missed_by_all)} of {len(common)}; missed by all: {len(missed_by_all)}, "
+      f"of them {sum(1 for k in missed_by_all if best[k][0] >= 0.95)} at least 95 % hidden from the camera in every scan of the shipped run "
+      f"and {sum(1 for k in missed_by_all if best[k][1] < 30)} with fewer than 30 Lidar returns in any scan")
 print("fates, from scratch:", fates(fresh_paths, set(fresh)))
 print("fates, shipped:", fates(shipped_paths, set(fresh)))
 print("fates, session 47's fine-tune:", fates(finetuned_paths, set(fresh)))
