@@ -11,7 +11,7 @@ W=${W:-runs/ff3d_hidden_apple.safetensors}
 TAG=${TAG:-hidden_apple}
 # EXTRA: more -p overrides, e.g. EXTRA="-p detect.score_threshold:=0.1" TAG=hidden_apple_score010
 EXTRA=${EXTRA:-}
-OUT=docs/trials/session47
+OUT=${OUT:-docs/trials/session47}
 run() { # first seed
   "$BIN" trial --trials 15 --seed "$1" --scans-per-view 10 -p map.min_observations:=5 -p detect.weights:="$W" $EXTRA --planners nbv --json \
     > "$OUT/nbv_s$1_scans10_$TAG.json" 2> "$OUT/nbv_s$1_scans10_$TAG.log"
