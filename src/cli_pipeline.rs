@@ -412,6 +412,8 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
     let mut encode_ms: Vec<f64> = Vec::new();
     let mut detect_only: Vec<f64> = Vec::new();
+    // The baseline's own colouring, with the node's parameters.
+    let (mut colorizer, colorize_params) = (ff3d::sensor::colorize::Colorizer::default(), params.colorize.to_colorize());
     for _ in 0..passes.max(1) {
         // A fresh node per pass: the map and obstacles start empty, as on the robot.
         let mut perception = Perception::new(params)?;
@@ -455,9 +457,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 // Baseline: the node's detector (its executor) alone on the scan's detector
                 // input, through the same input stage (grid reach, thinning): the scan coloured
                 // again here, so a `hidden_points_rgb` model gets its hidden returns too.
-                let image = scan.image.decode((scan.camera.width, scan.camera.height))?;
-                let (points, _) = ff3d::sensor::pointcloud::read_points(&scan.cloud)?;
-                let (colored, _) = ff3d::sensor::colorize::colorize(&points.xyz, &scan.extrinsic, &scan.camera, &image, &params.colorize.to_colorize())?;
+                let colored = scan.colour(&mut colorizer, &colorize_params).map_err(|e| anyhow::anyhow!("{}: {e}", e.topic(&t)))?.colored;
                 let td = Instant::now();
                 let input = ff3d::infer::detector_input(&colored, perception.detector.config(), params.detect.max_points as usize);
                 std::hint::black_box(perception.detector.detect(&input.xyz, &input.rgb, &params.detect.to_detect())?);

@@ -9,7 +9,7 @@ use crate::msgs::Header;
 use crate::node::core::{InputStage, ScanInput};
 use crate::params::Params;
 use crate::sensor::colorize::{transform_points, ColorizeStats};
-use crate::sensor::pointcloud::{build_cloud, read_points};
+use crate::sensor::pointcloud::build_cloud;
 use crate::sensor::sync::SyncStats;
 
 /// What a colorize run did, for the summary table and `--json`.
@@ -73,28 +73,15 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     let mut colorizer = crate::sensor::colorize::Colorizer::default();
     let mut handle = |scans: Vec<ScanInput>, log_ns: u64, report: &mut ColorizeReport, writer: &mut BagWriter| -> Result<(), BagError> {
         for scan in scans {
-            let image = match scan.image.decode((scan.camera.width, scan.camera.height)) {
-                Ok(i) => i,
-                Err(e) => {
-                    report.reject(&input_topics.image, e);
-                    continue;
-                }
-            };
-            let (points, cloud_stats) = match read_points(&scan.cloud) {
-                Ok(p) => p,
-                Err(e) => {
-                    report.reject(&input_topics.lidar, e);
-                    continue;
-                }
-            };
-            report.non_finite_points += cloud_stats.non_finite as u64;
-            let (colored, stats) = match colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &colorize_params) {
+            let scan_points = match scan.colour(&mut colorizer, &colorize_params) {
                 Ok(c) => c,
                 Err(e) => {
-                    report.reject(&input_topics.image, e);
+                    report.reject(e.topic(&input_topics), e);
                     continue;
                 }
             };
+            report.non_finite_points += scan_points.cloud_stats.non_finite as u64;
+            let (colored, stats) = (scan_points.colored, scan_points.colorize_stats);
             report.points.input += stats.input;
             report.points.colored += stats.colored;
             report.points.behind += stats.behind;

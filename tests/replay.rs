@@ -78,6 +78,13 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     let mut short = cloud0.clone();
     short.data.truncate(1000);
     scan(&mut w, short, image0.clone(), pose0.clone(), &mut t);
+    // An image in an encoding ff3d does not read, and one narrower than its CameraInfo.
+    let mut yuv = image0.clone();
+    yuv.encoding = "yuv422".into();
+    scan(&mut w, cloud0.clone(), yuv, pose0.clone(), &mut t);
+    let mut narrow = image0.clone();
+    narrow.width /= 2;
+    scan(&mut w, cloud0.clone(), narrow, pose0.clone(), &mut t);
     let mut empty = cloud0.clone();
     (empty.width, empty.row_step) = (0, 0);
     empty.data.clear();
@@ -100,14 +107,30 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     assert_eq!(r["non_finite_points"], 100, "{r}");
     let far = r["points_outside_detector_grid"].as_u64().unwrap();
     assert!(far > 1000, "the far cloud's coloured points: {r}");
+    // Each failed scan is counted under the input at fault.
     let failed = r["failed_scans"].as_object().unwrap();
-    assert!(failed.keys().any(|k| k.contains("PointCloud2 data has 1000 bytes")), "{r}");
+    let (w_px, h_px) = (images[0].width, images[0].height);
+    let narrow = format!("/camera/color/image_raw: image is {}x{h_px} but CameraInfo says {w_px}x{h_px}", w_px / 2);
+    let failures = |keys: Vec<&String>| {
+        let has = |prefix: &str| keys.iter().any(|k| k.starts_with(prefix));
+        assert!(has("/livox/lidar: PointCloud2 data has 1000 bytes"), "{keys:?}");
+        assert!(has("/camera/color/image_raw: image encoding 'yuv422' is not supported"), "{keys:?}");
+        assert!(has(&narrow), "{keys:?}");
+    };
+    failures(failed.keys().collect());
     let rejected = r["inputs"]["rejected"].as_object().unwrap();
     assert!(rejected.keys().any(|k| k.starts_with("/camera_pose")), "{r}");
     let per_scan: Vec<u64> = r["detections_per_scan"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
     assert_eq!(per_scan[1], 0, "the empty cloud gives no detections");
     assert!(per_scan[0] > 0 && per_scan[3] > 0 && per_scan[4] > 0, "{per_scan:?}");
     assert_eq!(per_scan[5], 0, "nothing detected 100 km away: {per_scan:?}");
+
+    // `colorize` counts the same scans, under the same inputs, and colours the rest.
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).args(["colorize", bag.to_str().unwrap(), "--out", dir.join("colorize_extreme_out.mcap").to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(o.status.success(), "ff3d colorize: {}", String::from_utf8_lossy(&o.stderr));
+    let c: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(c["clouds_colored"], 6, "{c}");
+    failures(c["rejected"].as_object().unwrap().keys().collect());
 
     // A bag cut mid-chunk: what was read is processed and the damage reported.
     let bytes = std::fs::read(DEMO).unwrap();

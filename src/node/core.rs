@@ -17,9 +17,9 @@ use crate::nbv::planner::{plan, NbvParams, NbvResult, Robot};
 use crate::nbv::ur5::{self, JointLimits};
 use crate::params::{InputTopics, Params};
 use crate::sensor::camera::CameraModel;
-use crate::sensor::colorize::{transform_points, ColorizeParams, ColorizeStats, Colorizer, ScanWindow};
-use crate::sensor::image::CameraFrame;
-use crate::sensor::pointcloud::read_points;
+use crate::sensor::colorize::{transform_points, ColorizeError, ColorizeParams, ColorizeStats, Colorizer, ScanWindow};
+use crate::sensor::image::{CameraFrame, ImageError};
+use crate::sensor::pointcloud::{read_points, CloudError, CloudStats};
 use crate::sensor::sync::{ApproxSync, DropReason, SyncEvent, SyncStats};
 
 /// One input message, decoded.
@@ -47,6 +47,58 @@ pub struct ScanInput {
     pub extrinsic_from_params: bool,
     /// When the cloud arrived (latency is measured from here).
     pub received: Instant,
+}
+
+/// A scan's cloud read and coloured from its image: what every consumer of scans (the
+/// node, `colorize`, `bench node`) starts from.
+#[derive(Debug, Clone)]
+pub struct ColouredScan {
+    /// Every finite return, Lidar frame.
+    pub lidar: Vec<[f32; 3]>,
+    /// The returns the camera saw, coloured, camera frame (plus those it could not see).
+    pub colored: crate::sensor::colorize::ColoredPoints,
+    pub cloud_stats: CloudStats,
+    pub colorize_stats: ColorizeStats,
+    /// Decoding the image and reading the cloud, ms.
+    pub decode_ms: f64,
+    pub colorize_ms: f64,
+}
+
+/// Why a scan could not be coloured; [`ScanError::topic`] names the input at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum ScanError {
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    #[error(transparent)]
+    Cloud(#[from] CloudError),
+    /// The image does not match its CameraInfo, or the colouring parameters are invalid.
+    #[error(transparent)]
+    Colorize(#[from] ColorizeError),
+}
+
+impl ScanError {
+    /// The input topic at fault: the cloud's for a cloud that cannot be read, the image's
+    /// otherwise.
+    pub fn topic<'a>(&self, topics: &'a InputTopics) -> &'a str {
+        match self {
+            ScanError::Cloud(_) => &topics.lidar,
+            ScanError::Image(_) | ScanError::Colorize(_) => &topics.image,
+        }
+    }
+}
+
+impl ScanInput {
+    /// Decodes the image, reads the cloud and colours it with `colorizer` (whose buffers are
+    /// reused between scans).
+    pub fn colour(&self, colorizer: &mut Colorizer, params: &ColorizeParams) -> Result<ColouredScan, ScanError> {
+        let t = Instant::now();
+        let image = self.image.decode((self.camera.width, self.camera.height))?;
+        let (points, cloud_stats) = read_points(&self.cloud)?;
+        let decode_ms = ms(t);
+        let t = Instant::now();
+        let (colored, colorize_stats) = colorizer.run(&points.xyz, &self.extrinsic, &self.camera, &image, params)?;
+        Ok(ColouredScan { lidar: points.xyz, colored, cloud_stats, colorize_stats, decode_ms, colorize_ms: ms(t) })
+    }
 }
 
 /// Counters of everything that did not become a processed scan.
@@ -508,13 +560,9 @@ impl Perception {
     pub fn process(&mut self, scan: &ScanInput) -> Result<ScanOutput, String> {
         let mut times = StageTimes::default();
         let stamp = scan.cloud.header.stamp;
-        let t = Instant::now();
-        let image = scan.image.decode((scan.camera.width, scan.camera.height)).map_err(|e| format!("{}: {e}", self.topics.image))?;
-        let (points, cloud_stats) = read_points(&scan.cloud).map_err(|e| format!("{}: {e}", self.topics.lidar))?;
-        times.decode = ms(t);
-        let t = Instant::now();
-        let (colored, colorize_stats) = self.colorizer.run(&points.xyz, &scan.extrinsic, &scan.camera, &image, &self.colorize).map_err(|e| format!("{}: {e}", self.topics.image))?;
-        times.colorize = ms(t);
+        let ColouredScan { lidar, colored, cloud_stats, colorize_stats, decode_ms, colorize_ms } = scan.colour(&mut self.colorizer, &self.colorize).map_err(|e| format!("{}: {e}", e.topic(&self.topics)))?;
+        times.decode = decode_ms;
+        times.colorize = colorize_ms;
         self.scans += 1;
 
         let mut out = ScanOutput {
@@ -538,7 +586,7 @@ impl Perception {
             }
         }
         let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp, last_joined: Instant::now() });
-        window.scans.add(&points.xyz, colored);
+        window.scans.add(&lidar, colored);
         window.last_stamp = stamp;
         window.last_joined = Instant::now();
         // One output carries one window's detections: a window this scan fills right after
