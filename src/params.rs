@@ -289,7 +289,7 @@ params! {
     }
     refine => RefineParamsYaml {
         enabled: bool = true, "Refine each detection's centre and diameter by fitting a sphere to the Lidar returns through and around it (range-noise likelihood, the detection as prior); needs the Lidar origin from the extrinsic.";
-        range_noise_m: f64 = 0.02, "Lidar range noise, standard deviation (m); 0.02 is the Livox Mid-70's specification and the simulator's.";
+        range_noise_m: f64 = 0.02, "Lidar range noise, standard deviation (m); 0.02 is the Livox Mid-70's specification and the simulator's. Set while running, it applies from the next scan; the returns the map already keeps for each fruit's fit keep the margin (4 x this) they were selected with.";
         centre_prior_m: f64 = 0.01, "The detector's centre scatter per axis, the fit's prior (m).";
         diameter_prior_m: f64 = 0.01, "The detector's diameter scatter, the fit's prior (m).";
         min_red_ratio: f64 = 0.45, "Returns whose colour has R / (R + G) at least this may be the fruit's (red and yellow apples; green leaves are below 0.4); 0 treats every colour alike (green varieties).";
