@@ -403,43 +403,75 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     use ff3d::node::core::{Input, InputStage, Perception};
     let reader = ff3d::bag::BagReader::open(bag)?;
     let mut raw: Vec<(String, Vec<u8>)> = Vec::new();
+    // A damaged bag is timed as far as it reads (as replay processes it).
+    let mut read_error = None;
     for m in reader.messages(&[])? {
-        let m = m?;
-        raw.push((m.channel.topic.clone(), m.data.clone()));
+        match m {
+            Ok(m) => raw.push((m.channel.topic.clone(), m.data.clone())),
+            Err(e) => {
+                read_error = Some(e.to_string());
+                break;
+            }
+        }
     }
     let t = params.input_topics();
+    let decode = |topic: &str, data: &[u8]| -> Result<Option<Input>, ff3d::msgs::CdrError> {
+        Ok(Some(if topic == t.lidar {
+            Input::Cloud(ff3d::msgs::decode(data)?)
+        } else if topic == t.image {
+            match params.topics.image_transport.as_str() {
+                "compressed" => Input::CompressedImage(ff3d::msgs::decode(data)?),
+                _ => Input::Image(ff3d::msgs::decode(data)?),
+            }
+        } else if topic == t.camera_info {
+            Input::CameraInfo(ff3d::msgs::decode(data)?)
+        } else if topic == t.camera_pose {
+            Input::Pose(ff3d::msgs::decode(data)?)
+        } else if topic == t.tf_static {
+            Input::TfStatic(ff3d::msgs::decode(data)?)
+        } else {
+            return Ok(None);
+        }))
+    };
+    // What was not timed, "topic: reason" → count in one pass: messages that do not decode or
+    // that the input stage refused, and scans the pipeline could not process or detect.
+    let (mut rejected, mut failed_scans) = (std::collections::BTreeMap::<String, u64>::new(), std::collections::BTreeMap::<String, u64>::new());
     let mut totals: Vec<f64> = Vec::new();
     let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
     let mut encode_ms: Vec<f64> = Vec::new();
     let mut detect_only: Vec<f64> = Vec::new();
     // The baseline's own colouring, with the node's parameters.
     let (mut colorizer, colorize_params) = (ff3d::sensor::colorize::Colorizer::default(), params.colorize.to_colorize());
-    for _ in 0..passes.max(1) {
+    for pass in 0..passes.max(1) {
         // A fresh node per pass: the map and obstacles start empty, as on the robot.
         let mut perception = Perception::new(params)?;
         let mut inputs = InputStage::new(params)?;
+        let count = |counts: &mut std::collections::BTreeMap<String, u64>, reason: String| {
+            if pass == 0 {
+                *counts.entry(reason).or_default() += 1;
+            }
+        };
         for (topic, data) in &raw {
             let started = Instant::now();
-            let input = if *topic == t.lidar {
-                Input::Cloud(ff3d::msgs::decode(data)?)
-            } else if *topic == t.image {
-                match params.topics.image_transport.as_str() {
-                    "compressed" => Input::CompressedImage(ff3d::msgs::decode(data)?),
-                    _ => Input::Image(ff3d::msgs::decode(data)?),
+            let input = match decode(topic, data) {
+                Ok(Some(input)) => input,
+                Ok(None) => continue,
+                Err(e) => {
+                    count(&mut rejected, format!("{topic}: {e}"));
+                    continue;
                 }
-            } else if *topic == t.camera_info {
-                Input::CameraInfo(ff3d::msgs::decode(data)?)
-            } else if *topic == t.camera_pose {
-                Input::Pose(ff3d::msgs::decode(data)?)
-            } else if *topic == t.tf_static {
-                Input::TfStatic(ff3d::msgs::decode(data)?)
-            } else {
-                continue;
             };
             for scan in inputs.push(input) {
-                let out = perception.process(&scan).map_err(anyhow::Error::msg)?;
+                let out = match perception.process(&scan) {
+                    Ok(out) => out,
+                    Err(e) => {
+                        count(&mut failed_scans, e);
+                        continue;
+                    }
+                };
                 if let Some(e) = &out.detection_error {
-                    bail!("{e}");
+                    count(&mut failed_scans, e.clone());
+                    continue;
                 }
                 let te = Instant::now();
                 let msgs = ff3d::node::convert::output_messages(&perception, &out);
@@ -464,12 +496,19 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 detect_only.push(td.elapsed().as_secs_f64() * 1e3);
             }
         }
+        if pass == 0 {
+            for (reason, n) in &inputs.counters.rejected {
+                *rejected.entry(reason.clone()).or_default() += n;
+            }
+        }
     }
+    let not_timed: Vec<String> = rejected.iter().chain(&failed_scans).map(|(reason, n)| format!("{n} x {reason}")).chain(read_error.iter().map(|e| format!("the bag is damaged: {e}"))).collect();
     if totals.is_empty() {
         let channels = ff3d::bag::BagReader::open(bag)?.channels();
         let hints: Vec<String> = ff3d::node::core::image_transport_hint(&channels, params).into_iter().chain(ff3d::node::core::missing_inputs(&channels, &t, params)).collect();
         let hint = if hints.is_empty() { String::new() } else { format!(" ({})", hints.join("; ")) };
-        bail!("{}: no synchronized scan to time{hint}", bag.display());
+        let skipped = if not_timed.is_empty() { String::new() } else { format!("; not timed: {}", not_timed.join("; ")) };
+        bail!("{}: no synchronized scan to time{hint}{skipped}", bag.display());
     }
     let med = |v: &[f64]| median(v.to_vec());
     let stage = |f: &dyn Fn(&ff3d::node::core::StageTimes) -> f64| med(&stages.iter().map(f).collect::<Vec<_>>());
@@ -479,7 +518,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         "map_ms": stage(&|s| s.map), "obstacles_ms": stage(&|s| s.obstacles), "nbv_ms": stage(&|s| s.nbv), "messages_ms": med(&encode_ms),
     });
     if json {
-        println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "scans": totals.len(), "total_ms": total, "detector_only_ms": base, "ratio_total_to_detector": total / base, "stages": breakdown }));
+        println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "scans": totals.len(), "total_ms": total, "detector_only_ms": base, "ratio_total_to_detector": total / base, "stages": breakdown, "rejected_inputs": rejected, "failed_scans": failed_scans, "read_error": read_error }));
     } else {
         println!("{} scans of {} ({} passes), median per scan:", totals.len(), bag.display(), passes.max(1));
         println!("  cloud in -> outputs encoded  {total:.1} ms   (detector alone {base:.1} ms; ratio x{:.2})", total / base);
@@ -487,6 +526,9 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             println!("    {k:<14} {:.2}", v.as_f64().unwrap_or(f64::NAN));
         }
         println!("  (DDS transport not included: see README)");
+        for line in &not_timed {
+            println!("  not timed (a pass): {line}");
+        }
     }
     Ok(())
 }

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use crate::bag::{BagError, BagReader, BagWriter, QosKind};
 use crate::msgs::Header;
-use crate::node::core::{InputStage, ScanInput};
+use crate::node::core::{ColouredScan, InputStage, ScanInput};
 use crate::params::Params;
 use crate::sensor::colorize::{transform_points, ColorizeStats};
 use crate::sensor::pointcloud::build_cloud;
@@ -73,15 +73,16 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     let mut colorizer = crate::sensor::colorize::Colorizer::default();
     let mut handle = |scans: Vec<ScanInput>, log_ns: u64, report: &mut ColorizeReport, writer: &mut BagWriter| -> Result<(), BagError> {
         for scan in scans {
-            let scan_points = match scan.colour(&mut colorizer, &colorize_params) {
+            // A scan that fails is counted under the input at fault; its cloud's non-finite
+            // points are not counted, as replay counts only the scans it processed.
+            let ColouredScan { colored, colorize_stats: stats, cloud_stats, .. } = match scan.colour(&mut colorizer, &colorize_params) {
                 Ok(c) => c,
                 Err(e) => {
                     report.reject(e.topic(&input_topics), e);
                     continue;
                 }
             };
-            report.non_finite_points += scan_points.cloud_stats.non_finite as u64;
-            let (colored, stats) = (scan_points.colored, scan_points.colorize_stats);
+            report.non_finite_points += cloud_stats.non_finite as u64;
             report.points.input += stats.input;
             report.points.colored += stats.colored;
             report.points.behind += stats.behind;

@@ -9,6 +9,7 @@ use ff3d::infer::cpu::CpuModel;
 use ff3d::infer::gpu::{GpuContext, GpuHead, GpuModel};
 use ff3d::model::weights::Weights;
 use ff3d::model::ModelConfig;
+use ff3d::sensor::colorize::Colorizer;
 use rand::{Rng, SeedableRng};
 
 mod common;
@@ -245,9 +246,7 @@ fn gpu_matches_cpu_on_the_shipped_weights_over_the_demo_bag() {
     assert_eq!(scans.len(), 3);
     let dp = ff3d::infer::DetectParams::default();
     for (i, scan) in scans.iter().enumerate() {
-        let image = scan.image.decode((scan.camera.width, scan.camera.height)).unwrap();
-        let (points, _) = ff3d::sensor::pointcloud::read_points(&scan.cloud).unwrap();
-        let (colored, _) = ff3d::sensor::colorize::colorize(&points.xyz, &scan.extrinsic, &scan.camera, &image, &params.colorize.to_colorize()).unwrap();
+        let colored = scan.colour(&mut Colorizer::default(), &params.colorize.to_colorize()).unwrap().colored;
         let rgb: Vec<[f32; 3]> = colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0)).collect();
         let worst = compare(&cpu, &gpu, &colored.xyz, &rgb, &format!("scan {i}"));
         let (dc, dg) = (cpu.detect(&colored.xyz, &rgb, &dp).unwrap(), gpu.detect(&colored.xyz, &rgb, &dp).unwrap());
@@ -360,9 +359,7 @@ fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
 
     // What the other view alone needs of the GPU, and the CPU's detections of it.
     let w = Weights::load(std::path::Path::new(&params.detect.weights)).unwrap();
-    let image = other_view.image.decode((other_view.camera.width, other_view.camera.height)).unwrap();
-    let (points, _) = ff3d::sensor::pointcloud::read_points(&other_view.cloud).unwrap();
-    let (colored, _) = ff3d::sensor::colorize::colorize(&points.xyz, &other_view.extrinsic, &other_view.camera, &image, &params.colorize.to_colorize()).unwrap();
+    let colored = other_view.colour(&mut Colorizer::default(), &params.colorize.to_colorize()).unwrap().colored;
     let input = ff3d::infer::detector_input(&colored, &w.config, params.detect.max_points as usize);
     let dp = params.detect.to_detect();
     let Some(ctx) = context("window") else { return };

@@ -109,13 +109,13 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     assert!(far > 1000, "the far cloud's coloured points: {r}");
     // Each failed scan is counted under the input at fault.
     let failed = r["failed_scans"].as_object().unwrap();
-    let (w_px, h_px) = (images[0].width, images[0].height);
-    let narrow = format!("/camera/color/image_raw: image is {}x{h_px} but CameraInfo says {w_px}x{h_px}", w_px / 2);
+    let (w_px, h_px) = (info.width, info.height);
+    let narrow_image_failure = format!("/camera/color/image_raw: image is {}x{h_px} but CameraInfo says {w_px}x{h_px}", images[0].width / 2);
     let failures = |keys: Vec<&String>| {
         let has = |prefix: &str| keys.iter().any(|k| k.starts_with(prefix));
         assert!(has("/livox/lidar: PointCloud2 data has 1000 bytes"), "{keys:?}");
         assert!(has("/camera/color/image_raw: image encoding 'yuv422' is not supported"), "{keys:?}");
-        assert!(has(&narrow), "{keys:?}");
+        assert!(has(&narrow_image_failure), "{keys:?}");
     };
     failures(failed.keys().collect());
     let rejected = r["inputs"]["rejected"].as_object().unwrap();
@@ -126,10 +126,10 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     assert_eq!(per_scan[5], 0, "nothing detected 100 km away: {per_scan:?}");
 
     // `colorize` counts the same scans, under the same inputs, and colours the rest.
-    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).args(["colorize", bag.to_str().unwrap(), "--out", dir.join("colorize_extreme_out.mcap").to_str().unwrap(), "--json"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["colorize", bag.to_str().unwrap(), "--out", dir.join("colorize_extreme_out.mcap").to_str().unwrap(), "--json"]).output().unwrap();
     assert!(o.status.success(), "ff3d colorize: {}", String::from_utf8_lossy(&o.stderr));
     let c: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(c["clouds_colored"], 6, "{c}");
+    assert_eq!((c["clouds_colored"].as_u64(), c["non_finite_points"].as_u64()), (Some(6), Some(100)), "{c}");
     failures(c["rejected"].as_object().unwrap().keys().collect());
 
     // A bag cut mid-chunk: what was read is processed and the damage reported.
@@ -423,10 +423,14 @@ fn relative_topic_names_are_read_under_the_namespace_as_the_node_subscribes_them
     let o = run(&["colorize", clean.to_str().unwrap(), "--out", dir.join("colored.mcap").to_str().unwrap(), "--json"]);
     let colorized: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(colorized["clouds_colored"], 3, "{colorized}");
-    let o = run(&["bench", "node", clean.to_str().unwrap(), "--passes", "1", "--json"]);
+    // bench node times the broken bag's scans and counts the message that does not decode.
+    let o = run(&["bench", "node", broken.to_str().unwrap(), "--passes", "1", "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let bench: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(bench["scans"], 3, "{bench}");
+    let rejected = bench["rejected_inputs"].as_object().unwrap();
+    assert!(rejected.len() == 1 && rejected.iter().all(|(k, n)| k.starts_with("/left/tf_static: ") && n == 1), "{bench}");
+    assert_eq!(bench["failed_scans"].as_object().map(|f| f.len()), Some(0), "{bench}");
 
     // Without the file no scan is made, and each command names the inputs it lacks and the
     // bag's topics of their types.

@@ -55,12 +55,14 @@ pub struct ScanInput {
 pub struct ColouredScan {
     /// Every finite return, Lidar frame.
     pub lidar: Vec<[f32; 3]>,
-    /// The returns the camera saw, coloured, camera frame (plus those it could not see).
+    /// The returns the camera saw, coloured, camera frame (`hidden_xyz`: those in the image
+    /// that a nearer surface hid).
     pub colored: crate::sensor::colorize::ColoredPoints,
     pub cloud_stats: CloudStats,
     pub colorize_stats: ColorizeStats,
     /// Decoding the image and reading the cloud, ms.
     pub decode_ms: f64,
+    /// Colouring, ms.
     pub colorize_ms: f64,
 }
 
@@ -78,7 +80,8 @@ pub enum ScanError {
 
 impl ScanError {
     /// The input topic at fault: the cloud's for a cloud that cannot be read, the image's
-    /// otherwise.
+    /// otherwise (a colouring parameter that is invalid cannot reach here: `Params::validate`
+    /// refuses it).
     pub fn topic<'a>(&self, topics: &'a InputTopics) -> &'a str {
         match self {
             ScanError::Cloud(_) => &topics.lidar,

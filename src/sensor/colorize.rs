@@ -277,7 +277,6 @@ impl Colorizer {
     }
 }
 
-/// Transforms points by `T_target_source` (e.g. camera frame to `base_link`).
 /// Consecutive scans from one sensor pose, merged for one detection: their Lidar returns
 /// (Lidar frame) and coloured points, each `source_index` counting into the merged returns.
 #[derive(Debug, Clone, Default)]
@@ -305,6 +304,7 @@ impl ScanWindow {
     }
 }
 
+/// Transforms points by `T_target_source` (e.g. camera frame to `base_link`).
 pub fn transform_points(points: &[[f32; 3]], t_target_source: &Iso) -> Vec<[f32; 3]> {
     let r = t_target_source.rotation.to_rotation_matrix().into_inner();
     let t = t_target_source.translation.vector;
