@@ -179,7 +179,8 @@ enum Command {
         weights: PathBuf,
         #[arg(long)]
         data: PathBuf,
-        /// Write the precision-recall chart here (default: next to the weights).
+        /// Write the precision-recall chart here (default: out/WEIGHTS_STEM.pr.png; beside the
+        /// weights it would overwrite the chart a model file ships with).
         #[arg(long)]
         png: Option<PathBuf>,
         #[arg(long)]
@@ -1303,7 +1304,14 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
     let m50 = ff3d::eval::evaluate(&results, 0.5);
     latencies.sort_by(f64::total_cmp);
     let latency = latencies[latencies.len() / 2];
-    let png = png.map(Path::to_path_buf).unwrap_or_else(|| weights.with_extension("pr.png"));
+    let png = match png {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let stem = weights.file_stem().map_or("eval".into(), |s| s.to_string_lossy());
+            std::fs::create_dir_all("out").context("creating out/ for the precision-recall chart")?;
+            Path::new("out").join(format!("{stem}.pr.png"))
+        }
+    };
     ff3d::plot::line_chart(&png, "precision-recall", "recall", "precision", &[("IoU 0.25", m25.curve.clone()), ("IoU 0.5", m50.curve.clone())]).map_err(anyhow::Error::msg)?;
     if json {
         let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm, "best_f1": { "score_threshold": m.best_f1[0], "precision": m.best_f1[1], "recall": m.best_f1[2], "f1": m.best_f1[3] } });

@@ -138,4 +138,18 @@ fn a_dataset_records_how_its_clouds_were_coloured() {
     // A file trained on it would be named under the default colouring.
     let provenance = std::collections::BTreeMap::from([(ff3d::params::TRAINING_COLORIZE_KEY.to_string(), recorded.to_string())]);
     assert!(ff3d::params::Params::default().colorize.check_weights(&provenance).is_some());
+
+    // `ff3d eval` on it: its figures as JSON, the chart under out/ of the working directory,
+    // not beside the weights (where a model's shipped chart lives).
+    let weights = dir.join("w.safetensors");
+    std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/models/ff3d_compact.safetensors"), &weights).unwrap();
+    let out = ff3d().current_dir(&dir).args(["eval", "--weights", weights.to_str().unwrap(), "--data", dir.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let eval: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(eval["scans"], 2, "{eval}");
+    let (gt, tp) = (eval["iou_0.25"]["gt"].as_u64().unwrap(), eval["iou_0.25"]["tp"].as_u64().unwrap());
+    assert!(gt > 0 && tp <= gt, "{eval}");
+    assert!((0.0..=1.0).contains(&eval["iou_0.25"]["ap"].as_f64().unwrap()), "{eval}");
+    assert_eq!(eval["pr_png"], "out/w.pr.png", "{eval}");
+    assert!(dir.join("out/w.pr.png").is_file() && !dir.join("w.pr.png").exists());
 }
