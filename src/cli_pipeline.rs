@@ -451,6 +451,43 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 *counts.entry(reason).or_default() += 1;
             }
         };
+        // One scan through the pipeline, timed from `started` (its cloud's arrival), then the
+        // baseline on it.
+        let mut time_scan = |scan: ff3d::node::core::ScanInput, started: Instant, perception: &mut Perception| -> Result<()> {
+            let out = match perception.process(&scan) {
+                Ok(out) => out,
+                Err(e) => {
+                    count(&mut failed_scans, e);
+                    return Ok(());
+                }
+            };
+            if let Some(e) = &out.detection_error {
+                count(&mut failed_scans, e.clone());
+                return Ok(());
+            }
+            let te = Instant::now();
+            let msgs = ff3d::node::convert::output_messages(perception, &out);
+            let mut bytes = msgs.detections.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len()) + msgs.colored.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len());
+            if let Some(m) = &msgs.markers {
+                bytes += ff3d::msgs::encode(m).len();
+            }
+            if let Some(m) = &msgs.fruits {
+                bytes += ff3d::msgs::encode(m).len();
+            }
+            std::hint::black_box(bytes);
+            encode_ms.push(te.elapsed().as_secs_f64() * 1e3);
+            totals.push(started.elapsed().as_secs_f64() * 1e3);
+            stages.push(out.times);
+            // Baseline: the node's detector (its executor) alone on the scan's detector
+            // input, through the same input stage (grid reach, thinning): the scan coloured
+            // again here, so a `hidden_points_rgb` model gets its hidden returns too.
+            let colored = scan.colour(&mut colorizer, &colorize_params).map_err(|e| anyhow::anyhow!("{}: {e}", e.topic(&t)))?.colored;
+            let td = Instant::now();
+            let input = ff3d::infer::detector_input(&colored, perception.detector.config(), params.detect.max_points as usize);
+            std::hint::black_box(perception.detector.detect(&input.xyz, &input.rgb, &params.detect.to_detect())?);
+            detect_only.push(td.elapsed().as_secs_f64() * 1e3);
+            Ok(())
+        };
         for (topic, data) in &raw {
             let started = Instant::now();
             let input = match decode(topic, data) {
@@ -462,39 +499,13 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 }
             };
             for scan in inputs.push(input) {
-                let out = match perception.process(&scan) {
-                    Ok(out) => out,
-                    Err(e) => {
-                        count(&mut failed_scans, e);
-                        continue;
-                    }
-                };
-                if let Some(e) = &out.detection_error {
-                    count(&mut failed_scans, e.clone());
-                    continue;
-                }
-                let te = Instant::now();
-                let msgs = ff3d::node::convert::output_messages(&perception, &out);
-                let mut bytes = msgs.detections.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len()) + msgs.colored.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len());
-                if let Some(m) = &msgs.markers {
-                    bytes += ff3d::msgs::encode(m).len();
-                }
-                if let Some(m) = &msgs.fruits {
-                    bytes += ff3d::msgs::encode(m).len();
-                }
-                std::hint::black_box(bytes);
-                encode_ms.push(te.elapsed().as_secs_f64() * 1e3);
-                totals.push(started.elapsed().as_secs_f64() * 1e3);
-                stages.push(out.times);
-                // Baseline: the node's detector (its executor) alone on the scan's detector
-                // input, through the same input stage (grid reach, thinning): the scan coloured
-                // again here, so a `hidden_points_rgb` model gets its hidden returns too.
-                let colored = scan.colour(&mut colorizer, &colorize_params).map_err(|e| anyhow::anyhow!("{}: {e}", e.topic(&t)))?.colored;
-                let td = Instant::now();
-                let input = ff3d::infer::detector_input(&colored, perception.detector.config(), params.detect.max_points as usize);
-                std::hint::black_box(perception.detector.detect(&input.xyz, &input.rgb, &params.detect.to_detect())?);
-                detect_only.push(td.elapsed().as_secs_f64() * 1e3);
+                time_scan(scan, started, &mut perception)?;
             }
+        }
+        // The scans the synchronizer still holds at the bag's end, as replay flushes them.
+        let started = Instant::now();
+        for scan in inputs.flush() {
+            time_scan(scan, started, &mut perception)?;
         }
         if pass == 0 {
             for (reason, n) in &inputs.counters.rejected {

@@ -210,6 +210,37 @@ fn scans_from_one_pose_are_detected_together_with_accumulate_scans() {
     assert_eq!((r["detector_runs"].as_u64(), r["scans_in_last_window"].as_u64()), (Some(3), Some(1)), "{r}");
 }
 
+/// Each image and pose stamped 10 ms before its cloud: a cloud is matched for certain only once
+/// a message stamped after it arrives, so the last scan is complete only at the bag's end,
+/// where replay and bench node both flush the synchronizer.
+#[test]
+fn a_scan_completed_only_at_the_bags_end_is_processed_and_timed() {
+    let dir = common::scratch_dir("cloud_first");
+    let common::Demo { clouds, images, poses, info, tf } = common::demo();
+    let bag = dir.join("cloud_first.mcap");
+    let mut w = BagWriter::create(&bag).unwrap();
+    let t0 = 1_760_000_000_000_000_000u64;
+    w.write("/tf_static", QosKind::Latched, t0, &tf).unwrap();
+    w.write("/camera/color/camera_info", QosKind::SensorData, t0, &info).unwrap();
+    for (i, ((cloud, image), pose)) in clouds.iter().zip(&images).zip(&poses).enumerate() {
+        let t = t0 + (i as u64 + 1) * 2_000_000_000;
+        let stamp = Time::from_nanos(t);
+        let (mut cloud, mut image, mut pose) = (cloud.clone(), image.clone(), pose.clone());
+        let before = Time::from_nanos(t - 10_000_000);
+        (cloud.header.stamp, image.header.stamp, pose.header.stamp) = (stamp, before, before);
+        w.write("/camera/color/image_raw", QosKind::SensorData, t - 10_000_000, &image).unwrap();
+        w.write("/camera_pose", QosKind::SensorData, t - 10_000_000, &pose).unwrap();
+        w.write("/livox/lidar", QosKind::SensorData, t, &cloud).unwrap();
+    }
+    w.finish().unwrap();
+    let fast = ["-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false"];
+    let r = replay(&bag, &dir.join("cloud_first_out.mcap"), &[&["--outputs-only"][..], &fast].concat());
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["bench", "node", bag.to_str().unwrap(), "--passes", "1", "--json"]).args(fast).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bench: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((r["scans"].as_u64(), bench["scans"].as_u64()), (Some(3), Some(3)), "replay {r}\nbench {bench}");
+}
+
 #[test]
 fn replaying_a_bag_with_an_earlier_runs_outputs_keeps_them_apart() {
     // A bag recorded on the robot with `ros2 bag record -a` holds the node's outputs too:
