@@ -436,6 +436,8 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     // What was not timed, "topic: reason" → count in one pass: messages that do not decode or
     // that the input stage refused, and scans the pipeline could not process or detect.
     let (mut rejected, mut failed_scans) = (std::collections::BTreeMap::<String, u64>::new(), std::collections::BTreeMap::<String, u64>::new());
+    // The synchronizer's counters of one pass (clouds it matched, and those it dropped).
+    let mut sync = ff3d::sensor::sync::SyncStats::default();
     let mut totals: Vec<f64> = Vec::new();
     let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
     let mut encode_ms: Vec<f64> = Vec::new();
@@ -451,8 +453,10 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                 *counts.entry(reason).or_default() += 1;
             }
         };
-        // One scan through the pipeline, timed from `started` (its cloud's arrival), then the
-        // baseline on it.
+        // One scan through the pipeline, then the baseline on it. Timed from `started`: the
+        // decoding of the message that completed the scan (the cloud, or the image or pose that
+        // came after it), or for a scan after the first that one message or the bag's end
+        // released, from when the one before it was done.
         let mut time_scan = |scan: ff3d::node::core::ScanInput, started: Instant, perception: &mut Perception| -> Result<()> {
             let out = match perception.process(&scan) {
                 Ok(out) => out,
@@ -498,14 +502,17 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
                     continue;
                 }
             };
+            let mut started = Some(started);
             for scan in inputs.push(input) {
-                time_scan(scan, started, &mut perception)?;
+                time_scan(scan, started.take().unwrap_or_else(Instant::now), &mut perception)?;
             }
         }
         // The scans the synchronizer still holds at the bag's end, as replay flushes them.
-        let started = Instant::now();
         for scan in inputs.flush() {
-            time_scan(scan, started, &mut perception)?;
+            time_scan(scan, Instant::now(), &mut perception)?;
+        }
+        if pass == 0 {
+            sync = inputs.sync_stats();
         }
         if pass == 0 {
             for (reason, n) in &inputs.counters.rejected {
@@ -529,7 +536,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         "map_ms": stage(&|s| s.map), "obstacles_ms": stage(&|s| s.obstacles), "nbv_ms": stage(&|s| s.nbv), "messages_ms": med(&encode_ms),
     });
     if json {
-        println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "scans": totals.len(), "total_ms": total, "detector_only_ms": base, "ratio_total_to_detector": total / base, "stages": breakdown, "rejected_inputs": rejected, "failed_scans": failed_scans, "read_error": read_error }));
+        println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "scans": totals.len(), "total_ms": total, "detector_only_ms": base, "ratio_total_to_detector": total / base, "stages": breakdown, "rejected_inputs": rejected, "failed_scans": failed_scans, "sync": sync, "read_error": read_error }));
     } else {
         println!("{} scans of {} ({} passes), median per scan:", totals.len(), bag.display(), passes.max(1));
         println!("  cloud in -> outputs encoded  {total:.1} ms   (detector alone {base:.1} ms; ratio x{:.2})", total / base);
@@ -539,6 +546,9 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         println!("  (DDS transport not included: see README)");
         for line in &not_timed {
             println!("  not timed (a pass): {line}");
+        }
+        if sync.no_image + sync.no_pose + sync.queue_full + sync.late > 0 {
+            println!("  clouds the synchronizer dropped (a pass): no image {}, no pose {}, queue full {}, late {}", sync.no_image, sync.no_pose, sync.queue_full, sync.late);
         }
     }
     Ok(())

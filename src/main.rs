@@ -179,8 +179,9 @@ enum Command {
         weights: PathBuf,
         #[arg(long)]
         data: PathBuf,
-        /// Write the precision-recall chart here (default: out/WEIGHTS_STEM.pr.png; beside the
-        /// weights it would overwrite the chart a model file ships with).
+        /// Write the precision-recall chart here (default: out/STEM.pr.png in the working
+        /// directory, STEM the weight file's name; beside the weights it would overwrite the
+        /// chart a model file ships with).
         #[arg(long)]
         png: Option<PathBuf>,
         #[arg(long)]
@@ -1308,10 +1309,12 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
         Some(p) => p.to_path_buf(),
         None => {
             let stem = weights.file_stem().map_or("eval".into(), |s| s.to_string_lossy());
-            std::fs::create_dir_all("out").context("creating out/ for the precision-recall chart")?;
             Path::new("out").join(format!("{stem}.pr.png"))
         }
     };
+    if let Some(dir) = png.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {} for the precision-recall chart", dir.display()))?;
+    }
     ff3d::plot::line_chart(&png, "precision-recall", "recall", "precision", &[("IoU 0.25", m25.curve.clone()), ("IoU 0.5", m50.curve.clone())]).map_err(anyhow::Error::msg)?;
     if json {
         let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm, "best_f1": { "score_threshold": m.best_f1[0], "precision": m.best_f1[1], "recall": m.best_f1[2], "f1": m.best_f1[3] } });

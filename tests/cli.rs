@@ -143,7 +143,7 @@ fn a_dataset_records_how_its_clouds_were_coloured() {
     // not beside the weights (where a model's shipped chart lives).
     let weights = dir.join("w.safetensors");
     std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/models/ff3d_compact.safetensors"), &weights).unwrap();
-    let out = ff3d().current_dir(&dir).args(["eval", "--weights", weights.to_str().unwrap(), "--data", dir.to_str().unwrap(), "--json"]).output().unwrap();
+    let out = ff3d().current_dir(&dir).args(["eval", "--weights", weights.to_str().unwrap(), "--data", dir.to_str().unwrap(), "--json", "-p", "detect.grid_shifts:=1"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let eval: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(eval["scans"], 2, "{eval}");

@@ -239,6 +239,7 @@ fn a_scan_completed_only_at_the_bags_end_is_processed_and_timed() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let bench: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!((r["scans"].as_u64(), bench["scans"].as_u64()), (Some(3), Some(3)), "replay {r}\nbench {bench}");
+    assert_eq!((bench["failed_scans"].as_object().map(|f| f.len()), bench["sync"]["matched"].as_u64()), (Some(0), Some(3)), "{bench}");
 }
 
 #[test]
