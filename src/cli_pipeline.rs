@@ -400,14 +400,15 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
 /// colorize, detect, map, obstacles, NBV, output messages and their CDR encoding. The
 /// baseline is the node's detector alone on the same points, measured in the same run.
 pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Result<()> {
-    use ff3d::node::core::{Input, InputStage, Perception};
+    use ff3d::node::core::{InputCounters, InputStage, Perception};
     let reader = ff3d::bag::BagReader::open(bag)?;
-    let mut raw: Vec<(String, Vec<u8>)> = Vec::new();
+    // Read once, outside the timing; decoded in each pass as the node decodes its messages.
+    let mut messages = Vec::new();
     // A damaged bag is timed as far as it reads (as replay processes it).
     let mut read_error = None;
     for m in reader.messages(&[])? {
         match m {
-            Ok(m) => raw.push((m.channel.topic.clone(), m.data.clone())),
+            Ok(m) => messages.push(m),
             Err(e) => {
                 read_error = Some(e.to_string());
                 break;
@@ -415,29 +416,10 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         }
     }
     let t = params.input_topics();
-    let decode = |topic: &str, data: &[u8]| -> Result<Option<Input>, ff3d::msgs::CdrError> {
-        Ok(Some(if topic == t.lidar {
-            Input::Cloud(ff3d::msgs::decode(data)?)
-        } else if topic == t.image {
-            match params.topics.image_transport.as_str() {
-                "compressed" => Input::CompressedImage(ff3d::msgs::decode(data)?),
-                _ => Input::Image(ff3d::msgs::decode(data)?),
-            }
-        } else if topic == t.camera_info {
-            Input::CameraInfo(ff3d::msgs::decode(data)?)
-        } else if topic == t.camera_pose {
-            Input::Pose(ff3d::msgs::decode(data)?)
-        } else if topic == t.tf_static {
-            Input::TfStatic(ff3d::msgs::decode(data)?)
-        } else {
-            return Ok(None);
-        }))
-    };
-    // What was not timed, "topic: reason" → count in one pass: messages that do not decode or
-    // that the input stage refused, and scans the pipeline could not process or detect.
-    let (mut rejected, mut failed_scans) = (std::collections::BTreeMap::<String, u64>::new(), std::collections::BTreeMap::<String, u64>::new());
-    // The synchronizer's counters of one pass (clouds it matched, and those it dropped).
-    let mut sync = ff3d::sensor::sync::SyncStats::default();
+    // What was not timed in one pass, reason → count: messages the input stage refused (one
+    // that does not decode included; its counters, the synchronizer's too) and scans the
+    // pipeline could not process or detect.
+    let (mut inputs_first_pass, mut failed_scans) = (InputCounters::default(), std::collections::BTreeMap::<String, u64>::new());
     let mut totals: Vec<f64> = Vec::new();
     let mut stages: Vec<ff3d::node::core::StageTimes> = Vec::new();
     let mut encode_ms: Vec<f64> = Vec::new();
@@ -492,18 +474,9 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             detect_only.push(td.elapsed().as_secs_f64() * 1e3);
             Ok(())
         };
-        for (topic, data) in &raw {
-            let started = Instant::now();
-            let input = match decode(topic, data) {
-                Ok(Some(input)) => input,
-                Ok(None) => continue,
-                Err(e) => {
-                    count(&mut rejected, format!("{topic}: {e}"));
-                    continue;
-                }
-            };
-            let mut started = Some(started);
-            for scan in inputs.push(input) {
+        for msg in &messages {
+            let mut started = Some(Instant::now());
+            for scan in inputs.push_bag_message(msg) {
                 time_scan(scan, started.take().unwrap_or_else(Instant::now), &mut perception)?;
             }
         }
@@ -512,14 +485,10 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             time_scan(scan, Instant::now(), &mut perception)?;
         }
         if pass == 0 {
-            sync = inputs.sync_stats();
-        }
-        if pass == 0 {
-            for (reason, n) in &inputs.counters.rejected {
-                *rejected.entry(reason.clone()).or_default() += n;
-            }
+            inputs_first_pass = inputs.counters_now();
         }
     }
+    let (rejected, sync) = (&inputs_first_pass.rejected, inputs_first_pass.sync);
     let not_timed: Vec<String> = rejected.iter().chain(&failed_scans).map(|(reason, n)| format!("{n} x {reason}")).chain(read_error.iter().map(|e| format!("the bag is damaged: {e}"))).collect();
     if totals.is_empty() {
         let channels = ff3d::bag::BagReader::open(bag)?.channels();
