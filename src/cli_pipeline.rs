@@ -335,8 +335,18 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     bar.finish_and_clear();
     if json {
         println!("{}", serde_json::to_string(&r)?);
-        return Ok(());
+    } else {
+        print_replay_report(&r, params);
     }
+    // The report (and the output bag) hold everything before the damage; the exit status says
+    // the input was not whole, as colorize and info say it.
+    if let Some(e) = &r.read_error {
+        bail!("input bag is damaged; everything before the damage was replayed into {}: {e}", r.out);
+    }
+    Ok(())
+}
+
+fn print_replay_report(r: &ff3d::node::replay::ReplayReport, params: &Params) {
     println!("replayed {} -> {}", r.bag, r.out);
     println!("  {}", r.executor);
     if let Some(w) = &r.colouring_warning {
@@ -393,7 +403,6 @@ pub fn replay_cmd(bag: &Path, out: Option<&Path>, copy_inputs: bool, params: &Pa
     if let Some(a) = r.accuracy {
         println!("  accuracy vs /ff3d/ground_truth: {}/{} apples found ({:.0}%), centre error {:.1} mm, diameter error {:.1} mm, {} false positives", a.found, a.apples, 100.0 * a.found_fraction, a.centre_error_mm, a.diameter_error_mm, a.false_positives);
     }
-    Ok(())
 }
 
 /// The pipeline per scan as the node runs it, without the DDS transport: decode, sync,
@@ -519,6 +528,10 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         if sync.no_image + sync.no_pose + sync.queue_full + sync.late > 0 {
             println!("  clouds the synchronizer dropped (a pass): no image {}, no pose {}, queue full {}, late {}", sync.no_image, sync.no_pose, sync.queue_full, sync.late);
         }
+    }
+    // Figures printed, but of part of the bag: the exit status says so (as replay's does).
+    if let Some(e) = read_error {
+        bail!("{}: the bag is damaged; the figures above time only the scans before the damage: {e}", bag.display());
     }
     Ok(())
 }

@@ -473,8 +473,14 @@ fn run() -> Result<()> {
         Command::Node { ros_args } => return node_cmd(&cli.global, ros_args),
         Command::Play { bag, rate, looped, topics } => {
             let stop = stop_on_signal()?;
-            let n = ff3d::node::ros::play(bag, *rate, *looped, topics, stop)?;
-            eprintln!("published {n} messages from {}", bag.display());
+            let r = ff3d::node::ros::play(bag, *rate, *looped, topics, stop)?;
+            eprintln!("published {} messages from {}", r.published, bag.display());
+            for (what, n) in r.unknown_type.iter().map(|(k, n)| (format!("{k}: unknown type"), n)).chain(r.failed.iter().map(|(k, n)| (k.clone(), n))) {
+                eprintln!("not published: {n} x {what}");
+            }
+            if let Some(e) = r.read_error {
+                bail!("input bag is damaged; the messages before the damage were published: {e}");
+            }
             return Ok(());
         }
         Command::Echo { topic, type_name, count, timeout, best_effort } => {

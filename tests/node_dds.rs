@@ -789,3 +789,45 @@ fn compressed_images_over_dds_give_the_raw_images_detections() {
     assert!(log.contains("/camera/color/image_raw/compressed: compressed image (rgb8; png compressed bgr8) does not decode"), "{log}");
     assert!(log.contains("subscribed to /livox/lidar, /camera/color/image_raw/compressed"), "{log}");
 }
+
+#[test]
+fn play_counts_what_it_cannot_publish_and_fails_on_a_damaged_bag() {
+    if !in_private_netns("play_counts_what_it_cannot_publish_and_fails_on_a_damaged_bag") {
+        return;
+    }
+    let dir = common::scratch_dir("play-counts");
+    // One good /tf_static, one that does not decode, two of a type ff3d does not know.
+    let odd = dir.join("odd.mcap");
+    let mut w = ff3d::bag::BagWriter::create(&odd).unwrap();
+    let tf = BagReader::open(DEMO).unwrap().messages(&["/tf_static"]).unwrap().next().unwrap().unwrap();
+    w.copy(&tf).unwrap();
+    let garbage = w.add_topic("/tf_static", &tf.channel.type_name, &tf.channel.definition, "").unwrap();
+    w.write_raw(garbage, tf.log_time_ns + 1, tf.log_time_ns + 1, &[0, 1, 0, 0, 9]).unwrap();
+    let unknown = w.add_topic("/gripper/state", "gripper_msgs/msg/State", "", "").unwrap();
+    for k in 0..2 {
+        w.write_raw(unknown, tf.log_time_ns + 2 + k, tf.log_time_ns + 2 + k, &[0, 1, 0, 0]).unwrap();
+    }
+    w.finish().unwrap();
+    let o = ff3d(&["play", odd.to_str().unwrap(), "--rate", "100"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("published 1 messages"), "{err}");
+    assert!(err.contains("not published: 2 x /gripper/state (gripper_msgs/msg/State): unknown type"), "{err}");
+    assert!(err.lines().any(|l| l.starts_with("not published: 1 x /tf_static: ")), "{err}");
+
+    // A bag cut mid-chunk: what comes before the damage is published, and the exit status says so.
+    let bytes = std::fs::read(DEMO).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let o = ff3d(&["play", cut.to_str().unwrap(), "--rate", "100"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(err.contains("input bag is damaged"), "{err}");
+    let published: u64 = err.lines().find_map(|l| l.strip_prefix("published ")?.split(' ').next()?.parse().ok()).expect("a published count");
+    assert!(published > 0, "{err}");
+
+    // A --topic the bag lacks is an error naming the bag's topics, not a silent no-op.
+    let o = ff3d(&["play", DEMO, "--topic", "/livox/lidar", "--topic", "/nope"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("no topic /nope (--topic)") && err.contains("/livox/lidar"), "{err}");
+}

@@ -136,9 +136,25 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     let bytes = std::fs::read(DEMO).unwrap();
     let cut = dir.join("replay_truncated_in.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
-    let r = replay(&cut, &dir.join("replay_truncated_out.mcap"), &["--outputs-only"]);
+    // The exit status says the input was not whole (as colorize's and info's do); the report
+    // and a finished output bag hold what came before the damage.
+    let cut_out = dir.join("replay_truncated_out.mcap");
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["replay", cut.to_str().unwrap(), "--out", cut_out.to_str().unwrap(), "--outputs-only", "--json"]).output().unwrap();
+    assert!(!o.status.success(), "a damaged bag must not exit 0");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("input bag is damaged") && err.contains("replay_truncated_out.mcap"), "{err}");
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(r["read_error"].is_string(), "{r}");
-    assert!(r["scans"].as_u64().unwrap() >= 1, "{r}");
+    let scans = r["scans"].as_u64().unwrap();
+    assert!(scans >= 1, "{r}");
+    let detections = BagReader::open(&cut_out).unwrap().messages(&["/ff3d/detections"]).unwrap().filter(|m| m.is_ok()).count() as u64;
+    assert_eq!(detections, scans, "one detection message per scan replayed before the damage");
+    // `bench node` times the same scans, prints its figures and exits non-zero too.
+    let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["bench", "node", cut.to_str().unwrap(), "--passes", "1", "--json"]).output().unwrap();
+    assert!(!o.status.success(), "bench node on a damaged bag must not exit 0");
+    let b: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((b["scans"].as_u64(), b["read_error"].is_string()), (Some(scans), true), "{b}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("the bag is damaged"));
 
     // A weight file that is not one: a clear error naming the file, before any output.
     let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["replay", DEMO, "--out", dir.join("x.mcap").to_str().unwrap(), "-p", "detect.weights:=bags/colorize_demo.mcap"]).output().unwrap();

@@ -626,18 +626,39 @@ fn raw_publisher(node: &mut Node, topic: &str, type_name: &str) -> Result<Option
     Ok(None)
 }
 
+/// What `play` did: messages published, and per topic those it could not publish.
+#[derive(Debug, Default)]
+pub struct PlayReport {
+    pub published: u64,
+    /// `topic (type)` → messages of a type ff3d cannot publish.
+    pub unknown_type: std::collections::BTreeMap<String, u64>,
+    /// `topic: error` → messages that did not decode or that the writer refused.
+    pub failed: std::collections::BTreeMap<String, u64>,
+    /// Where a damaged bag stopped the reading (each loop replays what came before it).
+    pub read_error: Option<String>,
+}
+
 /// Publishes a bag's messages with their recorded spacing (scaled by 1/rate).
-pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], stop: Arc<AtomicBool>) -> Result<u64> {
+pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], stop: Arc<AtomicBool>) -> Result<PlayReport> {
     // Below 0.001 the waits between messages overflow a Duration.
     if !(rate >= 1e-3 && rate.is_finite()) {
         bail!("--rate must be a finite number >= 0.001, got {rate:?}");
     }
     let reader = crate::bag::BagReader::open(bag)?;
+    // A --topic the bag lacks (a typo, a namespace) would otherwise play nothing of it, silently.
+    let channels = if topics.is_empty() { Vec::new() } else { reader.channels() };
+    let missing: Vec<&str> = topics.iter().map(String::as_str).filter(|t| !channels.iter().any(|c| c.topic == *t)).collect();
+    if !missing.is_empty() {
+        let mut have: Vec<&str> = channels.iter().map(|c| c.topic.as_str()).collect();
+        have.sort_unstable();
+        have.dedup();
+        bail!("{}: no topic {} (--topic); its topics: {}", bag.display(), missing.join(", "), have.join(", "));
+    }
     let ctx = context()?;
     let mut node = ctx.new_node(NodeName::new("/", "ff3d_play").expect("valid name"), NodeOptions::new()).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
     let spin_thread = spawn_spinner(&mut node, stop.clone())?;
     let mut pubs: HashMap<String, Option<RawPublish>> = HashMap::new();
-    let mut sent = 0u64;
+    let mut report = PlayReport::default();
     // Discovery takes a moment; publishing into it would lose the first messages.
     std::thread::sleep(Duration::from_millis(1500));
     'outer: loop {
@@ -648,7 +669,10 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
             let msg = match item {
                 Ok(m) => m,
                 Err(e) => {
-                    eprintln!("[WARN] [ff3d_play]: {e}; the rest of the bag is skipped");
+                    if report.read_error.is_none() {
+                        eprintln!("[WARN] [ff3d_play]: {e}; the rest of the bag is skipped");
+                    }
+                    report.read_error = Some(e.to_string());
                     break;
                 }
             };
@@ -670,11 +694,20 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
                 // Give the new writer a moment to be matched before its first sample.
                 std::thread::sleep(Duration::from_millis(300));
             }
-            if let Some(Some(p)) = pubs.get(&ch.topic) {
-                match p(&msg.data) {
-                    Ok(()) => sent += 1,
-                    Err(e) => eprintln!("[WARN] [ff3d_play]: {}: {e}", ch.topic),
-                }
+            match pubs.get(&ch.topic) {
+                Some(Some(p)) => match p(&msg.data) {
+                    Ok(()) => report.published += 1,
+                    Err(e) => {
+                        let key = format!("{}: {e}", ch.topic);
+                        let n = report.failed.entry(key.clone()).or_default();
+                        // Once per distinct failure: a bag of bad messages would flood the console.
+                        if *n == 0 {
+                            eprintln!("[WARN] [ff3d_play]: {key} (further ones counted)");
+                        }
+                        *n += 1;
+                    }
+                },
+                _ => *report.unknown_type.entry(format!("{} ({})", ch.topic, ch.type_name)).or_default() += 1,
             }
         }
         if !looped {
@@ -685,7 +718,7 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
     std::thread::sleep(Duration::from_millis(1000));
     stop.store(true, Ordering::Relaxed);
     spin_thread.join().ok();
-    Ok(sent)
+    Ok(report)
 }
 
 /// Subscribes to `topic` (`type_name` like `vision_msgs/msg/Detection3DArray`) and prints each
