@@ -394,6 +394,9 @@ fn print_replay_report(r: &ff3d::node::replay::ReplayReport, params: &Params) {
         "  sync            {} matched ({} of them without a pose); dropped: {} without image, {} without pose, {} queue full, {} late; {} time resets",
         s.matched, s.matched_without_pose, s.no_image, s.no_pose, s.queue_full, s.late, r.inputs.time_resets
     );
+    if r.inputs.extrinsic_from_params > 0 && params.extrinsic.source == "tf_static" {
+        println!("  note            {} cloud(s) coloured with the extrinsic.* parameters: no camera-Lidar transform on {}: {}", r.inputs.extrinsic_from_params, params.resolve_topic(&params.topics.tf_static), r.inputs.extrinsic_from_params_reason.as_deref().unwrap_or(""));
+    }
     for (reason, n) in r.inputs.rejected.iter().chain(r.failed_scans.iter()) {
         println!("  rejected        {n} x {reason}");
     }
@@ -441,7 +444,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         let mut inputs = InputStage::new(params)?;
         let count = |counts: &mut std::collections::BTreeMap<String, u64>, reason: String| {
             if pass == 0 {
-                *counts.entry(reason).or_default() += 1;
+                ff3d::node::core::count_reason(counts, reason, 1);
             }
         };
         // One scan through the pipeline, then the baseline on it. Timed from `started`: the

@@ -714,7 +714,7 @@ fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Res
             println!("note:   {} message(s) of an earlier run's coloured clouds copied under {}/…", report.recorded_outputs, ff3d::node::replay::RECORDED_PREFIX);
         }
         if report.extrinsic_from_params > 0 {
-            println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform)", report.extrinsic_from_params, params.resolve_topic(&params.topics.tf_static));
+            println!("note:   {} cloud(s) used the extrinsic parameters ({} had no transform: {})", report.extrinsic_from_params, params.resolve_topic(&params.topics.tf_static), report.extrinsic_from_params_reason.as_deref().unwrap_or(""));
         }
         for (what, n) in &report.rejected {
             println!("rejected {n}x {what}");

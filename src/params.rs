@@ -205,6 +205,9 @@ pub const CLOSED_RANGES: &[(&str, f64, f64)] = &[
     ("detect.score_threshold", 0.0, 1.0),
     ("detect.iou_threshold", 0.0, 1.0),
     ("detect.accumulate_scans", 1.0, 100.0),
+    // 0 would detect nothing, or thin every cloud to a point, without a word.
+    ("detect.pre_nms", 1.0, 100_000.0),
+    ("detect.max_points", 1.0, 100_000_000.0),
     ("refine.min_red_ratio", 0.0, 1.0),
     ("refine.min_saturation", 0.0, 1.0),
     ("refine.uncoloured_fruit_prior", 0.0, 1.0),

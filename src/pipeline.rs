@@ -25,6 +25,9 @@ pub struct ColorizeReport {
     pub rejected: BTreeMap<String, u64>,
     /// Clouds coloured with the parameter extrinsic because /tf_static had none (yet).
     pub extrinsic_from_params: u64,
+    /// Why the last of them had no transform.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extrinsic_from_params_reason: Option<String>,
     /// Clouds whose stamp jumped back by more than a second: the synchronizer started over.
     pub time_resets: u64,
     /// Messages the input already held on the coloured-cloud topic (an earlier run's) or under
@@ -45,7 +48,7 @@ pub struct ColorizeReport {
 
 impl ColorizeReport {
     fn reject(&mut self, topic: &str, reason: impl std::fmt::Display) {
-        *self.rejected.entry(format!("{topic}: {reason}")).or_default() += 1;
+        crate::node::core::count_reason(&mut self.rejected, format!("{topic}: {reason}"), 1);
     }
 }
 
@@ -126,9 +129,10 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
     handle(scans, last_log_ns, &mut report, &mut writer)?;
     report.sync = inputs.sync_stats();
     report.extrinsic_from_params = inputs.counters.extrinsic_from_params;
+    report.extrinsic_from_params_reason = inputs.counters.extrinsic_from_params_reason.clone();
     report.time_resets = inputs.counters.time_resets;
     for (reason, n) in &inputs.counters.rejected {
-        *report.rejected.entry(reason.clone()).or_default() += n;
+        crate::node::core::count_reason(&mut report.rejected, reason.clone(), *n);
     }
     if report.clouds_colored == 0 {
         let channels = reader.channels();

@@ -245,3 +245,118 @@ fn a_bad_transform_in_tf_static_leaves_the_messages_other_transforms() {
     assert!(rejected[0].0.starts_with("/tf_static: transform ") && rejected[0].0.contains("-> broken_link"), "{rejected:?}");
     assert_eq!(*rejected[0].1, 1);
 }
+
+#[test]
+fn an_image_or_pose_stamped_far_ahead_does_not_release_clouds_before_their_own() {
+    // One image and one pose with a broken stamp (years ahead) must not stand in for "a message
+    // at or after the cloud has come": each cloud still waits for, and gets, its own.
+    for bad_pose in [false, true] {
+        let mut s: Sync = ApproxSync::new(0.05, true, 8);
+        if bad_pose {
+            s.push_pose(4_000_000_000 * 1_000_000_000, "p_bad");
+        } else {
+            s.push_image(4_000_000_000 * 1_000_000_000, "i_bad");
+        }
+        let mut matched = Vec::new();
+        for (k, (c, i, p)) in [("c1", "i1", "p1"), ("c2", "i2", "p2"), ("c3", "i3", "p3"), ("c4", "i4", "p4"), ("c5", "i5", "p5")].into_iter().enumerate() {
+            let t = (k as u64 + 1) * 100 * MS;
+            // The message with the good stamp of the bad one's kind comes last, so only it can
+            // complete the scan.
+            matched.extend(show(s.push_cloud(t, c)));
+            if bad_pose {
+                matched.extend(show(s.push_image(t, i)));
+                matched.extend(show(s.push_pose(t, p)));
+            } else {
+                matched.extend(show(s.push_pose(t, p)));
+                matched.extend(show(s.push_image(t, i)));
+            }
+        }
+        assert_eq!(matched, ["c1+i1+p1", "c2+i2+p2", "c3+i3+p3", "c4+i4+p4", "c5+i5+p5"], "bad pose: {bad_pose}");
+        assert_eq!((s.stats.no_image, s.stats.no_pose), (0, 0));
+    }
+}
+
+#[test]
+fn tf_static_refuses_self_transforms_empty_frames_and_loops_and_a_fallback_says_why() {
+    // A frame its own parent, an empty child and an edge back up the chain would each break
+    // the camera-Lidar lookup (tf2 refuses the first two): refused and counted under
+    // /tf_static, the camera's transform kept.
+    use ff3d::msgs::TFMessage;
+    use ff3d::node::core::Input;
+    let params = ff3d::params::Params::default();
+    let (setup, scans) = demo_inputs();
+    let feed = |setup: Vec<Input>, scans: Vec<[Input; 3]>| {
+        let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+        for m in setup {
+            assert!(stage.push(m).is_empty());
+        }
+        let mut out = Vec::new();
+        for scan in scans {
+            for m in scan {
+                out.extend(stage.push(m));
+            }
+        }
+        (stage, out)
+    };
+    let with_bad: Vec<Input> = setup
+        .iter()
+        .cloned()
+        .map(|m| match m {
+            Input::TfStatic(tf) => {
+                let good = tf.transforms[0].clone();
+                let (parent, child) = (good.header.frame_id.clone(), good.child_frame_id.clone());
+                let mut own_parent = good.clone();
+                own_parent.header.frame_id = child.clone();
+                let mut empty = good.clone();
+                empty.child_frame_id = String::new();
+                let mut back_up = good.clone();
+                (back_up.header.frame_id, back_up.child_frame_id) = (child, parent);
+                Input::TfStatic(TFMessage { transforms: vec![good, own_parent, empty, back_up] })
+            }
+            other => other,
+        })
+        .collect();
+    let (stage, out) = feed(with_bad, scans.clone());
+    assert_eq!(out.len(), 3);
+    assert!(out.iter().all(|s| !s.extrinsic_from_params), "{:?}", stage.counters);
+    let rejected: Vec<&String> = stage.counters.rejected.keys().collect();
+    assert_eq!(rejected.len(), 3, "{rejected:?}");
+    assert!(rejected.iter().all(|k| k.starts_with("/tf_static: transform ") && k.contains("refused")), "{rejected:?}");
+    assert!(rejected.iter().any(|k| k.contains("its own parent")) && rejected.iter().any(|k| k.contains("empty")) && rejected.iter().any(|k| k.contains("loop")), "{rejected:?}");
+
+    // No transform reaches the cloud's frame: the parameters colour it, and the counters say why.
+    let unrelated: Vec<Input> = setup
+        .into_iter()
+        .map(|m| match m {
+            Input::TfStatic(mut tf) => {
+                tf.transforms.truncate(1);
+                tf.transforms[0].child_frame_id = "some_other_link".into();
+                Input::TfStatic(tf)
+            }
+            other => other,
+        })
+        .collect();
+    let (stage, out) = feed(unrelated, scans);
+    assert!(out.len() == 3 && out.iter().all(|s| s.extrinsic_from_params));
+    assert_eq!(stage.counters.extrinsic_from_params, 3);
+    let why = stage.counters.extrinsic_from_params_reason.clone().unwrap();
+    assert!(why.contains("no transform chain connects") && why.contains("some_other_link"), "{why}");
+}
+
+#[test]
+fn rejection_reasons_that_carry_values_stay_bounded_and_every_one_is_counted() {
+    // A pose publisher sending quaternions that are not unit, each with its own norm in the
+    // error text, must not grow the counters for ever; every message is still counted.
+    use ff3d::msgs::{Header, Pose, PoseStamped, Point, Quaternion};
+    use ff3d::node::core::{Input, MAX_REASONS};
+    let mut stage = ff3d::node::core::InputStage::new(&ff3d::params::Params::default()).unwrap();
+    for i in 0..10_000 {
+        let pose = Pose { position: Point { x: 0.0, y: 0.0, z: 0.0 }, orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.5 + i as f64 * 1e-4 } };
+        stage.push(Input::Pose(PoseStamped { header: Header::default(), pose }));
+    }
+    assert_eq!(stage.counters.malformed(), 10_000);
+    let keys: Vec<&String> = stage.counters.rejected.keys().collect();
+    assert!(keys.len() <= MAX_REASONS + 1, "{} reasons", keys.len());
+    assert_eq!(stage.counters.rejected.get("/camera_pose: further reasons (beyond the first 32 distinct ones)"), Some(&(10_000 - MAX_REASONS as u64)), "{keys:?}");
+    assert!(stage.counters.last_rejected.starts_with("/camera_pose: ") && stage.counters.last_rejected.contains("2.4999"), "the newest, in full: {}", stage.counters.last_rejected);
+}

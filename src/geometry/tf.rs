@@ -11,6 +11,8 @@ pub enum TfError {
     BadTransform { parent: String, child: String, error: PoseError },
     #[error("transform chain from '{0}' loops")]
     Loop(String),
+    #[error("transform '{parent}' -> '{child}' refused: {why}")]
+    Refused { parent: String, child: String, why: &'static str },
 }
 
 /// A tree of static transforms: each child frame has one parent and `T_parent_child`.
@@ -29,6 +31,21 @@ impl StaticTfTree {
         for t in &msg.transforms {
             let parent = t.header.frame_id.trim_start_matches('/').to_string();
             let child = t.child_frame_id.trim_start_matches('/').to_string();
+            // Refused, as tf2 refuses the first two: each would break every lookup through
+            // `child` (a frame its own parent, or a chain that never reaches a root).
+            let why = if parent.is_empty() || child.is_empty() {
+                Some("a frame name is empty")
+            } else if parent == child {
+                Some("a frame cannot be its own parent")
+            } else if self.has_ancestor(&parent, &child) {
+                Some("it would close a loop (the child is already above the parent)")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                errors.push(TfError::Refused { parent, child, why });
+                continue;
+            }
             match transform_to_iso(&t.transform) {
                 Ok(iso) => {
                     self.parent_of.insert(child, (parent, iso));
@@ -41,6 +58,22 @@ impl StaticTfTree {
 
     pub fn insert(&mut self, parent: &str, child: &str, t_parent_child: Iso) {
         self.parent_of.insert(child.to_string(), (parent.to_string(), t_parent_child));
+    }
+
+    /// Whether `ancestor` is on the chain from `frame` to its root (`frame` itself included).
+    fn has_ancestor(&self, frame: &str, ancestor: &str) -> bool {
+        let mut current = frame;
+        for _ in 0..=self.parent_of.len() {
+            if current == ancestor {
+                return true;
+            }
+            match self.parent_of.get(current) {
+                Some((parent, _)) => current = parent,
+                None => return false,
+            }
+        }
+        // A loop already there (only `insert` can make one): not through `ancestor`.
+        false
     }
 
     pub fn is_empty(&self) -> bool {

@@ -104,6 +104,30 @@ impl ScanInput {
     }
 }
 
+/// Distinct reasons a reason → count map keeps. An error text can carry values (a
+/// quaternion's norm, a byte count, a log time), so a stream of bad messages would otherwise
+/// grow the map, and a long-running node's memory, for ever.
+pub const MAX_REASONS: usize = 32;
+
+/// Adds `n` to `counts[reason]`; past [`MAX_REASONS`] distinct reasons, a new one is counted
+/// under one "further reasons" entry of its source (the text before the first `": "`, a topic),
+/// and past a few of those under a single one. Returns the key counted.
+pub fn count_reason(counts: &mut BTreeMap<String, u64>, reason: String, n: u64) -> String {
+    let key = if counts.len() < MAX_REASONS || counts.contains_key(&reason) {
+        reason
+    } else {
+        let source = reason.split_once(": ").map_or("input", |(source, _)| source);
+        let per_source = format!("{source}: further reasons (beyond the first {MAX_REASONS} distinct ones)");
+        if counts.contains_key(&per_source) || counts.len() < MAX_REASONS + 8 {
+            per_source
+        } else {
+            format!("further reasons (beyond the first {MAX_REASONS} distinct ones)")
+        }
+    };
+    *counts.entry(key.clone()).or_default() += n;
+    key
+}
+
 /// Counters of everything that did not become a processed scan.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct InputCounters {
@@ -118,11 +142,20 @@ pub struct InputCounters {
     /// Clouds given the parameter extrinsic because /tf_static had no transform (yet) with
     /// `extrinsic.source: tf_static`.
     pub extrinsic_from_params: u64,
+    /// Why the last of them had no transform (the lookup's error: the frames it could not
+    /// connect and the frames /tf_static has).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extrinsic_from_params_reason: Option<String>,
+    /// The newest rejection's full text, for the node's log line.
+    #[serde(skip)]
+    pub last_rejected: String,
 }
 
 impl InputCounters {
     pub fn reject(&mut self, topic: &str, reason: impl std::fmt::Display) {
-        *self.rejected.entry(format!("{topic}: {reason}")).or_default() += 1;
+        let reason = format!("{topic}: {reason}");
+        count_reason(&mut self.rejected, reason.clone(), 1);
+        self.last_rejected = reason;
     }
 
     pub fn malformed(&self) -> u64 {
@@ -274,8 +307,9 @@ impl InputStage {
             let (extrinsic, from_params) = match self.params.extrinsic.source.as_str() {
                 "tf_static" => match self.tf.lookup(&self.params.frames.camera, &lidar_frame) {
                     Ok(t) => (t, false),
-                    Err(_) => {
+                    Err(e) => {
                         self.counters.extrinsic_from_params += 1;
+                        self.counters.extrinsic_from_params_reason = Some(e.to_string());
                         (self.fallback_extrinsic, true)
                     }
                 },

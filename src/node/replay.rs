@@ -132,7 +132,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         match result {
             Ok(out) => {
                 if let Some(e) = &out.detection_error {
-                    *report.failed_scans.entry(e.clone()).or_default() += 1;
+                    super::core::count_reason(&mut report.failed_scans, e.clone(), 1);
                 }
                 let msgs = output_messages(perception, &out);
                 report.scans += u64::from(out.has_scan);
@@ -187,7 +187,9 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                 .collect();
                 writer.write(&resolve(&topics.diagnostics), QosKind::Reliable, t, &diagnostics_msg(out.stamp, &params.node.name, 0, "replay", &values))?;
             }
-            Err(e) => *report.failed_scans.entry(e).or_default() += 1,
+            Err(e) => {
+                super::core::count_reason(&mut report.failed_scans, e, 1);
+            }
         }
         Ok(())
     };

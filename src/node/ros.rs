@@ -405,8 +405,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         std::thread::spawn(move || {
             // A scan, or the window of scans a scan closed, that could not be processed.
             let failed = |e: &str, line: String| {
-                log.lock().expect("log lock").warn(e, &line);
-                *failures.lock().expect("failures lock").entry(e.to_string()).or_default() += 1;
+                // Logged per reason as counted (bounded: one per reason, not per value in it).
+                let key = super::core::count_reason(&mut failures.lock().expect("failures lock"), e.to_string(), 1);
+                log.lock().expect("log lock").warn(&key, &line);
                 figures.lock().expect("figures lock").scans_failed += 1;
             };
             let handle = |result: Result<ScanOutput, String>, perception: &Perception| match result {
@@ -498,6 +499,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let diag_period = Duration::from_secs_f64(params.node.diagnostics_period_s);
     let mut next_diag = Instant::now() + diag_period;
     let mut rejected_seen = 0u64;
+    let mut extrinsic_fallbacks_seen = 0u64;
     let mut parameter_requests_failed = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let mut got = false;
@@ -532,10 +534,14 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         }
         let malformed = inputs.counters.malformed();
         if malformed > rejected_seen {
-            if let Some((reason, _)) = inputs.counters.rejected.iter().last() {
-                log.lock().expect("log lock").warn("input", &format!("input rejected ({malformed} so far), e.g. {reason}"));
-            }
+            let reason = &inputs.counters.last_rejected;
+            log.lock().expect("log lock").warn("input", &format!("input rejected ({malformed} so far), the last: {reason}"));
             rejected_seen = malformed;
+        }
+        if inputs.counters.extrinsic_from_params > extrinsic_fallbacks_seen {
+            extrinsic_fallbacks_seen = inputs.counters.extrinsic_from_params;
+            let why = inputs.counters.extrinsic_from_params_reason.as_deref().unwrap_or("");
+            log.lock().expect("log lock").warn("extrinsic", &format!("{extrinsic_fallbacks_seen} cloud(s) coloured with the extrinsic.* parameters: no camera-Lidar transform on {}: {why}", input_topics.tf_static));
         }
         if Instant::now() >= next_diag {
             next_diag += diag_period;
@@ -553,6 +559,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("matched_without_pose".into(), sync.matched_without_pose.to_string()),
                 ("late".into(), sync.late.to_string()),
                 ("time_resets".into(), inputs.counters.time_resets.to_string()),
+                ("clouds_with_parameter_extrinsic".into(), inputs.counters.extrinsic_from_params.to_string()),
                 ("malformed".into(), malformed.to_string()),
                 ("messages".into(), inputs.counters.messages.to_string()),
                 ("parameter_requests_failed".into(), parameter_requests_failed.to_string()),
@@ -681,8 +688,13 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
             }
             let t0 = *first_log.get_or_insert(msg.log_time_ns);
             let due = Duration::from_secs_f64(msg.log_time_ns.saturating_sub(t0) as f64 * 1e-9 / rate);
-            if let Some(wait) = due.checked_sub(start.elapsed()) {
-                std::thread::sleep(wait);
+            // In short sleeps, so Ctrl-C ends a long gap (a message logged at time 0 before the
+            // rest, a broken log time) at once, with the report.
+            while let Some(wait) = due.checked_sub(start.elapsed()).filter(|w| !w.is_zero()) {
+                if stop.load(Ordering::Relaxed) {
+                    break 'outer;
+                }
+                std::thread::sleep(wait.min(Duration::from_millis(100)));
             }
             let ch = &msg.channel;
             if !pubs.contains_key(&ch.topic) {

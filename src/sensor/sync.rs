@@ -12,6 +12,11 @@ use std::collections::VecDeque;
 /// Clouds matched without any pose having arrived after which a pose is no longer waited for.
 pub const CAMERA_ONLY_AFTER: u64 = 3;
 
+/// An image or pose stamped further than this after the newest cloud does not tell a cloud
+/// that nothing nearer will come: one bad stamp (a clock glitch, `sec = i32::MAX`) would
+/// otherwise stay the newest for ever and release every later cloud before its own image.
+pub const FUTURE_HORIZON_NS: u64 = 10_000_000_000;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stamped<T> {
     pub stamp_ns: u64,
@@ -72,6 +77,12 @@ fn insert_sorted<T>(q: &mut VecDeque<Stamped<T>>, item: Stamped<T>, cap: usize) 
     while q.len() > cap {
         q.pop_front();
     }
+}
+
+/// Whether `q` (sorted by stamp) holds an entry stamped within `lo..=hi`.
+fn any_within<T>(q: &VecDeque<Stamped<T>>, lo: u64, hi: u64) -> bool {
+    let at = q.partition_point(|x| x.stamp_ns < lo);
+    q.get(at).is_some_and(|x| x.stamp_ns <= hi)
 }
 
 /// The entry nearest `t` within `slop`.
@@ -156,10 +167,12 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
         let mut events = Vec::new();
         while let Some(cloud) = self.clouds.front() {
             let t = cloud.stamp_ns;
-            let image_decided = flush || self.images.back().is_some_and(|i| i.stamp_ns >= t)
-                || self.images.back().is_some_and(|i| i.stamp_ns > t.saturating_add(self.slop_ns));
+            // Decided once a message stamped at or after the cloud has come (none later can be
+            // nearer), not counting one stamped implausibly far ahead of every cloud.
+            let horizon = self.clouds.back().map_or(t, |c| c.stamp_ns).saturating_add(FUTURE_HORIZON_NS);
+            let image_decided = flush || any_within(&self.images, t, horizon);
             let pose_decided = flush
-                || self.poses.back().is_some_and(|p| p.stamp_ns >= t)
+                || any_within(&self.poses, t, horizon)
                 || (!self.require_pose && (self.clouds.len() > 1 || (!self.pose_stream && self.stats.matched_without_pose >= CAMERA_ONLY_AFTER)));
             if !(image_decided && pose_decided) {
                 break;
