@@ -413,6 +413,9 @@ fn print_replay_report(r: &ff3d::node::replay::ReplayReport, params: &Params) {
 /// baseline is the node's detector alone on the same points, measured in the same run.
 pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Result<()> {
     use ff3d::node::core::{InputCounters, InputStage, Perception};
+    if passes == 0 {
+        bail!("--passes must be at least 1");
+    }
     let reader = ff3d::bag::BagReader::open(bag)?;
     // Read once, outside the timing; decoded in each pass as the node decodes its messages.
     let mut messages = Vec::new();
@@ -438,9 +441,17 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
     let mut detect_only: Vec<f64> = Vec::new();
     // The baseline's own colouring, with the node's parameters.
     let (mut colorizer, colorize_params) = (ff3d::sensor::colorize::Colorizer::default(), params.colorize.to_colorize());
-    for pass in 0..passes.max(1) {
+    let bar = indicatif::ProgressBar::new(passes as u64 * messages.len() as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("timing [{bar:30}] {pos}/{len} messages ({elapsed})").expect("valid template").progress_chars("=> "));
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    // Which executor was timed (`detect.executor: auto` picks one), as replay reports it.
+    let mut executor = String::new();
+    for pass in 0..passes {
         // A fresh node per pass: the map and obstacles start empty, as on the robot.
         let mut perception = Perception::new(params)?;
+        executor.clone_from(&perception.executor_line);
         let mut inputs = InputStage::new(params)?;
         let count = |counts: &mut std::collections::BTreeMap<String, u64>, reason: String| {
             if pass == 0 {
@@ -487,6 +498,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             Ok(())
         };
         for msg in &messages {
+            bar.inc(1);
             let mut started = Some(Instant::now());
             for scan in inputs.push_bag_message(msg) {
                 time_scan(scan, started.take().unwrap_or_else(Instant::now), &mut perception)?;
@@ -500,6 +512,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             inputs_first_pass = inputs.counters_now();
         }
     }
+    bar.finish_and_clear();
     let (rejected, sync) = (&inputs_first_pass.rejected, inputs_first_pass.sync);
     let not_timed: Vec<String> = rejected.iter().chain(&failed_scans).map(|(reason, n)| format!("{n} x {reason}")).chain(read_error.iter().map(|e| format!("the bag is damaged: {e}"))).collect();
     if totals.is_empty() {
@@ -517,9 +530,9 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         "map_ms": stage(&|s| s.map), "obstacles_ms": stage(&|s| s.obstacles), "nbv_ms": stage(&|s| s.nbv), "messages_ms": med(&encode_ms),
     });
     if json {
-        println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "scans": totals.len(), "total_ms": total, "detector_only_ms": base, "ratio_total_to_detector": total / base, "stages": breakdown, "rejected_inputs": rejected, "failed_scans": failed_scans, "sync": sync, "read_error": read_error }));
+        println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "scans": totals.len(), "total_ms": total, "detector_only_ms": base, "ratio_total_to_detector": total / base, "passes": passes, "executor": executor, "stages": breakdown, "rejected_inputs": rejected, "failed_scans": failed_scans, "sync": sync, "read_error": read_error }));
     } else {
-        println!("{} scans of {} ({} passes), median per scan:", totals.len(), bag.display(), passes.max(1));
+        println!("{} scans of {} ({passes} passes), median per scan; {executor}:", totals.len(), bag.display());
         println!("  cloud in -> outputs encoded  {total:.1} ms   (detector alone {base:.1} ms; ratio x{:.2})", total / base);
         for (k, v) in breakdown.as_object().expect("object") {
             println!("    {k:<14} {:.2}", v.as_f64().unwrap_or(f64::NAN));

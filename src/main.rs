@@ -594,6 +594,10 @@ struct TopicSummary {
 
 fn info(path: &Path, json: bool, dump: Option<&Path>) -> Result<()> {
     use std::io::Write;
+    if json && dump == Some(Path::new("-")) {
+        // Both would go to stdout, and the summary would not be one JSON object there.
+        bail!("--json and --dump - both write to stdout: dump to a file (--dump FILE) with --json");
+    }
     let reader = BagReader::open(path)?;
     let (order, why) = reader.order();
     let mut topics: std::collections::BTreeMap<String, TopicSummary> = std::collections::BTreeMap::new();
@@ -602,7 +606,10 @@ fn info(path: &Path, json: bool, dump: Option<&Path>) -> Result<()> {
     }
     let mut out: Option<Box<dyn Write>> = match dump {
         Some(p) if p == Path::new("-") => Some(Box::new(std::io::stdout().lock())),
-        Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?))),
+        Some(p) => {
+            ff3d::bag::ensure_not_input(path, p)?;
+            Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)))
+        }
         None => None,
     };
     let mut read_error = None;
@@ -729,7 +736,19 @@ fn colorize_cmd(input: &Path, output: &Path, params: &Params, json: bool) -> Res
     Ok(())
 }
 
+/// The analytic scene's image size, bounded as the simulator's camera is.
+fn check_image_size(width: u32, height: u32) -> Result<()> {
+    if !(1..=8192).contains(&width) || !(1..=8192).contains(&height) {
+        bail!("--width and --height must be 1 to 8192, got {width} x {height}");
+    }
+    Ok(())
+}
+
 fn synth(out: &Path, params: &Params, scans: u32, width: u32, height: u32) -> Result<()> {
+    check_image_size(width, height)?;
+    if scans == 0 {
+        bail!("--scans must be at least 1");
+    }
     let mut writer = BagWriter::create(out)?;
     let mut scene = BoardScene::new(width, height);
     let start_ns = 1_700_000_000_000_000_000u64;
@@ -783,6 +802,7 @@ fn bench_colorize(points: usize, width: u32, height: u32, iterations: u32, param
     if points == 0 || iterations == 0 {
         bail!("--points and --iterations must be at least 1");
     }
+    check_image_size(width, height)?;
     let scene = BoardScene::new(width, height);
     let image = scene.render();
     let aspect = height as f64 / width as f64;
@@ -898,6 +918,9 @@ fn dataset_cmd(seeds: &str, views: usize, apple_views: usize, out: &Path, scene:
     use ff3d::sim::scenario::{load_config, Session};
     use rand::SeedableRng;
     let range = parse_seed_range(seeds)?;
+    if views + apple_views == 0 {
+        bail!("--views and --apple-views are both 0: the dataset would have no scan");
+    }
     let config = load_config(scene).map_err(anyhow::Error::msg)?;
     let nbv = params.nbv.to_nbv()?;
     let scans_dir = out.join("scans");
@@ -1007,6 +1030,9 @@ fn colorize_eval(seed: u64, views: usize, scene: Option<&Path>, params: &Params,
     use ff3d::sim::scenario::{load_config, Session};
     use ff3d::sim::sensors::NO_PRIMITIVE;
     use ff3d::sim::world::Kind;
+    if views == 0 {
+        bail!("--views must be at least 1");
+    }
     let config = load_config(scene).map_err(anyhow::Error::msg)?;
     let session = Session::new(&config, seed).map_err(anyhow::Error::msg)?;
     let vs = session.run_scan_path(views, |_| {}).map_err(anyhow::Error::msg)?;
@@ -1122,6 +1148,15 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
     use ff3d::infer::cpu::CpuModel;
     use ff3d::model::weights::Weights;
     use ff3d::model::ModelConfig;
+    if epochs == 0 {
+        bail!("--epochs must be at least 1 (the total, a resumed run's earlier epochs included)");
+    }
+    if !(lr > 0.0 && lr.is_finite()) {
+        bail!("--lr must be a finite number above 0, got {lr}");
+    }
+    if batch == 0 {
+        bail!("--batch must be at least 1");
+    }
     let mut model_config = ModelConfig::by_name(config).with_context(|| format!("--config '{config}': expected compact or paper"))?;
     let named = model_config.clone();
     overrides.apply(&mut model_config, &named);
@@ -1167,7 +1202,7 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
         Some(v) => load_set(v, &model_config)?,
         None => Vec::new(),
     };
-    let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch: batch.max(1), seed, with_occlusion: !no_occlusion, quality, assign: ff3d::train::assign::AssignParams { every_level: assign_every_level, ..Default::default() }, ..Default::default() };
+    let opts = ff3d::train::trainer::TrainOptions { epochs, lr, batch, seed, with_occlusion: !no_occlusion, quality, assign: ff3d::train::assign::AssignParams { every_level: assign_every_level, ..Default::default() }, ..Default::default() };
     provenance.insert("train_scans".into(), train_set.len().to_string());
     // How the training clouds were coloured, so a run that colours otherwise can say so.
     if let Some(c) = ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)? {
@@ -1318,14 +1353,21 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
             Path::new("out").join(format!("{stem}.pr.png"))
         }
     };
-    if let Some(dir) = png.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {} for the precision-recall chart", dir.display()))?;
-    }
-    ff3d::plot::line_chart(&png, "precision-recall", "recall", "precision", &[("IoU 0.25", m25.curve.clone()), ("IoU 0.5", m50.curve.clone())]).map_err(anyhow::Error::msg)?;
+    // A model that detects nothing has no curve to draw; its figures (all 0) still count.
+    let chart = if m25.curve.is_empty() && m50.curve.is_empty() {
+        eprintln!("warning: no detection scored 0.01 or more on {}: no precision-recall chart written", data.display());
+        None
+    } else {
+        if let Some(dir) = png.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {} for the precision-recall chart", dir.display()))?;
+        }
+        ff3d::plot::line_chart(&png, "precision-recall", "recall", "precision", &[("IoU 0.25", m25.curve.clone()), ("IoU 0.5", m50.curve.clone())]).map_err(anyhow::Error::msg)?;
+        Some(png.display().to_string())
+    };
     if json {
         let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm, "best_f1": { "score_threshold": m.best_f1[0], "precision": m.best_f1[1], "recall": m.best_f1[2], "f1": m.best_f1[3] } });
         println!("{}", serde_json::json!({ "weights": weights.display().to_string(), "data": data.display().to_string(), "scans": scans.len(),
-            "iou_0.25": strip(&m25), "iou_0.5": strip(&m50), "latency_ms_median": latency, "pr_png": png.display().to_string() }));
+            "iou_0.25": strip(&m25), "iou_0.5": strip(&m50), "latency_ms_median": latency, "pr_png": chart }));
     } else {
         println!("{} on {} ({} scans, {} apples)", weights.display(), data.display(), scans.len(), m25.ground_truth);
         println!("  AP@0.25 {:.3}  AR@0.25 {:.3}   AP@0.5 {:.3}  AR@0.5 {:.3}", m25.ap, m25.ar, m50.ap, m50.ar);
@@ -1334,7 +1376,7 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
         println!("  mean centre offset (detection - truth, frame of the scan) x {:+.1}  y {:+.1}  z {:+.1} mm", b[0], b[1], b[2]);
         let f = m25.best_f1;
         println!("  best F1 at IoU 0.25: {:.3} (precision {:.3}, recall {:.3}) with detect.score_threshold {:.3}", f[3], f[1], f[2], f[0]);
-        println!("  latency {latency:.0} ms per scan (median, CPU executor); precision-recall chart {}", png.display());
+        println!("  latency {latency:.0} ms per scan (median, CPU executor); precision-recall chart {}", chart.as_deref().unwrap_or("none (nothing detected)"));
     }
     Ok(())
 }
@@ -1343,6 +1385,9 @@ fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations
     use ff3d::sim::scenario::{Session, SimConfig};
     if !["cpu", "gpu"].contains(&executor) {
         bail!("--executor '{executor}': expected cpu or gpu");
+    }
+    if iterations == 0 {
+        bail!("--iterations must be at least 1");
     }
     let w = match weights {
         Some(p) => ff3d::model::weights::Weights::load(p)?,
@@ -1368,7 +1413,7 @@ fn bench_detect(executor: &str, config: &str, weights: Option<&Path>, iterations
     };
     let time = |f: &dyn Fn() -> Result<()>| -> Result<f64> {
         let mut v = Vec::new();
-        for _ in 0..iterations.max(1) {
+        for _ in 0..iterations {
             let t = Instant::now();
             f()?;
             v.push(t.elapsed().as_secs_f64() * 1e3);

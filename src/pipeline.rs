@@ -68,6 +68,7 @@ pub enum PipelineError {
 pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: impl FnMut(u64)) -> Result<ColorizeReport, PipelineError> {
     let mut inputs = InputStage::new(params)?;
     let reader = BagReader::open(input)?;
+    crate::bag::ensure_not_input(input, output)?;
     let mut writer = BagWriter::create(output)?;
     let mut report = ColorizeReport::default();
     let topics = &params.topics;

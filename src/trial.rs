@@ -388,6 +388,10 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let mut world = World::new(map_params, params.obstacles.to_obstacles(), nbv.cull_sigma, params.obstacles.fruit_margin_m);
     let refine = params.refine.to_refine();
     let sweep = session.scan_path(views);
+    if planner == Planner::Sweep && sweep.len() < views {
+        // The scene's own scan path (`views.positions`) is the sweep; it must have a pose a view.
+        return Err(format!("the scene's views.positions has {} positions, fewer than the {views} views asked for (--views)", sweep.len()).into());
+    }
     let first = if planner == Planner::Sweep { sweep[0] } else { session.scan_path(1)[0] };
     let mut joints = session.reach(&first, &HOME).ok_or("the initial view is unreachable")?;
     let (mut unreachable, mut plan_ms, mut plans) = (0, 0.0, 0);
@@ -448,7 +452,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                     detected.insert(t.id);
                 }
             }
-            let stamp = scan as f64;
+            let stamp = scan as u64;
             // The robot knows the Lidar only by the published extrinsic.
             let t_base_lidar = view.t_base_camera * session.t_camera_lidar_published;
             let base_xyz = transform_points(&lidar_points, &t_base_lidar);

@@ -149,3 +149,44 @@ fn a_second_type_on_a_topic_is_refused_not_written() {
     w.finish().unwrap();
     assert_eq!(BagReader::open(&path).unwrap().messages(&[]).unwrap().count(), 2);
 }
+
+#[test]
+fn a_copy_keeps_each_channels_schema_and_encodings_and_ff3ds_own_definitions() {
+    // What a robot's bag can hold beside ROS 2 msg schemas: a type defined in IDL, another
+    // version of a message ff3d also writes, a JSON channel without a schema. A copy must
+    // keep each as recorded, and ff3d's own topic its own definition.
+    let dir = common::scratch_dir("bag-copy-schemas");
+    let input = dir.join("in.mcap");
+    let older = "# an older Detection3DArray\nstd_msgs/Header header\n";
+    {
+        let mut w = mcap::WriteOptions::new().profile("ros2").create(std::io::BufWriter::new(std::fs::File::create(&input).unwrap())).unwrap();
+        let idl = w.add_schema("pkg/msg/Thing", "ros2idl", b"module pkg { module msg { struct Thing { int32 a; }; }; };").unwrap();
+        let old = w.add_schema("vision_msgs/msg/Detection3DArray", "ros2msg", older.as_bytes()).unwrap();
+        let meta = std::collections::BTreeMap::new();
+        let channels = [w.add_channel(idl, "/thing", "cdr", &meta).unwrap(), w.add_channel(old, "/other/detections", "cdr", &meta).unwrap(), w.add_channel(0, "/status_json", "json", &meta).unwrap()];
+        for (k, ch) in channels.into_iter().enumerate() {
+            let header = mcap::records::MessageHeader { channel_id: ch, sequence: 0, log_time: 10 + k as u64, publish_time: 10 + k as u64 };
+            w.write_to_known_channel(&header, &[0, 1, 0, 0, 7, 0, 0, 0]).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let out = dir.join("out.mcap");
+    let mut w = BagWriter::create(&out).unwrap();
+    for m in BagReader::open(&input).unwrap().messages(&[]).unwrap() {
+        w.copy(&m.unwrap()).unwrap();
+    }
+    w.write("/ff3d/detections", QosKind::Reliable, 20, &Detection3DArray::default()).unwrap();
+    w.finish().unwrap();
+
+    let bytes = std::fs::read(&out).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let channel = |topic: &str| summary.channels.values().find(|c| c.topic == topic).unwrap().clone();
+    let schema = |topic: &str| channel(topic).schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone(), String::from_utf8(s.data.to_vec()).unwrap()));
+    assert_eq!(schema("/thing").map(|s| (s.0, s.1)), Some(("pkg/msg/Thing".into(), "ros2idl".into())));
+    assert_eq!(schema("/other/detections").unwrap().2, older);
+    assert_eq!(schema("/ff3d/detections").unwrap().2, Detection3DArray::definition(), "ff3d's topic carries its own definition");
+    assert!(schema("/status_json").is_none() && channel("/status_json").message_encoding == "json");
+    // The copies' payloads are the recorded bytes.
+    let copied: Vec<Vec<u8>> = BagReader::open(&out).unwrap().messages(&["/thing", "/other/detections", "/status_json"]).unwrap().map(|m| m.unwrap().data.to_vec()).collect();
+    assert_eq!(copied, vec![vec![0u8, 1, 0, 0, 7, 0, 0, 0]; 3]);
+}

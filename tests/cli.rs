@@ -152,4 +152,72 @@ fn a_dataset_records_how_its_clouds_were_coloured() {
     assert!((0.0..=1.0).contains(&eval["iou_0.25"]["ap"].as_f64().unwrap()), "{eval}");
     assert_eq!(eval["pr_png"], "out/w.pr.png", "{eval}");
     assert!(dir.join("out/w.pr.png").is_file() && !dir.join("w.pr.png").exists());
+
+    // Scans the model finds nothing in (one grey point each): the figures are zeros, not an
+    // error, and there is no curve to chart.
+    for entry in std::fs::read_dir(dir.join("scans")).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_str().unwrap().to_string();
+        if name.ends_with(".hidden.bin") {
+            std::fs::write(&path, []).unwrap();
+        } else if name.ends_with(".bin") {
+            std::fs::write(&path, [0.5f32, 0.0, 0.5, 0.5, 0.5, 0.5].iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
+        }
+    }
+    let out = ff3d().current_dir(&dir).args(["eval", "--weights", weights.to_str().unwrap(), "--data", dir.to_str().unwrap(), "--json", "--png", "out/empty.pr.png", "-p", "detect.grid_shifts:=1"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let eval: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!((eval["iou_0.25"]["ap"].as_f64(), eval["iou_0.25"]["tp"].as_u64(), eval["pr_png"].is_null()), (Some(0.0), Some(0), true), "{eval}");
+    assert!(err.contains("no precision-recall chart") && !dir.join("out/empty.pr.png").exists(), "{err}");
+}
+
+#[test]
+fn an_output_that_is_the_input_bag_is_refused_and_the_bag_kept() {
+    // Creating the output would truncate the memory-mapped input while it is read (SIGBUS)
+    // and destroy the user's bag: refused by file identity, whatever the path.
+    let dir = common::scratch_dir("cli-same-file");
+    let bag = dir.join("in.mcap");
+    std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/bags/colorize_demo.mcap"), &bag).unwrap();
+    let link = dir.join("link.mcap");
+    let _ = std::fs::remove_file(&link);
+    std::os::unix::fs::symlink(&bag, &link).unwrap();
+    let before = std::fs::read(&bag).unwrap();
+    let (b, l) = (bag.to_str().unwrap(), link.to_str().unwrap());
+    for args in [&["colorize", b, "--out", l][..], &["replay", b, "--out", b], &["info", b, "--dump", l]] {
+        let out = ff3d().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains("is the input bag") && !err.contains("panicked"), "{args:?}: {err}");
+        assert!(std::fs::read(&bag).unwrap() == before, "{args:?} changed the input bag");
+    }
+}
+
+#[test]
+fn argument_values_that_would_do_nothing_or_crash_are_refused_naming_the_flag() {
+    let dir = common::scratch_dir("cli-bad-values");
+    let (d, w) = (dir.to_str().unwrap(), dir.join("w.safetensors"));
+    let w = w.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["bench", "colorize", "--width", "0", "--iterations", "1"], "--width"),
+        (&["bench", "colorize", "--height", "0", "--iterations", "1"], "--height"),
+        (&["synth", "--out", &format!("{d}/s.mcap"), "--width", "0"], "--width"),
+        (&["synth", "--out", &format!("{d}/s.mcap"), "--scans", "0"], "--scans"),
+        (&["train", "--data", d, "--out", w, "--epochs", "0"], "--epochs"),
+        (&["train", "--data", d, "--out", w, "--lr=-0.001"], "--lr"),
+        (&["train", "--data", d, "--out", w, "--lr", "NaN"], "--lr"),
+        (&["train", "--data", d, "--out", w, "--batch", "0"], "--batch"),
+        (&["bench", "detect", "--iterations", "0"], "--iterations"),
+        (&["bench", "node", "--passes", "0"], "--passes"),
+        (&["dataset", "--seeds", "0..1", "--views", "0", "--apple-views", "0", "--out", d], "--views"),
+        (&["colorize-eval", "--views", "0"], "--views"),
+        (&["info", "bags/colorize_demo.mcap", "--json", "--dump", "-"], "--dump"),
+    ];
+    for (args, flag) in cases {
+        let out = ff3d().args(*args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(flag) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+    assert!(!std::path::Path::new(w).exists() && !dir.join("s.mcap").exists(), "nothing written");
 }

@@ -455,7 +455,7 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
         let noise = [[0.006, -0.004, 0.003], [-0.005, 0.006, -0.004], [0.003, 0.002, -0.006]];
         for (view, n) in noise.iter().enumerate() {
             let dets: Vec<BaseDetection> = truth.iter().enumerate().filter(|(i, _)| !(view == 2 && *i == 2)).map(|(i, t)| det([t[0] + n[0], t[1] + n[1] * (i as f64 - 0.5), t[2] + n[2]], 0.07, 0.6 + 0.1 * view as f64)).collect();
-            map.update(&dets, view as f64);
+            map.update(&dets, view as u64);
         }
         assert_eq!(map.len(), 3, "{merge:?}");
         let ids: Vec<u32> = map.fruits.iter().map(|f| f.id).collect();
@@ -463,7 +463,7 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
         // Missed in the last view, the third fruit is still there with its two observations.
         let third = map.fruits.iter().find(|f| (f.center[1] + 0.2).abs() < 0.02).unwrap();
         assert_eq!(third.observations, 2);
-        assert_eq!(third.last_seen, 1.0);
+        assert_eq!(third.last_seen, 1);
         for f in &map.fruits[..2] {
             assert_eq!(f.observations, 3);
             assert!(f.center[1].abs() < 0.02 || (f.center[1] - 0.07).abs() < 0.02);
@@ -473,13 +473,13 @@ fn the_same_fruit_from_several_views_stays_one_and_touching_apples_stay_two() {
     let mut nms = FruitMap::new(MapParams { merge: MergeMode::Nms, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1, crop_box: None });
     let mut fusion = FruitMap::new(MapParams { merge: MergeMode::Fusion, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1, crop_box: None });
     for (c, s) in [([1.0, 0.0, 0.3], 0.9), ([1.01, 0.0, 0.3], 0.5)] {
-        nms.update(&[det(c, 0.07, s)], 0.0);
-        fusion.update(&[det(c, 0.07, s)], 0.0);
+        nms.update(&[det(c, 0.07, s)], 0);
+        fusion.update(&[det(c, 0.07, s)], 0);
     }
     assert_eq!(nms.fruits[0].center, [1.0, 0.0, 0.3]);
     assert!((fusion.fruits[0].center[0] - (0.9 * 1.0 + 0.5 * 1.01) / 1.4).abs() < 1e-12);
     // Non-finite detections are counted and skipped.
-    let u = nms.update(&[det([f64::NAN, 0.0, 0.0], 0.07, 0.9)], 1.0);
+    let u = nms.update(&[det([f64::NAN, 0.0, 0.0], 0.07, 0.9)], 1);
     assert_eq!((u.rejected, nms.len()), (1, 1));
     // Detections to base_link by the camera pose.
     let t = Isometry3::new(Vector3::new(0.1, 0.2, 0.3), Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2));
@@ -497,7 +497,7 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
         let mut world = World::new(MapParams { merge, merge_iou: 0.2, refined_weight: 10.0, min_observations: 1, crop_box: None }, Default::default(), 5.0, 0.01);
         let none = ScanReturns { xyz: &[], colour: None, origin: [0.0; 3] };
         // One scan boxes one apple twice, 2 cm apart (a map fruit takes one detection a scan).
-        let seen = world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.02, 0.0, 0.3], 0.07, 0.6)], &none, &Vector3::zeros(), 0.0, &refine);
+        let seen = world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.02, 0.0, 0.3], 0.07, 0.6)], &none, &Vector3::zeros(), 0, &refine);
         assert_eq!((seen.map.added, seen.merged, world.map.len()), (2, 1, 1), "{merge:?}");
         let f = &world.map.fruits[0];
         // One scan, so one observation.
@@ -506,18 +506,18 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
         assert!((f.center[0] - expect).abs() < 1e-12, "{merge:?}: {}", f.center[0]);
         // A small box inside it in a later scan matches no fruit (IoU 0.08), and merges: a
         // second scan.
-        let seen = world.observe(&[det([1.005, 0.0, 0.3], 0.03, 0.5)], &none, &Vector3::zeros(), 0.5, &refine);
+        let seen = world.observe(&[det([1.005, 0.0, 0.3], 0.03, 0.5)], &none, &Vector3::zeros(), 500_000_000, &refine);
         assert_eq!((seen.map.added, seen.merged, world.map.fruits[0].observations), (1, 1, 2), "{merge:?}");
         // Two touching 7 cm apples, each estimate 1.5 cm toward the other, stay two; so do
         // fruits of different classes at one place.
         let mut other = det([1.2, 0.3, 0.3], 0.07, 0.7);
         other.class = 1;
-        let seen = world.observe(&[det([1.2, 0.015, 0.3], 0.07, 0.7), det([1.2, 0.055, 0.3], 0.07, 0.7), other], &none, &Vector3::zeros(), 1.0, &refine);
+        let seen = world.observe(&[det([1.2, 0.015, 0.3], 0.07, 0.7), det([1.2, 0.055, 0.3], 0.07, 0.7), other], &none, &Vector3::zeros(), 1_000_000_000, &refine);
         assert_eq!(seen.merged, 0);
         assert_eq!(world.map.len(), 4);
         let mut twin = det([1.2, 0.3, 0.3], 0.07, 0.7);
         twin.class = 0;
-        world.observe(&[twin], &none, &Vector3::zeros(), 2.0, &refine);
+        world.observe(&[twin], &none, &Vector3::zeros(), 2_000_000_000, &refine);
         assert_eq!(world.map.len(), 5);
         assert!(world.map.merge_overlapping().is_empty());
         // The planner sees every map fruit, by id.
@@ -529,9 +529,9 @@ fn overlapping_entries_of_one_fruit_merge_and_touching_apples_do_not() {
 #[test]
 fn a_fruit_is_reported_once_min_observations_scans_detected_it() {
     let mut map = FruitMap::new(MapParams { min_observations: 2, ..MapParams::default() });
-    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.1, -0.2, 0.4], 0.07, 0.3)], 0.0);
+    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.8), det([1.1, -0.2, 0.4], 0.07, 0.3)], 0);
     assert_eq!((map.len(), map.confirmed().count()), (2, 0), "one scan: two candidates");
-    map.update(&[det([1.002, 0.0, 0.3], 0.07, 0.8)], 1.0);
+    map.update(&[det([1.002, 0.0, 0.3], 0.07, 0.8)], 1);
     let confirmed: Vec<u32> = map.confirmed().map(|f| f.id).collect();
     assert_eq!((map.len(), confirmed), (2, vec![1]), "the fruit seen twice is reported, the other stays a candidate");
 }
@@ -545,12 +545,12 @@ fn detections_outside_the_crop_box_are_counted_and_not_mapped() {
     let on_soil = det([1.7, 0.7, -0.79], 0.1, 0.9);
     let behind = det([2.3, 0.0, 0.3], 0.07, 0.8);
     let on_floor = det([1.0, 0.0, -0.65], 0.07, 0.5);
-    let u = map.update(&[on_soil, det([1.0, 0.0, 0.3], 0.07, 0.6), behind, on_floor], 0.0);
+    let u = map.update(&[on_soil, det([1.0, 0.0, 0.3], 0.07, 0.6), behind, on_floor], 0);
     assert_eq!((u.outside_crop_box, u.added, map.len()), (2, 2, 2), "the soil's and the far row's not mapped; the one on the box's floor is");
     assert!(map.fruits.iter().all(|f| f.center[2] >= -0.65 && f.center[0] <= 2.0));
     // No box (the default): everything is mapped.
     let mut all = FruitMap::new(MapParams::default());
-    let u = all.update(&[det([1.7, 0.7, -0.79], 0.1, 0.9), det([2.3, 0.0, 0.3], 0.07, 0.8)], 0.0);
+    let u = all.update(&[det([1.7, 0.7, -0.79], 0.1, 0.9), det([2.3, 0.0, 0.3], 0.07, 0.8)], 0);
     assert_eq!((u.outside_crop_box, all.len()), (0, 2));
     // A box that is not six ordered finite numbers is refused, naming the parameter.
     for bad in ["[0.0, 0.0, 0.0]", "[1.0, -1.0, -1.0, 0.5, 1.0, 1.0]", "[0.0, 0.0, 0.0, 1e999, 1.0, 1.0]"] {
@@ -685,16 +685,16 @@ fn the_world_keeps_each_fruits_distinct_views_for_the_planner() {
     let camera = |k: usize| Vector3::new(0.3, -0.4 + 0.1 * k as f64, 0.35);
     // Five scans from one pose (2 mm of jitter) are one view.
     for s in 0..5 {
-        world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], &none, &(camera(0) + Vector3::new(0.002 * s as f64, 0.0, 0.0)), s as f64, &refine);
+        world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], &none, &(camera(0) + Vector3::new(0.002 * s as f64, 0.0, 0.0)), s as u64, &refine);
     }
     assert_eq!(world.planner_fruits()[0].seen_from, vec![camera(0)]);
     // A scan that did not detect it adds no view of it.
-    world.observe(&[det([1.1, 0.3, 0.3], 0.07, 0.8)], &none, &camera(1), 5.0, &refine);
+    world.observe(&[det([1.1, 0.3, 0.3], 0.07, 0.8)], &none, &camera(1), 5, &refine);
     let fruits = world.planner_fruits();
     assert_eq!((fruits[0].seen_from.len(), fruits[1].seen_from.clone()), (1, vec![camera(1)]));
     // Twenty distinct views: the latest sixteen are kept, oldest first.
     for k in 2..22 {
-        world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], &none, &camera(k), 4.0 + k as f64, &refine);
+        world.observe(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], &none, &camera(k), 4 + k as u64, &refine);
     }
     let kept = &world.planner_fruits()[0].seen_from;
     assert_eq!(kept.len(), 16);

@@ -170,4 +170,11 @@ fn trial_holds_each_view_for_several_scans() {
     let bad = ff3d().args(["trial", "--scans-per-view", "0", "--oracle-detections"]).output().unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--scans-per-view"), "{}", String::from_utf8_lossy(&bad.stderr));
+    // A scene whose own scan path is shorter than --views: the sweep has no pose for a view
+    // (it indexed past the path's end and panicked).
+    let scene = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("one_position_scene.json");
+    std::fs::write(&scene, r#"{"views": {"positions": [[0.35, 0.0, 0.45]]}}"#).unwrap();
+    let short = ff3d().args(["trial", "--trials", "1", "--views", "2", "--planners", "sweep", "--oracle-detections", "--scene", scene.to_str().unwrap(), "--png", png]).output().unwrap();
+    let err = String::from_utf8_lossy(&short.stderr);
+    assert!(short.status.code() == Some(1) && err.contains("views.positions has 1 positions") && !err.contains("panicked"), "{err}");
 }

@@ -826,6 +826,21 @@ fn play_counts_what_it_cannot_publish_and_fails_on_a_damaged_bag() {
     let published: u64 = err.lines().find_map(|l| l.strip_prefix("published ")?.split(' ').next()?.parse().ok()).expect("a published count");
     assert!(published > 0, "{err}");
 
+    // --loop over a bag with nothing to play ends (it spun at full speed, deaf to Ctrl-C).
+    let empty = dir.join("empty.mcap");
+    ff3d::bag::BagWriter::create(&empty).unwrap().finish().unwrap();
+    let mut child = ff3d(&["play", empty.to_str().unwrap(), "--loop"]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let ended = child.try_wait().unwrap().is_some();
+    if !ended {
+        let _ = child.kill();
+    }
+    let err = String::from_utf8_lossy(&child.wait_with_output().unwrap().stderr).to_string();
+    assert!(ended && err.contains("no message to play") && err.contains("published 0 messages"), "{err}");
+
     // A --topic the bag lacks is an error naming the bag's topics, not a silent no-op.
     let o = ff3d(&["play", DEMO, "--topic", "/livox/lidar", "--topic", "/nope"]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);

@@ -269,7 +269,7 @@ fn the_map_fits_each_fruit_to_every_view_that_detected_it() {
         let leaf_cam = c_cam.coords + Vector3::new(0.03, 0.0, -0.06);
         let (xyz_cam, colour) = synthetic_scan(Vector3::zeros(), c_cam.coords, r, Some((leaf_cam, 0.012)), p.range_noise_m, 20 + k as u64);
         let d = detection(c_cam.coords + Vector3::new(-0.007, 0.006, 0.008), 2.0 * r - 0.009);
-        map.update(&[to_base(&d, &t_base_camera)], k as f64);
+        map.update(&[to_base(&d, &t_base_camera)], k as u64);
         let xyz_base: Vec<[f32; 3]> = xyz_cam
             .iter()
             .map(|q| {
@@ -278,7 +278,7 @@ fn the_map_fits_each_fruit_to_every_view_that_detected_it() {
             })
             .collect();
         let o = t_base_camera.translation.vector;
-        let stats = map.refine(&xyz_base, &colour, [o.x, o.y, o.z], k as f64, &p);
+        let stats = map.refine(&xyz_base, &colour, [o.x, o.y, o.z], k as u64, &p);
         assert_eq!(stats.refined + stats.kept, 1);
     }
     assert_eq!(map.len(), 1, "one apple seen twice stays one fruit");
@@ -312,8 +312,8 @@ fn a_candidate_in_front_is_not_a_neighbour_of_the_fit() {
             if with_ghost && k == 0 {
                 detections.push(to_base(&ghost, &Isometry3::identity()));
             }
-            map.update(&detections, k as f64);
-            map.refine(&xyz, &colour, origin.into(), k as f64, &p);
+            map.update(&detections, k as u64);
+            map.refine(&xyz, &colour, origin.into(), k as u64, &p);
         }
         let apple = map.fruits.iter().find(|f| (Vector3::from(f.detected_center) - centre).norm() < 0.02).expect("the apple is mapped").clone();
         assert!(apple.sphere_fit, "the apple is fitted (min_observations {min_observations}, ghost {with_ghost})");

@@ -43,6 +43,31 @@ fn replay_of_the_demo_bag_writes_every_output_topic_and_scores_the_map() {
     let held = ff3d::nbv::ur5::forward(&nbv.joint_positions) * params.nbv.t_tool0_camera().unwrap();
     assert!((held.translation.vector - goal.translation.vector).norm() < 1e-6);
     assert_eq!(nbv.fruit_ids.len(), nbv.occlusion_after.len());
+
+    // A Detection3D's id is its map fruit's, so the same apple keeps it across scans
+    // (vision_msgs: "consistency across multiple detection messages").
+    let poses: Vec<PoseStamped> = reader.messages(&["/camera_pose"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
+    let mut by_id: std::collections::HashMap<u32, Vec<nalgebra::Point3<f64>>> = Default::default();
+    for m in reader.messages(&["/ff3d/detections"]).unwrap() {
+        let d: Detection3DArray = m.unwrap().decode().unwrap();
+        let pose = poses.iter().find(|p| p.header.stamp == d.header.stamp).expect("the scan's pose");
+        let t_base_camera = ff3d::geometry::pose_to_iso(&pose.pose).unwrap();
+        for det in &d.detections {
+            let id: u32 = det.id.parse().unwrap_or_else(|_| panic!("id '{}' is not a map fruit's", det.id));
+            let c = &det.bbox.center.position;
+            by_id.entry(id).or_default().push(t_base_camera * nalgebra::Point3::new(c.x, c.y, c.z));
+        }
+    }
+    // A fruit's last_seen is exactly the stamp of the scan that last detected it.
+    let scan_stamps: Vec<Time> = reader.messages(&["/ff3d/detections"]).unwrap().map(|m| m.unwrap().decode::<Detection3DArray>().unwrap().header.stamp).collect();
+    let last: FruitArray = reader.messages(&["/ff3d/fruits"]).unwrap().last().unwrap().unwrap().decode().unwrap();
+    assert!(last.fruits.iter().all(|f| scan_stamps.contains(&f.last_seen)), "{:?} against {scan_stamps:?}", last.fruits.iter().map(|f| f.last_seen).collect::<Vec<_>>());
+    assert!(last.fruits.iter().any(|f| f.last_seen == last.header.stamp), "fruits detected in the last scan");
+    let repeated: Vec<_> = by_id.values().filter(|v| v.len() > 1).collect();
+    assert!(repeated.len() >= 3, "apples detected in several scans keep their id: {by_id:?}");
+    for centres in repeated {
+        assert!(centres.iter().all(|c| (c - centres[0]).norm() < 0.05), "one id, one apple: {centres:?}");
+    }
 }
 
 #[test]
@@ -124,6 +149,11 @@ fn extreme_and_broken_scans_are_counted_and_the_rest_processed() {
     assert_eq!(per_scan[1], 0, "the empty cloud gives no detections");
     assert!(per_scan[0] > 0 && per_scan[3] > 0 && per_scan[4] > 0, "{per_scan:?}");
     assert_eq!(per_scan[5], 0, "nothing detected 100 km away: {per_scan:?}");
+    // The output's /diagnostics warn where the node's would: the far scan only.
+    let diags: Vec<DiagnosticArray> = BagReader::open(&out).unwrap().messages(&["/diagnostics"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
+    let levels: Vec<u8> = diags.iter().map(|d| d.status[0].level).collect();
+    assert_eq!(levels, [0, 0, 0, 0, 0, 1], "{diags:?}");
+    assert!(diags[5].status[0].message.contains("beyond the detector grid's reach"), "{:?}", diags[5]);
 
     // `colorize` counts the same scans, under the same inputs, and colours the rest.
     let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["colorize", bag.to_str().unwrap(), "--out", dir.join("colorize_extreme_out.mcap").to_str().unwrap(), "--json"]).output().unwrap();
@@ -256,6 +286,10 @@ fn a_scan_completed_only_at_the_bags_end_is_processed_and_timed() {
     let bench: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!((r["scans"].as_u64(), bench["scans"].as_u64()), (Some(3), Some(3)), "replay {r}\nbench {bench}");
     assert_eq!((bench["failed_scans"].as_object().map(|f| f.len()), bench["sync"]["matched"].as_u64()), (Some(0), Some(3)), "{bench}");
+    // Which executor was timed, and how many passes, as replay reports its executor.
+    assert_eq!(bench["passes"], 1, "{bench}");
+    assert_eq!(bench["executor"], r["executor"], "{bench}");
+    assert!(bench["executor"].as_str().unwrap().starts_with("detector executor: "), "{bench}");
 }
 
 #[test]

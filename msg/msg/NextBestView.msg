@@ -3,7 +3,7 @@ std_msgs/Header header              # frame: base_link
 geometry_msgs/Pose camera_pose      # target pose of the camera optical frame in base_link
 float64 information_gain_before     # IG at the current camera pose
 float64 information_gain_after      # IG at the target pose
-uint32[] fruit_ids                  # under-observed fruits, same order as the occlusion arrays
+uint32[] fruit_ids                  # the fruits the view was planned for (map ids, unconfirmed candidates too): the under-observed ones, or all when none is; same order as the occlusion arrays
 float64[] occlusion_before          # occlusion level I(v) of each at the current pose
 float64[] occlusion_after           # occlusion level I(v) of each at the target pose
 bool reachable                      # the UR5 analytic IK found a solution within joint limits

@@ -27,4 +27,17 @@ pub enum BagError {
     WrongType { topic: String, actual: String, expected: String },
     #[error("encoding the message on {topic}: {reason}")]
     Encode { topic: String, reason: String },
+    #[error("{output} is the input bag {input}: writing it would destroy the bag being read; choose another output")]
+    SameFile { input: String, output: String },
+}
+
+/// Refuses `output` when it is the file `input` (the same device and inode, whatever the
+/// path, links included): creating it would truncate the bag while it is read.
+pub fn ensure_not_input(input: &std::path::Path, output: &std::path::Path) -> Result<(), BagError> {
+    use std::os::unix::fs::MetadataExt;
+    let (Ok(i), Ok(o)) = (std::fs::metadata(input), std::fs::metadata(output)) else { return Ok(()) };
+    if (i.dev(), i.ino()) == (o.dev(), o.ino()) {
+        return Err(BagError::SameFile { input: input.display().to_string(), output: output.display().to_string() });
+    }
+    Ok(())
 }

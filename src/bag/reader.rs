@@ -18,7 +18,10 @@ pub struct ChannelInfo {
     pub type_name: String,
     pub schema_encoding: String,
     pub message_encoding: String,
+    /// The schema's text (`ros2msg`, `ros2idl`), as UTF-8.
     pub definition: String,
+    /// The schema's bytes as recorded (what a copy writes: a binary schema survives).
+    pub schema_data: Vec<u8>,
     pub metadata: std::collections::BTreeMap<String, String>,
 }
 
@@ -161,9 +164,9 @@ impl BagReader {
 }
 
 fn channel_info(c: &mcap::Channel) -> ChannelInfo {
-    let (type_name, schema_encoding, definition) = match &c.schema {
-        Some(s) => (s.name.clone(), s.encoding.clone(), String::from_utf8_lossy(&s.data).into_owned()),
-        None => (String::new(), String::new(), String::new()),
+    let (type_name, schema_encoding, schema_data) = match &c.schema {
+        Some(s) => (s.name.clone(), s.encoding.clone(), s.data.to_vec()),
+        None => (String::new(), String::new(), Vec::new()),
     };
     ChannelInfo {
         id: c.id,
@@ -171,7 +174,8 @@ fn channel_info(c: &mcap::Channel) -> ChannelInfo {
         type_name,
         schema_encoding,
         message_encoding: c.message_encoding.clone(),
-        definition,
+        definition: String::from_utf8_lossy(&schema_data).into_owned(),
+        schema_data,
         metadata: c.metadata.clone(),
     }
 }

@@ -41,7 +41,6 @@ pub struct BagWriter {
     path: String,
     writer: mcap::Writer<BufWriter<File>>,
     channels: HashMap<String, (u16, String)>,
-    schemas: HashMap<String, u16>,
     messages: u64,
 }
 
@@ -58,10 +57,11 @@ impl BagWriter {
             .compression(Some(mcap::Compression::Zstd))
             .create(BufWriter::new(file))
             .map_err(|source| BagError::Write { path: path_str.clone(), source })?;
-        Ok(BagWriter { path: path_str, writer, channels: HashMap::new(), schemas: HashMap::new(), messages: 0 })
+        Ok(BagWriter { path: path_str, writer, channels: HashMap::new(), messages: 0 })
     }
 
-    /// Declares a topic with an explicit type and definition (for copying foreign topics).
+    /// Declares a ROS 2 topic (`ros2msg` schema, CDR messages) with an explicit type and
+    /// definition.
     pub fn add_topic(
         &mut self,
         topic: &str,
@@ -69,6 +69,13 @@ impl BagWriter {
         definition: &str,
         offered_qos_yaml: &str,
     ) -> Result<u16, BagError> {
+        self.declare(topic, type_name, "ros2msg", definition.as_bytes(), "cdr", offered_qos_yaml)
+    }
+
+    /// Declares a topic with its schema and message encodings. A schema is shared only by
+    /// channels of the same name, encoding and content (mcap coalesces those), so a copied
+    /// topic of another version of a type keeps its own definition and ff3d's keep theirs.
+    fn declare(&mut self, topic: &str, type_name: &str, schema_encoding: &str, schema_data: &[u8], message_encoding: &str, offered_qos_yaml: &str) -> Result<u16, BagError> {
         if let Some((id, declared)) = self.channels.get(topic) {
             // One channel holds one type: writing another onto it would corrupt the bag.
             if crate::msgs::canonical_type_name(declared) != crate::msgs::canonical_type_name(type_name) {
@@ -77,18 +84,16 @@ impl BagWriter {
             return Ok(*id);
         }
         let err = |source| BagError::Write { path: self.path.clone(), source };
-        let schema_id = match self.schemas.get(type_name) {
-            Some(id) => *id,
-            None => {
-                let id = self.writer.add_schema(type_name, "ros2msg", definition.as_bytes()).map_err(err)?;
-                self.schemas.insert(type_name.to_string(), id);
-                id
-            }
+        // A channel recorded without a schema (id 0) stays without one.
+        let schema_id = if type_name.is_empty() && schema_encoding.is_empty() && schema_data.is_empty() {
+            0
+        } else {
+            self.writer.add_schema(type_name, schema_encoding, schema_data).map_err(err)?
         };
         let mut metadata = BTreeMap::new();
         metadata.insert("offered_qos_profiles".to_string(), offered_qos_yaml.to_string());
         let err = |source| BagError::Write { path: self.path.clone(), source };
-        let id = self.writer.add_channel(schema_id, topic, "cdr", &metadata).map_err(err)?;
+        let id = self.writer.add_channel(schema_id, topic, message_encoding, &metadata).map_err(err)?;
         self.channels.insert(topic.to_string(), (id, type_name.to_string()));
         Ok(id)
     }
@@ -100,7 +105,7 @@ impl BagWriter {
     }
 
     /// Copies a message read from another bag, declaring its topic on first sight with the
-    /// source's type, definition and offered QoS.
+    /// source's type, schema (encoding and bytes), message encoding and offered QoS.
     pub fn copy(&mut self, msg: &super::BagMessage) -> Result<(), BagError> {
         self.copy_as(msg, &msg.channel.topic)
     }
@@ -109,7 +114,7 @@ impl BagWriter {
     pub fn copy_as(&mut self, msg: &super::BagMessage, topic: &str) -> Result<(), BagError> {
         let ch = &msg.channel;
         let qos = ch.metadata.get("offered_qos_profiles").cloned().unwrap_or_default();
-        let id = self.add_topic(topic, &ch.type_name, &ch.definition, &qos)?;
+        let id = self.declare(topic, &ch.type_name, &ch.schema_encoding, &ch.schema_data, &ch.message_encoding, &qos)?;
         self.write_raw(id, msg.log_time_ns, msg.publish_time_ns, &msg.data)
     }
 

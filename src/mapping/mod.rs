@@ -76,10 +76,11 @@ pub struct MapFruit {
     /// Stamps of the latest scans that detected it (at most [`RECENT_STAMPS`]): when two
     /// entries of one fruit merge, a scan both were detected in counts once.
     #[serde(skip)]
-    pub recent_stamps: Vec<f64>,
-    /// Stamp (s) of the first and latest views that detected it.
-    pub first_seen: f64,
-    pub last_seen: f64,
+    pub recent_stamps: Vec<u64>,
+    /// Stamps (ns, the scans' header stamps exactly) of the first and latest scans that
+    /// detected it.
+    pub first_seen: u64,
+    pub last_seen: u64,
     /// Fusion weight accumulated so far (Σ score × visibility).
     pub weight: f64,
     /// The detections' own estimate (fused or kept as `merge` says): what `center` and
@@ -109,8 +110,12 @@ impl MapFruit {
 }
 
 /// What one update did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct MapUpdate {
+    /// Per detection (in the order given), the map entry it joined or started; `None` when it
+    /// was not mapped (non-finite, outside the crop box).
+    #[serde(skip)]
+    pub fruit_ids: Vec<Option<u32>>,
     pub matched: usize,
     pub added: usize,
     /// Detections with a non-finite centre, diameter or score, skipped.
@@ -152,8 +157,8 @@ impl FruitMap {
     /// matches the free map fruit of the same class it overlaps most (IoU above
     /// `merge_iou`), else starts a new fruit. A map fruit takes at most one detection per view,
     /// so two touching apples seen in one view stay two.
-    pub fn update(&mut self, detections: &[BaseDetection], stamp: f64) -> MapUpdate {
-        let mut out = MapUpdate::default();
+    pub fn update(&mut self, detections: &[BaseDetection], stamp: u64) -> MapUpdate {
+        let mut out = MapUpdate { fruit_ids: vec![None; detections.len()], ..Default::default() };
         let mut order: Vec<usize> = (0..detections.len()).collect();
         order.sort_by(|a, b| detections[*b].score.total_cmp(&detections[*a].score));
         let mut taken = vec![false; self.fruits.len()];
@@ -181,6 +186,7 @@ impl FruitMap {
                 Some((j, _)) => {
                     taken[j] = true;
                     out.matched += 1;
+                    out.fruit_ids[i] = Some(self.fruits[j].id);
                     let f = &mut self.fruits[j];
                     match self.params.merge {
                         MergeMode::Nms => {
@@ -214,6 +220,7 @@ impl FruitMap {
                 }
                 None => {
                     out.added += 1;
+                    out.fruit_ids[i] = Some(self.next_id);
                     self.fruits.push(MapFruit {
                         id: self.next_id,
                         class: d.class,
@@ -245,7 +252,7 @@ impl FruitMap {
     /// returns in base_link, colours from [`crate::infer::refine::return_colours`];
     /// `origin`: the Lidar's origin there. A fit that is not trusted leaves the detections'
     /// estimate.
-    pub fn refine(&mut self, xyz: &[[f32; 3]], colour: &[ReturnColour], origin: [f64; 3], stamp: f64, params: &RefineParams) -> RefineStats {
+    pub fn refine(&mut self, xyz: &[[f32; 3]], colour: &[ReturnColour], origin: [f64; 3], stamp: u64, params: &RefineParams) -> RefineStats {
         use rayon::prelude::*;
         let origin = Vector3::from(origin);
         let seen: Vec<usize> = (0..self.fruits.len()).filter(|i| self.fruits[*i].last_seen == stamp).collect();
@@ -367,7 +374,7 @@ pub const DUPLICATE_OVERLAP: f64 = 0.5;
 /// of one fruit come from the same or nearby scans).
 pub const RECENT_STAMPS: usize = 32;
 
-fn note_stamp(stamps: &mut Vec<f64>, stamp: f64) {
+fn note_stamp(stamps: &mut Vec<u64>, stamp: u64) {
     if !stamps.contains(&stamp) {
         stamps.push(stamp);
     }
@@ -408,7 +415,7 @@ fn absorb(keep: &mut MapFruit, other: &MapFruit, merge: MergeMode) {
     keep.observations = (keep.observations + other.observations).saturating_sub(shared).max(keep.observations.max(other.observations));
     let mut stamps = keep.recent_stamps.clone();
     stamps.extend(other.recent_stamps.iter().filter(|s| !keep.recent_stamps.contains(s)));
-    stamps.sort_by(f64::total_cmp);
+    stamps.sort_unstable();
     stamps.drain(..stamps.len().saturating_sub(RECENT_STAMPS));
     keep.recent_stamps = stamps;
     keep.first_seen = keep.first_seen.min(other.first_seen);

@@ -66,7 +66,7 @@ impl World {
     /// the fruits grow the obstacle Gaussians, and each detected fruit's occlusion from
     /// `camera` (base_link) and the camera's position (a view of it, unless within 5 cm of one
     /// it has) are remembered for the planner.
-    pub fn observe(&mut self, detections: &[BaseDetection], returns: &ScanReturns<'_>, camera: &Vector3<f64>, stamp: f64, refine: &RefineParams) -> Observation {
+    pub fn observe(&mut self, detections: &[BaseDetection], returns: &ScanReturns<'_>, camera: &Vector3<f64>, stamp: u64, refine: &RefineParams) -> Observation {
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         let mut out = Observation::default();
         let t = Instant::now();
@@ -87,6 +87,12 @@ impl World {
             }
             for camera in self.seen_from.remove(gone).unwrap_or_default() {
                 remember_view(self.seen_from.entry(*kept).or_default(), camera);
+            }
+        }
+        // A detection's entry that merged into another is that other one now.
+        for id in out.map.fruit_ids.iter_mut().flatten() {
+            while let Some((kept, _)) = merged.iter().find(|(_, gone)| gone == id) {
+                *id = *kept;
             }
         }
         out.merged = merged.len();

@@ -44,7 +44,9 @@ pub fn detections_msg(out: &ScanOutput, params: &Params, classes: &[String]) -> 
                     pose: PoseWithCovariance { pose: identity_pose(d.center), covariance: [0.0; 36] },
                 }],
                 bbox: BoundingBox3D { center: identity_pose(d.center), size: Vector3 { x: d.size[0], y: d.size[1], z: d.size[2] } },
-                id: i.to_string(),
+                // vision_msgs: the same object keeps its id across messages; the map fruit's
+                // id does that (empty: not mapped, e.g. a scan without a camera pose).
+                id: out.detection_fruit_ids.get(i).copied().flatten().map_or(String::new(), |id| id.to_string()),
             })
             .collect(),
     }
@@ -68,7 +70,7 @@ pub fn fruits_msg(p: &Perception, out: &ScanOutput) -> FruitArray {
                 occlusion: f.occlusion as f32,
                 observations: f.observations,
                 num_points: out.fruit_points.get(&f.id).copied().unwrap_or(0),
-                last_seen: Time::from_secs_f64(f.last_seen),
+                last_seen: Time::from_nanos(f.last_seen),
             })
             .collect(),
     }

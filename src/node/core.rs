@@ -384,6 +384,9 @@ pub struct StageTimes {
 pub struct ScanOutput {
     /// The scan's stamp (its coloured cloud's).
     pub stamp: crate::msgs::Time,
+    /// Per detection, the id of the map fruit (or candidate) it joined; empty without a map
+    /// update (no camera pose), `None` for one not mapped.
+    pub detection_fruit_ids: Vec<Option<u32>>,
     /// False for the output of [`Perception::flush`]: detections, no scan of its own.
     pub has_scan: bool,
     /// Scans the detections are of: 0 when this scan only joined the open window
@@ -441,6 +444,7 @@ impl ScanOutput {
             detection_error: None,
             detections_stamp: stamp,
             detections: Vec::new(),
+            detection_fruit_ids: Vec::new(),
             colored_xyz: Vec::new(),
             colored_rgb: Vec::new(),
             colored_frame: camera_frame.to_string(),
@@ -707,18 +711,19 @@ impl Perception {
     /// Map, obstacles and NBV for a scan with a camera pose.
     /// `colour`: what each Lidar return's colour says, when `refine.enabled`.
     fn update_world(&mut self, out: &mut ScanOutput, lidar_xyz: &[[f32; 3]], colour: Option<&[ReturnColour]>, t_camera_lidar: &Iso, t_base_camera: &Iso) {
-        let stamp_s = out.detections_stamp.as_secs_f64();
+        let stamp_ns = out.detections_stamp.to_nanos();
         let base: Vec<BaseDetection> = out.detections.iter().map(|d| to_base(d, t_base_camera)).collect();
         let t_base_lidar = t_base_camera * t_camera_lidar;
         let base_xyz = transform_points(lidar_xyz, &t_base_lidar);
         let o = t_base_lidar.translation.vector;
         let returns = ScanReturns { xyz: &base_xyz, colour, origin: [o.x, o.y, o.z] };
-        let seen = self.world.observe(&base, &returns, &t_base_camera.translation.vector, stamp_s, &self.refine);
+        let seen = self.world.observe(&base, &returns, &t_base_camera.translation.vector, stamp_ns, &self.refine);
         out.map_updated = true;
         out.refine_map = seen.refine;
         out.merged_fruits = seen.merged;
         out.outside_crop_box = seen.map.outside_crop_box;
         out.non_finite_detections = seen.map.rejected;
+        out.detection_fruit_ids = seen.map.fruit_ids;
         out.fruit_points = seen.fruit_points;
         out.times.map = seen.map_ms;
         out.times.refine += seen.refine_ms;

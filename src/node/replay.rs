@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::bag::{BagReader, BagWriter, QosKind};
-use crate::msgs::FruitArray;
+use crate::msgs::{DiagnosticStatus, FruitArray};
 use crate::params::Params;
 use crate::trial::{score_map, MapScore};
 
@@ -113,6 +113,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let mut perception = Perception::new(params)?;
     let mut inputs = InputStage::new(params)?;
     let reader = BagReader::open(input)?;
+    crate::bag::ensure_not_input(input, output)?;
     if let Some(dir) = output.parent() {
         std::fs::create_dir_all(dir).ok();
     }
@@ -171,7 +172,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                     writer.write(&resolve(&topics.nbv_goal), QosKind::Reliable, t, g)?;
                     writer.write(&resolve(&topics.nbv), QosKind::Reliable, t, n)?;
                 }
-                let values: Vec<(String, String)> = [
+                let mut values: Vec<(String, String)> = [
                     ("latency_ms.decode", out.times.decode),
                     ("latency_ms.colorize", out.times.colorize),
                     ("latency_ms.detect", out.times.detect),
@@ -185,7 +186,20 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                 .iter()
                 .map(|(k, v)| (k.to_string(), format!("{v:.3}")))
                 .collect();
-                writer.write(&resolve(&topics.diagnostics), QosKind::Reliable, t, &diagnostics_msg(out.stamp, &params.node.name, 0, "replay", &values))?;
+                // WARN on what makes the node's status WARN, so a diagnostics panel shows it.
+                let mut problems = Vec::new();
+                if let Some(e) = &out.detection_error {
+                    problems.push(format!("detection failed: {e}"));
+                }
+                if out.non_finite_detections > 0 {
+                    problems.push(format!("{} detection(s) with a non-finite centre, size or score", out.non_finite_detections));
+                }
+                if out.outside_detector_grid > 0 {
+                    problems.push(format!("{} point(s) beyond the detector grid's reach", out.outside_detector_grid));
+                }
+                values.extend([("detections_non_finite".to_string(), out.non_finite_detections.to_string()), ("points_outside_detector_grid".to_string(), out.outside_detector_grid.to_string())]);
+                let (level, message) = if problems.is_empty() { (DiagnosticStatus::OK, "replay".to_string()) } else { (DiagnosticStatus::WARN, format!("replay; {}", problems.join("; "))) };
+                writer.write(&resolve(&topics.diagnostics), QosKind::Reliable, t, &diagnostics_msg(out.stamp, &params.node.name, level, &message, &values))?;
             }
             Err(e) => {
                 super::core::count_reason(&mut report.failed_scans, e, 1);

@@ -668,11 +668,13 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
     let mut report = PlayReport::default();
     // Discovery takes a moment; publishing into it would lose the first messages.
     std::thread::sleep(Duration::from_millis(1500));
-    'outer: loop {
+    'outer: while !stop.load(Ordering::Relaxed) {
         let start = Instant::now();
         let mut first_log: Option<u64> = None;
+        let mut read = 0u64;
         let filter: Vec<&str> = topics.iter().map(String::as_str).collect();
         for item in reader.messages(&filter)? {
+            read += 1;
             let msg = match item {
                 Ok(m) => m,
                 Err(e) => {
@@ -723,6 +725,12 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
             }
         }
         if !looped {
+            break;
+        }
+        if read <= u64::from(report.read_error.is_some()) {
+            // Nothing readable to loop over (an empty bag, one damaged before its first
+            // message): looping would spin at full speed.
+            eprintln!("[WARN] [ff3d_play]: {}: no message to play; not looping", bag.display());
             break;
         }
     }
