@@ -59,6 +59,14 @@ fn weight_files_round_trip_and_wrong_files_name_the_tensor() {
     hidden.save(&p).unwrap();
     let e = Weights::load(&p).unwrap_err().to_string();
     assert!(e.contains("hidden_points_rgb"), "{e}");
+    // A negative batch-norm variance would make every feature NaN and the detector find
+    // nothing, silently.
+    let mut negative = w.clone();
+    let var = negative.tensors.keys().find(|k| k.ends_with("running_var")).unwrap().clone();
+    negative.tensors.get_mut(&var).unwrap().data[0] = -1.0;
+    negative.save(&p).unwrap();
+    let e = Weights::load(&p).unwrap_err().to_string();
+    assert!(e.contains(&var) && e.contains("negative variance"), "{e}");
     std::fs::write(&p, b"not a model").unwrap();
     assert!(Weights::load(&p).unwrap_err().to_string().contains("not a safetensors file"));
     // Configs no model has, as a corrupt or crafted file carries them: a clear error at load,

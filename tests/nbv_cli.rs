@@ -78,11 +78,18 @@ fn nbv_counts_the_targets_outside_the_image_when_given_the_intrinsics() {
         // One target, and the camera looks at it.
         assert_eq!(v["targets_outside_frame"], 0, "frame term {framed}: {out}");
     }
-    // Without the intrinsics the field of view is not known.
-    let (ok, out, err) = nbv(&scene(r#""frame_term": true"#));
+    // Without the intrinsics the field of view is not known: nothing counted, and the frame
+    // term, which needs them, is refused rather than silently left out.
+    let (ok, out, err) = nbv(&scene(""));
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["targets_outside_frame"], serde_json::Value::Null, "{out}");
+    let (ok, _, err) = nbv(&scene(r#""frame_term": true"#));
+    assert!(!ok && err.contains("frame_term needs camera.image"), "{err}");
+    // No fruit at all: nothing to observe (not "no start was reachable").
+    let (ok, out, err) = nbv(r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#);
+    assert!(ok, "{err}");
+    assert_eq!(serde_json::from_str::<serde_json::Value>(&out).unwrap()["status"], "NothingToObserve", "{out}");
 }
 
 #[test]
@@ -98,6 +105,12 @@ fn nbv_rejects_bad_scenes_naming_the_field() {
         (r#"{"fruits": [], "camera": "#, "scene JSON"),
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [0, 0, 640, 0, 910, 360, 0, 0, 1]}}}"#, "camera.image.k"),
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 0, "height": 720, "k": [910, 0, 640, 0, 910, 360, 0, 0, 1]}}}"#, "camera.image"),
+        // A principal point outside the image leaves no field of view on that side.
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [910, 0, 1300, 0, 910, 360, 0, 0, 1]}}}"#, "principal point"),
+        // Standard deviations where the whitened ray overflows (the occlusion came out null).
+        (r#"{"gaussians": [{"mean": [0.6, 0, 0.35], "rotation": [0, 0, 0, 1], "scale": [1e-160, 1e-160, 1e-160]}], "fruits": [{"center": [1, 0, 0.35], "radius": 0.04}], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "gaussians[0]: standard deviations"),
+        (r#"{"gaussians": [{"mean": [1, 0, 0], "cov": [[1, 0, 0], [0, 0, 0], [0, 0, 1]]}], "fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "not positive definite"),
+        (r#"{"fruits": [{"center": [1, 0, 0.3], "radius": 0.04, "id": 1}, {"center": [1, 0.2, 0.3], "radius": 0.04}], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "fruits[1]: id 1"),
     ];
     for (input, field) in cases {
         let (ok, _, err) = nbv(input);

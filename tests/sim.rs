@@ -291,6 +291,13 @@ fn forty_apples_and_neighbour_trees_fit_and_bad_configs_are_errors() {
     assert!(bad(&|c| c.camera.width = 0).contains("camera"));
     assert!(bad(&|c| c.lidar.pattern = "spiral".into()).contains("lidar.pattern"));
     assert!(bad(&|c| c.scene.apple_diameter_m = [0.1, 0.05]).contains("apple_diameter_m"));
+    // Values a random draw cannot take (they panicked inside rand) or that would run for ever.
+    assert!(bad(&|c| c.rig.calibration_error_m = 1e308).contains("calibration_error_m"));
+    assert!(bad(&|c| c.rig.calibration_error_deg = f64::INFINITY).contains("calibration_error_deg"));
+    assert!(bad(&|c| c.scene.exposure_jitter = 1e308).contains("exposure_jitter"));
+    assert!(bad(&|c| c.scene.apple_colour_weights = [1e308, 1e308, 0.0]).contains("apple_colour_weights"));
+    assert!(bad(&|c| c.scene.leaves = 100_000_000).contains("leaves"));
+    assert!(bad(&|c| c.views.positions = vec![[f64::NAN, 0.0, 0.4]]).contains("positions"));
     let dir = common::scratch_dir("sim-config");
     let p = dir.join("c.json");
     std::fs::write(&p, r#"{"scene": {"apples": 12, "colour": 3}}"#).unwrap();

@@ -87,6 +87,11 @@ impl Weights {
             if !data.iter().all(|v| v.is_finite()) {
                 return Err(WeightError::NonFinite { path: p.clone(), name: name.clone() });
             }
+            // A batch norm divides by sqrt(var + eps): a negative variance makes every feature
+            // after it NaN, and the detector would silently find nothing.
+            if name.ends_with("running_var") && data.iter().any(|v| *v < 0.0) {
+                return Err(err(format!("tensor '{name}' has a negative variance")));
+            }
             tensors.insert(name.clone(), WeightTensor { shape: shape.clone(), data });
         }
         if let Some(extra) = st.names().into_iter().find(|n| !expected.contains_key(*n)) {

@@ -46,7 +46,7 @@ impl Gaussian {
             return Err("covariance must be symmetric".into());
         }
         let eig = SymmetricEigen::new(cov);
-        if eig.eigenvalues.iter().any(|l| *l < 0.0 && min_scale <= 0.0) {
+        if eig.eigenvalues.iter().any(|l| *l <= 0.0 && min_scale <= 0.0) {
             return Err(format!("covariance is not positive definite (eigenvalues {:.3e}, {:.3e}, {:.3e})", eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]));
         }
         let scales = eig.eigenvalues.map(|l| l.max(0.0).sqrt().max(min_scale));

@@ -368,6 +368,8 @@ pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<
         targets_outside_frame: outside(camera),
     };
     if targets.is_empty() {
+        // No fruit at all: nothing to observe; the camera stays.
+        result.status = NbvStatus::NothingToObserve;
         return result;
     }
     let all: Vec<FruitTarget> = fruits.iter().map(|f| f.target).collect();

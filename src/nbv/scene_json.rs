@@ -67,6 +67,10 @@ fn field_of_view(image: &ImageIn) -> Result<FieldOfView, String> {
     if !(fx > 0.0 && fy > 0.0 && fx.is_finite() && fy.is_finite() && cx.is_finite() && cy.is_finite()) {
         return Err(format!("camera.image.k: focal lengths must be finite and positive and the principal point finite, got fx {fx}, fy {fy}, cx {cx}, cy {cy}"));
     }
+    // Outside the image the frame's half-width on that side is 0: nothing would be in view.
+    if !((0.0..image.width as f64).contains(&cx) && (0.0..image.height as f64).contains(&cy)) {
+        return Err(format!("camera.image.k: the principal point ({cx}, {cy}) must lie inside the {}x{} image", image.width, image.height));
+    }
     Ok(FieldOfView::from_camera(&CameraModel::pinhole(image.width, image.height, fx, fy, cx, cy)))
 }
 
@@ -122,9 +126,14 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
             (None, Some(q), Some(s)) => unit_quaternion(*q, &format!("gaussians[{i}].rotation")).and_then(|q| Gaussian::from_rotation_scales(mean, q, Vector3::from(*s))),
             _ => Err("give either cov, or rotation and scale".into()),
         };
-        gaussians.push(made.map_err(|e| format!("gaussians[{i}]: {e}"))?);
+        let g = made.map_err(|e| format!("gaussians[{i}]: {e}"))?;
+        // A micron to a kilometre: beyond these the whitened ray overflows or vanishes.
+        if !g.scales.iter().all(|s| (1e-6..=1e3).contains(s)) {
+            return Err(format!("gaussians[{i}]: standard deviations must be within 1e-6..1e3 m, got [{:e}, {:e}, {:e}]", g.scales.x, g.scales.y, g.scales.z));
+        }
+        gaussians.push(g);
     }
-    let mut fruits = Vec::with_capacity(scene.fruits.len());
+    let mut fruits: Vec<PlannerFruit> = Vec::with_capacity(scene.fruits.len());
     for (i, f) in scene.fruits.iter().enumerate() {
         if !(f.radius > 0.0 && f.radius.is_finite()) || !f.center.iter().all(|v| v.is_finite()) {
             return Err(format!("fruits[{i}]: centre must be finite and radius > 0"));
@@ -132,8 +141,13 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
         if let Some(k) = f.seen_from.iter().position(|c| !c.iter().all(|v| v.is_finite())) {
             return Err(format!("fruits[{i}].seen_from[{k}] must be finite"));
         }
+        let id = f.id.unwrap_or(i as u32);
+        // The output names fruits by id (under_observed, targets): two alike would be ambiguous.
+        if let Some(k) = fruits.iter().position(|g| g.id == id) {
+            return Err(format!("fruits[{i}]: id {id} is already fruits[{k}]'s (an absent id is the fruit's index)"));
+        }
         fruits.push(PlannerFruit {
-            id: f.id.unwrap_or(i as u32),
+            id,
             target: FruitTarget { center: Vector3::from(f.center), radius: f.radius },
             seen_occlusion_m: f.seen_occlusion.unwrap_or(f64::INFINITY),
             sphere_fit: f.sphere_fit,
@@ -146,6 +160,9 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
     let rotation = unit_quaternion(scene.camera.orientation, "camera.orientation")?;
     let camera = Isometry3::from_parts(Translation3::from(Vector3::from(scene.camera.position)), rotation);
     let fov = scene.camera.image.as_ref().map(field_of_view).transpose()?;
+    if params.nbv.frame_term && fov.is_none() {
+        return Err("params.frame_term needs camera.image (the frame is the image's)".into());
+    }
     let robot = Robot { t_tool0_camera: params.nbv.t_tool0_camera().map_err(|e| e.to_string())?, limits: JointLimits::default(), fov };
     let joints = match scene.joints {
         Some(j) if j.iter().all(|v| v.is_finite()) => j,
@@ -160,6 +177,11 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
     let raw: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&camera.translation.vector, &f.target)).collect();
     let r = plan(&field, &fruits, &camera, &joints, &robot, &nbv);
     let ms = t.elapsed().as_secs_f64() * 1e3;
+    // JSON would print a NaN as null: say so instead of handing it on.
+    let numbers = occlusion.iter().chain(&raw).chain(&r.occlusion_after).chain([&r.ig_before, &r.ig_after]);
+    if !numbers.into_iter().all(|v| v.is_finite()) {
+        return Err("the occlusion levels or information gain came out non-finite for this scene (extreme Gaussians?)".into());
+    }
     Ok(result_json(&r, &fruits, occlusion, raw, ms))
 }
 

@@ -256,8 +256,20 @@ impl SimConfig {
         if !["rosette", "raster"].contains(&l.pattern.as_str()) {
             return Err(format!("lidar.pattern must be 'rosette' or 'raster', got '{}'", l.pattern));
         }
-        if !(self.views.distance_m > 0.05) {
-            return Err(format!("views.distance_m must be > 0.05, got {}", self.views.distance_m));
+        let v = &self.views;
+        if !(v.distance_m > 0.05 && v.distance_m.is_finite()) {
+            return Err(format!("views.distance_m must be a finite number > 0.05, got {}", v.distance_m));
+        }
+        if !(v.azimuth_span_deg.is_finite() && v.height_m.is_finite()) || !v.positions.iter().flatten().all(|x| x.is_finite()) {
+            return Err("views: azimuth_span_deg, height_m and positions must be finite".into());
+        }
+        let r = &self.rig;
+        if !r.camera_in_tool0_m.iter().chain(&r.lidar_in_camera_m).all(|x| x.is_finite()) {
+            return Err("rig: camera_in_tool0_m and lidar_in_camera_m must be finite".into());
+        }
+        // Drawn uniformly within ± these: bounded so the draw is defined and the rig still one.
+        if !(0.0..=0.5).contains(&r.calibration_error_m) || !(0.0..=45.0).contains(&r.calibration_error_deg) {
+            return Err(format!("rig: calibration_error_m must be within 0..0.5 and calibration_error_deg within 0..45, got {} and {}", r.calibration_error_m, r.calibration_error_deg));
         }
         Ok(())
     }

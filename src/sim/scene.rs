@@ -85,8 +85,18 @@ impl SceneConfig {
         if self.canopy_radii_m.iter().any(|r| !(*r > 0.05 && *r < 3.0)) {
             return Err("canopy_radii_m must be within 0.05..3 m".into());
         }
-        if self.leaf_greens.is_empty() || self.apple_colour_weights.iter().sum::<f64>() <= 0.0 {
-            return Err("leaf_greens must not be empty and apple_colour_weights must not all be 0".into());
+        if self.leaf_greens.is_empty() || !self.apple_colour_weights.iter().all(|w| *w >= 0.0 && w.is_finite()) || !(self.apple_colour_weights.iter().sum::<f64>() > 0.0 && self.apple_colour_weights.iter().sum::<f64>().is_finite()) {
+            return Err(format!("leaf_greens must not be empty and apple_colour_weights must be finite, >= 0 and not all 0, got {:?}", self.apple_colour_weights));
+        }
+        if self.leaves > 100_000 {
+            return Err(format!("leaves must be at most 100000, got {}", self.leaves));
+        }
+        if !(0.0..1.0).contains(&self.exposure_jitter) {
+            return Err(format!("exposure_jitter must be within 0..1 (a share of the exposure), got {}", self.exposure_jitter));
+        }
+        let placed = [self.tree_x_m, self.canopy_centre_z_m, self.ground_z_m].into_iter().chain(self.sun_direction);
+        if !placed.into_iter().all(f64::is_finite) {
+            return Err("tree_x_m, canopy_centre_z_m, ground_z_m and sun_direction must be finite".into());
         }
         Ok(())
     }
