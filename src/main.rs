@@ -427,8 +427,13 @@ fn node_cmd(global: &GlobalArgs, ros_args: &[String]) -> Result<()> {
         files.push(default.to_path_buf());
     }
     files.extend(ros.params_files.iter().cloned());
+    // With `-r __ns:=/left` a file's `/left/ff3d:` block is this node's and `/right/ff3d:` not.
+    let qualified = match &ros.namespace {
+        Some(ns) => format!("/{}/{name}", ns.trim_matches('/')).replace("//", "/"),
+        None => name.clone(),
+    };
     for f in &files {
-        params.apply_file(f, &name).with_context(|| format!("params file {}", f.display()))?;
+        params.apply_file(f, &qualified).with_context(|| format!("params file {}", f.display()))?;
     }
     params.apply_overrides(&global.params)?;
     params.apply_overrides(&ros.overrides)?;

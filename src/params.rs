@@ -683,7 +683,9 @@ impl Params {
     }
 
     /// Applies the parameters of a ROS 2 params file for node `node_name`: entries under the
-    /// node's name (optionally namespaced, `/ns/name` or nested `/ns: name:`) and `/**`.
+    /// node's name (optionally namespaced, `/ns/name` or nested `/ns: name:`) and `/**`. A
+    /// fully qualified `node_name` (`/left/ff3d`) takes only the keys of its namespace (see
+    /// [`node_key_matches`]); a bare one any namespace's.
     pub fn apply_file(&mut self, path: &Path, node_name: &str) -> Result<(), ParamError> {
         let file_err = |reason: String| ParamError::File { path: path.display().to_string(), reason };
         let text = std::fs::read_to_string(path).map_err(|e| file_err(e.to_string()))?;
@@ -732,14 +734,38 @@ impl Params {
     }
 }
 
+/// Whether a params file's node key (`ff3d`, `/left/ff3d`, `/**`, `/*/ff3d`, `/left/**`)
+/// names node `node`: a bare name (`ff3d`) matches a key of that name in any namespace; a
+/// fully qualified one (`/left/ff3d`, when the node is given a namespace) matches as rcl
+/// matches, `*` standing for one name and `**` for any number, and a key without a namespace
+/// (`ff3d:`) in any namespace.
+fn node_key_matches(key: &str, node: &str) -> bool {
+    fn glob(pattern: &[&str], name: &[&str]) -> bool {
+        match (pattern.first(), name.first()) {
+            (None, None) => true,
+            (Some(&"**"), _) => glob(&pattern[1..], name) || (!name.is_empty() && glob(pattern, &name[1..])),
+            (Some(p), Some(n)) => (*p == "*" || p == n) && glob(&pattern[1..], &name[1..]),
+            _ => false,
+        }
+    }
+    let pattern: Vec<&str> = key.trim_start_matches('/').split('/').filter(|s| !s.is_empty()).collect();
+    if pattern == ["**"] {
+        return true;
+    }
+    let name: Vec<&str> = node.trim_start_matches('/').split('/').filter(|s| !s.is_empty()).collect();
+    match (node.starts_with('/'), pattern.len()) {
+        (false, _) | (true, 1) => pattern.last() == name.last() || pattern.last() == Some(&"*"),
+        (true, _) => glob(&pattern, &name),
+    }
+}
+
 fn collect_parameter_blocks<'a>(node: &'a Yaml, node_name: &str, path: &mut Vec<String>, out: &mut Vec<&'a Yaml>) -> Result<(), String> {
     let Yaml::Hash(map) = node else { return Ok(()) };
     for (k, v) in map {
         let key = k.as_str().ok_or_else(|| format!("top-level key {k:?} is not a string"))?;
         if key == "ros__parameters" {
             let full = path.join("/");
-            let name = full.trim_start_matches('/').rsplit('/').next().unwrap_or("");
-            if full == "/**" || full == "**" || name == node_name {
+            if node_key_matches(&full, node_name) {
                 if !matches!(v, Yaml::Hash(_)) {
                     return Err(format!("'{full}: ros__parameters' is not a map"));
                 }

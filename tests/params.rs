@@ -124,6 +124,16 @@ fn ros2_params_file_forms() {
     let ns = write("ns.yaml", "/robot:\n  ff3d:\n    ros__parameters:\n      sync:\n        slop_s: 0.2\n/**:\n  ros__parameters:\n    frames:\n      base: world\n");
     p.apply_file(&ns, "ff3d").unwrap();
     assert_eq!((p.sync.slop_s, p.frames.base.as_str()), (0.2, "world"));
+    // One file for two arms: a node given a namespace takes its own block (as rcl matches
+    // fully qualified names, `*` one name, `**` any), a bare name every block of that name.
+    let arms = write("arms.yaml", "/left/ff3d:\n  ros__parameters:\n    detect:\n      score_threshold: 0.3\n/right/ff3d:\n  ros__parameters:\n    detect:\n      score_threshold: 0.5\n/left/**:\n  ros__parameters:\n    sync:\n      slop_s: 0.07\n/*/ff3d:\n  ros__parameters:\n    frames:\n      base: arm_base\n");
+    for (node, score, slop) in [("/left/ff3d", 0.3, 0.07), ("/right/ff3d", 0.5, 0.05), ("ff3d", 0.5, 0.05)] {
+        let mut q = Params::default();
+        q.apply_file(&arms, node).unwrap();
+        assert_eq!((q.detect.score_threshold, q.sync.slop_s, q.frames.base.as_str()), (score, slop, "arm_base"), "{node}");
+    }
+    let mut q = Params::default();
+    assert!(q.apply_file(&arms, "/ff3d").is_err(), "no block names the root namespace's ff3d");
     let other = write("other.yaml", "other_node:\n  ros__parameters:\n    x: 1\n");
     assert!(p.apply_file(&other, "ff3d").unwrap_err().to_string().contains("no 'ros__parameters' block"));
     let unknown = write("unknown.yaml", "ff3d:\n  ros__parameters:\n    colorize:\n      zbuffer_px: 3\n");

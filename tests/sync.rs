@@ -360,3 +360,17 @@ fn rejection_reasons_that_carry_values_stay_bounded_and_every_one_is_counted() {
     assert_eq!(stage.counters.rejected.get("/camera_pose: further reasons (beyond the first 32 distinct ones)"), Some(&(10_000 - MAX_REASONS as u64)), "{keys:?}");
     assert!(stage.counters.last_rejected.starts_with("/camera_pose: ") && stage.counters.last_rejected.contains("2.4999"), "the newest, in full: {}", stage.counters.last_rejected);
 }
+
+#[test]
+fn a_fast_pose_stream_still_has_the_pose_of_a_cloud_that_arrives_late() {
+    // An arm's poses at 500 Hz; the cloud, stamped at its frame's start, arrives 200 ms later.
+    let mut s: ApproxSync<&'static str, &'static str, u64> = ApproxSync::new(0.05, true, 8);
+    s.push_image(0, "i0");
+    for k in 0..=200u64 {
+        assert!(s.push_pose(k * MS, k).is_empty());
+    }
+    let events = s.push_cloud(0, "c0");
+    let matched: Vec<_> = events.into_iter().filter_map(|e| if let SyncEvent::Matched(m) = e { Some(m) } else { None }).collect();
+    assert_eq!(matched.len(), 1, "{:?}", s.stats);
+    assert_eq!(matched[0].pose.as_ref().map(|p| p.value), Some(0), "the pose nearest the cloud's stamp");
+}

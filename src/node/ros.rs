@@ -97,6 +97,12 @@ impl Log {
             eprintln!("[WARN] [{}]: {message}", self.logger);
         }
     }
+
+    fn error(&self, message: &str) {
+        if self.level <= LogLevel::Error {
+            eprintln!("[ERROR] [{}]: {message}", self.logger);
+        }
+    }
 }
 
 /// Parses `--ros-args … [--]` as rcl does: `-p/--param name:=value`, `-r/--remap from:=to`
@@ -231,6 +237,15 @@ impl<T> LatestQueue<T> {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+}
+
+/// `f()`, with a panic inside it (wgpu's default error handler panics on a device error, for
+/// one) turned into that scan's failure: counted and logged, and the node goes on.
+fn guarded<T>(what: &str, f: impl FnOnce() -> Option<Result<T, String>>) -> Option<Result<T, String>> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|panic| {
+        let text = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_default();
+        Some(Err(format!("{what} panicked: {text}")))
+    })
 }
 
 /// Logs a warning at most once per interval per key, with the count suppressed meanwhile.
@@ -473,12 +488,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 let scan = queue.pop(Duration::from_millis(100));
                 take_params(&mut perception);
                 let Some(scan) = scan else {
-                    if let Some(result) = perception.flush_if_idle() {
+                    if let Some(result) = guarded("the open window's detection", || perception.flush_if_idle()) {
                         handle(result, &perception);
                     }
                     continue;
                 };
-                let result = perception.process(&scan);
+                let result = guarded("the scan", || Some(perception.process(&scan))).expect("a result");
                 handle(result, &perception);
             }
             take_params(&mut perception);
@@ -589,6 +604,14 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         }
         if !got {
             std::thread::sleep(Duration::from_millis(1));
+        }
+        if worker.is_finished() && !stop.load(Ordering::Relaxed) {
+            // Outside a scan (publishing, a lock): the node would run on with no pipeline.
+            console.error("the pipeline's worker stopped (see the panic above); exiting so a launch respawn can restart the node");
+            stop.store(true, Ordering::Relaxed);
+            spin_stop.store(true, Ordering::Relaxed);
+            spin_thread.join().ok();
+            bail!("the pipeline's worker thread panicked");
         }
     }
     let (window, detected, queued) = worker.join().unwrap_or((0, true, 0));
@@ -778,4 +801,15 @@ pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliabl
         }
     }
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_panic_in_the_pipeline_is_that_scans_failure_and_a_result_passes_through() {
+        let failed = super::guarded::<u32>("the scan", || panic!("device lost: {}", 7));
+        assert_eq!(failed, Some(Err("the scan panicked: device lost: 7".to_string())));
+        assert_eq!(super::guarded("the scan", || Some(Ok::<u32, String>(3))), Some(Ok(3)));
+        assert_eq!(super::guarded::<u32>("the open window's detection", || None), None);
+    }
 }

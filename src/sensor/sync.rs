@@ -12,6 +12,9 @@ use std::collections::VecDeque;
 /// Clouds matched without any pose having arrived after which a pose is no longer waited for.
 pub const CAMERA_ONLY_AFTER: u64 = 3;
 
+/// Poses kept waiting for clouds at least (2 s of a 500 Hz stream).
+pub const MIN_POSES_KEPT: usize = 1024;
+
 /// An image or pose stamped further than this after the newest cloud does not tell a cloud
 /// that nothing nearer will come: one bad stamp (a clock glitch, `sec = i32::MAX`) would
 /// otherwise stay the newest for ever and release every later cloud before its own image.
@@ -91,7 +94,8 @@ fn nearest<T: Clone>(q: &VecDeque<Stamped<T>>, t: u64, slop: u64) -> Option<Stam
 }
 
 impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
-    /// Buffers keep at most `max_pending` clouds and `4 * max_pending` images and poses.
+    /// Buffers keep at most `max_pending` clouds, `4 * max_pending` images and at least
+    /// [`MIN_POSES_KEPT`] poses.
     pub fn new(slop_s: f64, require_pose: bool, max_pending: usize) -> Self {
         ApproxSync {
             slop_ns: (slop_s.max(0.0) * 1e9) as u64,
@@ -132,7 +136,9 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
     }
 
     pub fn push_pose(&mut self, stamp_ns: u64, value: P) -> Vec<SyncEvent<C, I, P>> {
-        insert_sorted(&mut self.poses, Stamped { stamp_ns, value }, 4 * self.max_pending);
+        // Poses are small and can come fast (an arm's 500 Hz): enough to span the time a
+        // cloud takes to arrive (a Livox stamps a frame at its start, 100 ms before it is sent).
+        insert_sorted(&mut self.poses, Stamped { stamp_ns, value }, (4 * self.max_pending).max(MIN_POSES_KEPT));
         self.pose_stream = true;
         self.drain(false)
     }
