@@ -846,3 +846,66 @@ fn play_counts_what_it_cannot_publish_and_fails_on_a_damaged_bag() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("no topic /nope (--topic)") && err.contains("/livox/lidar"), "{err}");
 }
+
+/// std_srvs/srv/Trigger, written out here from its definition (`---` splits an empty request,
+/// which rosidl gives one placeholder byte, from `bool success` and `string message`).
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct TriggerRequest {
+    structure_needs_at_least_one_member: u8,
+}
+impl ros2_client::Message for TriggerRequest {}
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct TriggerResponse {
+    success: bool,
+    message: String,
+}
+impl ros2_client::Message for TriggerResponse {}
+
+#[test]
+fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
+    if !in_private_netns("reset_map_forgets_the_fruits_and_ids_keep_counting") {
+        return;
+    }
+    use ros2_client::{ServiceMapping, ServiceTypeName};
+    let d = common::demo();
+    let node = spawn_node(&["-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false"]);
+    let mut peer = Peer::new("map_resetter");
+    let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
+    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+    let s_fruits = peer.subscription::<FruitArray>("/ff3d/fruits");
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
+    let reset = peer
+        .node
+        .create_client::<TriggerRequest, TriggerResponse>(ServiceMapping::Enhanced, &Name::new("/ff3d", "reset_map").unwrap(), &ServiceTypeName::new("std_srvs", "Trigger"), qos.clone(), qos)
+        .unwrap();
+    let mut sec = 1_800_000_000;
+    let mut scan = |i: usize| -> FruitArray {
+        sec += 1;
+        let t = Time { sec, nanosec: 0 };
+        p_info.publish(d.info.clone()).unwrap();
+        p_pose.publish(restamp(d.poses[i].clone(), |m| &mut m.header, t)).unwrap();
+        p_image.publish(restamp(d.images[i].clone(), |m| &mut m.header, t)).unwrap();
+        p_cloud.publish(restamp(d.clouds[i].clone(), |m| &mut m.header, t)).unwrap();
+        let dets = next(&s_det, Duration::from_secs(60)).expect("no detections for the scan within 60 s");
+        assert_eq!(dets.header.stamp, t);
+        next(&s_fruits, Duration::from_secs(30)).expect("no fruits for the scan")
+    };
+    // A first reset (of an empty map) once the service answers; then discovery a moment.
+    assert!(call_service(&reset, TriggerRequest::default(), "/ff3d/reset_map").success);
+    std::thread::sleep(Duration::from_secs(2));
+    p_tf.publish(d.tf.clone()).unwrap();
+    let mut before = scan(0);
+    for i in 1..3 {
+        before = scan(i);
+    }
+    assert!(before.fruits.iter().any(|f| f.observations >= 2), "three views see some apple twice: {:?}", before.fruits);
+    let last_id = before.fruits.iter().map(|f| f.id).max().unwrap();
+
+    let answer = call_service(&reset, TriggerRequest::default(), "/ff3d/reset_map");
+    assert!(answer.success && answer.message.contains("cleared"), "{answer:?}");
+    let after = scan(0);
+    assert!(!after.fruits.is_empty());
+    assert!(after.fruits.iter().all(|f| f.observations == 1 && f.id > last_id), "a fresh map of one scan, new ids: {:?}", after.fruits);
+    let log = stop(node);
+    assert!(log.contains("map reset (~/reset_map)"), "{log}");
+}

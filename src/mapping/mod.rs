@@ -142,6 +142,13 @@ impl FruitMap {
         FruitMap { params, fruits: Vec::new(), next_id: 1, returns: HashMap::new() }
     }
 
+    /// Forgets every fruit and candidate (a new tree, the platform moved on). Ids keep
+    /// counting up, so an id never names two fruits. Returns how many entries went.
+    pub fn clear(&mut self) -> usize {
+        self.returns.clear();
+        std::mem::take(&mut self.fruits).len()
+    }
+
     /// Every fruit back to its detections' estimate: the sphere fits are no longer kept up to
     /// date (`refine.enabled` turned off while running), and a fit is held only until the next
     /// refit.

@@ -54,6 +54,18 @@ impl World {
         World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), seen_from: HashMap::new(), cull_sigma, fruit_margin_m }
     }
 
+    /// Forgets the fruit map, the obstacle Gaussians and the fruits' views (a new tree, the
+    /// platform moved on); the parameters stay. Returns the fruit entries and Gaussians that went.
+    pub fn clear(&mut self) -> (usize, usize) {
+        let fruits = self.map.clear();
+        let gaussians = self.obstacles.len();
+        self.obstacles = ObstacleMap::new(self.obstacles.params.clone());
+        self.field = OcclusionField::new(Vec::new(), self.cull_sigma);
+        self.seen_occlusion.clear();
+        self.seen_from.clear();
+        (fruits, gaussians)
+    }
+
     /// Gaussians farther than this many standard deviations from a ray are skipped from the
     /// next scan on (`nbv.cull_sigma` changed while running).
     pub fn set_cull_sigma(&mut self, cull_sigma: f64) {

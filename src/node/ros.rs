@@ -239,6 +239,21 @@ impl<T> LatestQueue<T> {
     }
 }
 
+/// std_srvs/srv/Trigger's request: empty, so rosidl gives it its placeholder byte.
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
+pub struct TriggerRequest {
+    pub structure_needs_at_least_one_member: u8,
+}
+impl ros2_client::Message for TriggerRequest {}
+
+/// std_srvs/srv/Trigger's response.
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
+pub struct TriggerResponse {
+    pub success: bool,
+    pub message: String,
+}
+impl ros2_client::Message for TriggerResponse {}
+
 /// `f()`, with a panic inside it (wgpu's default error handler panics on a device error, for
 /// one) turned into that scan's failure: counted and logged, and the node goes on.
 fn guarded<T>(what: &str, f: impl FnOnce() -> Option<Result<T, String>>) -> Option<Result<T, String>> {
@@ -298,6 +313,8 @@ fn spawn_spinner(node: &mut Node, stop: Arc<AtomicBool>) -> Result<std::thread::
 #[derive(Debug, Default, Clone, serde::Serialize)]
 struct Figures {
     scans_processed: u64,
+    /// Map resets done (`~/reset_map`).
+    map_resets: u64,
     /// Detections made: one a scan, or one a window of `detect.accumulate_scans` scans.
     detector_runs: u64,
     scans_failed: u64,
@@ -341,6 +358,15 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let rmw = std::env::var("RMW_IMPLEMENTATION").ok().filter(|r| !r.trim().is_empty());
     let mapping = super::parameters::service_mapping(rmw.as_deref());
     let parameter_services = ParameterServices::new(&mut node, &params, settable.clone(), mapping)?;
+    // `~/reset_map` (std_srvs/Trigger): forget the fruit map and obstacles before the next scan
+    // (a new tree, the platform moved on), without restarting the node.
+    let reset_map = {
+        let fqn = node.fully_qualified_name();
+        let name = Name::new(&fqn, "reset_map").map_err(|e| anyhow::anyhow!("service name {fqn}/reset_map: {e:?}"))?;
+        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
+        node.create_server::<TriggerRequest, TriggerResponse>(mapping, &name, &ros2_client::ServiceTypeName::new("std_srvs", "Trigger"), qos.clone(), qos).map_err(|e| anyhow::anyhow!("{fqn}/reset_map: {e:?}"))?
+    };
+    let reset_requested = Arc::new(AtomicBool::new(false));
     if params.use_sim_time {
         // ros2-client's store keeps use_sim_time itself; its set switches the node's clock.
         node.set_parameter(crate::params::USE_SIM_TIME, ros2_client::ParameterValue::Boolean(true)).map_err(|e| anyhow::anyhow!("use_sim_time: {e}"))?;
@@ -416,7 +442,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     // does at a bag's end, and returns what it left: (the window's scans, whether their
     // detection went through, scans still queued).
     let worker = {
-        let (queue, figures, failures, log, stop, settable, console) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone(), settable.clone(), console.clone());
+        let (queue, figures, failures, log, stop, settable, console, reset_requested) = (queue.clone(), figures.clone(), failures.clone(), log.clone(), stop.clone(), settable.clone(), console.clone(), reset_requested.clone());
         std::thread::spawn(move || {
             // A scan, or the window of scans a scan closed, that could not be processed.
             let failed = |e: &str, line: String| {
@@ -468,6 +494,11 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             // Parameters set since the last scan apply to the next (taken after the wait, so a
             // set that came during it is not one scan late).
             let take_params = |perception: &mut Perception| {
+                if reset_requested.swap(false, Ordering::Relaxed) {
+                    let (fruits, gaussians) = perception.world.clear();
+                    figures.lock().expect("figures lock").map_resets += 1;
+                    console.info(&format!("map reset (~/reset_map): {fruits} fruit entries and {gaussians} obstacle Gaussians forgotten"));
+                }
                 let Some((next, names)) = settable.take_changes() else { return };
                 let entries = next.entries();
                 let value = |n: &String| entries.iter().find(|e| &e.name == n).map_or_else(String::new, |e| serde_json::to_string(&e.value).unwrap_or_default());
@@ -541,6 +572,25 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         take(sub_info.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::CameraInfo(m))), &input_topics.camera_info, &mut inputs);
         take(sub_pose.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::Pose(m))), &input_topics.camera_pose, &mut inputs);
         take(sub_tf.take().map_err(|e| format!("{e:?}")).transpose().map(|r| r.map(|(m, _)| Input::TfStatic(m))), &input_topics.tf_static, &mut inputs);
+        loop {
+            match reset_map.receive_request() {
+                Ok(Some((id, _))) => {
+                    got = true;
+                    reset_requested.store(true, Ordering::Relaxed);
+                    let answer = TriggerResponse { success: true, message: "the fruit map and the obstacle Gaussians are cleared before the next scan".into() };
+                    if let Err(e) = reset_map.send_response(id, answer) {
+                        parameter_requests_failed += 1;
+                        log.lock().expect("log lock").warn("reset_map", &format!("reset_map: answering: {e:?}"));
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    parameter_requests_failed += 1;
+                    log.lock().expect("log lock").warn("reset_map", &format!("reset_map: unreadable request: {e:?}"));
+                    break;
+                }
+            }
+        }
         let (answered, errors) = parameter_services.serve(&node);
         got |= answered > 0 || !errors.is_empty();
         parameter_requests_failed += errors.len() as u64;
@@ -574,6 +624,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("matched_without_pose".into(), sync.matched_without_pose.to_string()),
                 ("late".into(), sync.late.to_string()),
                 ("time_resets".into(), inputs.counters.time_resets.to_string()),
+                ("map_resets".into(), f.map_resets.to_string()),
                 ("clouds_with_parameter_extrinsic".into(), inputs.counters.extrinsic_from_params.to_string()),
                 ("malformed".into(), malformed.to_string()),
                 ("messages".into(), inputs.counters.messages.to_string()),
