@@ -389,6 +389,21 @@ class TruncatedDescribeRequest(IdlStruct, typename=srv("DescribeParameters", "Re
     name_count: uint32
 
 
+@dataclass
+class TriggerRequest(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Request_"):
+    client_id: uint64
+    sequence_number: int64
+    structure_needs_at_least_one_member: uint8
+
+
+@dataclass
+class TriggerResponse(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Response_"):
+    client_id: uint64
+    sequence_number: int64
+    success: bool
+    message: str
+
+
 CLIENT_ID = 0x0F3D_0F3D_1234_5678
 
 
@@ -470,7 +485,12 @@ def check_parameter_services(dp, ff3d: str, problems: list) -> dict:
     after = call(dp, "/ff3d/describe_parameters", DescribeRequest, DescribeResponse, lambda c, q: DescribeRequest(c, q, ["detect.score_threshold"]), 6)
     if after is None or len(after.descriptors) != 1:
         problems.append(f"after a truncated request, describe_parameters answered {after}")
-    return {"listed": len(declared), "described": len(r.descriptors), "refused_set_reason": s.results[0].reason if s and s.results else None}
+    # `ros2 service call /ff3d/reset_map std_srvs/srv/Trigger` from a Cyclone install.
+    reset = call(dp, "/ff3d/reset_map", TriggerRequest, TriggerResponse, lambda c, q: TriggerRequest(c, q, 0), 8)
+    if reset is None or not reset.success or "cleared" not in reset.message:
+        problems.append(f"reset_map answered {reset}")
+    return {"listed": len(declared), "described": len(r.descriptors), "refused_set_reason": s.results[0].reason if s and s.results else None,
+            "reset_map": reset.message if reset else None}
 
 
 # --------------------------------------------------------------------- bag -> IDL
