@@ -490,9 +490,16 @@ fn run() -> Result<()> {
         }
         Command::Echo { topic, type_name, count, timeout, best_effort } => {
             let wait = std::time::Duration::try_from_secs_f64(*timeout).map_err(|_| anyhow::anyhow!("--timeout must be a finite number of seconds >= 0, got {timeout}"))?;
-            let n = ff3d::node::ros::echo(topic, type_name, *count, wait, !best_effort)?;
-            if n < *count {
-                bail!("{topic}: {n} of {count} messages within {timeout} s");
+            let r = ff3d::node::ros::echo(topic, type_name, *count, wait, !best_effort)?;
+            let undecodable = match &r.first_error {
+                Some(e) => format!("; {} did not decode as {type_name} (the first: {e})", r.undecodable),
+                None => String::new(),
+            };
+            if r.printed < *count {
+                bail!("{topic}: {} of {count} messages within {timeout} s{undecodable}", r.printed);
+            }
+            if r.undecodable > 0 {
+                eprintln!("{topic}: {} messages printed{undecodable}", r.printed);
             }
             return Ok(());
         }

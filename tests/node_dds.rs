@@ -909,3 +909,26 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
     let log = stop(node);
     assert!(log.contains("map reset (~/reset_map)"), "{log}");
 }
+
+#[test]
+fn echo_counts_the_messages_that_do_not_decode_as_the_type_given() {
+    if !in_private_netns("echo_counts_the_messages_that_do_not_decode_as_the_type_given") {
+        return;
+    }
+    // A publisher of another layout under the type name echo is asked for (a version mismatch).
+    let mut peer = Peer::new("wrong_layout");
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
+    let t = peer.node.create_topic(&Name::parse("/ff3d/fruits").unwrap(), MessageTypeName::new("ff3d_msgs", "FruitArray"), &qos).unwrap();
+    let wrong: ros2_client::Publisher<u8> = peer.node.create_publisher(&t, Some(qos)).unwrap();
+    let echo = ff3d(&["echo", "/ff3d/fruits", "--type", "ff3d_msgs/msg/FruitArray", "--count", "1", "--timeout", "8"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let until = Instant::now() + Duration::from_secs(7);
+    while Instant::now() < until {
+        let _ = wrong.publish(7u8);
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let out = echo.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && out.stdout.is_empty(), "{err}");
+    let counted: u64 = err.split("of 1 messages within 8 s; ").nth(1).and_then(|r| r.split(' ').next()?.parse().ok()).unwrap_or_else(|| panic!("no count of undecodable messages: {err}"));
+    assert!(counted > 0 && err.contains("did not decode as ff3d_msgs/msg/FruitArray"), "{err}");
+}

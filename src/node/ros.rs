@@ -815,9 +815,17 @@ pub fn play(bag: &std::path::Path, rate: f64, looped: bool, topics: &[String], s
     Ok(report)
 }
 
+/// What `echo` saw: messages printed, and those that did not decode (the first one's error).
+#[derive(Debug, Default)]
+pub struct EchoReport {
+    pub printed: u64,
+    pub undecodable: u64,
+    pub first_error: Option<String>,
+}
+
 /// Subscribes to `topic` (`type_name` like `vision_msgs/msg/Detection3DArray`) and prints each
 /// message as one JSON line until `count` messages or `timeout`.
-pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliable: bool) -> Result<u64> {
+pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliable: bool) -> Result<EchoReport> {
     let ctx = context()?;
     let mut node = ctx.new_node(NodeName::new("/", &format!("ff3d_echo_{}", std::process::id())).expect("valid name"), NodeOptions::new()).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
     let qos = if reliable { reliable_qos(50) } else { QosProfile::subscription_default().history(History::KeepLast { depth: 50 }) };
@@ -840,18 +848,25 @@ pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliabl
     crate::for_each_message_type!(try_type);
     let taker = taker.with_context(|| format!("unknown message type '{type_name}'"))?;
     let started = Instant::now();
-    let mut n = 0;
-    while n < count && started.elapsed() < timeout {
+    let mut report = EchoReport::default();
+    while report.printed < count && started.elapsed() < timeout {
         match taker() {
             Some(Ok(v)) => {
                 println!("{v}");
-                n += 1;
+                report.printed += 1;
             }
-            Some(Err(e)) => eprintln!("[WARN] [ff3d_echo]: {e}"),
+            Some(Err(e)) => {
+                // Once: a publisher of another layout would flood the console.
+                if report.undecodable == 0 {
+                    eprintln!("[WARN] [ff3d_echo]: a message on {topic} does not decode as {type_name}: {e} (further ones counted)");
+                }
+                report.undecodable += 1;
+                report.first_error.get_or_insert(e);
+            }
             None => std::thread::sleep(std::time::Duration::from_millis(2)),
         }
     }
-    Ok(n)
+    Ok(report)
 }
 
 #[cfg(test)]
