@@ -736,9 +736,9 @@ impl Params {
 
 /// Whether a params file's node key (`ff3d`, `/left/ff3d`, `/**`, `/*/ff3d`, `/left/**`)
 /// names node `node`: a bare name (`ff3d`) matches a key of that name in any namespace; a
-/// fully qualified one (`/left/ff3d`, when the node is given a namespace) matches as rcl
-/// matches, `*` standing for one name and `**` for any number, and a key without a namespace
-/// (`ff3d:`) in any namespace.
+/// fully qualified one (`/left/ff3d`, when the node is given a namespace) matches keys from
+/// the root as rcl matches them, `*` standing for one name and `**` for any number (`/ff3d` is
+/// the root namespace's only), and a key without a leading '/' (`ff3d:`) in any namespace.
 fn node_key_matches(key: &str, node: &str) -> bool {
     fn glob(pattern: &[&str], name: &[&str]) -> bool {
         match (pattern.first(), name.first()) {
@@ -753,10 +753,16 @@ fn node_key_matches(key: &str, node: &str) -> bool {
         return true;
     }
     let name: Vec<&str> = node.trim_start_matches('/').split('/').filter(|s| !s.is_empty()).collect();
-    match (node.starts_with('/'), pattern.len()) {
-        (false, _) | (true, 1) => pattern.last() == name.last() || pattern.last() == Some(&"*"),
-        (true, _) => glob(&pattern, &name),
+    // A bare node (no namespace given) takes any namespace's key of its name; a key without a
+    // leading '/' (`ff3d:`) names the node in any namespace; a key from the root ('/ff3d',
+    // '/*', '/left/ff3d') is matched as rcl matches it.
+    if !node.starts_with('/') {
+        return pattern.last() == name.last() || pattern.last() == Some(&"*");
     }
+    if !key.starts_with('/') && pattern.len() == 1 {
+        return pattern.last() == name.last();
+    }
+    glob(&pattern, &name)
 }
 
 fn collect_parameter_blocks<'a>(node: &'a Yaml, node_name: &str, path: &mut Vec<String>, out: &mut Vec<&'a Yaml>) -> Result<(), String> {

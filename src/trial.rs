@@ -486,7 +486,9 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
                     planned_targets += r.targets.len();
                     planned_targets_outside_frame += r.targets_outside_frame.unwrap_or(0);
                 }
-                (r.status != NbvStatus::FallbackCurrent).then_some(r.joints)
+                // No fruit to plan for keeps the pose and counts as a view not moved to, as it
+                // always has in the trials' `unreachable_views`.
+                (r.status != NbvStatus::FallbackCurrent && !fruits.is_empty()).then_some(r.joints)
             }
         };
         match next {

@@ -134,6 +134,13 @@ fn ros2_params_file_forms() {
     }
     let mut q = Params::default();
     assert!(q.apply_file(&arms, "/ff3d").is_err(), "no block names the root namespace's ff3d");
+    // Keys from the root name the root namespace's node only ('/ff3d', '/*'); 'ff3d' any.
+    let root = write("root.yaml", "/ff3d:\n  ros__parameters:\n    detect:\n      score_threshold: 0.4\n/*:\n  ros__parameters:\n    sync:\n      slop_s: 0.09\nff3d:\n  ros__parameters:\n    frames:\n      base: any_base\n");
+    for (node, score, slop) in [("/ff3d", 0.4, 0.09), ("/left/ff3d", 0.2, 0.05), ("ff3d", 0.4, 0.09)] {
+        let mut q = Params::default();
+        q.apply_file(&root, node).unwrap();
+        assert_eq!((q.detect.score_threshold, q.sync.slop_s, q.frames.base.as_str()), (score, slop, "any_base"), "{node}");
+    }
     let other = write("other.yaml", "other_node:\n  ros__parameters:\n    x: 1\n");
     assert!(p.apply_file(&other, "ff3d").unwrap_err().to_string().contains("no 'ros__parameters' block"));
     let unknown = write("unknown.yaml", "ff3d:\n  ros__parameters:\n    colorize:\n      zbuffer_px: 3\n");

@@ -15,8 +15,8 @@ pub const CAMERA_ONLY_AFTER: u64 = 3;
 /// Poses kept waiting for clouds at least (2 s of a 500 Hz stream).
 pub const MIN_POSES_KEPT: usize = 1024;
 
-/// An image or pose stamped further than this after the newest cloud does not tell a cloud
-/// that nothing nearer will come: one bad stamp (a clock glitch, `sec = i32::MAX`) would
+/// An image or pose stamped further than this after a cloud does not tell it that nothing
+/// nearer will come: one bad stamp (a clock glitch, `sec = i32::MAX`) would
 /// otherwise stay the newest for ever and release every later cloud before its own image.
 pub const FUTURE_HORIZON_NS: u64 = 10_000_000_000;
 
@@ -174,8 +174,8 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
         while let Some(cloud) = self.clouds.front() {
             let t = cloud.stamp_ns;
             // Decided once a message stamped at or after the cloud has come (none later can be
-            // nearer), not counting one stamped implausibly far ahead of every cloud.
-            let horizon = self.clouds.back().map_or(t, |c| c.stamp_ns).saturating_add(FUTURE_HORIZON_NS);
+            // nearer), not counting one stamped implausibly far ahead of it.
+            let horizon = t.saturating_add(FUTURE_HORIZON_NS);
             let image_decided = flush || any_within(&self.images, t, horizon);
             let pose_decided = flush
                 || any_within(&self.poses, t, horizon)

@@ -268,8 +268,11 @@ impl SimConfig {
             return Err("rig: camera_in_tool0_m and lidar_in_camera_m must be finite".into());
         }
         // Drawn uniformly within ± these: bounded so the draw is defined and the rig still one.
-        if !(0.0..=0.5).contains(&r.calibration_error_m) || !(0.0..=45.0).contains(&r.calibration_error_deg) {
-            return Err(format!("rig: calibration_error_m must be within 0..0.5 and calibration_error_deg within 0..45, got {} and {}", r.calibration_error_m, r.calibration_error_deg));
+        if !(0.0..=0.5).contains(&r.calibration_error_m) {
+            return Err(format!("rig.calibration_error_m must be within 0..0.5 m, got {}", r.calibration_error_m));
+        }
+        if !(0.0..=45.0).contains(&r.calibration_error_deg) {
+            return Err(format!("rig.calibration_error_deg must be within 0..45 degrees, got {}", r.calibration_error_deg));
         }
         Ok(())
     }
