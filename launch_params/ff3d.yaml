@@ -72,6 +72,7 @@ ff3d:
       min_points: 6                         # voxels with fewer points give no Gaussian
       min_scale_m: 0.004                    # Gaussian standard deviations floored at this so flat leaf patches stay non-degenerate, m
       fruit_margin_m: 0.01                  # points within a detected fruit's radius plus this belong to the fruit, not the obstacles, m
+      max_range_m: 0.0                      # returns farther than this from the Lidar give no obstacle (counted); 0 = every return; on a robot e.g. 3.0, m
     nbv:
       model: paper                          # information gain: paper (sum of 1 - I, I normalised by the Gaussian count) or beer_lambert (sum of exp(-k * un-normalised I))
       extinction_per_m: 100.0               # Beer-Lambert k: extinction per metre at a Gaussian's centre, 1/m

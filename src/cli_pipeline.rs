@@ -371,6 +371,9 @@ fn print_replay_report(r: &ff3d::node::replay::ReplayReport, params: &Params) {
         "  fruit map       {} fruits ({} candidates below map.min_observations; {} merged into another entry of the same fruit), {} obstacle Gaussians, {} NBV plans ({} reachable)",
         r.fruits, r.candidate_fruits, r.merged_fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable
     );
+    if params.obstacles.max_range_m > 0.0 {
+        println!("  obstacle range  {} Lidar returns beyond obstacles.max_range_m {} m grew no obstacle", r.beyond_obstacle_range, params.obstacles.max_range_m);
+    }
     if params.map.crop_box_m.len() == 6 {
         println!("  crop box        {} detections outside map.crop_box_m {:?}, not mapped", r.outside_crop_box, params.map.crop_box_m);
     }

@@ -316,6 +316,7 @@ params! {
         min_points: u32 = 6, "Voxels with fewer points give no Gaussian.";
         min_scale_m: f64 = 0.004, "Gaussian standard deviations are floored at this, so flat leaf patches stay non-degenerate (m).";
         fruit_margin_m: f64 = 0.01, "Points within a detected fruit's radius plus this belong to the fruit, not the obstacles (m).";
+        max_range_m: f64 = 0.0, "Returns farther than this from the Lidar give no obstacle Gaussian (m; counted): bounds the obstacle map, and its cost, to what can stand between the camera and a fruit (the far ground, the next row); 0 takes every return.";
     }
     nbv => NbvParamsYaml {
         model: String = s("paper"), "Information gain: 'paper' (IG = sum of 1 - I, I normalised by the Gaussian count) or 'beer_lambert' (IG = sum of exp(-k * un-normalised I)).";
@@ -390,6 +391,11 @@ pub struct InputTopics {
 }
 
 impl ObstacleParamsYaml {
+    /// `max_range_m` as the world takes it: None for 0 (every return).
+    pub fn obstacle_range(&self) -> Option<f64> {
+        (self.max_range_m > 0.0).then_some(self.max_range_m)
+    }
+
     pub fn to_obstacles(&self) -> crate::nbv::gaussian::ObstacleParams {
         crate::nbv::gaussian::ObstacleParams { voxel_size: self.voxel_size_m, min_points: self.min_points, min_scale: self.min_scale_m }
     }
@@ -610,7 +616,7 @@ impl Params {
                 return invalid(key, format!("must be a finite number > 0, got {v}"));
             }
         }
-        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m), ("refine.leaf_gap_sigmas", self.refine.leaf_gap_sigmas), ("refine.fill_radius_mrad", self.refine.fill_radius_mrad)] {
+        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("obstacles.max_range_m", self.obstacles.max_range_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m), ("refine.leaf_gap_sigmas", self.refine.leaf_gap_sigmas), ("refine.fill_radius_mrad", self.refine.fill_radius_mrad)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }

@@ -385,7 +385,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let map_params: MapParams = params.map.to_map().map_err(|e| e.to_string())?;
     let robot = Robot { t_tool0_camera: session.t_tool0_camera, limits: JointLimits::default(), fov: Some(crate::nbv::frame::FieldOfView::from_camera(&session.camera)) };
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7121A1 ^ (planner as u64) << 32);
-    let mut world = World::new(map_params, params.obstacles.to_obstacles(), nbv.cull_sigma, params.obstacles.fruit_margin_m);
+    let mut world = World::new(map_params, params.obstacles.to_obstacles(), nbv.cull_sigma, params.obstacles.fruit_margin_m).with_obstacle_range(params.obstacles.obstacle_range());
     let refine = params.refine.to_refine();
     let sweep = session.scan_path(views);
     if planner == Planner::Sweep && sweep.len() < views {

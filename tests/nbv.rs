@@ -700,3 +700,24 @@ fn the_world_keeps_each_fruits_distinct_views_for_the_planner() {
     assert_eq!(kept.len(), 16);
     assert_eq!((kept[0], kept[15]), (camera(6), camera(21)));
 }
+
+#[test]
+fn returns_beyond_obstacles_max_range_grow_no_obstacle_and_are_counted() {
+    // A leaf patch 0.8 m from the Lidar and the ground 6 m away, each a voxel's worth of
+    // points: with a 3 m range only the patch becomes a Gaussian; with none both do.
+    use ff3d::mapping::world::{ScanReturns, World};
+    let refine = ff3d::params::Params::default().refine.to_refine();
+    let patch = |c: [f32; 3]| (0..40).map(move |i| [c[0] + 0.001 * (i % 7) as f32, c[1] + 0.002 * (i % 5) as f32, c[2] + 0.0015 * (i % 3) as f32]);
+    let xyz: Vec<[f32; 3]> = patch([0.8, 0.01, 0.01]).chain(patch([6.0, 0.01, -0.75])).collect();
+    let returns = ScanReturns { xyz: &xyz, colour: None, origin: [0.0; 3] };
+    let mut gaussians = Vec::new();
+    for range in [None, Some(3.0)] {
+        let mut world = World::new(MapParams::default(), Default::default(), 5.0, 0.01).with_obstacle_range(range);
+        let seen = world.observe(&[], &returns, &Vector3::zeros(), 1, &refine);
+        gaussians.push((world.obstacles.len(), seen.beyond_obstacle_range));
+    }
+    assert_eq!(gaussians, [(2, 0), (1, 40)]);
+    let mut p = ff3d::params::Params::default();
+    p.set("obstacles.max_range_m", &ff3d::params::ParamValue::Double(-1.0)).unwrap();
+    assert!(p.validate().unwrap_err().to_string().contains("obstacles.max_range_m"));
+}

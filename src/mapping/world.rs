@@ -30,6 +30,8 @@ pub struct Observation {
     pub merged: usize,
     /// Lidar points in each map fruit in this scan (by fruit id).
     pub fruit_points: HashMap<u32, u32>,
+    /// Returns left out of the obstacles beyond `obstacle_range_m`.
+    pub beyond_obstacle_range: usize,
     pub map_ms: f64,
     pub refine_ms: f64,
     pub obstacles_ms: f64,
@@ -47,11 +49,20 @@ pub struct World {
     cull_sigma: f64,
     /// Points within a fruit's radius plus this belong to it, not to the obstacles (m).
     fruit_margin_m: f64,
+    /// Returns farther than this from the Lidar grow no obstacle (`obstacles.max_range_m`;
+    /// None: every return does).
+    obstacle_range_m: Option<f64>,
 }
 
 impl World {
     pub fn new(map: MapParams, obstacles: ObstacleParams, cull_sigma: f64, fruit_margin_m: f64) -> Self {
-        World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), seen_from: HashMap::new(), cull_sigma, fruit_margin_m }
+        World { map: FruitMap::new(map), obstacles: ObstacleMap::new(obstacles), field: OcclusionField::new(Vec::new(), cull_sigma), seen_occlusion: HashMap::new(), seen_from: HashMap::new(), cull_sigma, fruit_margin_m, obstacle_range_m: None }
+    }
+
+    /// Returns farther than `range` from the Lidar grow no obstacle (None: every return does).
+    pub fn with_obstacle_range(mut self, range: Option<f64>) -> Self {
+        self.obstacle_range_m = range;
+        self
     }
 
     /// Forgets the fruit map, the obstacle Gaussians and the fruits' views (a new tree, the
@@ -112,7 +123,13 @@ impl World {
 
         let t = Instant::now();
         let points = returns.xyz.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-        let (obstacle_points, fruit_points) = split_scan_points(points, &self.map, detections, self.fruit_margin_m);
+        let (mut obstacle_points, fruit_points) = split_scan_points(points, &self.map, detections, self.fruit_margin_m);
+        if let Some(range) = self.obstacle_range_m {
+            let origin = Vector3::from(returns.origin);
+            let before = obstacle_points.len();
+            obstacle_points.retain(|p| (p - origin).norm() <= range);
+            out.beyond_obstacle_range = before - obstacle_points.len();
+        }
         self.obstacles.add_points(&obstacle_points);
         self.field = OcclusionField::new(self.obstacles.gaussians(), self.cull_sigma);
         out.fruit_points = fruit_points;

@@ -423,6 +423,8 @@ pub struct ScanOutput {
     pub merged_fruits: usize,
     /// Detections not mapped: their centre outside `map.crop_box_m`.
     pub outside_crop_box: usize,
+    /// Lidar returns that grew no obstacle, beyond `obstacles.max_range_m`.
+    pub beyond_obstacle_range: usize,
     /// Detections not mapped: a non-finite centre, size or score, or a diameter not above zero.
     pub non_finite_detections: usize,
     /// Why the detection this scan led to failed (the detector's error: a GPU refusing a
@@ -459,6 +461,7 @@ impl ScanOutput {
             refine_map: RefineStats::default(),
             merged_fruits: 0,
             outside_crop_box: 0,
+            beyond_obstacle_range: 0,
             non_finite_detections: 0,
         }
     }
@@ -549,7 +552,7 @@ impl Perception {
             weights_provenance: weights.provenance.clone(),
             detect: params.detect.to_detect(),
             refine: params.refine.to_refine(),
-            world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.fruit_margin_m),
+            world: World::new(params.map.to_map()?, params.obstacles.to_obstacles(), params.nbv.cull_sigma, params.obstacles.fruit_margin_m).with_obstacle_range(params.obstacles.obstacle_range()),
             nbv: params.nbv.to_nbv()?,
             robot: Robot { t_tool0_camera: params.nbv.t_tool0_camera()?, limits: JointLimits::default(), fov: None },
             scans: 0,
@@ -722,6 +725,7 @@ impl Perception {
         out.refine_map = seen.refine;
         out.merged_fruits = seen.merged;
         out.outside_crop_box = seen.map.outside_crop_box;
+        out.beyond_obstacle_range = seen.beyond_obstacle_range;
         out.non_finite_detections = seen.map.rejected;
         out.detection_fruit_ids = seen.map.fruit_ids;
         out.fruit_points = seen.fruit_points;

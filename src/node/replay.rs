@@ -61,6 +61,8 @@ pub struct ReplayReport {
     pub merged_fruits: u64,
     /// Detections not mapped, their centre outside `map.crop_box_m` (summed over the scans).
     pub outside_crop_box: u64,
+    /// Lidar returns that grew no obstacle, beyond `obstacles.max_range_m`.
+    pub beyond_obstacle_range: u64,
     /// Detections not mapped, a non-finite centre, size or score (summed over the scans).
     pub non_finite_detections: u64,
     pub nbv_reachable: u64,
@@ -151,6 +153,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                 report.refine_map.add(&out.refine_map);
                 report.merged_fruits += out.merged_fruits as u64;
                 report.outside_crop_box += out.outside_crop_box as u64;
+                report.beyond_obstacle_range += out.beyond_obstacle_range as u64;
                 report.non_finite_detections += out.non_finite_detections as u64;
                 // Outputs are stamped as the cloud; logged just after the input that completed the scan.
                 let t = log_ns + 1;

@@ -325,6 +325,8 @@ struct Figures {
     outside_detector_grid: u64,
     /// Detections not mapped, their centre outside map.crop_box_m.
     outside_crop_box: u64,
+    /// Lidar returns that grew no obstacle, beyond obstacles.max_range_m.
+    beyond_obstacle_range: u64,
     /// Detections not mapped, a non-finite centre, size or score.
     non_finite_detections: u64,
     /// Scans in the open window, not yet detected (`detect.accumulate_scans`).
@@ -484,6 +486,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     f.non_finite_points += out.non_finite_points as u64;
                     f.outside_detector_grid += out.outside_detector_grid as u64;
                     f.outside_crop_box += out.outside_crop_box as u64;
+                    f.beyond_obstacle_range += out.beyond_obstacle_range as u64;
                     f.non_finite_detections += out.non_finite_detections as u64;
                     f.awaiting_detection = perception.scans_awaiting_detection();
                     f.last = out.times;
@@ -633,6 +636,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("points_non_finite".into(), f.non_finite_points.to_string()),
                 ("points_outside_detector_grid".into(), f.outside_detector_grid.to_string()),
                 ("detections_outside_crop_box".into(), f.outside_crop_box.to_string()),
+                ("points_beyond_obstacle_range".into(), f.beyond_obstacle_range.to_string()),
                 ("detections_non_finite".into(), f.non_finite_detections.to_string()),
                 ("scans_awaiting_detection".into(), f.awaiting_detection.to_string()),
                 ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
