@@ -44,6 +44,17 @@ fn replay_of_the_demo_bag_writes_every_output_topic_and_scores_the_map() {
     assert!((held.translation.vector - goal.translation.vector).norm() < 1e-6);
     assert_eq!(nbv.fruit_ids.len(), nbv.occlusion_after.len());
 
+    // /tf from the camera poses (the demo bag has none), so a viewer places the camera-frame
+    // detections in base_link: each transform is its scan's pose.
+    let tfs: Vec<TFMessage> = reader.messages(&["/tf"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
+    let poses_in: Vec<PoseStamped> = BagReader::open(DEMO).unwrap().messages(&["/camera_pose"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
+    assert_eq!((tfs.len(), r["tf_from_camera_pose"].as_u64()), (3, Some(3)));
+    for (tf, pose) in tfs.iter().zip(&poses_in) {
+        let t = &tf.transforms[0];
+        assert_eq!((t.header.frame_id.as_str(), t.child_frame_id.as_str(), t.header.stamp), ("base_link", params.frames.camera.as_str(), pose.header.stamp));
+        let (a, b) = (ff3d::geometry::transform_to_iso(&t.transform).unwrap(), ff3d::geometry::pose_to_iso(&pose.pose).unwrap());
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-12 && a.rotation.angle_to(&b.rotation) < 1e-9);
+    }
     // A Detection3D's id is its map fruit's, so the same apple keeps it across scans
     // (vision_msgs: "consistency across multiple detection messages").
     let poses: Vec<PoseStamped> = reader.messages(&["/camera_pose"]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect();
@@ -314,6 +325,9 @@ fn replaying_a_bag_with_an_earlier_runs_outputs_keeps_them_apart() {
         assert_eq!(counts.get(&format!("/recorded{topic}")).copied(), Some(3), "/recorded{topic} in {counts:?}");
     }
     assert_eq!(counts.get("/diagnostics").copied(), Some(6), "/diagnostics is shared: the earlier run's 3 and this run's 3");
+    // The first run wrote /tf from the camera poses (the demo bag has none); this input has it,
+    // so it is copied, not written again.
+    assert_eq!((r1["tf_from_camera_pose"].as_u64(), r2["tf_from_camera_pose"].as_u64(), counts.get("/tf").copied()), (Some(3), Some(0), Some(3)), "{r2}");
     // The same pipeline on the same inputs: this run's detections are the recorded ones.
     let detections = |topic: &str| -> Vec<Detection3DArray> { reader.messages(&[topic]).unwrap().map(|m| m.unwrap().decode().unwrap()).collect() };
     assert_eq!(detections("/ff3d/detections"), detections("/recorded/ff3d/detections"));

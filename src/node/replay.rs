@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::bag::{BagReader, BagWriter, QosKind};
-use crate::msgs::{DiagnosticStatus, FruitArray};
+use crate::msgs::{DiagnosticStatus, FruitArray, PoseStamped, TFMessage, TransformStamped};
 use crate::params::Params;
 use crate::trial::{score_map, MapScore};
 
@@ -61,6 +61,8 @@ pub struct ReplayReport {
     pub merged_fruits: u64,
     /// Detections not mapped, their centre outside `map.crop_box_m` (summed over the scans).
     pub outside_crop_box: u64,
+    /// `/tf` transforms base → camera written from the camera poses, for a bag with no `/tf`.
+    pub tf_from_camera_pose: u64,
     /// Lidar returns that grew no obstacle, beyond `obstacles.max_range_m`.
     pub beyond_obstacle_range: u64,
     /// Detections not mapped, a non-finite centre, size or score (summed over the scans).
@@ -218,6 +220,10 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         Ok(())
     };
 
+    // Viewers place the camera-frame outputs (the detections) in base_link through /tf. A bag
+    // recorded on the robot has the robot's; one with only the camera pose (the simulator's)
+    // gets /tf from it, base → camera, so the output shows whole in Foxglove or RViz.
+    let tf_from_pose = !reader.channels().iter().any(|c| c.topic == "/tf");
     for item in reader.messages(&[])? {
         let msg = match item {
             Ok(m) => m,
@@ -230,6 +236,18 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         progress(report.messages_in);
         last_log_ns = msg.log_time_ns;
         let ch = &msg.channel;
+        if tf_from_pose && ch.topic == inputs.topics.camera_pose {
+            // One that does not decode or is no rotation is the input stage's to count.
+            if let Ok((pose, iso)) = msg.decode::<PoseStamped>().map_err(|e| e.to_string()).and_then(|p| crate::geometry::pose_to_iso(&p.pose).map(|iso| (p, iso)).map_err(|e| e.to_string())) {
+                let mut header = pose.header.clone();
+                if header.frame_id.is_empty() {
+                    header.frame_id = params.frames.base.clone();
+                }
+                let tf = TFMessage { transforms: vec![TransformStamped { header, child_frame_id: params.frames.camera.clone(), transform: crate::geometry::iso_to_transform(&iso) }] };
+                writer.write("/tf", QosKind::Reliable, msg.log_time_ns, &tf)?;
+                report.tf_from_camera_pose += 1;
+            }
+        }
         if copy_inputs {
             if let Some(topic) = copied_topic(&ch.topic, &own_topics) {
                 writer.copy_as(&msg, &topic)?;
