@@ -186,6 +186,14 @@ impl Sensors {
             tf: peer.publisher("/tf_static", tfq),
         }
     }
+
+    /// The demo's scan `i` restamped `t`: CameraInfo, pose, image, then the cloud.
+    fn send_scan(&self, d: &common::Demo, i: usize, t: Time) {
+        self.info.publish(d.info.clone()).unwrap();
+        self.pose.publish(restamp(d.poses[i].clone(), |m| &mut m.header, t)).unwrap();
+        self.image.publish(restamp(d.images[i].clone(), |m| &mut m.header, t)).unwrap();
+        self.cloud.publish(restamp(d.clouds[i].clone(), |m| &mut m.header, t)).unwrap();
+    }
 }
 
 fn restamp<T>(mut m: T, header: impl Fn(&mut T) -> &mut Header, t: Time) -> T {
@@ -504,7 +512,7 @@ fn parameters_set_while_running_apply_from_the_next_scan() {
     let d = common::demo();
     let node = spawn_node(&["-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false"]);
     let mut peer = Peer::new("param_setter");
-    let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
+    let sensors = Sensors::new(&mut peer);
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let set_client = peer
@@ -526,15 +534,12 @@ fn parameters_set_while_running_apply_from_the_next_scan() {
     // The services answer once the node has subscribed; then give discovery a moment.
     assert_eq!(get(&["detect.score_threshold"]), [RosValue::Double(0.2)]);
     std::thread::sleep(Duration::from_secs(2));
-    p_tf.publish(d.tf.clone()).unwrap();
+    sensors.tf.publish(d.tf.clone()).unwrap();
     let mut sec = 1_800_000_000;
     let mut scan = |i: usize| {
         sec += 1;
         let t = Time { sec, nanosec: 0 };
-        p_info.publish(d.info.clone()).unwrap();
-        p_pose.publish(restamp(d.poses[i].clone(), |m| &mut m.header, t)).unwrap();
-        p_image.publish(restamp(d.images[i].clone(), |m| &mut m.header, t)).unwrap();
-        p_cloud.publish(restamp(d.clouds[i].clone(), |m| &mut m.header, t)).unwrap();
+        sensors.send_scan(&d, i, t);
         let dets = next(&s_det, Duration::from_secs(60)).expect("no detections for the scan within 60 s");
         assert_eq!(dets.header.stamp, t);
         dets.detections.len()
@@ -870,7 +875,7 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
     let d = common::demo();
     let node = spawn_node(&["-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false"]);
     let mut peer = Peer::new("map_resetter");
-    let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
+    let sensors = Sensors::new(&mut peer);
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     let s_fruits = peer.subscription::<FruitArray>("/ff3d/fruits");
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
@@ -882,10 +887,7 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
     let mut scan = |i: usize| -> FruitArray {
         sec += 1;
         let t = Time { sec, nanosec: 0 };
-        p_info.publish(d.info.clone()).unwrap();
-        p_pose.publish(restamp(d.poses[i].clone(), |m| &mut m.header, t)).unwrap();
-        p_image.publish(restamp(d.images[i].clone(), |m| &mut m.header, t)).unwrap();
-        p_cloud.publish(restamp(d.clouds[i].clone(), |m| &mut m.header, t)).unwrap();
+        sensors.send_scan(&d, i, t);
         let dets = next(&s_det, Duration::from_secs(60)).expect("no detections for the scan within 60 s");
         assert_eq!(dets.header.stamp, t);
         next(&s_fruits, Duration::from_secs(30)).expect("no fruits for the scan")
@@ -893,7 +895,7 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
     // A first reset (of an empty map) once the service answers; then discovery a moment.
     assert!(call_service(&reset, TriggerRequest::default(), "/ff3d/reset_map").success);
     std::thread::sleep(Duration::from_secs(2));
-    p_tf.publish(d.tf.clone()).unwrap();
+    sensors.tf.publish(d.tf.clone()).unwrap();
     let mut before = scan(0);
     for i in 1..3 {
         before = scan(i);

@@ -223,7 +223,8 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     // Viewers place the camera-frame outputs (the detections) in base_link through /tf. A bag
     // recorded on the robot has the robot's; one with only the camera pose (the simulator's)
     // gets /tf from it, base → camera, so the output shows whole in Foxglove or RViz.
-    let tf_from_pose = !reader.channels().iter().any(|c| c.topic == "/tf");
+    let channels = reader.channels();
+    let tf_from_pose = !channels.iter().any(|c| c.topic == "/tf");
     for item in reader.messages(&[])? {
         let msg = match item {
             Ok(m) => m,
@@ -283,7 +284,6 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         score_map(&truth, perception.world.map.confirmed())
     });
     if report.scans == 0 {
-        let channels = reader.channels();
         report.image_transport_hint = super::core::image_transport_hint(&channels, params);
         report.missing_inputs = super::core::missing_inputs(&channels, &inputs.topics, params);
     }
