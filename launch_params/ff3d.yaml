@@ -7,6 +7,7 @@ ff3d:
       lidar: /livox/lidar                   # Lidar point cloud (sensor_msgs/PointCloud2) in the Lidar frame
       image: /camera/color/image_raw        # camera image (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8); image_transport's base topic
       image_transport: raw                  # 'raw', or 'compressed': sensor_msgs/CompressedImage (JPEG, PNG) on image + /compressed
+      image_rectified: false                # true for a rectified image topic (image_rect, image_rect_color): projected with CameraInfo's P, no distortion
       camera_info: /camera/color/camera_info  # intrinsics (sensor_msgs/CameraInfo) of the image topic
       camera_pose: /camera_pose             # camera optical frame pose in the base frame (geometry_msgs/PoseStamped)
       tf_static: /tf_static                 # static transforms (tf2_msgs/TFMessage): source of the Lidar-camera extrinsic
@@ -27,8 +28,8 @@ ff3d:
       log_interval_s: 5.0                   # the same warning is logged at most once per this interval, s
       diagnostics_period_s: 1.0             # how often diagnostics are published, s
     frames:
-      base: base_link                       # robot base frame (UR5 base); the fruit map lives here
-      camera: camera_color_optical_frame    # camera optical frame (z forward, x right, y down)
+      base: base_link                       # robot base frame (UR5 base); the fruit map lives here; camera poses must be in it
+      camera: camera_color_optical_frame    # camera optical frame (z forward, x right, y down) when the image and CameraInfo name none
       lidar: lidar_link                     # Lidar frame, looked up on /tf_static for the extrinsic
     extrinsic:
       source: tf_static                     # 'tf_static' (the topic; the values below until it arrives) or 'param' (below only)

@@ -243,6 +243,7 @@ params! {
         lidar: String = s("/livox/lidar"), "Lidar point cloud (sensor_msgs/PointCloud2) in the Lidar frame.";
         image: String = s("/camera/color/image_raw"), "Camera image (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8 or mono8), the base topic of topics.image_transport.";
         image_transport: String = s("raw"), "How the camera image comes, as image_transport names it: 'raw' (sensor_msgs/Image on topics.image) or 'compressed' (sensor_msgs/CompressedImage, JPEG or PNG, on topics.image + '/compressed'; in a bag too).";
+        image_rectified: bool = false, "The camera image is rectified (image_rect, image_rect_color): points are projected with CameraInfo's P and no distortion; false: raw images (image_raw), projected with K and D.";
         camera_info: String = s("/camera/color/camera_info"), "Camera intrinsics (sensor_msgs/CameraInfo) of the image topic.";
         camera_pose: String = s("/camera_pose"), "Camera optical frame pose in the base frame (geometry_msgs/PoseStamped).";
         tf_static: String = s("/tf_static"), "Static transforms (tf2_msgs/TFMessage), source of the Lidar-camera extrinsic.";

@@ -94,7 +94,7 @@ pub fn colorize_bag(input: &Path, output: &Path, params: &Params, mut progress: 
             report.points.occluded += stats.occluded;
             let (xyz, frame) = match (&scan.pose, params.colorize.output_frame.as_str()) {
                 (Some(pose), "base") => (transform_points(&colored.xyz, pose), params.frames.base.as_str()),
-                _ => (colored.xyz, params.frames.camera.as_str()),
+                _ => (colored.xyz, scan.camera_frame.as_str()),
             };
             let out = build_cloud(Header::new(scan.cloud.header.stamp, frame), &xyz, None, Some(&colored.rgb));
             // Logged with the input that completed the scan (as replay does).

@@ -201,3 +201,115 @@ fn camera_info_errors() {
     neg.k[4] = -1.0;
     assert!(matches!(CameraModel::from_camera_info(&neg), Err(CameraError::BadFocal { .. })));
 }
+
+#[test]
+fn a_distorted_lens_refuses_points_beyond_where_its_polynomial_turns_back() {
+    // plumb_bob with k1 = -0.2 alone: r_d = r (1 - 0.2 r²) grows up to r = 1/sqrt(0.6)
+    // (52° off axis), then falls, so a point 68° to the right would land in the image's left
+    // half, mirrored. A Lidar sees such points; they are outside the camera's view.
+    let mut i = CameraModel::pinhole(640, 360, 448.0, 448.0, 319.5, 179.5).to_camera_info(Header::default());
+    i.d = vec![-0.2, 0.0, 0.0, 0.0, 0.0];
+    let cam = CameraModel::from_camera_info(&i).unwrap();
+    let turn = (1.0f64 / 0.6).sqrt();
+    assert!((cam.max_radius() - turn).abs() < 3e-3, "{} against {turn}", cam.max_radius());
+    // Folded back into the image under the polynomial, refused by the model.
+    let folded = [2.5, 0.0, 1.0];
+    let r = 2.5f64;
+    let u_poly = 448.0 * r * (1.0 - 0.2 * r * r) + 319.5;
+    assert!((0.0..640.0).contains(&u_poly), "{u_poly}");
+    assert_eq!(cam.project(folded, 0.0), None);
+    // Inside the turn: the polynomial itself, and the pixel grows with the angle.
+    let mut last = f64::NEG_INFINITY;
+    for k in 0..200 {
+        let r = turn * 0.999 * k as f64 / 199.0;
+        let (u, _) = cam.project([r, 0.0, 1.0], 0.0).unwrap();
+        assert!((u - (448.0 * r * (1.0 - 0.2 * r * r) + 319.5)).abs() < 1e-9);
+        assert!(u > last);
+        last = u;
+    }
+    // Through the colouriser: counted outside, not coloured.
+    let image = ff3d::sensor::image::RgbImage { width: 640, height: 360, data: vec![200; 640 * 360 * 3] };
+    let (_, stats) = ff3d::sensor::colorize::colorize(&[[2.5, 0.0, 1.0], [0.2, 0.0, 1.0]], &ff3d::geometry::Iso::identity(), &cam, &image, &Default::default()).unwrap();
+    assert_eq!((stats.outside, stats.colored), (1, 1));
+    // A fisheye likewise: θ_d = θ (1 - 0.3 θ²) turns at θ = 1/sqrt(0.9).
+    let mut f = i.clone();
+    f.distortion_model = "equidistant".into();
+    f.d = vec![-0.3, 0.0, 0.0, 0.0];
+    let fish = CameraModel::from_camera_info(&f).unwrap();
+    let theta_turn = (1.0f64 / 0.9).sqrt();
+    assert!((fish.max_radius().atan() - theta_turn).abs() < 1e-3, "{}", fish.max_radius().atan());
+    // An undistorted camera has no such limit.
+    assert_eq!(CameraModel::from_camera_info(&info("plumb_bob", vec![0.0; 5])).unwrap().max_radius(), f64::INFINITY);
+}
+
+#[test]
+fn rational_polynomial_thin_prism_terms_match_opencv_and_tilt_is_refused() {
+    let d = vec![-0.28, 0.07, 0.0012, -0.0005, 0.01, 0.02, -0.01, 0.003, 0.004, -0.002, 0.003, 0.001];
+    let cam = CameraModel::from_camera_info(&info("rational_polynomial", d.clone())).unwrap();
+    for &(x, y, z) in &[(0.3, -0.2, 1.0), (-0.5, 0.4, 2.0), (0.1, 0.05, 1.5)] {
+        // OpenCV's projectPoints, written out.
+        let (a, b) = (x / z, y / z);
+        let r2: f64 = a * a + b * b;
+        let (r4, r6) = (r2 * r2, r2 * r2 * r2);
+        let radial = (1.0 + d[0] * r2 + d[1] * r4 + d[4] * r6) / (1.0 + d[5] * r2 + d[6] * r4 + d[7] * r6);
+        let xd = a * radial + 2.0 * d[2] * a * b + d[3] * (r2 + 2.0 * a * a) + d[8] * r2 + d[9] * r4;
+        let yd = b * radial + d[2] * (r2 + 2.0 * b * b) + 2.0 * d[3] * a * b + d[10] * r2 + d[11] * r4;
+        let (u, v) = cam.project([x, y, z], 0.0).unwrap();
+        assert!((u - (910.0 * xd + 641.5)).abs() < 1e-9 && (v - (905.0 * yd + 358.25)).abs() < 1e-9);
+    }
+    // 14 coefficients with zero tilt are the 12; a tilt is refused; CameraInfo round-trips.
+    let mut d14 = d.clone();
+    d14.extend([0.0, 0.0]);
+    assert_eq!(CameraModel::from_camera_info(&info("rational_polynomial", d14.clone())).unwrap(), cam);
+    d14[12] = 0.01;
+    assert_eq!(CameraModel::from_camera_info(&info("rational_polynomial", d14)), Err(CameraError::Tilted));
+    let back = CameraModel::from_camera_info(&cam.to_camera_info(Header::default())).unwrap();
+    assert_eq!(back, cam);
+    // An empty model: undistorted with zeros, unknown with coefficients.
+    assert_eq!(CameraModel::from_camera_info(&info("", vec![])).unwrap().distortion, Distortion::None);
+    assert_eq!(CameraModel::from_camera_info(&info("", vec![0.1, 0.0, 0.0, 0.0, 0.0])), Err(CameraError::NoModel));
+}
+
+#[test]
+fn binning_roi_skew_and_rectified_images_project_as_image_geometry_does() {
+    let full = CameraModel::from_camera_info(&info("plumb_bob", vec![-0.1, 0.01, 0.0, 0.0, 0.0])).unwrap();
+    let points = [[0.3, -0.2, 1.0], [-0.4, 0.1, 2.0], [0.05, 0.02, 1.2]];
+    // Binning 2 x 4: a 640 x 180 image whose pixel (u, v) is the full image's (2u, 4v).
+    let mut binned = info("plumb_bob", vec![-0.1, 0.01, 0.0, 0.0, 0.0]);
+    (binned.binning_x, binned.binning_y) = (2, 4);
+    let b = CameraModel::from_camera_info(&binned).unwrap();
+    assert_eq!((b.width, b.height), (640, 180));
+    // A region of interest: its pixel (u, v) is the full image's (u + 100, v + 50).
+    let mut roi = info("plumb_bob", vec![-0.1, 0.01, 0.0, 0.0, 0.0]);
+    roi.roi = ff3d::msgs::RegionOfInterest { x_offset: 100, y_offset: 50, width: 640, height: 360, do_rectify: false };
+    let r = CameraModel::from_camera_info(&roi).unwrap();
+    assert_eq!((r.width, r.height), (640, 360));
+    for p in points {
+        let (u, v) = full.project(p, 0.0).unwrap();
+        let (ub, vb) = b.project(p, 0.0).unwrap();
+        assert!((ub * 2.0 - u).abs() < 1e-9 && (vb * 4.0 - v).abs() < 1e-9);
+        let (ur, vr) = r.project(p, 0.0).unwrap();
+        assert!((ur + 100.0 - u).abs() < 1e-9 && (vr + 50.0 - v).abs() < 1e-9);
+    }
+    roi.roi.width = 1200;
+    assert!(matches!(CameraModel::from_camera_info(&roi), Err(CameraError::BadRoi { .. })));
+    // A skewed K: u = fx x + s y + cx, and the pixel's ray inverts it.
+    let mut skewed = info("plumb_bob", vec![0.0; 5]);
+    skewed.k[1] = 7.5;
+    let s = CameraModel::from_camera_info(&skewed).unwrap();
+    let (u, v) = s.project([0.3, -0.2, 2.0], 0.0).unwrap();
+    assert!((u - (910.0 * 0.15 + 7.5 * -0.1 + 641.5)).abs() < 1e-9 && (v - (905.0 * -0.1 + 358.25)).abs() < 1e-9);
+    let ray = s.ray_through_pixel(u, v);
+    assert!((ray[0] - 0.15).abs() < 1e-12 && (ray[1] + 0.1).abs() < 1e-12);
+    // Rectified images: P (here another focal length and principal point), no distortion.
+    let mut rect = info("plumb_bob", vec![-0.1, 0.01, 0.0, 0.0, 0.0]);
+    rect.p = [880.0, 0.0, 630.0, 0.0, 0.0, 878.0, 355.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let pr = CameraModel::from_camera_info_rectified(&rect).unwrap();
+    assert_eq!(pr.distortion, Distortion::None);
+    let (u, v) = pr.project([0.3, -0.2, 1.0], 0.0).unwrap();
+    assert!((u - (880.0 * 0.3 + 630.0)).abs() < 1e-9 && (v - (878.0 * -0.2 + 355.0)).abs() < 1e-9);
+    rect.p[3] = -45.0;
+    assert!(matches!(CameraModel::from_camera_info_rectified(&rect), Err(CameraError::StereoTranslation { .. })));
+    rect.p = [0.0; 12];
+    assert!(matches!(CameraModel::from_camera_info_rectified(&rect), Err(CameraError::BadFocal { matrix: "P", .. })));
+}

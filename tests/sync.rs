@@ -374,3 +374,96 @@ fn a_fast_pose_stream_still_has_the_pose_of_a_cloud_that_arrives_late() {
     assert_eq!(matched.len(), 1, "{:?}", s.stats);
     assert_eq!(matched[0].pose.as_ref().map(|p| p.value), Some(0), "the pose nearest the cloud's stamp");
 }
+
+#[test]
+fn the_camera_frame_is_the_images_and_a_pose_in_another_frame_is_refused() {
+    // image_geometry's convention: the camera frame is the image's header.frame_id
+    // (CameraInfo's when the image names none), not a parameter. The demo's camera frame
+    // renamed everywhere but in `frames.camera`: the extrinsic still comes from /tf_static.
+    use ff3d::node::core::Input;
+    let params = ff3d::params::Params::default();
+    let (setup, scans) = demo_inputs();
+    let rename = |f: &mut String| {
+        if f == "camera_color_optical_frame" {
+            *f = "cam_opt".into();
+        }
+    };
+    let renamed = |image_named: bool| -> (Vec<Input>, Vec<[Input; 3]>) {
+        let setup = setup
+            .iter()
+            .cloned()
+            .map(|m| match m {
+                Input::TfStatic(mut tf) => {
+                    for t in &mut tf.transforms {
+                        rename(&mut t.header.frame_id);
+                        rename(&mut t.child_frame_id);
+                    }
+                    Input::TfStatic(tf)
+                }
+                Input::CameraInfo(mut info) => {
+                    rename(&mut info.header.frame_id);
+                    Input::CameraInfo(info)
+                }
+                other => other,
+            })
+            .collect();
+        let scans = scans
+            .iter()
+            .cloned()
+            .map(|[c, i, p]| {
+                let Input::Image(mut img) = i else { panic!("image") };
+                if image_named {
+                    rename(&mut img.header.frame_id);
+                } else {
+                    img.header.frame_id.clear();
+                }
+                [c, Input::Image(img), p]
+            })
+            .collect();
+        (setup, scans)
+    };
+    let feed = |(setup, scans): (Vec<Input>, Vec<[Input; 3]>)| {
+        let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+        let mut out = Vec::new();
+        for m in setup.into_iter().chain(scans.into_iter().flatten()) {
+            out.extend(stage.push(m));
+        }
+        (stage, out)
+    };
+    let (_, original) = feed((setup.clone(), scans.clone()));
+    assert_eq!(original.len(), 3);
+    assert!(original.iter().all(|s| s.camera_frame == "camera_color_optical_frame" && !s.extrinsic_from_params));
+    for image_named in [true, false] {
+        let (stage, out) = feed(renamed(image_named));
+        assert_eq!(out.len(), 3, "{:?}", stage.counters);
+        for (s, o) in out.iter().zip(&original) {
+            assert_eq!(s.camera_frame, "cam_opt");
+            assert!(!s.extrinsic_from_params, "{:?}", stage.counters.extrinsic_from_params_reason);
+            assert!((s.extrinsic.to_homogeneous() - o.extrinsic.to_homogeneous()).abs().max() < 1e-12);
+        }
+        if image_named {
+            // The detections are published in it.
+            let mut perception = ff3d::node::core::Perception::new(&params).unwrap();
+            let result = perception.process(&out[0]).unwrap();
+            assert_eq!(result.detections_frame, "cam_opt");
+            let msgs = ff3d::node::convert::output_messages(&perception, &result);
+            assert_eq!(msgs.detections.unwrap().header.frame_id, "cam_opt");
+        }
+    }
+
+    // A pose in another frame than frames.base is refused, counted, and the scans go on
+    // without it (in the camera frame, no map update).
+    let in_odom: Vec<[Input; 3]> = scans
+        .into_iter()
+        .map(|[c, i, p]| {
+            let Input::Pose(mut pose) = p else { panic!("pose") };
+            pose.header.frame_id = "odom".into();
+            [c, i, Input::Pose(pose)]
+        })
+        .collect();
+    let (stage, out) = feed((setup, in_odom));
+    assert!(out.iter().all(|s| s.pose.is_none()), "{:?}", stage.counters);
+    assert_eq!(stage.counters.rejected.values().sum::<u64>(), 3, "{:?}", stage.counters.rejected);
+    let reason = stage.counters.rejected.keys().next().unwrap();
+    assert!(reason.starts_with("/camera_pose: pose is in frame 'odom', not frames.base 'base_link'"), "{reason}");
+}

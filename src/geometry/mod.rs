@@ -3,7 +3,7 @@
 
 pub mod boxes;
 mod tf;
-pub use tf::{StaticTfTree, TfError};
+pub use tf::{frame_name, StaticTfTree, TfError};
 
 use nalgebra::{Isometry3, Quaternion as NQuat, Translation3, UnitQuaternion, Vector3 as NVec3};
 

@@ -29,8 +29,8 @@ impl StaticTfTree {
     pub fn add_message(&mut self, msg: &TFMessage) -> Vec<TfError> {
         let mut errors = Vec::new();
         for t in &msg.transforms {
-            let parent = t.header.frame_id.trim_start_matches('/').to_string();
-            let child = t.child_frame_id.trim_start_matches('/').to_string();
+            let parent = frame_name(&t.header.frame_id).to_string();
+            let child = frame_name(&t.child_frame_id).to_string();
             // Refused, as tf2 refuses the first two: each would break every lookup through
             // `child` (a frame its own parent, or a chain that never reaches a root).
             let why = if parent.is_empty() || child.is_empty() {
@@ -98,8 +98,8 @@ impl StaticTfTree {
 
     /// `T_target_source`: maps coordinates in `source` to `target`.
     pub fn lookup(&self, target: &str, source: &str) -> Result<Iso, TfError> {
-        let (root_t, t_root_target) = self.to_root(target.trim_start_matches('/'))?;
-        let (root_s, t_root_source) = self.to_root(source.trim_start_matches('/'))?;
+        let (root_t, t_root_target) = self.to_root(frame_name(target))?;
+        let (root_s, t_root_source) = self.to_root(frame_name(source))?;
         if root_t != root_s {
             let mut known: Vec<&str> = self.parent_of.keys().map(String::as_str).collect();
             known.extend(self.parent_of.values().map(|(p, _)| p.as_str()));
@@ -109,4 +109,9 @@ impl StaticTfTree {
         }
         Ok(t_root_target.inverse() * t_root_source)
     }
+}
+
+/// A frame name as tf2 compares it: without a leading '/' (ROS 1's form).
+pub fn frame_name(frame: &str) -> &str {
+    frame.trim_start_matches('/')
 }

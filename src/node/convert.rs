@@ -3,7 +3,6 @@
 use crate::geometry::{iso_to_pose, quaternion_from_nalgebra};
 use crate::msgs::*;
 use crate::nbv::planner::NbvResult;
-use crate::params::Params;
 use crate::sensor::pointcloud::build_cloud;
 
 use super::core::{Perception, ScanOutput};
@@ -29,8 +28,8 @@ fn identity_pose(c: [f64; 3]) -> Pose {
     Pose { position: point(c), orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } }
 }
 
-pub fn detections_msg(out: &ScanOutput, params: &Params, classes: &[String]) -> Detection3DArray {
-    let header = Header::new(out.detections_stamp, &params.frames.camera);
+pub fn detections_msg(out: &ScanOutput, classes: &[String]) -> Detection3DArray {
+    let header = Header::new(out.detections_stamp, &out.detections_frame);
     Detection3DArray {
         header: header.clone(),
         detections: out
@@ -151,7 +150,7 @@ pub fn nbv_msgs(p: &Perception, out: &ScanOutput, r: &NbvResult) -> (PoseStamped
 /// All of a scan's messages.
 pub fn output_messages(p: &Perception, out: &ScanOutput) -> OutputMessages {
     let colored = out.has_scan.then(|| build_cloud(Header::new(out.stamp, &out.colored_frame), &out.colored_xyz, None, Some(&out.colored_rgb)));
-    let detections = (out.detected_scans > 0).then(|| detections_msg(out, &p.params, &p.classes));
+    let detections = (out.detected_scans > 0).then(|| detections_msg(out, &p.classes));
     let (fruits, markers, nbv_goal, nbv) = if out.map_updated {
         let (goal, nbv) = match &out.nbv {
             Some(r) => {

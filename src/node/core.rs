@@ -42,6 +42,9 @@ pub struct ScanInput {
     /// T_base_camera, when a pose matched.
     pub pose: Option<Iso>,
     pub camera: CameraModel,
+    /// The camera optical frame: the image's `header.frame_id` (CameraInfo's when the image
+    /// names none, `frames.camera` when neither does), as image_geometry's `tfFrame`.
+    pub camera_frame: String,
     /// T_camera_lidar.
     pub extrinsic: Iso,
     pub extrinsic_from_params: bool,
@@ -169,6 +172,8 @@ pub struct InputStage {
     params: Params,
     tf: StaticTfTree,
     camera: Option<CameraModel>,
+    /// CameraInfo's `header.frame_id`.
+    camera_info_frame: String,
     sync: ApproxSync<Cloud, Arc<CameraFrame>, Iso>,
     fallback_extrinsic: Iso,
     last_cloud_ns: Option<u64>,
@@ -186,6 +191,7 @@ impl InputStage {
             params: params.clone(),
             tf: StaticTfTree::default(),
             camera: None,
+            camera_info_frame: String::new(),
             sync: ApproxSync::new(params.sync.slop_s, params.sync.require_pose, params.sync.max_pending as usize),
             fallback_extrinsic,
             last_cloud_ns: None,
@@ -211,21 +217,36 @@ impl InputStage {
                 Vec::new()
             }
             Input::CameraInfo(info) => {
-                match CameraModel::from_camera_info(&info) {
-                    Ok(c) => self.camera = Some(c),
+                // Rectified images go with P and no distortion, raw ones with K and D.
+                let model = if self.params.topics.image_rectified { CameraModel::from_camera_info_rectified(&info) } else { CameraModel::from_camera_info(&info) };
+                match model {
+                    Ok(c) => {
+                        self.camera = Some(c);
+                        self.camera_info_frame = crate::geometry::frame_name(&info.header.frame_id).to_string();
+                    }
                     Err(e) => self.counters.reject(&topics.camera_info, e),
                 }
                 Vec::new()
             }
             Input::Image(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(CameraFrame::Raw(img))),
             Input::CompressedImage(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(CameraFrame::Compressed(img))),
-            Input::Pose(p) => match pose_to_iso(&p.pose) {
-                Ok(iso) => self.sync.push_pose(p.header.stamp.to_nanos(), iso),
-                Err(e) => {
-                    self.counters.reject(&topics.camera_pose, e);
+            Input::Pose(p) => {
+                // The map lives in `frames.base`: a pose in another frame (odom, world) would
+                // put it there under the wrong name.
+                let frame = crate::geometry::frame_name(&p.header.frame_id);
+                if !frame.is_empty() && frame != crate::geometry::frame_name(&self.params.frames.base) {
+                    self.counters.reject(&topics.camera_pose, format!("pose is in frame '{frame}', not frames.base '{}' (set frames.base to the pose's frame, or publish the pose in it)", self.params.frames.base));
                     Vec::new()
+                } else {
+                    match pose_to_iso(&p.pose) {
+                        Ok(iso) => self.sync.push_pose(p.header.stamp.to_nanos(), iso),
+                        Err(e) => {
+                            self.counters.reject(&topics.camera_pose, e);
+                            Vec::new()
+                        }
+                    }
                 }
-            },
+            }
             Input::Cloud(c) => {
                 let t = c.header.stamp.to_nanos();
                 // Time went back (a bag restarted, sim time reset): what waits is matched with
@@ -304,8 +325,10 @@ impl InputStage {
                 continue;
             };
             let lidar_frame = if cloud.header.frame_id.is_empty() { self.params.frames.lidar.clone() } else { cloud.header.frame_id.clone() };
+            let image_frame = crate::geometry::frame_name(&m.image.value.header().frame_id);
+            let camera_frame = [image_frame, self.camera_info_frame.as_str()].into_iter().find(|f| !f.is_empty()).unwrap_or(&self.params.frames.camera).to_string();
             let (extrinsic, from_params) = match self.params.extrinsic.source.as_str() {
-                "tf_static" => match self.tf.lookup(&self.params.frames.camera, &lidar_frame) {
+                "tf_static" => match self.tf.lookup(&camera_frame, &lidar_frame) {
                     Ok(t) => (t, false),
                     Err(e) => {
                         self.counters.extrinsic_from_params += 1;
@@ -315,7 +338,7 @@ impl InputStage {
                 },
                 _ => (self.fallback_extrinsic, true),
             };
-            out.push(ScanInput { cloud, image: m.image.value, pose: m.pose.map(|p| p.value), camera, extrinsic, extrinsic_from_params: from_params, received });
+            out.push(ScanInput { cloud, image: m.image.value, pose: m.pose.map(|p| p.value), camera, camera_frame, extrinsic, extrinsic_from_params: from_params, received });
         }
         out
     }
@@ -394,8 +417,9 @@ pub struct ScanOutput {
     pub detected_scans: usize,
     /// The last of those scans' stamp (the detections', fruits' and plan's).
     pub detections_stamp: crate::msgs::Time,
-    /// Camera optical frame.
+    /// In the camera optical frame `detections_frame` (the detected scans' camera frame).
     pub detections: Vec<Detection>,
+    pub detections_frame: String,
     /// Coloured points and their frame (`frames.base` when a pose matched and
     /// `colorize.output_frame` is base, else the camera frame).
     pub colored_xyz: Vec<[f32; 3]>,
@@ -446,6 +470,7 @@ impl ScanOutput {
             detection_error: None,
             detections_stamp: stamp,
             detections: Vec::new(),
+            detections_frame: camera_frame.to_string(),
             detection_fruit_ids: Vec::new(),
             colored_xyz: Vec::new(),
             colored_rgb: Vec::new(),
@@ -501,6 +526,7 @@ struct OpenWindow {
     pose: Option<Iso>,
     extrinsic: Iso,
     camera: CameraModel,
+    camera_frame: String,
     last_stamp: crate::msgs::Time,
     /// When the last scan joined (the idle time of [`Perception::flush_if_idle`]).
     last_joined: Instant,
@@ -530,7 +556,7 @@ impl OpenWindow {
             (None, None) => true,
             _ => false,
         };
-        pose && same_pose(&self.extrinsic, &scan.extrinsic) && self.camera == scan.camera
+        pose && same_pose(&self.extrinsic, &scan.extrinsic) && self.camera == scan.camera && self.camera_frame == scan.camera_frame
     }
 }
 
@@ -614,7 +640,7 @@ impl Perception {
             colorize_stats,
             non_finite_points: cloud_stats.non_finite,
             times,
-            ..ScanOutput::nothing_yet(stamp, true, &self.params.frames.camera)
+            ..ScanOutput::nothing_yet(stamp, true, &scan.camera_frame)
         };
         match (&scan.pose, self.params.colorize.output_frame.as_str()) {
             (Some(pose), "base") => {
@@ -629,7 +655,7 @@ impl Perception {
                 out.detection_error = Some(format!("detecting the window this scan closed: {e}"));
             }
         }
-        let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), last_stamp: stamp, last_joined: Instant::now() });
+        let window = self.window.get_or_insert_with(|| OpenWindow { scans: ScanWindow::default(), pose: scan.pose, extrinsic: scan.extrinsic, camera: scan.camera.clone(), camera_frame: scan.camera_frame.clone(), last_stamp: stamp, last_joined: Instant::now() });
         window.scans.add(&lidar, colored);
         window.last_stamp = stamp;
         window.last_joined = Instant::now();
@@ -654,7 +680,7 @@ impl Perception {
     pub fn flush(&mut self) -> Option<Result<ScanOutput, String>> {
         let window = self.window.take()?;
         let started = Instant::now();
-        let mut out = ScanOutput::nothing_yet(window.last_stamp, false, &self.params.frames.camera);
+        let mut out = ScanOutput::nothing_yet(window.last_stamp, false, &window.camera_frame);
         Some(self.detect_window(window, &mut out).map(|()| {
             out.times.total = ms(started);
             out
@@ -678,7 +704,8 @@ impl Perception {
 
     /// Detect → refine → map, obstacles and NBV (with a pose) for one window of scans.
     fn detect_window(&mut self, window: OpenWindow, out: &mut ScanOutput) -> Result<(), String> {
-        let OpenWindow { scans, pose, extrinsic, camera, last_stamp, .. } = window;
+        let OpenWindow { scans, pose, extrinsic, camera, camera_frame, last_stamp, .. } = window;
+        out.detections_frame = camera_frame;
         let n_scans = scans.scans;
         let (lidar, colored) = (scans.lidar, scans.colored);
         let t = Instant::now();

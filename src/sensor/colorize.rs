@@ -58,7 +58,7 @@ pub struct ColorizeStats {
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ColorizeError {
-    #[error("image is {image_w}x{image_h} but CameraInfo says {camera_w}x{camera_h}")]
+    #[error("image is {image_w}x{image_h} but CameraInfo says {camera_w}x{camera_h} (its width x height, its ROI's divided by its binning when set)")]
     SizeMismatch {
         image_w: u32,
         image_h: u32,
@@ -152,7 +152,7 @@ impl Colorizer {
         projected.reserve(points.len());
         // Pinhole cameras (the common case) project in f32 with one division per point.
         let pinhole = matches!(camera.distortion, Distortion::None);
-        let (fx, fy, ppx, ppy) = (camera.fx as f32, camera.fy as f32, camera.cx as f32, camera.cy as f32);
+        let (fx, fy, ppx, ppy, skew) = (camera.fx as f32, camera.fy as f32, camera.cx as f32, camera.cy as f32, camera.skew as f32);
         let (w, h) = (camera.width as f32, camera.height as f32);
         let min_depth = params.min_depth_m as f32;
         let inv_cell = inv_cell as f32;
@@ -171,7 +171,7 @@ impl Colorizer {
                 xs[k] = x;
                 ys[k] = y;
                 zs[k] = z;
-                us[k] = fx * x * inv_z + ppx + 0.5;
+                us[k] = (fx * x + skew * y) * inv_z + ppx + 0.5;
                 vs[k] = fy * y * inv_z + ppy + 0.5;
             }
             for k in 0..block.len() {

@@ -48,7 +48,7 @@ impl CameraConfig {
         let mut m = CameraModel::pinhole(self.width, self.height, self.fx, self.fy, (self.width as f64 - 1.0) / 2.0, (self.height as f64 - 1.0) / 2.0);
         if self.distortion.iter().any(|d| *d != 0.0) {
             let d = self.distortion;
-            m.distortion = Distortion::PlumbBob([d[0], d[1], d[2], d[3], d[4], 0.0, 0.0, 0.0]);
+            m = m.with_distortion(Distortion::PlumbBob([d[0], d[1], d[2], d[3], d[4], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
         }
         m
     }

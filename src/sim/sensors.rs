@@ -223,7 +223,7 @@ fn to_srgb(v: f64) -> u8 {
 
 /// The unit viewing ray in the camera frame through a pixel, undistorting if needed.
 pub fn pixel_ray(camera: &CameraModel, u: f64, v: f64) -> Vector3<f64> {
-    let (xd, yd) = ((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy);
+    let (xd, yd) = camera.normalized(u, v);
     let (mut x, mut y) = (xd, yd);
     if !matches!(camera.distortion, crate::sensor::camera::Distortion::None) {
         // Fixed-point inversion of the distortion (converges for realistic coefficients).
