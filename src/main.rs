@@ -940,6 +940,31 @@ fn dataset_cmd(seeds: &str, views: usize, apple_views: usize, out: &Path, scene:
     let bar = count_bar((range.end - range.start) * (views + apple_views) as u64, "simulating scans");
     let mut index = Vec::new();
     let mut apple_views_unreached = 0usize;
+    // The index is rewritten (whole, by rename) after every seed, so a run stopped part-way
+    // leaves a dataset of the seeds it finished (`seeds_done`, `complete` false).
+    let write_index = |index: &[serde_json::Value], seeds_done: u64, complete: bool| -> Result<()> {
+        let meta = serde_json::json!({
+            "format": "ff3d-dataset-1",
+            "frame": params.frames.camera,
+            "point_layout": "float32 little-endian x, y, z, r, g, b per point; xyz in m in the camera optical frame; rgb in 0..1",
+            "label_layout": "NAME.json: boxes [{class, center [x,y,z], size [dx,dy,dz], diameter, occlusion, num_points, hidden_points}] in the same frame",
+            "hidden_layout": "NAME.hidden.bin: float32 little-endian x, y, z per point (camera optical frame) of the returns inside the image the camera could not see; read by models trained with train --hidden-points",
+            "seeds": [range.start, range.end],
+            "seeds_done": [range.start, seeds_done],
+            "complete": complete,
+            "views_per_seed": views,
+            "apple_views_per_seed": apple_views,
+            "colorize": params.colorize.record(), // ff3d::params::TRAINING_COLORIZE_KEY
+            // `compressed`: the renders went through JPEG at quality 95 before colouring.
+            "image_transport": params.topics.image_transport,
+            "sim_config": config,
+            "scans": index,
+        });
+        let (path, tmp) = (out.join("index.json"), out.join("index.json.tmp"));
+        std::fs::write(&tmp, serde_json::to_string_pretty(&meta)?).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+        Ok(())
+    };
     for seed in range.clone() {
         let session = Session::new(&config, seed).map_err(anyhow::Error::msg)?;
         let mut vs: Vec<(&str, _)> = session.run_scan_path(views, |_| bar.inc(1)).map_err(anyhow::Error::msg)?.into_iter().map(|v| ("arc", v)).collect();
@@ -961,27 +986,12 @@ fn dataset_cmd(seeds: &str, views: usize, apple_views: usize, out: &Path, scene:
             index.push(serde_json::json!({ "name": name, "seed": seed, "view": v.index, "kind": kind, "points": points,
                 "apples": v.truth.iter().filter(|t| t.lidar_points > 0).count() }));
         }
+        write_index(&index, seed + 1, seed + 1 == range.end)?;
     }
     bar.finish_and_clear();
     if apple_views_unreached > 0 {
         eprintln!("{apple_views_unreached} apple views found no reachable pose in 500 draws and were left out");
     }
-    let meta = serde_json::json!({
-        "format": "ff3d-dataset-1",
-        "frame": params.frames.camera,
-        "point_layout": "float32 little-endian x, y, z, r, g, b per point; xyz in m in the camera optical frame; rgb in 0..1",
-        "label_layout": "NAME.json: boxes [{class, center [x,y,z], size [dx,dy,dz], diameter, occlusion, num_points, hidden_points}] in the same frame",
-        "hidden_layout": "NAME.hidden.bin: float32 little-endian x, y, z per point (camera optical frame) of the returns inside the image the camera could not see; read by models trained with train --hidden-points",
-        "seeds": [range.start, range.end],
-        "views_per_seed": views,
-        "apple_views_per_seed": apple_views,
-        "colorize": params.colorize.record(), // ff3d::params::TRAINING_COLORIZE_KEY
-        // `compressed`: the renders went through JPEG at quality 95 before colouring.
-        "image_transport": params.topics.image_transport,
-        "sim_config": config,
-        "scans": index,
-    });
-    std::fs::write(out.join("index.json"), serde_json::to_string_pretty(&meta)?)?;
     println!("wrote {} scans to {}", index.len(), out.display());
     Ok(())
 }
@@ -1117,6 +1127,21 @@ fn load_set(dir: &Path, config: &ff3d::model::ModelConfig) -> Result<Vec<ff3d::t
         let in_scans = scans.iter().filter(|s| s.left_out > 0).count();
         eprintln!("warning: {}: {left_out} points left out of {in_scans} scans (a NaN or infinite coordinate or colour, or farther than the voxel grid reaches)", dir.display());
     }
+    let sum = |f: fn(&ff3d::train::data::Scan) -> usize| scans.iter().map(f).sum::<usize>();
+    let (estimated, unknown, differ) = (sum(|s| s.occlusion_estimated), sum(|s| s.occlusion_unknown), sum(|s| s.label_points_differ));
+    if estimated > 0 {
+        eprintln!("note: {}: {estimated} boxes have no occlusion label: estimated from the scan's points and the label's camera (the paper's voxel estimate)", dir.display());
+    }
+    if unknown > 0 {
+        eprintln!("warning: {}: {unknown} boxes have no occlusion label and no camera (or a fruit behind it) to estimate it from: training them needs --no-occlusion", dir.display());
+    }
+    if differ > 0 {
+        eprintln!("warning: {}: {differ} boxes' num_points differ from the points the loaded scan holds within them (evaluation's \"difficult\" rule uses the loaded points)", dir.display());
+    }
+    let empty = scans.iter().filter(|s| s.xyz.is_empty() && !s.boxes.is_empty()).count();
+    if empty > 0 {
+        eprintln!("warning: {}: {empty} scans with labelled fruit have no points", dir.display());
+    }
     Ok(scans)
 }
 
@@ -1124,6 +1149,19 @@ enum TrainStart {
     Fresh,
     Resume,
     InitFrom(PathBuf),
+}
+
+/// The training settings a checkpoint records and `--resume` must be given alike: provenance
+/// key, flag, value.
+fn train_recipe(lr: f64, batch: usize, seed: u64, no_occlusion: bool, quality: ff3d::train::loss::QualityTarget, assign_every_level: bool) -> Vec<(&'static str, &'static str, String)> {
+    vec![
+        ("lr", "--lr", lr.to_string()),
+        ("batch", "--batch", batch.to_string()),
+        ("seed", "--seed", seed.to_string()),
+        ("occlusion_loss", "--no-occlusion", (!no_occlusion).to_string()),
+        ("centerness_target", "--centerness-target", format!("{quality:?}").to_lowercase()),
+        ("assign_every_level", "--assign-every-level", assign_every_level.to_string()),
+    ]
 }
 
 /// An earlier file's commands and per-epoch history, carried into a file made from it.
@@ -1175,8 +1213,10 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
     model_config.validate().map_err(|e| anyhow::anyhow!("--config {config}: {e}"))?;
     let mut provenance = std::collections::BTreeMap::new();
     let this_command = std::env::args().collect::<Vec<_>>().join(" ");
+    let mut resumed_train_scans = None;
     let (model, start_epoch) = if let TrainStart::Resume = start {
         let w = Weights::load(out)?;
+        resumed_train_scans = w.provenance.get("train_scans").cloned();
         overrides.apply(&mut model_config, &w.config);
         if w.config != model_config {
             bail!("{}: the checkpoint is a '{}' model ({}), not the '{config}' model asked for ({})", out.display(), w.config.name, serde_json::to_string(&w.config)?, serde_json::to_string(&model_config)?);
@@ -1184,6 +1224,16 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
         let done: usize = w.provenance.get("epochs_done").and_then(|v| v.parse().ok()).unwrap_or(0);
         if done >= epochs {
             bail!("{}: the checkpoint has {done} epochs done; --epochs {epochs} leaves nothing to train", out.display());
+        }
+        // A resumed run goes on with the checkpoint's recipe: one flag that differs would
+        // make a hybrid model whose file names only the last recipe.
+        let asked = train_recipe(lr, batch, seed, no_occlusion, quality, assign_every_level);
+        let differs: Vec<String> = asked
+            .iter()
+            .filter_map(|(key, flag, value)| w.provenance.get(*key).filter(|recorded| *recorded != value).map(|recorded| format!("{flag}: the checkpoint's {recorded}, this command's {value}")))
+            .collect();
+        if !differs.is_empty() {
+            bail!("{}: --resume goes on with the checkpoint's recipe; give the same flags ({})", out.display(), differs.join("; "));
         }
         // The file records how it was made: every command in order and the earlier epochs.
         carry_history(&w, &this_command, &mut provenance);
@@ -1210,6 +1260,13 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
         (CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?, 0)
     };
     let train_set = load_set(data, &model_config)?;
+    if let Some(recorded) = resumed_train_scans.filter(|n| *n != train_set.len().to_string()) {
+        bail!("{}: --resume goes on with the checkpoint's training set of {recorded} scans; {} has {}", out.display(), data.display(), train_set.len());
+    }
+    let unlabelled: usize = train_set.iter().map(|s| s.occlusion_unknown).sum();
+    if unlabelled > 0 && !no_occlusion {
+        bail!("{}: {unlabelled} boxes have no occlusion label and no camera to estimate it from; the occlusion loss needs one: label them, add the scan's camera to its labels, or train with --no-occlusion", data.display());
+    }
     let val_set = match val {
         Some(v) => load_set(v, &model_config)?,
         None => Vec::new(),
@@ -1220,8 +1277,9 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
     if let Some(c) = ff3d::train::data::dataset_colorize(data).map_err(anyhow::Error::msg)? {
         provenance.insert(ff3d::params::TRAINING_COLORIZE_KEY.into(), c.to_string());
     }
-    provenance.insert("occlusion_loss".into(), (!no_occlusion).to_string());
-    provenance.insert("centerness_target".into(), format!("{quality:?}").to_lowercase());
+    for (key, _, value) in train_recipe(lr, batch, seed, no_occlusion, quality, assign_every_level) {
+        provenance.insert(key.into(), value);
+    }
     let steps = train_set.len().div_ceil(opts.batch);
     let bar = indicatif::ProgressBar::new(((epochs.saturating_sub(start_epoch)) * steps) as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps ({elapsed}, eta {eta})").expect("valid template").progress_chars("=> "));

@@ -283,7 +283,7 @@ params! {
     detect => DetectParamsYaml {
         weights: String = s("models/ff3d_compact.safetensors"), "Detector weight file (safetensors with the model config in its metadata).";
         executor: String = s("auto"), "Detector executor: 'auto' (a hardware GPU through wgpu when there is one, else the CPU), 'gpu' (any wgpu adapter, software ones included) or 'cpu'.";
-        score_threshold: f64 = 0.2, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.2 was the best-F1 threshold (IoU 0.25, two passes) of the earlier models on the validation set; the shipped model's is 0.18 there (F1 0.896, ff3d eval).";
+        score_threshold: f64 = 0.2, "Detections scoring below this (sigmoid(cls) x sigmoid(centerness)) in a grid-shift pass are not kept; the passes' boxes are fused with the mean of their scores, a pass that missed the fruit counting 0, so with detect.grid_shifts 2 a fruit one pass found is reported at half its score (it may be below this); 0.2 was the best-F1 threshold (IoU 0.25, two passes) of the earlier models on the validation set; the shipped model's is 0.18 there (F1 0.896, ff3d eval).";
         iou_threshold: f64 = 0.25, "Axis-aligned 3D NMS: a detection overlapping a better one by more than this IoU is dropped.";
         pre_nms: u32 = 1000, "Candidates kept per head level before NMS.";
         accumulate_scans: u32 = 1, "Scans from one camera pose merged for each detection: the detector runs once per this many consecutive scans (or fewer, when the camera moves) on their merged coloured cloud; 1 detects every scan alone.";

@@ -221,3 +221,83 @@ fn argument_values_that_would_do_nothing_or_crash_are_refused_naming_the_flag() 
     }
     assert!(!std::path::Path::new(w).exists() && !dir.join("s.mcap").exists(), "nothing written");
 }
+
+#[test]
+fn your_own_labels_are_read_as_the_readme_says_and_resume_keeps_its_recipe() {
+    use ff3d::model::ModelConfig;
+    use ff3d::train::data::{list_scans, load_scan};
+    let dir = common::scratch_dir("cli-own-labels");
+    let d = dir.to_str().unwrap();
+    let out = ff3d().args(["dataset", "--seeds", "6..7", "--views", "1", "--out", d]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let index: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("index.json")).unwrap()).unwrap();
+    assert_eq!((index["complete"].as_bool(), index["seeds_done"].clone()), (Some(true), serde_json::json!([6, 7])));
+    let name = list_scans(&dir).unwrap().remove(0);
+    let label_path = dir.join("scans").join(format!("{name}.json"));
+    let original: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&label_path).unwrap()).unwrap();
+    let config = ModelConfig::compact();
+    let loaded = load_scan(&dir, &name, &config).unwrap();
+    assert_eq!(loaded.label_points_differ, 0);
+    let boxes = original["boxes"].as_array().unwrap();
+    assert!(!boxes.is_empty());
+    for (b, g) in boxes.iter().zip(&loaded.boxes) {
+        // The points counted as loaded are the dataset's count.
+        assert_eq!(g.num_points as u64, b["num_points"].as_u64().unwrap());
+    }
+
+    // Labels as a user converts them: no occlusion, no num_points. With the camera the
+    // occlusion is the paper's voxel estimate (what `ff3d dataset` records beside the truth);
+    // the point counts come from the points.
+    let mut own = original.clone();
+    for b in own["boxes"].as_array_mut().unwrap() {
+        let b = b.as_object_mut().unwrap();
+        b.remove("occlusion");
+        b.insert("num_points".into(), 3.into());
+    }
+    std::fs::write(&label_path, own.to_string()).unwrap();
+    let s = load_scan(&dir, &name, &config).unwrap();
+    assert_eq!((s.occlusion_estimated, s.occlusion_unknown, s.label_points_differ), (boxes.len(), 0, boxes.len()));
+    for ((b, g), l) in boxes.iter().zip(&s.boxes).zip(&loaded.boxes) {
+        match b["occlusion_voxel_estimate"].as_f64() {
+            Some(e) => assert!((g.occlusion - e).abs() < 1e-12, "{} {e}", g.occlusion),
+            None => assert!(g.occlusion.is_nan()),
+        }
+        assert_eq!(g.num_points, l.num_points);
+    }
+    // Without the camera there is nothing to estimate from: training with the occlusion loss
+    // is refused, naming the way out.
+    own.as_object_mut().unwrap().remove("camera");
+    std::fs::write(&label_path, own.to_string()).unwrap();
+    let s = load_scan(&dir, &name, &config).unwrap();
+    assert_eq!(s.occlusion_unknown, boxes.len());
+    let w = dir.join("w.safetensors");
+    let ws = w.to_str().unwrap();
+    let out = ff3d().args(["train", "--data", d, "--out", ws, "--epochs", "1", "--batch", "1"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no occlusion label") && err.contains("--no-occlusion"), "{err}");
+
+    // --resume goes on with the checkpoint's recipe: a flag left out is refused by name.
+    let first = ["train", "--data", d, "--out", ws, "--epochs", "1", "--batch", "1", "--no-occlusion", "--centerness-target", "iou", "--lr", "0.0005"];
+    let out = ff3d().args(first).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = ff3d().args(["train", "--data", d, "--out", ws, "--epochs", "2", "--batch", "1", "--resume"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--centerness-target") && err.contains("--no-occlusion") && err.contains("--lr"), "{err}");
+    let mut again = first.to_vec();
+    again[6] = "2";
+    again.push("--resume");
+    let out = ff3d().args(&again).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let weights = ff3d::model::weights::Weights::load(&w).unwrap();
+    assert_eq!((weights.provenance["epochs_done"].as_str(), weights.provenance["centerness_target"].as_str(), weights.provenance["occlusion_loss"].as_str()), ("2", "iou", "false"));
+    // No validation set: no validation figures (null), not an AP of 0.
+    let history: serde_json::Value = serde_json::from_str(&weights.provenance["history"]).unwrap();
+    assert!(history[0]["val_ap25"].is_null(), "{history}");
+
+    // A scan listed twice would be trained and scored twice.
+    let mut index = index.clone();
+    let first_scan = index["scans"][0].clone();
+    index["scans"].as_array_mut().unwrap().push(first_scan);
+    std::fs::write(dir.join("index.json"), index.to_string()).unwrap();
+    assert!(list_scans(&dir).unwrap_err().contains("listed twice"));
+}

@@ -21,6 +21,9 @@ fn sim_scan(seed: u64) -> Scan {
         rgb: colored.rgb.iter().map(|c| c.map(|v| v as f32 / 255.0)).collect(),
         boxes: v.truth.iter().filter(|t| t.lidar_points > 0).map(|t| GtBox { center: t.centre_camera, size: [t.diameter; 3], class: 0, occlusion: t.occlusion, num_points: t.lidar_points }).collect(),
         left_out: 0,
+        occlusion_estimated: 0,
+        occlusion_unknown: 0,
+        label_points_differ: 0,
     }
 }
 

@@ -47,6 +47,27 @@ fn average_precision_and_recall_by_hand() {
 }
 
 #[test]
+fn a_duplicate_is_a_false_positive_even_beside_another_fruit_and_a_difficult_fruits_detections_are_ignored() {
+    // VOC's and mmdet3d's rule: a detection goes to the truth it overlaps most. Fruits A and
+    // B overlap (IoU 0.25); the second detection of A overlaps A by 0.82 and B by 0.33: a
+    // duplicate of A (false positive), not a hit on B. Fruit C is difficult: both of its
+    // detections are ignored, the second as much as the first.
+    let r = ScanResult {
+        detections: vec![(unit_box(0.0), 0.9, 1.0), (unit_box(0.1), 0.8, 1.0), (unit_box(20.0), 0.7, 1.0), (unit_box(20.05), 0.6, 1.0)],
+        truth: vec![(unit_box(0.0), 1.0, false), (unit_box(0.6), 1.0, false), (unit_box(20.0), 1.0, true)],
+    };
+    let m = evaluate(std::slice::from_ref(&r), 0.25);
+    assert_eq!((m.ground_truth, m.true_positives), (2, 1));
+    assert_eq!(m.curve, vec![(0.5, 1.0), (0.5, 0.5)]);
+    assert!((m.ap - 0.5).abs() < 1e-12, "{}", m.ap);
+    // An overlap exactly at the threshold does not match (VOC's `>`).
+    let at = ScanResult { detections: vec![(unit_box(0.6), 0.9, 1.0)], truth: vec![(unit_box(0.0), 1.0, false)] };
+    let overlap = iou(&unit_box(0.6), &unit_box(0.0));
+    assert_eq!(evaluate(std::slice::from_ref(&at), overlap).true_positives, 0);
+    assert_eq!(evaluate(&[at], overlap - 1e-9).true_positives, 1);
+}
+
+#[test]
 fn centerness_and_iou_targets_by_hand() {
     // An 8 cm cube at the origin; a location 2 cm off-centre in x on a 4 cm level.
     let truth = GtBox { center: [0.0; 3], size: [0.08; 3], class: 0, occlusion: 0.0, num_points: 100 };

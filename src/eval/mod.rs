@@ -34,8 +34,11 @@ pub struct Metrics {
     pub best_f1: [f64; 4],
 }
 
-/// Greedy matching per scan in score order (a truth box matches once), then AP as the area
-/// under the precision envelope.
+/// Greedy matching per scan in score order, as VOC and mmdet3d's indoor evaluation match: a
+/// detection goes to the truth box it overlaps most; above the threshold it is a true positive
+/// if that box is not yet matched, a false positive if it is (a duplicate), ignored if the box
+/// is ignored (every detection of a "difficult" fruit). Then AP as the area under the
+/// precision envelope.
 pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
     let mut all: Vec<(f64, bool, f64, f64)> = Vec::new(); // score, tp, centre err, diameter err
     let mut bias = [0.0f64; 3];
@@ -47,10 +50,11 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
         let mut used = vec![false; r.truth.len()];
         for i in order {
             let (b, score, diam) = &r.detections[i];
-            let best = (0..r.truth.len()).filter(|j| !used[*j]).map(|j| (j, iou(b, &r.truth[j].0))).max_by(|a, b| a.1.total_cmp(&b.1));
+            // The first of equal overlaps, as VOC's argmax takes it.
+            let best = (0..r.truth.len()).map(|j| (j, iou(b, &r.truth[j].0))).fold(None, |best: Option<(usize, f64)>, c| if best.is_some_and(|b| b.1 >= c.1) { best } else { Some(c) });
             match best {
-                Some((j, v)) if v >= iou_threshold && r.truth[j].2 => used[j] = true,
-                Some((j, v)) if v >= iou_threshold => {
+                Some((j, v)) if v > iou_threshold && r.truth[j].2 => {}
+                Some((j, v)) if v > iou_threshold && !used[j] => {
                     used[j] = true;
                     let (c, g) = (b.center(), r.truth[j].0.center());
                     let ce = (0..3).map(|k| (c[k] - g[k]).powi(2)).sum::<f64>().sqrt() * 1000.0;

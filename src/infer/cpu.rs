@@ -136,8 +136,11 @@ impl CpuModel {
         names.into_iter().map(|n| self.vars[n].clone()).collect()
     }
 
-    fn w(&self, name: &str) -> Result<Tensor> {
-        self.vars.get(name).map(|v| v.as_tensor().clone()).ok_or_else(|| candle_core::Error::msg(format!("missing weight {name}")))
+    /// A weight; `track` false (inference) detaches it, so that no op records its operands
+    /// for a backward pass and each layer's gathered inputs are freed once it is done.
+    fn w(&self, name: &str, track: bool) -> Result<Tensor> {
+        let v = self.vars.get(name).ok_or_else(|| candle_core::Error::msg(format!("missing weight {name}")))?;
+        Ok(if track { v.as_tensor().clone() } else { v.as_tensor().detach() })
     }
 
     /// Runs the graph on voxels. `training` uses batch statistics and updates the running
@@ -162,13 +165,22 @@ impl CpuModel {
             feats: Tensor::from_vec(flat, (n, 3), &self.device)?,
             sub3: Default::default(),
         };
+        let track = training;
+        // Each node's output is dropped after its last reader (in inference nothing else
+        // holds it), so memory follows the widest layer rather than the sum of all.
+        let mut last_read = vec![0usize; self.graph.nodes.len()];
+        for (id, node) in self.graph.nodes.iter().enumerate() {
+            for i in node_inputs(node) {
+                last_read[i] = id;
+            }
+        }
         let mut values: Vec<Option<Sparse>> = Vec::with_capacity(self.graph.nodes.len());
         let mut heads: HashMap<usize, HeadOut> = HashMap::new();
         let get = |values: &Vec<Option<Sparse>>, i: usize| values[i].clone().expect("graph inputs come earlier");
         for (id, node) in self.graph.nodes.iter().enumerate() {
             let out = match node {
                 Node::Input => input.clone(),
-                Node::Conv { x, name, kernel, c_in, c_out } => self.conv(&get(&values, *x), &format!("{name}.weight"), *kernel, *c_in, *c_out)?,
+                Node::Conv { x, name, kernel, c_in, c_out } => conv(&get(&values, *x), &self.w(&format!("{name}.weight"), track)?, *kernel, *c_in, *c_out)?,
                 Node::BatchNorm { x, name, .. } => self.batch_norm(&get(&values, *x), name, training, &mut stats)?,
                 Node::Relu { x } => {
                     let v = get(&values, *x);
@@ -187,12 +199,17 @@ impl CpuModel {
                 Node::Prune { x, by, keep } => prune(&get(&values, *x), &heads[by], *keep)?,
                 Node::Head { x, level } => {
                     let v = get(&values, *x);
-                    let h = self.head(&v, *level)?;
+                    let h = self.head(&v, *level, track)?;
                     heads.insert(id, h);
                     v
                 }
             };
             values.push(Some(out));
+            for i in node_inputs(node) {
+                if last_read[i] == id && !self.graph.heads.contains(&i) {
+                    values[i] = None;
+                }
+            }
         }
         Ok((self.graph.heads.iter().map(|h| heads[h].clone()).collect(), stats))
     }
@@ -211,13 +228,9 @@ impl CpuModel {
         Ok(())
     }
 
-    fn conv(&self, x: &Sparse, weight: &str, kernel: Kernel, c_in: usize, c_out: usize) -> Result<Sparse> {
-        conv(x, &self.w(weight)?, kernel, c_in, c_out)
-    }
-
     fn batch_norm(&self, x: &Sparse, name: &str, training: bool, stats: &mut BnStats) -> Result<Sparse> {
-        let gamma = self.w(&format!("{name}.weight"))?;
-        let beta = self.w(&format!("{name}.bias"))?;
+        let gamma = self.w(&format!("{name}.weight"), training)?;
+        let beta = self.w(&format!("{name}.bias"), training)?;
         let (mean, var) = if training && x.feats.dim(0)? > 1 {
             let mean = x.feats.mean_keepdim(0)?;
             let var = x.feats.broadcast_sub(&mean)?.sqr()?.mean_keepdim(0)?;
@@ -232,13 +245,14 @@ impl CpuModel {
         Ok(Sparse { feats: y, ..x.clone() })
     }
 
-    fn head(&self, x: &Sparse, level: usize) -> Result<HeadOut> {
+    fn head(&self, x: &Sparse, level: usize, track: bool) -> Result<HeadOut> {
         let f = &x.feats;
-        let cls = f.matmul(&self.w("head.cls.weight")?)?.broadcast_add(&self.w("head.cls.bias")?.unsqueeze(0)?)?;
-        let ctr = f.matmul(&self.w("head.ctr.weight")?)?;
-        let scale = self.w("head.scale")?.narrow(0, level, 1)?;
-        let reg = f.matmul(&self.w("head.reg.weight")?)?.broadcast_mul(&scale.unsqueeze(0)?)?;
-        let occ = f.matmul(&self.w("head.occ.weight")?)?.broadcast_add(&self.w("head.occ.bias")?.unsqueeze(0)?)?;
+        let w = |name: &str| self.w(name, track);
+        let cls = f.matmul(&w("head.cls.weight")?)?.broadcast_add(&w("head.cls.bias")?.unsqueeze(0)?)?;
+        let ctr = f.matmul(&w("head.ctr.weight")?)?;
+        let scale = w("head.scale")?.narrow(0, level, 1)?;
+        let reg = f.matmul(&w("head.reg.weight")?)?.broadcast_mul(&scale.unsqueeze(0)?)?;
+        let occ = f.matmul(&w("head.occ.weight")?)?.broadcast_add(&w("head.occ.bias")?.unsqueeze(0)?)?;
         Ok(HeadOut { coords: x.coords.clone(), stride: x.stride, cls, ctr, reg, occ })
     }
 }
@@ -287,12 +301,42 @@ fn gather_table(out: &[Coord], in_hash: &CoordHash, offsets: &[[i32; 3]], in_str
     kmap::neighbour_table(out, in_hash, offsets, in_stride).into_iter().map(|i| if i < 0 { n_in as u32 } else { i as u32 }).collect()
 }
 
+/// The largest gathered matrix [`gather_matmul`] builds at once (floats, 1 GiB): a wider layer
+/// (a cloud spread over tens of metres) is done in blocks of rows.
+const GATHER_BLOCK_FLOATS: usize = 1 << 28;
+
 /// `y[o] = Σ_k x[table[o, k]] · W_k` over `n_out` outputs and `k` offsets.
 fn gather_matmul(x: &Tensor, table: Vec<u32>, n_out: usize, k: usize, w: &Tensor, c_in: usize, c_out: usize) -> Result<Tensor> {
-    let idx = Tensor::from_vec(table, n_out * k, x.device())?;
+    gather_matmul_in_blocks(x, &table, n_out, k, w, c_in, c_out, GATHER_BLOCK_FLOATS)
+}
+
+fn gather_matmul_in_blocks(x: &Tensor, table: &[u32], n_out: usize, k: usize, w: &Tensor, c_in: usize, c_out: usize, block_floats: usize) -> Result<Tensor> {
+    debug_assert_eq!(table.len(), n_out * k);
     let padded = Tensor::cat(&[x, &Tensor::zeros((1, c_in), DType::F32, x.device())?], 0)?;
-    let gathered = padded.index_select(&idx, 0)?.reshape((n_out, k * c_in))?;
-    gathered.matmul(&w.reshape((k * c_in, c_out))?)
+    let w = w.reshape((k * c_in, c_out))?;
+    let block_rows = (block_floats / (k * c_in).max(1)).max(1);
+    let mut blocks = Vec::new();
+    for rows in table.chunks(block_rows * k) {
+        let n = rows.len() / k;
+        let idx = Tensor::from_slice(rows, n * k, x.device())?;
+        blocks.push(padded.index_select(&idx, 0)?.reshape((n, k * c_in))?.matmul(&w)?);
+    }
+    if blocks.len() == 1 {
+        return Ok(blocks.pop().expect("one block"));
+    }
+    if blocks.is_empty() {
+        return Tensor::zeros((0, c_out), DType::F32, x.device());
+    }
+    Tensor::cat(&blocks, 0)
+}
+
+/// The earlier nodes a node reads (a prune's head is kept by the forward pass itself).
+fn node_inputs(node: &Node) -> Vec<usize> {
+    match node {
+        Node::Input => Vec::new(),
+        Node::Conv { x, .. } | Node::BatchNorm { x, .. } | Node::Relu { x } | Node::Elu { x } | Node::MaxPool { x } | Node::Prune { x, .. } | Node::Head { x, .. } => vec![*x],
+        Node::Add { a, b } | Node::UnionAdd { a, b } => vec![*a, *b],
+    }
 }
 
 pub fn max_pool(x: &Sparse) -> Result<Sparse> {
@@ -377,5 +421,30 @@ impl CpuModel {
             })
             .collect();
         Ok(crate::infer::decode::decode(&levels, self.graph.config.voxel_size, params))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_gather_done_in_blocks_of_rows_equals_the_whole() {
+        // 1000 outputs, 27 offsets, 4 -> 5 channels; missing neighbours (row n_in) included.
+        let (n_in, n_out, k, c_in, c_out) = (300usize, 1000usize, 27usize, 4usize, 5usize);
+        let x = Tensor::from_vec((0..n_in * c_in).map(|i| ((i * 37 % 101) as f32) / 50.0 - 1.0).collect::<Vec<_>>(), (n_in, c_in), &Device::Cpu).unwrap();
+        let w = Tensor::from_vec((0..k * c_in * c_out).map(|i| ((i * 13 % 29) as f32) / 14.0 - 1.0).collect::<Vec<_>>(), (k, c_in, c_out), &Device::Cpu).unwrap();
+        let table: Vec<u32> = (0..n_out * k).map(|i| ((i * 7919) % (n_in + 40)).min(n_in) as u32).collect();
+        let whole = gather_matmul_in_blocks(&x, &table, n_out, k, &w, c_in, c_out, usize::MAX).unwrap().to_vec2::<f32>().unwrap();
+        // Blocks of 9, of 1 row, and one not dividing the outputs evenly.
+        for block_floats in [9 * k * c_in, 1, 333 * k * c_in] {
+            let blocks = gather_matmul_in_blocks(&x, &table, n_out, k, &w, c_in, c_out, block_floats).unwrap().to_vec2::<f32>().unwrap();
+            assert_eq!(blocks.len(), n_out);
+            for (a, b) in whole.iter().zip(&blocks) {
+                for (u, v) in a.iter().zip(b) {
+                    assert!((u - v).abs() <= 1e-5 * u.abs().max(1.0), "{u} {v}");
+                }
+            }
+        }
     }
 }

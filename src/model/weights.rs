@@ -60,6 +60,8 @@ impl Weights {
         // Write then rename, so a checkpoint is never half-written.
         let tmp = path.with_extension("safetensors.tmp");
         safetensors::serialize_to_file(views, Some(meta), &tmp).map_err(|e| err(e.to_string()))?;
+        // On disk before the rename, so a power cut leaves the old checkpoint or the new one.
+        std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| err(e.to_string()))?;
         std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
     }
 

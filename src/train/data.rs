@@ -12,8 +12,11 @@ pub struct GtBox {
     pub center: [f64; 3],
     pub size: [f64; 3],
     pub class: usize,
+    /// The label's occlusion ratio, or the paper's estimate from the scan's points and the
+    /// label's camera when the label has none; NaN when neither is there.
     pub occlusion: f64,
-    /// Points of the scan on the fruit (`u32::MAX` when the labels do not say).
+    /// Points of the scan (as the model takes it) within the box's mean radius plus 1 cm,
+    /// counted as loaded: evaluation calls a fruit with fewer "difficult".
     pub num_points: u32,
 }
 
@@ -27,6 +30,12 @@ pub struct Scan {
     /// detector grid's reach ([`crate::model::config::ModelConfig::grid_reach_m`]; half, so that
     /// augmentation's scaling, rotation and shift keep them inside it).
     pub left_out: usize,
+    /// Boxes whose occlusion was estimated (the label had none), and those left without one
+    /// (no camera in the label either).
+    pub occlusion_estimated: usize,
+    pub occlusion_unknown: usize,
+    /// Boxes whose label gives another point count than the points loaded hold.
+    pub label_points_differ: usize,
 }
 
 #[derive(Deserialize)]
@@ -49,20 +58,26 @@ struct LabelBox {
     center: [f64; 3],
     size: [f64; 3],
     #[serde(default)]
-    occlusion: f64,
-    #[serde(default = "unknown_points")]
-    num_points: u32,
+    occlusion: Option<f64>,
+    #[serde(default)]
+    num_points: Option<u32>,
     #[serde(default)]
     hidden_points: u32,
 }
 
-fn unknown_points() -> u32 {
-    u32::MAX
+/// The camera the scan was taken with (intrinsics K, row-major), for the occlusion estimate.
+#[derive(Deserialize)]
+struct LabelCamera {
+    width: u32,
+    height: u32,
+    k: [f64; 9],
 }
 
 #[derive(Deserialize)]
 struct Labels {
     boxes: Vec<LabelBox>,
+    #[serde(default)]
+    camera: Option<LabelCamera>,
 }
 
 fn read_index(dir: &Path) -> Result<Index, String> {
@@ -71,9 +86,15 @@ fn read_index(dir: &Path) -> Result<Index, String> {
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
-/// Scan names listed in `DIR/index.json`.
+/// Scan names listed in `DIR/index.json`; a name listed twice is an error (it would be
+/// trained and scored twice).
 pub fn list_scans(dir: &Path) -> Result<Vec<String>, String> {
-    Ok(read_index(dir)?.scans.into_iter().map(|s| s.name).collect())
+    let names: Vec<String> = read_index(dir)?.scans.into_iter().map(|s| s.name).collect();
+    let mut seen = std::collections::HashSet::new();
+    if let Some(twice) = names.iter().find(|n| !seen.insert(n.as_str())) {
+        return Err(format!("{}: scan '{twice}' is listed twice", dir.join("index.json").display()));
+    }
+    Ok(names)
 }
 
 /// The colouriser settings `DIR/index.json` records (see [`crate::params::ColorizeParamsYaml::record`]);
@@ -114,6 +135,7 @@ pub fn load_scan(dir: &Path, name: &str, config: &crate::model::config::ModelCon
             left_out += 1;
         }
     }
+    let coloured = xyz.len();
     if let Some(colour) = hidden_points_rgb {
         let path = scan_path(dir, name, "hidden.bin");
         let bin = std::fs::read(&path).map_err(|e| format!("{}: {e} (the model takes the points the camera could not see; datasets written by ff3d dataset have them)", path.display()))?;
@@ -133,18 +155,50 @@ pub fn load_scan(dir: &Path, name: &str, config: &crate::model::config::ModelCon
     let json_path = scan_path(dir, name, "json");
     let text = std::fs::read_to_string(&json_path).map_err(|e| format!("{}: {e}", json_path.display()))?;
     let labels: Labels = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let camera = match &labels.camera {
+        Some(c) => Some(crate::sensor::camera::CameraModel::from_camera_info(&crate::msgs::CameraInfo { width: c.width, height: c.height, k: c.k, ..Default::default() }).map_err(|e| format!("{}: camera: {e}", json_path.display()))?),
+        None => None,
+    };
+    let (mut occlusion_estimated, mut occlusion_unknown, mut label_points_differ) = (0, 0, 0);
     let boxes = labels
         .boxes
         .into_iter()
-        .map(|b| {
-            let class = classes.iter().position(|c| *c == b.class).ok_or_else(|| format!("{}: unknown class '{}' (model classes: {classes:?})", json_path.display(), b.class))?;
+        .enumerate()
+        .map(|(i, b)| {
+            let class = classes.iter().position(|c| *c == b.class).ok_or_else(|| format!("{}: box {i}: unknown class '{}' (model classes: {classes:?})", json_path.display(), b.class))?;
             if !b.size.iter().all(|s| *s > 0.0 && s.is_finite()) || !b.center.iter().all(|c| c.is_finite()) {
-                return Err(format!("{}: a box has a non-positive or non-finite size or centre", json_path.display()));
+                return Err(format!("{}: box {i} has a non-positive or non-finite size or centre (size {:?}, centre {:?})", json_path.display(), b.size, b.center));
             }
-            Ok(GtBox { center: b.center, size: b.size, class, occlusion: b.occlusion.clamp(0.0, 1.0), num_points: if hidden_points_rgb.is_some() { b.num_points.saturating_add(b.hidden_points) } else { b.num_points } })
+            // The points the model is given, counted as `ff3d dataset` counts them.
+            let radius = if b.size[0] == b.size[1] && b.size[1] == b.size[2] { b.size[0] / 2.0 } else { (b.size[0] + b.size[1] + b.size[2]) / 6.0 };
+            let r2 = (radius + 0.01).powi(2);
+            let num_points = xyz.iter().filter(|p| (0..3).map(|k| (p[k] as f64 - b.center[k]).powi(2)).sum::<f64>() <= r2).count() as u32;
+            if let Some(labelled) = b.num_points {
+                let labelled = if hidden_points_rgb.is_some() { labelled.saturating_add(b.hidden_points) } else { labelled };
+                label_points_differ += usize::from(labelled != num_points);
+            }
+            let occlusion = match (b.occlusion, &camera) {
+                (Some(o), _) if o.is_finite() => o.clamp(0.0, 1.0),
+                (Some(o), _) => return Err(format!("{}: box {i} has occlusion {o}", json_path.display())),
+                (None, Some(camera)) => match crate::train::occlusion::estimate_occlusion(&xyz[..coloured], b.center, radius, camera, 0.01, crate::sim::output::OCCLUSION_MARGIN_M) {
+                    Some(o) => {
+                        occlusion_estimated += 1;
+                        o
+                    }
+                    None => {
+                        occlusion_unknown += 1;
+                        f64::NAN
+                    }
+                },
+                (None, None) => {
+                    occlusion_unknown += 1;
+                    f64::NAN
+                }
+            };
+            Ok(GtBox { center: b.center, size: b.size, class, occlusion, num_points })
         })
         .collect::<Result<_, String>>()?;
-    Ok(Scan { name: name.to_string(), xyz, rgb, boxes, left_out })
+    Ok(Scan { name: name.to_string(), xyz, rgb, boxes, left_out, occlusion_estimated, occlusion_unknown, label_points_differ })
 }
 
 /// Augmentation (paper / FCAF3D style): rotation about the camera's up axis (−y), scaling,
@@ -185,5 +239,5 @@ pub fn augment(scan: &Scan, a: &Augment, rng: &mut impl Rng) -> Scan {
     }
     // Boxes of spheres stay cubes under a rotation about y: rotate the centre, scale the size.
     let boxes = scan.boxes.iter().map(|b| GtBox { center: tf(b.center), size: b.size.map(|v| v * scale), ..b.clone() }).collect();
-    Scan { name: scan.name.clone(), xyz, rgb, boxes, left_out: scan.left_out }
+    Scan { name: scan.name.clone(), xyz, rgb, boxes, left_out: scan.left_out, occlusion_estimated: scan.occlusion_estimated, occlusion_unknown: scan.occlusion_unknown, label_points_differ: scan.label_points_differ }
 }

@@ -183,6 +183,17 @@ pub fn train(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed);
     let mut history = Vec::new();
     let steps = train_set.len().div_ceil(opts.batch.max(1));
+    // A resumed run draws the shuffles and augmentations the uninterrupted run would have:
+    // the earlier epochs' draws are made again and dropped. (AdamW's moments are not in the
+    // checkpoint: they restart from zero, so a resumed run is close to, not equal to, one
+    // that was not stopped.)
+    for _ in 0..start_epoch {
+        let mut order: Vec<usize> = (0..train_set.len()).collect();
+        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut rng);
+        for i in &order {
+            augment(&train_set[*i], &opts.augment, &mut rng);
+        }
+    }
     for epoch in start_epoch..opts.epochs {
         let started = std::time::Instant::now();
         let frac = epoch as f64 / opts.epochs as f64;
@@ -198,15 +209,24 @@ pub fn train(
             if !value.is_finite() {
                 return Err(format!("epoch {epoch} step {step}: the loss is not finite ({value}); lower --lr"));
             }
-            clip(&mut grads, &vars, opts.clip_norm).map_err(e)?;
+            let norm = clip(&mut grads, &vars, opts.clip_norm).map_err(e)?;
+            if !norm.is_finite() {
+                return Err(format!("epoch {epoch} step {step}: the gradient norm is not finite ({norm}); no step taken, the last checkpoint kept; lower --lr"));
+            }
             opt.step(&grads).map_err(e)?;
             sum += value;
             terms.add_weighted(&t, 1.0 / steps as f64);
             on_step(epoch, step + 1, steps, value);
         }
-        let results = evaluate_model(model, val_set, &DetectParams::for_evaluation()).map_err(e)?;
-        let (m25, m50) = (evaluate(&results, 0.25), evaluate(&results, 0.5));
-        let record = EpochRecord { epoch: epoch + 1, loss: sum / steps as f64, terms, val_ap25: m25.ap, val_ap50: m50.ap, val_ar25: m25.ar, seconds: started.elapsed().as_secs_f64() };
+        // Without a validation set the figures are NaN (null in the file), not a score of 0.
+        let (val_ap25, val_ap50, val_ar25) = if val_set.is_empty() {
+            (f64::NAN, f64::NAN, f64::NAN)
+        } else {
+            let results = evaluate_model(model, val_set, &DetectParams::for_evaluation()).map_err(e)?;
+            let (m25, m50) = (evaluate(&results, 0.25), evaluate(&results, 0.5));
+            (m25.ap, m50.ap, m25.ar)
+        };
+        let record = EpochRecord { epoch: epoch + 1, loss: sum / steps as f64, terms, val_ap25, val_ap50, val_ar25, seconds: started.elapsed().as_secs_f64() };
         let mut prov = provenance.clone();
         prov.insert("epochs_done".into(), (epoch + 1).to_string());
         prov.insert("history".into(), serde_json::to_string(&history.iter().chain(std::iter::once(&record)).collect::<Vec<_>>()).unwrap_or_default());
