@@ -469,7 +469,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
         // came after it), or for a scan after the first that one message or the bag's end
         // released, from when the one before it was done.
         let mut time_scan = |scan: ff3d::node::core::ScanInput, started: Instant, perception: &mut Perception| -> Result<()> {
-            let out = match perception.process(&scan) {
+            let out = match ff3d::node::core::guarded("the scan", || Some(perception.process(&scan))).expect("a result") {
                 Ok(out) => out,
                 Err(e) => {
                     count(&mut failed_scans, e);

@@ -786,3 +786,13 @@ impl Perception {
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
+
+/// `f()`, with a panic inside it (wgpu's default error handler panics on a device error, for
+/// one) turned into that scan's failure: counted and logged by the caller, which goes on
+/// (the node, replay and bench node alike).
+pub fn guarded<T>(what: &str, f: impl FnOnce() -> Option<Result<T, String>>) -> Option<Result<T, String>> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|panic| {
+        let text = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_default();
+        Some(Err(format!("{what} panicked: {text}")))
+    })
+}

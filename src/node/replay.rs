@@ -214,7 +214,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     };
     let handle = |scans: Vec<super::core::ScanInput>, log_ns: u64, perception: &mut Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
         for scan in scans {
-            let result = perception.process(&scan);
+            let result = super::core::guarded("the scan", || Some(perception.process(&scan))).expect("a result");
             emit(result, log_ns, perception, writer, report, times)?;
         }
         Ok(())
@@ -271,7 +271,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     handle(scans, last_log_ns, &mut perception, &mut writer, &mut report, &mut times)?;
     // Scans still waiting for their detection (`detect.accumulate_scans`) when the bag ends.
     report.scans_in_last_window = perception.scans_awaiting_detection() as u64;
-    if let Some(result) = perception.flush() {
+    if let Some(result) = super::core::guarded("the last window's detection", || perception.flush()) {
         emit(result, last_log_ns, &perception, &mut writer, &mut report, &mut times)?;
     }
     report.inputs = inputs.counters_now();

@@ -254,15 +254,6 @@ pub struct TriggerResponse {
 }
 impl ros2_client::Message for TriggerResponse {}
 
-/// `f()`, with a panic inside it (wgpu's default error handler panics on a device error, for
-/// one) turned into that scan's failure: counted and logged, and the node goes on.
-fn guarded<T>(what: &str, f: impl FnOnce() -> Option<Result<T, String>>) -> Option<Result<T, String>> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|panic| {
-        let text = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_default();
-        Some(Err(format!("{what} panicked: {text}")))
-    })
-}
-
 /// Logs a warning at most once per interval per key, with the count suppressed meanwhile.
 struct RateLog {
     log: Log,
@@ -522,12 +513,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 let scan = queue.pop(Duration::from_millis(100));
                 take_params(&mut perception);
                 let Some(scan) = scan else {
-                    if let Some(result) = guarded("the open window's detection", || perception.flush_if_idle()) {
+                    if let Some(result) = super::core::guarded("the open window's detection", || perception.flush_if_idle()) {
                         handle(result, &perception);
                     }
                     continue;
                 };
-                let result = guarded("the scan", || Some(perception.process(&scan))).expect("a result");
+                let result = super::core::guarded("the scan", || Some(perception.process(&scan))).expect("a result");
                 handle(result, &perception);
             }
             take_params(&mut perception);
@@ -877,9 +868,9 @@ pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliabl
 mod tests {
     #[test]
     fn a_panic_in_the_pipeline_is_that_scans_failure_and_a_result_passes_through() {
-        let failed = super::guarded::<u32>("the scan", || panic!("device lost: {}", 7));
+        let failed = super::super::core::guarded::<u32>("the scan", || panic!("device lost: {}", 7));
         assert_eq!(failed, Some(Err("the scan panicked: device lost: 7".to_string())));
-        assert_eq!(super::guarded("the scan", || Some(Ok::<u32, String>(3))), Some(Ok(3)));
-        assert_eq!(super::guarded::<u32>("the open window's detection", || None), None);
+        assert_eq!(super::super::core::guarded("the scan", || Some(Ok::<u32, String>(3))), Some(Ok(3)));
+        assert_eq!(super::super::core::guarded::<u32>("the open window's detection", || None), None);
     }
 }

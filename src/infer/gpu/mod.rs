@@ -253,7 +253,7 @@ impl GpuContext {
             bail!("{label}: {bytes} bytes exceed the adapter's max_buffer_size {max}; thin the cloud (detect.max_points)");
         }
         let class = bytes.max(256).next_power_of_two().min(max).max(bytes);
-        if let Some(b) = self.pool.lock().expect("pool lock").get_mut(&class).and_then(Vec::pop) {
+        if let Some(b) = self.pool.lock().unwrap_or_else(std::sync::PoisonError::into_inner).get_mut(&class).and_then(Vec::pop) {
             return Ok(b);
         }
         self.allocations.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -267,7 +267,7 @@ impl GpuContext {
 
     /// Returns a buffer for the next scan.
     fn give(&self, b: wgpu::Buffer) {
-        let mut pool = self.pool.lock().expect("pool lock");
+        let mut pool = self.pool.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let v = pool.entry(b.size()).or_default();
         if v.len() < POOL_PER_CLASS {
             v.push(b);
@@ -395,7 +395,7 @@ impl GpuContext {
         let log = n.trailing_zeros();
         let align = (self.limits.min_uniform_buffer_offset_alignment as u64).max(16);
         let stages = {
-            let mut cache = self.bitonic_stages.lock().expect("stage lock");
+            let mut cache = self.bitonic_stages.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             cache
                 .entry(log)
                 .or_insert_with(|| {
