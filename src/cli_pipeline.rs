@@ -372,7 +372,7 @@ fn print_replay_report(r: &ff3d::node::replay::ReplayReport, params: &Params) {
         r.fruits, r.candidate_fruits, r.merged_fruits, r.obstacle_gaussians, r.nbv_plans, r.nbv_reachable
     );
     if r.tf_from_camera_pose > 0 {
-        println!("  tf              {} /tf transforms {} -> {} written from {} (the input has no /tf), for viewers", r.tf_from_camera_pose, params.frames.base, params.frames.camera, params.resolve_topic(&params.topics.camera_pose));
+        println!("  tf              {} /tf transforms {} -> the camera frame written from {} (the input has no /tf), for viewers", r.tf_from_camera_pose, params.frames.base, params.resolve_topic(&params.topics.camera_pose));
     }
     if params.obstacles.max_range_m > 0.0 {
         println!("  obstacle range  {} Lidar returns beyond obstacles.max_range_m {} m grew no obstacle", r.beyond_obstacle_range, params.obstacles.max_range_m);

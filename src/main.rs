@@ -1110,6 +1110,9 @@ fn colorize_eval(seed: u64, views: usize, scene: Option<&Path>, params: &Params,
 /// A dataset as `config`'s model takes it (its classes; the hidden points when it takes them).
 fn load_set(dir: &Path, config: &ff3d::model::ModelConfig) -> Result<Vec<ff3d::train::data::Scan>> {
     let names = ff3d::train::data::list_scans(dir).map_err(anyhow::Error::msg)?;
+    if ff3d::train::data::dataset_complete(dir).map_err(anyhow::Error::msg)? == Some(false) {
+        eprintln!("warning: {}: index.json says the dataset is not complete (ff3d dataset still writing it, or stopped part-way: its seeds_done)", dir.display());
+    }
     let bar = count_bar(names.len() as u64, &format!("loading {}", dir.display()));
     let scans = names
         .iter()

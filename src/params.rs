@@ -266,8 +266,8 @@ params! {
         diagnostics_period_s: f64 = 1.0, "How often diagnostics are published (s).";
     }
     frames => FrameParams {
-        base: String = s("base_link"), "Robot base frame (UR5 base); the fruit map lives here.";
-        camera: String = s("camera_color_optical_frame"), "Camera optical frame (z forward, x right, y down).";
+        base: String = s("base_link"), "Robot base frame (UR5 base); the fruit map lives here; a camera pose in another frame is refused and counted.";
+        camera: String = s("camera_color_optical_frame"), "Camera optical frame (z forward, x right, y down) when neither the image's nor CameraInfo's header.frame_id names one.";
         lidar: String = s("lidar_link"), "Lidar frame, used to look the extrinsic up on /tf_static.";
     }
     extrinsic => ExtrinsicParams {

@@ -308,6 +308,12 @@ fn binning_roi_skew_and_rectified_images_project_as_image_geometry_does() {
     assert_eq!(pr.distortion, Distortion::None);
     let (u, v) = pr.project([0.3, -0.2, 1.0], 0.0).unwrap();
     assert!((u - (880.0 * 0.3 + 630.0)).abs() < 1e-9 && (v - (878.0 * -0.2 + 355.0)).abs() < 1e-9);
+    let mut rotated = rect.clone();
+    rotated.r = [0.99985, -0.01745, 0.0, 0.01745, 0.99985, 0.0, 0.0, 0.0, 1.0];
+    assert_eq!(CameraModel::from_camera_info_rectified(&rotated), Err(CameraError::RectificationRotation));
+    // A raw image ignores P and R: a broken P does not stop it.
+    rotated.p[0] = f64::NAN;
+    assert!(CameraModel::from_camera_info(&rotated).is_ok());
     rect.p[3] = -45.0;
     assert!(matches!(CameraModel::from_camera_info_rectified(&rect), Err(CameraError::StereoTranslation { .. })));
     rect.p = [0.0; 12];

@@ -51,7 +51,7 @@ pub fn evaluate(results: &[ScanResult], iou_threshold: f64) -> Metrics {
         for i in order {
             let (b, score, diam) = &r.detections[i];
             // The first of equal overlaps, as VOC's argmax takes it.
-            let best = (0..r.truth.len()).map(|j| (j, iou(b, &r.truth[j].0))).fold(None, |best: Option<(usize, f64)>, c| if best.is_some_and(|b| b.1 >= c.1) { best } else { Some(c) });
+            let best = (0..r.truth.len()).map(|j| (j, iou(b, &r.truth[j].0))).fold(None, |best: Option<(usize, f64)>, c| if best.is_some_and(|b| b.1.total_cmp(&c.1).is_ge()) { best } else { Some(c) });
             match best {
                 Some((j, v)) if v > iou_threshold && r.truth[j].2 => {}
                 Some((j, v)) if v > iou_threshold && !used[j] => {

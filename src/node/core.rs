@@ -43,7 +43,7 @@ pub struct ScanInput {
     pub pose: Option<Iso>,
     pub camera: CameraModel,
     /// The camera optical frame: the image's `header.frame_id` (CameraInfo's when the image
-    /// names none, `frames.camera` when neither does), as image_geometry's `tfFrame`.
+    /// names none, as image_geometry's `tfFrame` takes it; `frames.camera` when neither does).
     pub camera_frame: String,
     /// T_camera_lidar.
     pub extrinsic: Iso,
@@ -198,6 +198,12 @@ impl InputStage {
             topics: params.input_topics(),
             counters: InputCounters::default(),
         })
+    }
+
+    /// The camera frame CameraInfo names, or `frames.camera` before one has come or when it
+    /// names none (replay's /tf from the camera poses ends in it).
+    pub fn camera_frame(&self) -> &str {
+        if self.camera_info_frame.is_empty() { &self.params.frames.camera } else { &self.camera_info_frame }
     }
 
     /// Clouds waiting for their image or pose.

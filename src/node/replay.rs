@@ -244,7 +244,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                 if header.frame_id.is_empty() {
                     header.frame_id = params.frames.base.clone();
                 }
-                let tf = TFMessage { transforms: vec![TransformStamped { header, child_frame_id: params.frames.camera.clone(), transform: crate::geometry::iso_to_transform(&iso) }] };
+                let tf = TFMessage { transforms: vec![TransformStamped { header, child_frame_id: inputs.camera_frame().to_string(), transform: crate::geometry::iso_to_transform(&iso) }] };
                 writer.write("/tf", QosKind::Reliable, msg.log_time_ns, &tf)?;
                 report.tf_from_camera_pose += 1;
             }

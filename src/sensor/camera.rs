@@ -47,12 +47,14 @@ pub enum CameraError {
     NoModel,
     #[error("CameraInfo rational_polynomial has non-zero tilt coefficients (D[12], D[13]: a tilted sensor), which ff3d does not model")]
     Tilted,
-    #[error("CameraInfo has a non-finite value in K, D or P")]
+    #[error("CameraInfo has a non-finite value in K or D (or, for a rectified image, in P or R)")]
     NonFinite,
     #[error("CameraInfo roi (x_offset {x}, y_offset {y}, {w}x{h}) does not lie inside its {width}x{height} image")]
     BadRoi { x: u32, y: u32, w: u32, h: u32, width: u32, height: u32 },
     #[error("CameraInfo binning {bx}x{by} leaves no pixel of its {w}x{h} region")]
     BadBinning { bx: u32, by: u32, w: u32, h: u32 },
+    #[error("CameraInfo R is not the identity (a stereo pair's rectification rotation); ff3d projects rectified images of a single camera, whose R is the identity")]
+    RectificationRotation,
     #[error("CameraInfo P has a translation (P[3] {tx}, P[7] {ty}: the second camera of a stereo pair); ff3d projects rectified images of a single camera")]
     StereoTranslation { tx: f64, ty: f64 },
 }
@@ -92,13 +94,20 @@ impl CameraModel {
         if info.width == 0 || info.height == 0 {
             return Err(CameraError::ZeroSize { width: info.width, height: info.height });
         }
-        if !info.k.iter().chain(&info.d).chain(&info.p).all(|v| v.is_finite()) {
+        // P matters only to rectified images (a raw CameraInfo with a broken P is still usable).
+        if !info.k.iter().chain(&info.d).all(|v| v.is_finite()) || (rectified && !info.p.iter().chain(&info.r).all(|v| v.is_finite())) {
             return Err(CameraError::NonFinite);
         }
         let (matrix, fx, skew, cx, fy, cy) = if rectified {
             let p = &info.p;
             if p[3] != 0.0 || p[7] != 0.0 {
                 return Err(CameraError::StereoTranslation { tx: p[3], ty: p[7] });
+            }
+            // R rotates the camera frame onto the rectified image plane (a stereo pair's left
+            // camera has R ≠ I and Tx 0): P alone would project off by that rotation.
+            let identity = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+            if info.r.iter().zip(identity).any(|(a, b)| (a - b).abs() > 1e-9) {
+                return Err(CameraError::RectificationRotation);
             }
             ("P", p[0], p[1], p[2], p[5], p[6])
         } else {

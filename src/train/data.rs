@@ -50,6 +50,9 @@ struct Index {
     /// converted real scans may not say).
     #[serde(default)]
     colorize: Option<serde_json::Value>,
+    /// False while `ff3d dataset` is still writing it (or was stopped part-way).
+    #[serde(default)]
+    complete: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -95,6 +98,11 @@ pub fn list_scans(dir: &Path) -> Result<Vec<String>, String> {
         return Err(format!("{}: scan '{twice}' is listed twice", dir.join("index.json").display()));
     }
     Ok(names)
+}
+
+/// Whether `DIR/index.json` says the dataset is finished (None: it does not say).
+pub fn dataset_complete(dir: &Path) -> Result<Option<bool>, String> {
+    Ok(read_index(dir)?.complete)
 }
 
 /// The colouriser settings `DIR/index.json` records (see [`crate::params::ColorizeParamsYaml::record`]);

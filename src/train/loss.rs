@@ -152,6 +152,7 @@ pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], v
     // Positives' outputs and targets, gathered level by level.
     let (mut reg, mut ctr, mut occ) = (Vec::new(), Vec::new(), Vec::new());
     let (mut loc, mut gmin, mut gmax, mut ctr_t, mut occ_t, mut unit) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut occ_mask = Vec::new();
     let mut located: Vec<([f64; 3], &GtBox, f64)> = Vec::new(); // (location, its box, level spacing)
     for (l, h) in heads.iter().enumerate() {
         let rows: Vec<(u32, usize)> = pos_rows.iter().filter(|p| p.0 == l).map(|p| (p.1, p.2)).collect();
@@ -169,7 +170,10 @@ pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], v
             gmin.extend((0..3).map(|k| (bx.center[k] - bx.size[k] / 2.0) as f32));
             gmax.extend((0..3).map(|k| (bx.center[k] + bx.size[k] / 2.0) as f32));
             unit.push(h.stride as f32 * voxel_size);
-            occ_t.push(bx.occlusion as f32);
+            // A box with no occlusion label (NaN: none given, nothing to estimate it from) adds
+            // nothing to the occlusion term (trained only with --no-occlusion, see train).
+            occ_t.push(if bx.occlusion.is_finite() { bx.occlusion as f32 } else { 0.0 });
+            occ_mask.push(if bx.occlusion.is_finite() { 1.0f32 } else { 0.0 });
             located.push((p, bx, h.stride as f64 * voxel_size as f64));
         }
     }
@@ -184,7 +188,7 @@ pub fn scan_loss(heads: &[HeadOut], targets: &[LevelTargets], boxes: &[GtBox], v
     let reg_loss = (diou_loss(&t3(loc)?, &reg, &unit, &t3(gmin)?, &t3(gmax)?)? / norm)?;
     let entropy = target_entropy(&ctr_t);
     let ctr_loss = ((bce_with_logits(&ctr, &Tensor::from_vec(ctr_t, n_pos, &device)?)? - entropy)? / norm)?;
-    let occ_loss = ((candle_nn::ops::sigmoid(&occ)? - Tensor::from_vec(occ_t, n_pos, &device)?)?.abs()?.sum_all()? / norm)?;
+    let occ_loss = ((candle_nn::ops::sigmoid(&occ)? - Tensor::from_vec(occ_t, n_pos, &device)?)?.abs()?.mul(&Tensor::from_vec(occ_mask, n_pos, &device)?)?.sum_all()? / norm)?;
     terms.reg = reg_loss.to_scalar::<f32>()? as f64;
     terms.ctr = ctr_loss.to_scalar::<f32>()? as f64;
     terms.occ = occ_loss.to_scalar::<f32>()? as f64;
