@@ -164,6 +164,16 @@ pub fn evaluate_model(model: &CpuModel, scans: &[Scan], params: &DetectParams) -
         .collect()
 }
 
+/// One epoch's batches: the set shuffled, then each scan augmented as its batch comes, in
+/// order, so the random stream does not depend on threads. The only draws an epoch makes, so
+/// a resumed run makes the earlier epochs' by running this and dropping the batches.
+fn epoch_batches<'a>(train_set: &'a [Scan], opts: &'a TrainOptions, rng: &'a mut rand_chacha::ChaCha8Rng) -> impl Iterator<Item = Vec<Scan>> + 'a {
+    let mut order: Vec<usize> = (0..train_set.len()).collect();
+    rand::seq::SliceRandom::shuffle(order.as_mut_slice(), rng);
+    let batch = opts.batch.max(1);
+    (0..order.len().div_ceil(batch)).map(move |k| order[k * batch..((k + 1) * batch).min(order.len())].iter().map(|i| augment(&train_set[*i], &opts.augment, rng)).collect())
+}
+
 /// Trains `model` for `opts.epochs` from `start_epoch`, saving `out` after every epoch.
 /// `on_step(epoch, step, steps, loss)` reports progress.
 pub fn train(
@@ -188,23 +198,15 @@ pub fn train(
     // checkpoint: they restart from zero, so a resumed run is close to, not equal to, one
     // that was not stopped.)
     for _ in 0..start_epoch {
-        let mut order: Vec<usize> = (0..train_set.len()).collect();
-        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut rng);
-        for i in &order {
-            augment(&train_set[*i], &opts.augment, &mut rng);
-        }
+        epoch_batches(train_set, opts, &mut rng).for_each(drop);
     }
     for epoch in start_epoch..opts.epochs {
         let started = std::time::Instant::now();
         let frac = epoch as f64 / opts.epochs as f64;
         let lr = opts.lr * if frac >= opts.lr_steps[1] { 0.01 } else if frac >= opts.lr_steps[0] { 0.1 } else { 1.0 };
         opt.set_learning_rate(lr);
-        let mut order: Vec<usize> = (0..train_set.len()).collect();
-        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut rng);
         let (mut sum, mut terms) = (0.0, LossTerms::default());
-        for (step, chunk) in order.chunks(opts.batch.max(1)).enumerate() {
-            // Augmented here, in order, so the random stream does not depend on threads.
-            let scans: Vec<Scan> = chunk.iter().map(|i| augment(&train_set[*i], &opts.augment, &mut rng)).collect();
+        for (step, scans) in epoch_batches(train_set, opts, &mut rng).enumerate() {
             let (value, t, mut grads) = batch_step(model, &scans, opts).map_err(e)?;
             if !value.is_finite() {
                 return Err(format!("epoch {epoch} step {step}: the loss is not finite ({value}); lower --lr"));
