@@ -49,6 +49,7 @@ ff3d:
       accumulate_scans: 1                   # scans from one camera pose detected together: the detector runs once per this many consecutive scans (sooner when the camera moves) on their merged cloud; 1 detects every scan alone
       window_timeout_s: 1.0                 # an open window is detected once no scan has joined it for this long (s); a scan stamped more than this after the window's last starts a new one
       max_points: 1000000                   # clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory)
+      max_range_m: 10.0                     # points farther than this from the camera are not detected (counted): the detector's cost follows the space its points span; 0 = every point, m
     refine:
       enabled: true                         # fit a sphere to the Lidar returns through and around each detection and each map fruit (all views that detected it); the fit replaces the network's centre and diameter where some view saw the fruit whole enough
       range_noise_m: 0.02                   # Lidar range noise, standard deviation, m (Livox Mid-70 specification)

@@ -386,6 +386,9 @@ fn print_replay_report(r: &ff3d::node::replay::ReplayReport, params: &Params) {
             r.non_finite_points, r.points_outside_detector_grid
         );
     }
+    if r.points_beyond_detector_range > 0 {
+        println!("  detector range  {} points farther than detect.max_range_m {} m from the camera, not detected", r.points_beyond_detector_range, params.detect.max_range_m);
+    }
     if r.non_finite_detections > 0 {
         println!("  rejected        {} x detection with a non-finite centre, size or score (not mapped)", r.non_finite_detections);
     }
@@ -498,7 +501,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             // again here, so a `hidden_points_rgb` model gets its hidden returns too.
             let colored = scan.colour(&mut colorizer, &colorize_params).map_err(|e| anyhow::anyhow!("{}: {e}", e.topic(&t)))?.colored;
             let td = Instant::now();
-            let input = ff3d::infer::detector_input(&colored, perception.detector.config(), params.detect.max_points as usize);
+            let input = ff3d::infer::detector_input(&colored, perception.detector.config(), params.detect.max_points as usize, params.detect.max_range_m);
             std::hint::black_box(perception.detector.detect(&input.xyz, &input.rgb, &params.detect.to_detect())?);
             detect_only.push(td.elapsed().as_secs_f64() * 1e3);
             Ok(())

@@ -290,6 +290,7 @@ params! {
         window_timeout_s: f64 = 1.0, "An open window of detect.accumulate_scans scans is detected once no scan has joined it for this long (s), so the last view's scans are not held back: the node detects it after this much time without a scan, and a scan stamped more than this after the window's last (or before it) starts a new one, in the node and in replay alike.";
         grid_shifts: u32 = 2, "Test-time grid shifts: detect each scan this many times (1, 2, 4 or 8), the points shifted by corners of a cube of half the finest head spacing, and fuse the boxes; more accurate boxes at that many times the latency (2: held-out AP@0.5 +0.07 at 2x).";
         max_points: u32 = 1_000_000, "Clouds with more coloured points are thinned evenly to this many before detection (bounds latency and memory).";
+        max_range_m: f64 = 10.0, "Points farther than this from the camera are not given to the detector (m; counted): the detector's cost grows with the space its points span, not their number (a Lidar looking along a row sees tens of metres of ground); 0 gives it every point.";
     }
     refine => RefineParamsYaml {
         enabled: bool = true, "Refine each detection's centre and diameter by fitting a sphere to the Lidar returns through and around it (range-noise likelihood, the detection as prior); needs the Lidar origin from the extrinsic.";
@@ -617,7 +618,7 @@ impl Params {
                 return invalid(key, format!("must be a finite number > 0, got {v}"));
             }
         }
-        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("obstacles.max_range_m", self.obstacles.max_range_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m), ("refine.leaf_gap_sigmas", self.refine.leaf_gap_sigmas), ("refine.fill_radius_mrad", self.refine.fill_radius_mrad)] {
+        for (key, v) in [("obstacles.fruit_margin_m", self.obstacles.fruit_margin_m), ("obstacles.max_range_m", self.obstacles.max_range_m), ("detect.max_range_m", self.detect.max_range_m), ("nbv.occlusion_threshold_m", self.nbv.occlusion_threshold_m), ("nbv.reach_min_m", self.nbv.reach_min_m), ("nbv.standoff_m", self.nbv.standoff_m), ("nbv.min_target_distance_m", self.nbv.min_target_distance_m), ("refine.leaf_gap_sigmas", self.refine.leaf_gap_sigmas), ("refine.fill_radius_mrad", self.refine.fill_radius_mrad)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return invalid(key, format!("must be a finite number >= 0, got {v}"));
             }

@@ -77,6 +77,8 @@ pub struct TrialResult {
     /// Detector input points beyond its grid's reach, not detected (summed over the scans;
     /// none in a simulated scene, counted as the node and replay count them).
     pub points_outside_detector_grid: usize,
+    /// Detector input farther than `detect.max_range_m` from the camera, not detected.
+    pub points_beyond_detector_range: usize,
     pub obstacle_gaussians: usize,
     /// NBV planning time per view (ms; NBV only).
     pub plan_ms: f64,
@@ -398,6 +400,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
     let mut outside_crop_box = 0;
     let mut non_finite_detections = 0;
     let mut points_outside_detector_grid = 0;
+    let mut points_beyond_detector_range = 0;
     let (mut planned_targets, mut planned_targets_outside_frame) = (0, 0);
     let mut truth = Vec::new();
     let mut camera_path = Vec::new();
@@ -433,8 +436,9 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
             });
             let dets = match detector {
                 Detector::Model(model, dp) => {
-                    let input = crate::infer::detector_input(&colored, &model.graph.config, params.detect.max_points as usize);
+                    let input = crate::infer::detector_input(&colored, &model.graph.config, params.detect.max_points as usize, params.detect.max_range_m);
                     points_outside_detector_grid += input.outside_grid;
+                    points_beyond_detector_range += input.beyond_range;
                     let mut dets = model.detect(&input.xyz, &input.rgb, dp).map_err(|e| e.to_string())?;
                     if let Some(colour) = &colour {
                         let t_camera_lidar = &session.t_camera_lidar_published;
@@ -539,6 +543,7 @@ pub fn run_trial(trial: usize, seed: u64, config: &SimConfig, planner: Planner, 
         outside_crop_box,
         non_finite_detections,
         points_outside_detector_grid,
+        points_beyond_detector_range,
         obstacle_gaussians: world.obstacles.len(),
         plan_ms: if plans == 0 { 0.0 } else { plan_ms / plans as f64 },
         planned_targets,

@@ -88,15 +88,15 @@ fn the_detector_takes_hidden_points_only_when_its_model_was_trained_with_them() 
     let plain = ff3d::model::config::ModelConfig::compact();
     let blue = ff3d::model::config::HIDDEN_POINT_RGB;
     let with_hidden = ff3d::model::config::ModelConfig { hidden_points_rgb: Some(blue), ..plain.clone() };
-    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &plain, usize::MAX);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &plain, usize::MAX, 0.0);
     assert_eq!(xyz, colored.xyz);
     assert_eq!(rgb, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]);
-    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &with_hidden, usize::MAX);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &with_hidden, usize::MAX, 0.0);
     assert_eq!(xyz.len(), 5);
     assert_eq!(&xyz[3..], &colored.hidden_xyz[..]);
     assert_eq!(&rgb[3..], &[blue, blue]);
     // Thinning spans both kinds of point and keeps at most max_points.
-    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &with_hidden, 3);
+    let ff3d::infer::DetectorInput { xyz, rgb, .. } = detector_input(&colored, &with_hidden, 3, 0.0);
     assert_eq!((xyz.len(), rgb.len()), (3, 3));
     assert_eq!(xyz, [colored.xyz[0], colored.xyz[2], colored.hidden_xyz[1]]);
 }
@@ -116,14 +116,27 @@ fn points_beyond_the_detector_grid_are_left_out_and_counted() {
         source_index: (0..6).collect(),
         hidden_xyz: vec![[0.0, 0.0, 2e4], [0.0, 0.1, 1.5]],
     };
-    let input = detector_input(&colored, &config, usize::MAX);
+    let input = detector_input(&colored, &config, usize::MAX, 0.0);
     assert_eq!(input.xyz, [colored.xyz[0], colored.xyz[2], colored.xyz[5]]);
     assert_eq!((input.outside_grid, input.before_thinning), (3, 3));
     // Every point left is one voxelize keeps; the hidden ones count only when the model takes them.
     assert_eq!(ff3d::sparse::voxelize(&input.xyz, &input.rgb, config.voxel_size).dropped, 0);
     let with_hidden = ff3d::model::config::ModelConfig { hidden_points_rgb: Some(ff3d::model::config::HIDDEN_POINT_RGB), ..config.clone() };
-    let input = detector_input(&colored, &with_hidden, 2);
+    let input = detector_input(&colored, &with_hidden, 2, 0.0);
     assert_eq!((input.outside_grid, input.before_thinning, input.xyz.len()), (4, 4, 2));
+    // detect.max_range_m: points farther than it from the camera are left out and counted
+    // apart from those beyond the grid: at 1.8 m the point 0.99 of the grid's reach away goes;
+    // those at 1 m and the hidden one at 1.503 m stay.
+    let input = detector_input(&colored, &with_hidden, usize::MAX, 1.8);
+    assert_eq!((input.outside_grid, input.beyond_range, input.before_thinning), (4, 1, 3));
+    assert_eq!(input.xyz, [colored.xyz[0], colored.xyz[2], colored.hidden_xyz[1]]);
+    // The range is from the camera, the boundary kept: a point exactly at it stays.
+    let at = ColoredPoints { xyz: vec![[0.0, 0.0, 1.8], [0.0, 0.0, 1.81]], rgb: vec![[0, 0, 0]; 2], source_index: vec![0, 1], hidden_xyz: vec![] };
+    let input = detector_input(&at, &config, usize::MAX, 1.8);
+    assert_eq!((input.xyz.len(), input.beyond_range), (1, 1));
+    // The default (10 m) is past the simulated Lidar's 8 m range, so the trials keep every point.
+    assert_eq!(ff3d::params::Params::default().detect.max_range_m, 10.0);
+    assert!(ff3d::sim::sensors::LidarConfig::default().max_range_m < 10.0);
     // The margin holds the test-time grid shift at its largest: the coarsest finest head any
     // valid config can have (stem downsample, eight stages, the head on the last).
     let coarsest = ff3d::model::config::ModelConfig { stem_downsample: true, stage_channels: vec![8; 8], stage_blocks: vec![1; 8], decoder_from: 7, head_levels: 1, ..config.clone() };
@@ -131,7 +144,7 @@ fn points_beyond_the_detector_grid_are_left_out_and_counted() {
     for c in [&config, &coarsest] {
         let edge = f32::from_bits(c.grid_reach_m().to_bits() - 1);
         let kept = ColoredPoints { xyz: vec![[edge; 3]], rgb: vec![[0, 0, 0]], source_index: vec![0], hidden_xyz: vec![] };
-        let input = detector_input(&kept, c, usize::MAX);
+        let input = detector_input(&kept, c, usize::MAX, 0.0);
         assert_eq!(input.outside_grid, 0);
         let shift = c.half_head_cell() as f32;
         let shifted: Vec<[f32; 3]> = input.xyz.iter().map(|p| p.map(|x| x + shift)).collect();

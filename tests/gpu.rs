@@ -360,7 +360,7 @@ fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
     // What the other view alone needs of the GPU, and the CPU's detections of it.
     let w = Weights::load(std::path::Path::new(&params.detect.weights)).unwrap();
     let colored = other_view.colour(&mut Colorizer::default(), &params.colorize.to_colorize()).unwrap().colored;
-    let input = ff3d::infer::detector_input(&colored, &w.config, params.detect.max_points as usize);
+    let input = ff3d::infer::detector_input(&colored, &w.config, params.detect.max_points as usize, params.detect.max_range_m);
     let dp = params.detect.to_detect();
     let Some(ctx) = context("window") else { return };
     let (_, stats) = GpuModel::from_weights(ctx, &w).unwrap().detect_timed(&input.xyz, &input.rgb, &dp).unwrap();

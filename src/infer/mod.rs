@@ -21,22 +21,29 @@ pub struct DetectorInput {
     /// ([`crate::model::config::ModelConfig::grid_reach_m`]): a Lidar returns no such point, a
     /// corrupt cloud may.
     pub outside_grid: usize,
+    /// Points left out for lying farther than `detect.max_range_m` from the camera (inside
+    /// the grid's reach).
+    pub beyond_range: usize,
 }
 
-/// The coloured points and, for a model trained with them (`hidden_points_rgb`), the hidden
-/// ones in that colour, less those beyond the grid's reach at the model's voxel size (counted);
-/// thinned evenly (every k-th point) to at most `max_points`.
-pub fn detector_input(colored: &ColoredPoints, config: &crate::model::config::ModelConfig, max_points: usize) -> DetectorInput {
+/// The coloured points (camera frame) and, for a model trained with them
+/// (`hidden_points_rgb`), the hidden ones in that colour, less those beyond the grid's reach at
+/// the model's voxel size and those farther than `max_range_m` from the camera (0: no limit;
+/// both counted); thinned evenly (every k-th point) to at most `max_points`.
+pub fn detector_input(colored: &ColoredPoints, config: &crate::model::config::ModelConfig, max_points: usize, max_range_m: f64) -> DetectorInput {
     let hidden: &[[f32; 3]] = if config.hidden_points_rgb.is_some() { &colored.hidden_xyz } else { &[] };
     let hidden_rgb = config.hidden_points_rgb.unwrap_or_default();
     let reach = config.grid_reach_m();
     let inside = |p: &[f32; 3]| p.iter().all(|x| x.abs() < reach);
-    let points = || colored.xyz.iter().zip(colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0))).chain(hidden.iter().map(|p| (p, hidden_rgb))).filter(|(p, _)| inside(p));
+    let range2 = if max_range_m > 0.0 { max_range_m * max_range_m } else { f64::INFINITY };
+    let near = |p: &[f32; 3]| p.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>() <= range2;
+    let points = || colored.xyz.iter().zip(colored.rgb.iter().map(|c| c.map(|x| x as f32 / 255.0))).chain(hidden.iter().map(|p| (p, hidden_rgb))).filter(|(p, _)| inside(p) && near(p));
     let outside_grid = colored.xyz.iter().chain(hidden).filter(|p| !inside(p)).count();
-    let before_thinning = colored.xyz.len() + hidden.len() - outside_grid;
+    let beyond_range = colored.xyz.iter().chain(hidden).filter(|p| inside(p) && !near(p)).count();
+    let before_thinning = colored.xyz.len() + hidden.len() - outside_grid - beyond_range;
     let step = before_thinning.div_ceil(max_points.max(1)).max(1);
     let (xyz, rgb) = points().step_by(step).map(|(p, c)| (*p, c)).unzip();
-    DetectorInput { xyz, rgb, before_thinning, outside_grid }
+    DetectorInput { xyz, rgb, before_thinning, outside_grid, beyond_range }
 }
 
 /// The detector behind one call site: the CPU (candle) or the GPU (wgpu) executor of the

@@ -436,6 +436,8 @@ pub struct ScanOutput {
     pub non_finite_points: usize,
     /// Detector input points beyond its grid's reach (`ModelConfig::grid_reach_m`), not detected.
     pub outside_detector_grid: usize,
+    /// Detector input points farther than `detect.max_range_m` from the camera, not detected.
+    pub beyond_detector_range: usize,
     /// The map after this scan, the obstacle Gaussians and the plan (None without a pose).
     pub map_updated: bool,
     pub nbv: Option<NbvResult>,
@@ -484,6 +486,7 @@ impl ScanOutput {
             colorize_stats: ColorizeStats::default(),
             non_finite_points: 0,
             outside_detector_grid: 0,
+            beyond_detector_range: 0,
             map_updated: false,
             nbv: None,
             fruit_points: HashMap::new(),
@@ -715,7 +718,7 @@ impl Perception {
         let n_scans = scans.scans;
         let (lidar, colored) = (scans.lidar, scans.colored);
         let t = Instant::now();
-        let input = crate::infer::detector_input(&colored, self.detector.config(), self.params.detect.max_points as usize);
+        let input = crate::infer::detector_input(&colored, self.detector.config(), self.params.detect.max_points as usize, self.params.detect.max_range_m);
         let mut detections = self.detector.detect(&input.xyz, &input.rgb, &self.detect).map_err(|e| format!("detector: {e}"))?;
         out.times.detect = ms(t);
         // Every return, coloured or not, in the camera frame, for the sphere fits.
@@ -733,6 +736,7 @@ impl Perception {
         out.times.refine = ms(t) - out.times.fill;
         out.thinned_from = (input.xyz.len() < input.before_thinning).then_some(input.before_thinning);
         out.outside_detector_grid += input.outside_grid;
+        out.beyond_detector_range += input.beyond_range;
         out.detections = detections;
         out.detected_scans = n_scans;
         out.detections_stamp = last_stamp;

@@ -53,6 +53,8 @@ pub struct ReplayReport {
     /// Detector input points beyond its grid's reach (about 5 km at 1 cm voxels: a corrupt
     /// cloud), left out of detection (summed over the scans).
     pub points_outside_detector_grid: u64,
+    /// Detector input farther than `detect.max_range_m` from the camera, not detected.
+    pub points_beyond_detector_range: u64,
     /// Sphere refinement (`refine.enabled`), summed over the scans: of the detections, and of
     /// the map fruits each scan detected.
     pub refine_detections: RefineStats,
@@ -151,6 +153,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                 report.thinned_scans += u64::from(out.thinned_from.is_some());
                 report.non_finite_points += out.non_finite_points as u64;
                 report.points_outside_detector_grid += out.outside_detector_grid as u64;
+                report.points_beyond_detector_range += out.beyond_detector_range as u64;
                 report.refine_detections.add(&out.refine_detections);
                 report.refine_map.add(&out.refine_map);
                 report.merged_fruits += out.merged_fruits as u64;

@@ -314,6 +314,8 @@ struct Figures {
     /// Lidar points with a NaN or infinite coordinate; detector input beyond its grid.
     non_finite_points: u64,
     outside_detector_grid: u64,
+    /// Detector input farther than detect.max_range_m from the camera.
+    beyond_detector_range: u64,
     /// Detections not mapped, their centre outside map.crop_box_m.
     outside_crop_box: u64,
     /// Lidar returns that grew no obstacle, beyond obstacles.max_range_m.
@@ -476,6 +478,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     f.thinned += u64::from(out.thinned_from.is_some());
                     f.non_finite_points += out.non_finite_points as u64;
                     f.outside_detector_grid += out.outside_detector_grid as u64;
+                    f.beyond_detector_range += out.beyond_detector_range as u64;
                     f.outside_crop_box += out.outside_crop_box as u64;
                     f.beyond_obstacle_range += out.beyond_obstacle_range as u64;
                     f.non_finite_detections += out.non_finite_detections as u64;
@@ -626,6 +629,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("thinned_clouds".into(), f.thinned.to_string()),
                 ("points_non_finite".into(), f.non_finite_points.to_string()),
                 ("points_outside_detector_grid".into(), f.outside_detector_grid.to_string()),
+                ("points_beyond_detector_range".into(), f.beyond_detector_range.to_string()),
                 ("detections_outside_crop_box".into(), f.outside_crop_box.to_string()),
                 ("points_beyond_obstacle_range".into(), f.beyond_obstacle_range.to_string()),
                 ("detections_non_finite".into(), f.non_finite_detections.to_string()),

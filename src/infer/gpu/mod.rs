@@ -250,7 +250,7 @@ impl GpuContext {
     fn take(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
         let max = self.limits.max_buffer_size;
         if bytes > max {
-            bail!("{label}: {bytes} bytes exceed the adapter's max_buffer_size {max}; thin the cloud (detect.max_points)");
+            bail!("{label}: {bytes} bytes exceed the adapter's max_buffer_size {max}; thin the cloud (detect.max_points) or narrow its extent (detect.max_range_m)");
         }
         let class = bytes.max(256).next_power_of_two().min(max).max(bytes);
         if let Some(b) = self.pool.lock().unwrap_or_else(std::sync::PoisonError::into_inner).get_mut(&class).and_then(Vec::pop) {
@@ -331,7 +331,7 @@ impl GpuContext {
             match a {
                 Arg::Whole(_, bytes) => {
                     if *bytes > max {
-                        bail!("{what}: a {bytes}-byte buffer the shader reads whole exceeds the adapter's max_storage_buffer_binding_size {max}; thin the cloud (detect.max_points)");
+                        bail!("{what}: a {bytes}-byte buffer the shader reads whole exceeds the adapter's max_storage_buffer_binding_size {max}; thin the cloud (detect.max_points) or narrow its extent (detect.max_range_m)");
                     }
                     f.stats.max_whole_binding = f.stats.max_whole_binding.max(*bytes);
                 }
@@ -778,7 +778,7 @@ impl GpuModel {
                 // The union is read whole by the next conv, so it must fit one binding either way.
                 let bytes = (u.coords.len() * c_out * 4) as u64;
                 if bytes > self.ctx.max_binding {
-                    bail!("union-add: a {bytes}-byte result exceeds the adapter's max_storage_buffer_binding_size {}; thin the cloud (detect.max_points)", self.ctx.max_binding);
+                    bail!("union-add: a {bytes}-byte result exceeds the adapter's max_storage_buffer_binding_size {}; thin the cloud (detect.max_points) or narrow its extent (detect.max_range_m)", self.ctx.max_binding);
                 }
                 // Each output row's union row: the conv's own rows of the union map.
                 let mine = if conv_first { &u.a_rows } else { &u.b_rows };
