@@ -397,3 +397,21 @@ fn a_window_the_gpu_refuses_keeps_the_scan_that_closed_it() {
     assert!(out.detected_scans == 0 && !out.colored_xyz.is_empty() && perception.scans_awaiting_detection() == 0);
     eprintln!("window refused: {why}; the closing scan's {} detections equal the CPU's", expected.len());
 }
+
+#[test]
+fn a_device_error_fails_the_scan_it_happened_in_and_the_next_scan_goes_on() {
+    // wgpu's default handler panics on an error the device reports outside a call's result
+    // (validation, out of memory); the context records it and the scan fails with it instead.
+    let Some(ctx) = context("device error") else { return };
+    let w = CpuModel::new(&ModelConfig::compact(), 3).unwrap().to_weights(Default::default()).unwrap();
+    let gpu = GpuModel::from_weights(ctx.clone(), &w).unwrap();
+    let (xyz, rgb) = random_cloud(5, 2000, 0.3);
+    let params = ff3d::infer::DetectParams { score_threshold: 0.0, ..Default::default() };
+    let clean = gpu.detect(&xyz, &rgb, &params).unwrap();
+    // A buffer no device allows without a feature: mappable for reading and a storage binding.
+    let _invalid = ctx.device.create_buffer(&wgpu::BufferDescriptor { label: Some("invalid on purpose"), size: 16, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
+    let e = gpu.detect(&xyz, &rgb, &params).unwrap_err().to_string();
+    assert!(e.contains("the GPU device reported an error"), "{e}");
+    let again = gpu.detect(&xyz, &rgb, &params).unwrap();
+    assert_eq!(again.len(), clean.len());
+}

@@ -79,6 +79,15 @@ impl Detector {
         }
     }
 
+    /// Why the GPU device was lost, once it is (every later detection fails: the caller should
+    /// restart); None for the CPU executor.
+    pub fn device_lost(&self) -> Option<String> {
+        match self {
+            Detector::Cpu(_) => None,
+            Detector::Gpu(m) => m.ctx.lost(),
+        }
+    }
+
     pub fn detect(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> anyhow::Result<Vec<Detection>> {
         match self {
             Detector::Cpu(m) => Ok(m.detect(xyz, rgb, params)?),

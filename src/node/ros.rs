@@ -523,6 +523,11 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 };
                 let result = super::core::guarded("the scan", || Some(perception.process(&scan))).expect("a result");
                 handle(result, &perception);
+                // A lost GPU fails every later scan: leave, so a launch respawn opens it again.
+                if let Some(why) = perception.detector.device_lost() {
+                    console.error(&format!("the GPU device is lost ({why}); exiting so a launch respawn can restart the node"));
+                    return (0, true, queue.len());
+                }
             }
             take_params(&mut perception);
             let window = perception.scans_awaiting_detection();
@@ -657,11 +662,11 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         }
         if worker.is_finished() && !stop.load(Ordering::Relaxed) {
             // Outside a scan (publishing, a lock): the node would run on with no pipeline.
-            console.error("the pipeline's worker stopped (see the panic above); exiting so a launch respawn can restart the node");
+            console.error("the pipeline's worker stopped (see above: a panic, or the GPU device lost); exiting so a launch respawn can restart the node");
             stop.store(true, Ordering::Relaxed);
             spin_stop.store(true, Ordering::Relaxed);
             spin_thread.join().ok();
-            bail!("the pipeline's worker thread panicked");
+            bail!("the pipeline's worker thread stopped");
         }
     }
     let (window, detected, queued) = worker.join().unwrap_or((0, true, 0));

@@ -78,6 +78,16 @@ pub struct GpuContext {
     /// each scan and reused by the next one of similar size instead of reallocated.
     pool: std::sync::Mutex<HashMap<u64, Vec<wgpu::Buffer>>>,
     pub allocations: std::sync::atomic::AtomicU64,
+    /// What the device reported outside any call's result: a validation or out-of-memory
+    /// error (wgpu's default handler panics on it), taken by the scan it happened in, and
+    /// the device's loss, which stays.
+    faults: Arc<DeviceFaults>,
+}
+
+#[derive(Default)]
+struct DeviceFaults {
+    error: std::sync::Mutex<Option<String>>,
+    lost: std::sync::Mutex<Option<String>>,
 }
 
 /// Buffers kept per size class at most.
@@ -156,6 +166,23 @@ struct Frame {
 }
 
 impl GpuContext {
+    /// `Err` when the device is lost (every later scan fails too: restart to open it again),
+    /// or naming the error it reported since the last check (validation, out of memory).
+    /// Why the device was lost, once it is.
+    pub fn lost(&self) -> Option<String> {
+        self.faults.lost.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+    }
+
+    pub fn check_device(&self) -> Result<()> {
+        if let Some(lost) = self.faults.lost.lock().unwrap_or_else(std::sync::PoisonError::into_inner).as_ref() {
+            bail!("the GPU device is lost ({lost}); restart ff3d to open it again, or set detect.executor: cpu");
+        }
+        if let Some(e) = self.faults.error.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take() {
+            bail!("the GPU device reported an error: {e}");
+        }
+        Ok(())
+    }
+
     pub fn new() -> Result<Self> {
         let adapter = select_adapter()?;
         let info = adapter.get_info();
@@ -171,6 +198,18 @@ impl GpuContext {
             ..Default::default()
         }))
         .with_context(|| format!("opening adapter {}", info.name))?;
+        let faults = Arc::new(DeviceFaults::default());
+        {
+            let f = faults.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                let mut slot = f.error.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                slot.get_or_insert_with(|| e.to_string());
+            }));
+            let f = faults.clone();
+            device.set_device_lost_callback(move |reason, message| {
+                *f.lost.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(format!("{reason:?}: {message}"));
+            });
+        }
         let module = |name: &str, src: &str| device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(name), source: wgpu::ShaderSource::Wgsl(src.into()) });
         let pipeline = |name: &str, src: &str| {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
@@ -238,6 +277,7 @@ impl GpuContext {
             bitonic_stages: Default::default(),
             pool: Default::default(),
             allocations: Default::default(),
+            faults,
         })
     }
 
@@ -1183,6 +1223,14 @@ impl GpuModel {
     /// One pass of `detect`, with where the time went (`ff3d bench detect --executor gpu`
     /// prints it).
     pub fn detect_timed(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> Result<(Vec<Detection>, GpuStats)> {
+        self.ctx.check_device()?;
+        let result = self.detect_unchecked(xyz, rgb, params);
+        // An error the device reported during the scan voids its result.
+        self.ctx.check_device()?;
+        result
+    }
+
+    fn detect_unchecked(&self, xyz: &[[f32; 3]], rgb: &[[f32; 3]], params: &DetectParams) -> Result<(Vec<Detection>, GpuStats)> {
         let started = std::time::Instant::now();
         let voxels = voxelize(xyz, rgb, self.graph.config.voxel_size);
         let voxelize_ms = started.elapsed().as_secs_f64() * 1e3;
