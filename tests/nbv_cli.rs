@@ -191,3 +191,19 @@ fn trial_holds_each_view_for_several_scans() {
     let err = String::from_utf8_lossy(&short.stderr);
     assert!(short.status.code() == Some(1) && err.contains("views.positions has 1 positions") && !err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn a_fallback_to_a_camera_the_given_joints_do_not_hold_is_not_reachable() {
+    // The camera 2 m from the base (beyond the UR5's reach), the arm's joints given to plan
+    // from: no view is found, and the current camera is returned, which these joints do not
+    // hold, so the result must not say it is reachable.
+    let scene = r#"{"gaussians": [{"mean": [2.5, 0, 0.4], "rotation": [0, 0, 0, 1], "scale": [0.02, 0.05, 0.05]}],
+        "fruits": [{"center": [3.0, 0.0, 0.4], "radius": 0.04}],
+        "camera": {"position": [2.0, 0.0, 0.4], "orientation": [-0.5, 0.5, -0.5, 0.5]},
+        "joints": [0, -1.9, 1.9, -1.57, -1.57, 0]}"#;
+    let (ok, out, err) = nbv(scene);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["status"], "FallbackCurrent", "{v}");
+    assert_eq!(v["best_view"]["reachable"], false, "{v}");
+}

@@ -175,7 +175,16 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
     let n = field.len();
     let occlusion: Vec<f64> = fruits.iter().map(|f| nbv.model.occlusion(field.raw_occlusion(&camera.translation.vector, &f.target), n)).collect();
     let raw: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&camera.translation.vector, &f.target)).collect();
-    let r = plan(&field, &fruits, &camera, &joints, &robot, &nbv);
+    let mut r = plan(&field, &fruits, &camera, &joints, &robot, &nbv);
+    // A fallback returns the current camera and the given joints: reachable only if those
+    // joints hold that camera (`joints` given to plan from an arm that does not hold it).
+    if r.status == crate::nbv::planner::NbvStatus::FallbackCurrent {
+        let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
+        let (dp, da) = ((held.translation.vector - r.camera_pose.translation.vector).norm(), held.rotation.angle_to(&r.camera_pose.rotation));
+        if !(dp < 1e-6 && da < 1e-6) {
+            r.reachable = false;
+        }
+    }
     let ms = t.elapsed().as_secs_f64() * 1e3;
     // JSON would print a NaN as null: say so instead of handing it on.
     let numbers = occlusion.iter().chain(&raw).chain(&r.occlusion_after).chain([&r.ig_before, &r.ig_after]);
