@@ -79,6 +79,7 @@ ff3d:
       model: paper                          # information gain: paper (sum of 1 - I, I normalised by the Gaussian count) or beer_lambert (sum of exp(-k * un-normalised I))
       extinction_per_m: 100.0               # Beer-Lambert k: extinction per metre at a Gaussian's centre, 1/m
       occlusion_threshold_m: 0.01           # a fruit stays under-observed until a view saw it with un-normalised occlusion (sum of integrals) below this, m
+      current_view_in_frame: false          # true: the current camera's clear line takes a fruit out of the under-observed set only when the fruit is in its image
       skip_fitted: false                    # true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level)
       iterations: 12                        # gradient-ascent iterations per start (Algorithm 1's iteration threshold)
       starts: 5                             # starts sampled on the view sphere, besides the current camera position

@@ -324,6 +324,7 @@ params! {
         model: String = s("paper"), "Information gain: 'paper' (IG = sum of 1 - I, I normalised by the Gaussian count) or 'beer_lambert' (IG = sum of exp(-k * un-normalised I)).";
         extinction_per_m: f64 = 100.0, "Beer-Lambert k: extinction per metre at a Gaussian's centre (1/m).";
         occlusion_threshold_m: f64 = 0.01, "A fruit stays under-observed until a view saw it with an un-normalised occlusion (sum of integrals, m) below this.";
+        current_view_in_frame: bool = false, "true: the current camera's clear line of sight takes a fruit out of the under-observed set only when the fruit lies inside its image (the field of view from CameraInfo); false (the trials' setting through session 51): any fruit the line from the camera reaches clearly, behind the camera or outside the frame too.";
         skip_fitted: bool = false, "true: a fruit whose sphere fit is trusted (refine.*) leaves the under-observed set too, its returns having fixed its centre and size; false: the occlusion test alone (the paper; in the trials the two are level).";
         iterations: u32 = 12, "Gradient-ascent iterations per start (Algorithm 1's iteration threshold).";
         starts: u32 = 5, "Starts sampled on the view sphere, besides the current camera position.";
@@ -455,6 +456,7 @@ impl NbvParamsYaml {
             model,
             occlusion_threshold_m: self.occlusion_threshold_m,
             skip_fitted: self.skip_fitted,
+            current_view_in_frame: self.current_view_in_frame,
             iterations: self.iterations,
             starts: self.starts,
             view_distance_m: self.view_distance_m,

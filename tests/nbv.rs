@@ -721,3 +721,23 @@ fn returns_beyond_obstacles_max_range_grow_no_obstacle_and_are_counted() {
     p.set("obstacles.max_range_m", &ff3d::params::ParamValue::Double(-1.0)).unwrap();
     assert!(p.validate().unwrap_err().to_string().contains("obstacles.max_range_m"));
 }
+
+#[test]
+fn with_current_view_in_frame_a_fruit_outside_the_image_is_not_seen_by_the_current_view() {
+    // Two fruits no view has seen, nothing in front of either: one in front of the camera
+    // inside its image, one behind it. The current view's clear line takes both out of the
+    // under-observed set by default; with `current_view_in_frame` only the one in its image.
+    let (_, fov) = sim_camera();
+    let robot = Robot { fov: Some(fov), ..robot() };
+    let joints = ur5::HOME;
+    let camera = ur5::forward(&joints) * robot.t_tool0_camera;
+    let in_camera = |p: Vector3<f64>| (camera * nalgebra::Point3::from(p)).coords;
+    let fruits = vec![unseen_fruit(0, in_camera(Vector3::new(0.0, 0.0, 1.0))), unseen_fruit(1, in_camera(Vector3::new(0.0, 0.0, -0.6)))];
+    let field = OcclusionField::new(Vec::new(), 3.5);
+    let mut params = NbvParams::default();
+    assert!(!params.current_view_in_frame);
+    let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
+    assert_eq!((r.status, r.under_observed.len()), (NbvStatus::NothingToObserve, 0));
+    params.current_view_in_frame = true;
+    assert_eq!(plan(&field, &fruits, &camera, &joints, &robot, &params).under_observed, vec![1]);
+}

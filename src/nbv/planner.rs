@@ -23,6 +23,9 @@ pub struct NbvParams {
     /// under-observed set too: its centre and size are measured already. Not in the paper, and
     /// level with the occlusion test alone in the trials, so off by default.
     pub skip_fitted: bool,
+    /// The current view's clear line counts as having seen a fruit only when the fruit lies
+    /// in its image (`Robot::fov`; in front of the camera when there is none).
+    pub current_view_in_frame: bool,
     /// Gradient-ascent iterations per start (Algorithm 1's iteration threshold).
     pub iterations: u32,
     /// Starts sampled on the view sphere (plus the current camera position).
@@ -333,7 +336,11 @@ pub fn reachable_pose(p: &Vector3<f64>, target: &Vector3<f64>, robot: &Robot, cu
 pub fn plan(field: &OcclusionField, fruits: &[PlannerFruit], camera: &Isometry3<f64>, joints: &Joints, robot: &Robot, params: &NbvParams) -> NbvResult {
     let p0 = camera.translation.vector;
     let n = field.len();
-    let raw_now: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&p0, &f.target)).collect();
+    let in_view = |f: &PlannerFruit| {
+        let c = (camera.inverse() * Point3::from(f.target.center)).coords;
+        robot.fov.map_or(c.z > 0.0, |fov| fov.contains(&c))
+    };
+    let raw_now: Vec<f64> = fruits.iter().map(|f| if params.current_view_in_frame && !in_view(f) { f64::INFINITY } else { field.raw_occlusion(&p0, &f.target) }).collect();
     // A fruit leaves the set once a view (this one included) saw it clearly enough, or (with
     // `skip_fitted`) once its returns fixed its centre and size.
     let observed = |i: usize| fruits[i].seen_occlusion_m.min(raw_now[i]) < params.occlusion_threshold_m || (params.skip_fitted && fruits[i].sphere_fit);
