@@ -69,8 +69,13 @@ impl Detector {
             }
             "auto" => match gpu::GpuContext::new() {
                 Ok(ctx) if ctx.adapter_info.device_type != wgpu::DeviceType::Cpu => {
-                    let line = format!("detector executor: gpu on {} (detect.executor auto found a GPU)", ctx.describe());
-                    Ok((Detector::Gpu(gpu::GpuModel::from_weights(std::sync::Arc::new(ctx), weights)?), line))
+                    let described = ctx.describe();
+                    // A GPU that opens but cannot hold the model (its limits, a driver fault)
+                    // leaves `auto` on the CPU executor, saying why, rather than no detector.
+                    match gpu::GpuModel::from_weights(std::sync::Arc::new(ctx), weights) {
+                        Ok(m) => Ok((Detector::Gpu(m), format!("detector executor: gpu on {described} (detect.executor auto found a GPU)"))),
+                        Err(e) => cpu(format!("auto: the GPU {described} could not build the model: {e:#}")),
+                    }
                 }
                 Ok(ctx) => cpu(format!("auto: the only adapter is the software {}; set detect.executor: gpu to use it", ctx.describe())),
                 Err(e) => cpu(format!("auto: {e}")),
