@@ -170,7 +170,7 @@ impl CpuModel {
         // holds it), so memory follows the widest layer rather than the sum of all.
         let mut last_read = vec![0usize; self.graph.nodes.len()];
         for (id, node) in self.graph.nodes.iter().enumerate() {
-            for i in node_inputs(node) {
+            for i in node.inputs() {
                 last_read[i] = id;
             }
         }
@@ -205,8 +205,8 @@ impl CpuModel {
                 }
             };
             values.push(Some(out));
-            for i in node_inputs(node) {
-                if last_read[i] == id && !self.graph.heads.contains(&i) {
+            for i in node.inputs() {
+                if last_read[i] == id {
                     values[i] = None;
                 }
             }
@@ -328,15 +328,6 @@ fn gather_matmul_in_blocks(x: &Tensor, table: &[u32], n_out: usize, k: usize, w:
         return Tensor::zeros((0, c_out), DType::F32, x.device());
     }
     Tensor::cat(&blocks, 0)
-}
-
-/// The earlier nodes a node reads (a prune's head is kept by the forward pass itself).
-fn node_inputs(node: &Node) -> Vec<usize> {
-    match node {
-        Node::Input => Vec::new(),
-        Node::Conv { x, .. } | Node::BatchNorm { x, .. } | Node::Relu { x } | Node::Elu { x } | Node::MaxPool { x } | Node::Prune { x, .. } | Node::Head { x, .. } => vec![*x],
-        Node::Add { a, b } | Node::UnionAdd { a, b } => vec![*a, *b],
-    }
 }
 
 pub fn max_pool(x: &Sparse) -> Result<Sparse> {

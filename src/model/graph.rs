@@ -51,6 +51,18 @@ pub enum Node {
     Head { x: usize, level: usize },
 }
 
+impl Node {
+    /// The earlier nodes this one reads (a prune also its head level's output).
+    pub fn inputs(&self) -> Vec<usize> {
+        match self {
+            Node::Input => vec![],
+            Node::Conv { x, .. } | Node::BatchNorm { x, .. } | Node::Relu { x } | Node::Elu { x } | Node::MaxPool { x } | Node::Head { x, .. } => vec![*x],
+            Node::Add { a, b } | Node::UnionAdd { a, b } => vec![*a, *b],
+            Node::Prune { x, by, .. } => vec![*x, *by],
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Graph {
     pub config: ModelConfig,

@@ -624,7 +624,7 @@ impl GpuModel {
         let n = graph.nodes.len();
         let mut uses = vec![0usize; n];
         for node in &graph.nodes {
-            for i in inputs(node) {
+            for i in node.inputs() {
                 uses[i] += 1;
             }
         }
@@ -645,7 +645,7 @@ impl GpuModel {
                     let mut bias = None;
                     let mut store = id;
                     // Fold a batch norm that alone consumes this conv.
-                    if let Some((bn_id, Node::BatchNorm { name: bn, .. })) = graph.nodes.iter().enumerate().skip(id + 1).find(|(_, m)| inputs(m).contains(&id)) {
+                    if let Some((bn_id, Node::BatchNorm { name: bn, .. })) = graph.nodes.iter().enumerate().skip(id + 1).find(|(_, m)| m.inputs().contains(&id)) {
                         if uses[id] == 1 {
                             let (g, b, mu, var) = (tensor(weights, &format!("{bn}.weight"))?, tensor(weights, &format!("{bn}.bias"))?, tensor(weights, &format!("{bn}.running_mean"))?, tensor(weights, &format!("{bn}.running_var"))?);
                             let mut bb = vec![0f32; *c_out];
@@ -665,7 +665,7 @@ impl GpuModel {
                     // before this conv runs.
                     let mut residual = None;
                     if uses[store] == 1 {
-                        if let Some((a_id, Node::Add { a, b })) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| inputs(m).contains(&store)) {
+                        if let Some((a_id, Node::Add { a, b })) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| m.inputs().contains(&store)) {
                             let other = if *a == store { *b } else { *a };
                             if other < id {
                                 residual = Some(other);
@@ -677,7 +677,7 @@ impl GpuModel {
                     // And an activation that alone consumes the result.
                     let mut act = 0;
                     if uses[store] == 1 {
-                        if let Some((a_id, m)) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| inputs(m).contains(&store)) {
+                        if let Some((a_id, m)) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| m.inputs().contains(&store)) {
                             let code = match m {
                                 Node::Relu { .. } => 1,
                                 Node::Elu { .. } => 2,
@@ -693,7 +693,7 @@ impl GpuModel {
                     // And a union-add that alone consumes that, when its other operand is ready.
                     let mut union = None;
                     if uses[store] == 1 {
-                        if let Some((u_id, Node::UnionAdd { a, b })) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| inputs(m).contains(&store)) {
+                        if let Some((u_id, Node::UnionAdd { a, b })) = graph.nodes.iter().enumerate().skip(store + 1).find(|(_, m)| m.inputs().contains(&store)) {
                             let (other, conv_first) = if *a == store { (*b, true) } else { (*a, false) };
                             if other < id {
                                 union = Some((u_id, other, conv_first));
@@ -708,7 +708,7 @@ impl GpuModel {
                     let mut store = id;
                     let mut relu = false;
                     if uses[id] == 1 {
-                        if let Some((r_id, Node::Relu { .. })) = graph.nodes.iter().enumerate().skip(id + 1).find(|(_, m)| inputs(m).contains(&id)) {
+                        if let Some((r_id, Node::Relu { .. })) = graph.nodes.iter().enumerate().skip(id + 1).find(|(_, m)| m.inputs().contains(&id)) {
                             relu = true;
                             plan[r_id] = Plan::Fused;
                             store = r_id;
@@ -1279,11 +1279,3 @@ fn source_rows(n: usize, rows: &[u32]) -> Vec<i32> {
     pos
 }
 
-fn inputs(node: &Node) -> Vec<usize> {
-    match node {
-        Node::Input => vec![],
-        Node::Conv { x, .. } | Node::BatchNorm { x, .. } | Node::Relu { x } | Node::Elu { x } | Node::MaxPool { x } | Node::Head { x, .. } => vec![*x],
-        Node::Add { a, b } | Node::UnionAdd { a, b } => vec![*a, *b],
-        Node::Prune { x, by, .. } => vec![*x, *by],
-    }
-}
