@@ -332,7 +332,7 @@ impl InputStage {
             };
             let lidar_frame = if cloud.header.frame_id.is_empty() { self.params.frames.lidar.clone() } else { cloud.header.frame_id.clone() };
             let image_frame = crate::geometry::frame_name(&m.image.value.header().frame_id);
-            let camera_frame = [image_frame, self.camera_info_frame.as_str()].into_iter().find(|f| !f.is_empty()).unwrap_or(&self.params.frames.camera).to_string();
+            let camera_frame = if image_frame.is_empty() { self.camera_frame() } else { image_frame }.to_string();
             let (extrinsic, from_params) = match self.params.extrinsic.source.as_str() {
                 "tf_static" => match self.tf.lookup(&camera_frame, &lidar_frame) {
                     Ok(t) => (t, false),
