@@ -357,9 +357,9 @@ fn a_bag_with_jpeg_images_replays_about_as_the_raw_one() {
     assert_eq!(topics, ["/left/camera/color/camera_info", "/left/camera/color/image_raw/compressed", "/left/camera_pose", "/left/ff3d/ground_truth", "/left/livox/lidar", "/left/tf_static"]);
 }
 
-/// The rosette's coverage as the README states it: with the default prism rates (near 8/5)
-/// one scan leaves gaps of more than 2° over about a quarter of the directions within 30° of
-/// the axis and ten scans close them; rates far from a simple fraction close them in one.
+/// The rosette's coverage as the README states it: the default prism rates (a ratio near φ) leave no
+/// direction within 30° of the axis more than 2° from a ray in one scan; the rates before
+/// session 53 (near 8/5) left about a quarter so after one scan and none after ten.
 #[test]
 fn the_rosettes_coverage_is_what_the_readme_says() {
     use ff3d::sim::sensors::{lidar_directions, LidarConfig};
@@ -377,8 +377,9 @@ fn the_rosettes_coverage_is_what_the_readme_says() {
         far as f64 / probes.len() as f64
     };
     let default = LidarConfig::default();
-    let (one, ten) = (gap_share(&default, 1), gap_share(&default, 10));
-    assert!((0.2..0.35).contains(&one) && ten == 0.0, "default rates: {one} after one scan, {ten} after ten");
-    let golden = LidarConfig { rosette_turns: [61.0 * 1.618_034, -61.0], ..LidarConfig::default() };
-    assert_eq!(gap_share(&golden, 1), 0.0);
+    assert!((default.rosette_turns[0] / -default.rosette_turns[1] / 1.618_034 - 1.0).abs() < 3e-5, "{:?}", default.rosette_turns);
+    assert_eq!(gap_share(&default, 1), 0.0);
+    let near_eight_fifths = LidarConfig { rosette_turns: [97.618_034, -61.0], ..LidarConfig::default() };
+    let (one, ten) = (gap_share(&near_eight_fifths, 1), gap_share(&near_eight_fifths, 10));
+    assert!((0.2..0.35).contains(&one) && ten == 0.0, "rates near 8/5: {one} after one scan, {ten} after ten");
 }

@@ -27,18 +27,20 @@ pub struct LidarConfig {
     pub max_range_m: f64,
     /// Range noise along the ray, standard deviation (m).
     pub range_noise_m: f64,
-    /// The rosette's two prism rates, turns per scan. The default [97.618034, -61] (every
-    /// figure of the README was made with it) is within 0.02 % of the ratio 8/5, so one scan
-    /// retraces a 13-petal rose about 12 times: 27 % of the directions within 30° of the axis
-    /// have no ray within 2° in one scan, 19 % after three scans, none after ten (the phase
-    /// moves each scan), as a real Livox fills in over its integration time. A ratio far
-    /// from any simple fraction, e.g. [98.70007, -61] (61·φ), covers the disc in one scan.
+    /// The rosette's two prism rates, turns per scan. A Livox's prisms turn at incommensurable
+    /// rates, so its pattern never repeats; the default [98.7025, -61] (since session 53; its
+    /// ratio is within 0.003 % of φ, as far from simple fractions as a ratio gets) covers the
+    /// disc in one scan.
+    /// The rates before it, [97.618034, -61] (96 + φ, meant the same way), are within 0.02 % of
+    /// 8/5: one scan retraces a 13-petal rose about 12 times, leaving 27 % of the directions
+    /// within 30° of the axis with no ray within 2° (19 % after three scans, none after ten).
+    /// The shipped detector was trained on clouds of those rates.
     pub rosette_turns: [f64; 2],
 }
 
 impl Default for LidarConfig {
     fn default() -> Self {
-        LidarConfig { pattern: "rosette".into(), points: 140_000, fov_deg: [70.0, 60.0], max_range_m: 8.0, range_noise_m: 0.02, rosette_turns: [97.618_034, -61.0] }
+        LidarConfig { pattern: "rosette".into(), points: 140_000, fov_deg: [70.0, 60.0], max_range_m: 8.0, range_noise_m: 0.02, rosette_turns: [98.702_5, -61.0] }
     }
 }
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-# Session 52: python3 docs/trials/session52/rosette_coverage.py (numpy).
+# Session 52: python3 docs/trials/session52/rosette_coverage.py (numpy). Session 53 added the
+# rates its runs used, 98.7025 (its scene file), today's default.
 # Independent check of the rosette's single-scan coverage: directions of one scan (the
 # formula in src/sim/sensors.rs), then the share of probe directions within 30 deg of the axis
 # that have no ray within 1.5 deg (an apple 0.75 m away is 2.3-3.6 deg in angular radius).
@@ -14,7 +15,7 @@ rng=np.random.default_rng(0)
 # probes uniform in the 30 deg cone
 u=rng.random(3000); th=np.arccos(1-u*(1-np.cos(np.radians(30)))); ph=rng.random(3000)*2*np.pi
 p=np.stack([np.cos(th),np.sin(th)*np.cos(ph),np.sin(th)*np.sin(ph)],1)
-for name,(f1,f2) in {"current":(97.618034,-61.0),"61*phi":(61*1.6180339887,-61.0)}.items():
+for name,(f1,f2) in {"before session 53":(97.618034,-61.0),"61*phi":(61*1.6180339887,-61.0),"98.7025 (default since session 53)":(98.7025,-61.0)}.items():
     for scans in (1,3,10):
         v=np.concatenate([dirs(f1,f2,k*0.6180339887) for k in range(scans)])
         best=np.zeros(len(p))
