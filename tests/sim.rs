@@ -383,3 +383,19 @@ fn the_rosettes_coverage_is_what_the_readme_says() {
     let (one, ten) = (gap_share(&near_eight_fifths, 1), gap_share(&near_eight_fifths, 10));
     assert!((0.2..0.35).contains(&one) && ten == 0.0, "rates near 8/5: {one} after one scan, {ten} after ten");
 }
+
+/// The bundled bags are what the README's commands write, byte for byte: a change to the
+/// simulator, a message definition (bags carry the schema text) or the writer must come with
+/// the bags regenerated (session 52 changed a comment in Fruit.msg and left the demo bag behind).
+#[test]
+fn the_bundled_bags_are_what_the_readmes_commands_write() {
+    let dir = common::test_bag_dir();
+    let root = env!("CARGO_MANIFEST_DIR");
+    for (name, args) in [("orchard_demo.mcap", &["sim", "--seed", "1", "--views", "3"][..]), ("colorize_demo.mcap", &["synth"][..])] {
+        let out = dir.join(format!("regenerated_{name}"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(root).args(args).arg("--out").arg(&out).output().unwrap();
+        assert!(o.status.success(), "ff3d {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        let (bundled, fresh) = (std::fs::read(format!("{root}/bags/{name}")).unwrap(), std::fs::read(&out).unwrap());
+        assert!(bundled == fresh, "bags/{name} is not what `ff3d {} --out bags/{name}` writes now ({} bytes against {}): regenerate it", args.join(" "), bundled.len(), fresh.len());
+    }
+}
