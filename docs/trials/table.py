@@ -42,6 +42,15 @@ the simulated Lidar's rosette at prism rates far from a simple fraction (`lidar.
 and one scan with the default rates on 7000-7029 (the current build's figure for the paper's
 protocol), and random and sweep with one scan.
 
+Session 53 (the same kind of VM) moved the rosette's default to [98.7025, -61], the rates of
+session 52's 61·phi runs (its scene file differs from the new default in no field), and ran
+the random view with ten scans on 7000-7029 and random and sweep with one scan on 7000-7029
+(`docs/trials/session53/run.sh`); with session 52's NBV runs on those rates they make the
+first block. This machine does not reproduce session 52's or session 35's runs bit for bit
+(scene 7000: the second view 2 nm from session 35's, 20 um from session 52's; the scene's
+errors 0.03-0.45 mm apart), so the block's paired rows carry that noise. Every row after it is the
+rosette before (near 8/5).
+
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
 
@@ -50,14 +59,13 @@ from trialtable import files, load, paired, row  # noqa: E402
 
 TRIALS = os.path.dirname(os.path.abspath(__file__))
 S33, S34, S35, S36, S37, S38, S39, S40, S41, S42, S43 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 44))
-S52 = os.path.join(TRIALS, "session52")
+S52, S53 = (os.path.join(TRIALS, f"session{n}") for n in (52, 53))
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 
 ten = {
     "nbv": load(files(S35, "nbv_s{seed}_scans10.json", ALL)),
     "random": load(files(S35, "random_s{seed}_scans10.json", ALL)),
     "random_limits": load(files(S52, "random_s{seed}_scans10.json", (7000, 8000, 9000, 9015))),
-    "nbv_golden": load(files(S52, "nbv_s{seed}_scans10_golden.json", (7000, 7015))),
     "sweep": load(files(S36, "sweep_s{seed}_scans10.json", (7000, 9000)) + files(S37, "sweep_s{seed}_scans10.json", (8000,))),
     "nbv_box": load(files(S36, "nbv_s{seed}_crop.json", ALL)),
     "nbv_obs3": load(files(S36, "nbv_s{seed}_mo3.json", TWO) + files(S40, "nbv_s{seed}_mo3.json", (9000, 9015))),
@@ -78,7 +86,6 @@ twenty = {
 twenty["nbv_on_random"] = {seed: v for seed, v in twenty["nbv"].items() if seed in twenty["random"]}
 one = {
     "nbv": load([os.path.join(S52, "nbv_s7000_scans1.json")]),
-    "nbv_golden": load([os.path.join(S52, "nbv_s7000_scans1_golden.json")]),
 }
 for planner in ("random", "sweep"):
     one[planner] = load([os.path.join(S52, "random_sweep_s7000_scans1.json")], planner)
@@ -89,9 +96,30 @@ old = {
     "sweep5": load(files(S33, "sweep_s{seed}_confnb.json", TWO)),
 }
 
+# The rosette near phi (the default since session 53).
+phi = {
+    "nbv": load(files(S52, "nbv_s{seed}_scans10_golden.json", (7000, 7015))),
+    "random": load(files(S53, "random_s{seed}_scans10.json", (7000, 7015, 7023))),
+    "nbv1": load([os.path.join(S52, "nbv_s7000_scans1_golden.json")]),
+}
+for planner in ("random", "sweep"):
+    phi[planner + "1"] = load([os.path.join(S53, "random_sweep_s7000_scans1.json")], planner)
+
 HEAD = ("| scans a pose, `map.min_observations` | planner | scenes | centre error | diameter error | apples found | false positives per trial |\n"
         "| --- | --- | --- | --- | --- | --- | --- |")
 print(HEAD)
+row("10, 5", "**NBV**", phi["nbv"])
+row("", "random view (the planner's limits)", phi["random"])
+paired("", "NBV − random, paired", phi["nbv"], phi["random"])
+paired("", "NBV, against the rosette before (near 8/5), paired", phi["nbv"], ten["nbv"])
+paired("", "random view, against the rosette before, paired", phi["random"], ten["random_limits"])
+row("1, 1 (the paper's protocol, every default)", "**NBV**", phi["nbv1"])
+row("", "random view (the planner's limits)", phi["random1"])
+paired("", "NBV − random, paired", phi["nbv1"], phi["random1"])
+row("", "fixed sweep", phi["sweep1"])
+paired("", "NBV − sweep, paired", phi["nbv1"], phi["sweep1"])
+paired("", "NBV, against the rosette before, paired", phi["nbv1"], one["nbv"])
+print("| **the rosette before session 53 (prism rates near 8/5)** | | | | | | |")
 row("10, 5", "**NBV**", ten["nbv"])
 row("", "NBV, the random view's scenes", {k: ten["nbv"][k] for k in ten["random_limits"]})
 row("", "random view (the planner's limits, 1.0–1.3 m; session 52)", ten["random_limits"])
@@ -117,8 +145,6 @@ paired("the same against 10, 5", "NBV, paired", ten["nbv_acc10"], ten["nbv"])
 paired("the same against accumulate 5", "NBV, paired", ten["nbv_acc10"], ten["nbv_acc5"])
 row("10, 5, one detector pass (`detect.grid_shifts` 1)", "NBV", ten["nbv_gs1"])
 paired("the same against two passes (the default)", "NBV, paired", ten["nbv_gs1"], ten["nbv"])
-row("10, 5, rosette 61·φ (`lidar.rosette_turns`)", "NBV", ten["nbv_golden"])
-paired("the same against the default rosette", "NBV, paired", ten["nbv_golden"], ten["nbv"])
 row("20, 5", "**NBV**", twenty["nbv"])
 row("", "NBV, the random view's scenes (7000–7014, 8000–8014)", twenty["nbv_on_random"])
 row("", "random view, 0.5–0.85 m (the same scenes)", twenty["random"])
@@ -127,13 +153,11 @@ paired("", "ten scans: NBV − random at 0.5–0.85 m on the same scenes, paired
 paired("20, 5 against 10, 5", "NBV, paired", twenty["nbv"], ten["nbv"])
 paired("", "random view at 0.5–0.85 m, paired", twenty["random"], ten["random"])
 paired("20, 5 against 10, 3", "NBV, paired", twenty["nbv"], ten["nbv_obs3"])
-row("1, 1 (the paper's protocol, every default)", "NBV", one["nbv"])
+row("1, 1 (the paper's protocol, every other default)", "NBV", one["nbv"])
 row("", "random view (the planner's limits)", one["random"])
 paired("", "NBV − random, paired", one["nbv"], one["random"])
 row("", "fixed sweep", one["sweep"])
 paired("", "NBV − sweep, paired", one["nbv"], one["sweep"])
-row("1, 1, rosette 61·φ", "NBV", one["nbv_golden"])
-paired("the same against the default rosette", "NBV, paired", one["nbv_golden"], one["nbv"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
 
 print()

@@ -4,22 +4,25 @@
 # (its scene file docs/trials/session52/rosette_golden.json differs from today's default in no
 # field): ten scans on 7000-7029, one scan on 7000-7029, and the held-out set at
 # colorize.depth_tolerance_m 0.05. This adds, every default but the threshold: the random view
-# (the planner's limits) with ten scans on 7000-7029 and 8000-8029, NBV with ten scans on
-# 8000-8029, random and sweep with one scan on 7000-7029, the issue's own command, and the
-# held-out set at today's depth tolerance (0.08). Two lanes, 15-scene chunks.
+# (the planner's limits) with ten scans on 7000-7029, random and sweep with one scan on 7000-7029, the issue's own command, and the
+# held-out set at today's depth tolerance (0.08). Two lanes.
 set -euo pipefail
 BIN=${BIN:-target/release/ff3d}
 OUT=docs/trials/session53
-ten() { "$BIN" trial --trials 15 --seed $2 --scans-per-view 10 -p map.min_observations:=5 --planners $1 --json > $OUT/$1_s$2_scans10.json 2> $OUT/$1_s$2_scans10.log; }
 heldout() {
   "$BIN" dataset --seeds 2000..2020 --views 3 --out /tmp/s53/heldout > /dev/null 2>&1
   for w in ff3d_compact ff3d_compact_no_occlusion; do
     "$BIN" eval --weights models/$w.safetensors --data /tmp/s53/heldout --png $OUT/heldout_$w.pr.png --json > $OUT/heldout_$w.json 2> $OUT/heldout_$w.log
   done
 }
-( ten random 7000; ten random 7015; ten nbv 8015 ) &
+# Ten-scan scenes took about 170 s each with two lanes (not the 90 s planned for), so the
+# plan was cut to the random view on 7000-7029 with ten scans (paired with session 52's NBV
+# runs on these rates); after the first two commands the lanes went on as below (the seed 7015
+# and 7023 chunks are 8 and 7 scenes). CI ran beside them.
+ten() { "$BIN" trial --trials $3 --seed $2 --scans-per-view 10 -p map.min_observations:=5 --planners $1 --json > $OUT/$1_s$2_scans10.json 2> $OUT/$1_s$2_scans10.log; }
+( ten random 7000 15; ten random 7023 7 ) &
 ( "$BIN" trial --trials 30 --seed 7000 --planners random,sweep --json > $OUT/random_sweep_s7000_scans1.json 2> $OUT/random_sweep_s7000_scans1.log
   "$BIN" trial --trials 6 --apples 9 --views 3 > $OUT/default6.txt 2> $OUT/default6.log
   heldout
-  ten random 8000; ten random 8015; ten nbv 8000 ) &
+  ten random 7015 8 ) &
 wait
