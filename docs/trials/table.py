@@ -99,7 +99,7 @@ old = {
 # The rosette near phi (the default since session 53).
 phi = {
     "nbv": load(files(S52, "nbv_s{seed}_scans10_golden.json", (7000, 7015))),
-    "random": load(files(S53, "random_s{seed}_scans10.json", (7000, 7015, 7023))),
+    "random": load(files(S53, "random_s{seed}_scans10.json", (7000, 7015, 7023, 7027))),
     "nbv1": load([os.path.join(S52, "nbv_s7000_scans1_golden.json")]),
 }
 for planner in ("random", "sweep"):

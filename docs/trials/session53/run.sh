@@ -17,12 +17,12 @@ heldout() {
 }
 # Ten-scan scenes took about 170 s each with two lanes (not the 90 s planned for), so the
 # plan was cut to the random view on 7000-7029 with ten scans (paired with session 52's NBV
-# runs on these rates); after the first two commands the lanes went on as below (the seed 7015
-# and 7023 chunks are 8 and 7 scenes). CI ran beside them.
+# runs on these rates); after the first two commands the lanes went on as below (chunks of 15,
+# 8, 4 and 3 scenes). CI ran beside them.
 ten() { "$BIN" trial --trials $3 --seed $2 --scans-per-view 10 -p map.min_observations:=5 --planners $1 --json > $OUT/$1_s$2_scans10.json 2> $OUT/$1_s$2_scans10.log; }
-( ten random 7000 15; ten random 7023 7 ) &
+( ten random 7000 15; ten random 7023 4 ) &
 ( "$BIN" trial --trials 30 --seed 7000 --planners random,sweep --json > $OUT/random_sweep_s7000_scans1.json 2> $OUT/random_sweep_s7000_scans1.log
   "$BIN" trial --trials 6 --apples 9 --views 3 > $OUT/default6.txt 2> $OUT/default6.log
   heldout
-  ten random 7015 8 ) &
+  ten random 7015 8; ten random 7027 3 ) &
 wait
