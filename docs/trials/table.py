@@ -107,17 +107,21 @@ for planner in ("random", "sweep"):
 
 HEAD = ("| scans a pose, `map.min_observations` | planner | scenes | centre error | diameter error | apples found | false positives per trial |\n"
         "| --- | --- | --- | --- | --- | --- | --- |")
+def one_scan_block(label, nbv, random, sweep):
+    """NBV, the random view and the sweep with one scan a pose, and NBV's lead on each."""
+    row(label, "**NBV**" if label.endswith("every default)") else "NBV", nbv)
+    row("", "random view (the planner's limits)", random)
+    paired("", "NBV − random, paired", nbv, random)
+    row("", "fixed sweep", sweep)
+    paired("", "NBV − sweep, paired", nbv, sweep)
+
 print(HEAD)
 row("10, 5", "**NBV**", phi["nbv"])
 row("", "random view (the planner's limits)", phi["random"])
 paired("", "NBV − random, paired", phi["nbv"], phi["random"])
 paired("", "NBV, against the rosette before (near 8/5), paired", phi["nbv"], ten["nbv"])
 paired("", "random view, against the rosette before, paired", phi["random"], ten["random_limits"])
-row("1, 1 (the paper's protocol, every default)", "**NBV**", phi["nbv1"])
-row("", "random view (the planner's limits)", phi["random1"])
-paired("", "NBV − random, paired", phi["nbv1"], phi["random1"])
-row("", "fixed sweep", phi["sweep1"])
-paired("", "NBV − sweep, paired", phi["nbv1"], phi["sweep1"])
+one_scan_block("1, 1 (the paper's protocol, every default)", phi["nbv1"], phi["random1"], phi["sweep1"])
 paired("", "NBV, against the rosette before, paired", phi["nbv1"], one["nbv"])
 print("| **the rosette before session 53 (prism rates near 8/5)** | | | | | | |")
 row("10, 5", "**NBV**", ten["nbv"])
@@ -153,11 +157,7 @@ paired("", "ten scans: NBV − random at 0.5–0.85 m on the same scenes, paired
 paired("20, 5 against 10, 5", "NBV, paired", twenty["nbv"], ten["nbv"])
 paired("", "random view at 0.5–0.85 m, paired", twenty["random"], ten["random"])
 paired("20, 5 against 10, 3", "NBV, paired", twenty["nbv"], ten["nbv_obs3"])
-row("1, 1 (the paper's protocol, every other default)", "NBV", one["nbv"])
-row("", "random view (the planner's limits)", one["random"])
-paired("", "NBV − random, paired", one["nbv"], one["random"])
-row("", "fixed sweep", one["sweep"])
-paired("", "NBV − sweep, paired", one["nbv"], one["sweep"])
+one_scan_block("1, 1 (the paper's protocol, every other default)", one["nbv"], one["random"], one["sweep"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
 
 print()
