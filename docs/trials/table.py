@@ -39,7 +39,7 @@ seed-9000 lanes were stopped to leave the machine to CI and run again after it, 
 unchanged); the earlier random rows are labelled with the old distance. It also ran NBV with
 the simulated Lidar's rosette at prism rates far from a simple fraction (`lidar.rosette_turns`
 61·phi, `docs/trials/session52/rosette.sh`): ten scans on 7000-7029, one scan on 7000-7029,
-and one scan with the default rates on 7000-7029 (the current build's figure for the paper's
+and one scan with the rates then the default (near 8/5) on 7000-7029 (the current build's figure for the paper's
 protocol), and random and sweep with one scan.
 
 Session 53 (the same kind of VM) moved the rosette's default to [98.7025, -61], the rates of
@@ -157,7 +157,7 @@ paired("", "ten scans: NBV − random at 0.5–0.85 m on the same scenes, paired
 paired("20, 5 against 10, 5", "NBV, paired", twenty["nbv"], ten["nbv"])
 paired("", "random view at 0.5–0.85 m, paired", twenty["random"], ten["random"])
 paired("20, 5 against 10, 3", "NBV, paired", twenty["nbv"], ten["nbv_obs3"])
-one_scan_block("1, 1 (the paper's protocol, every other default)", one["nbv"], one["random"], one["sweep"])
+one_scan_block("1, 1 (the paper's protocol, every default but the rosette)", one["nbv"], one["random"], one["sweep"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
 
 print()

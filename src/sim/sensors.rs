@@ -29,10 +29,10 @@ pub struct LidarConfig {
     pub range_noise_m: f64,
     /// The rosette's two prism rates, turns per scan. A Livox's prisms turn at incommensurable
     /// rates, so its pattern never repeats; the default [98.7025, -61] (since session 53; its
-    /// ratio is within 0.003 % of φ, as far from simple fractions as a ratio gets) covers the
-    /// disc in one scan.
-    /// The rates before it, [97.618034, -61] (96 + φ, meant the same way), are within 0.02 % of
-    /// 8/5: one scan retraces a 13-petal rose about 12 times, leaving 27 % of the directions
+    /// ratio is within 0.003 % of φ, and its nearest fraction with a denominator under 61 is
+    /// 89/55, so no part of a scan retraces another) covers the disc in one scan.
+    /// The rates before it, [97.618034, -61] (96 + φ), have a ratio within 0.02 % of 8/5: one
+    /// scan retraces a 13-petal rose about 12 times, leaving 27 % of the directions
     /// within 30° of the axis with no ray within 2° (19 % after three scans, none after ten).
     /// The shipped detector was trained on clouds of those rates.
     pub rosette_turns: [f64; 2],
