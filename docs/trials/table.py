@@ -107,9 +107,9 @@ for planner in ("random", "sweep"):
 
 HEAD = ("| scans a pose, `map.min_observations` | planner | scenes | centre error | diameter error | apples found | false positives per trial |\n"
         "| --- | --- | --- | --- | --- | --- | --- |")
-def one_scan_block(label, nbv, random, sweep):
+def one_scan_block(label, nbv_label, nbv, random, sweep):
     """NBV, the random view and the sweep with one scan a pose, and NBV's lead on each."""
-    row(label, "**NBV**" if label.endswith("every default)") else "NBV", nbv)
+    row(label, nbv_label, nbv)
     row("", "random view (the planner's limits)", random)
     paired("", "NBV − random, paired", nbv, random)
     row("", "fixed sweep", sweep)
@@ -121,7 +121,7 @@ row("", "random view (the planner's limits)", phi["random"])
 paired("", "NBV − random, paired", phi["nbv"], phi["random"])
 paired("", "NBV, against the rosette before (near 8/5), paired", phi["nbv"], ten["nbv"])
 paired("", "random view, against the rosette before, paired", phi["random"], ten["random_limits"])
-one_scan_block("1, 1 (the paper's protocol, every default)", phi["nbv1"], phi["random1"], phi["sweep1"])
+one_scan_block("1, 1 (the paper's protocol, every default)", "**NBV**", phi["nbv1"], phi["random1"], phi["sweep1"])
 paired("", "NBV, against the rosette before, paired", phi["nbv1"], one["nbv"])
 print("| **the rosette before session 53 (prism rates near 8/5)** | | | | | | |")
 row("10, 5", "**NBV**", ten["nbv"])
@@ -157,7 +157,7 @@ paired("", "ten scans: NBV − random at 0.5–0.85 m on the same scenes, paired
 paired("20, 5 against 10, 5", "NBV, paired", twenty["nbv"], ten["nbv"])
 paired("", "random view at 0.5–0.85 m, paired", twenty["random"], ten["random"])
 paired("20, 5 against 10, 3", "NBV, paired", twenty["nbv"], ten["nbv_obs3"])
-one_scan_block("1, 1 (the paper's protocol, every default but the rosette)", one["nbv"], one["random"], one["sweep"])
+one_scan_block("1, 1 (the paper's protocol, every default but the rosette)", "NBV", one["nbv"], one["random"], one["sweep"])
 print("| | the paper's targets | | ≤ 4 mm | ≤ 2 mm | ≥ 95 % | |")
 
 print()
