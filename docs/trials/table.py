@@ -48,8 +48,10 @@ the random view with ten scans on 7000-7029 and random and sweep with one scan o
 (`docs/trials/session53/run.sh`); with session 52's NBV runs on those rates they make the
 first block. This machine does not reproduce session 52's or session 35's runs bit for bit
 (scene 7000: the second view 2 nm from session 35's, 20 um from session 52's; the scene's
-errors 0.03-0.45 mm apart), so the block's paired rows carry that noise. Every row after it is the
-rosette before (near 8/5).
+errors 0.03-0.45 mm apart), so the block's paired rows carry that noise. Session 54 (the same
+kind of VM, the build of 46c9cbe) added NBV and the random view with ten scans on 8000-8029
+(`docs/trials/session54/run.sh`), so the block's ten-scan rows are 60 scenes (its one-scan rows
+stay 7000-7029). Every row after it is the rosette before (near 8/5).
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -59,7 +61,7 @@ from trialtable import files, load, paired, row  # noqa: E402
 
 TRIALS = os.path.dirname(os.path.abspath(__file__))
 S33, S34, S35, S36, S37, S38, S39, S40, S41, S42, S43 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 44))
-S52, S53 = (os.path.join(TRIALS, f"session{n}") for n in (52, 53))
+S52, S53, S54 = (os.path.join(TRIALS, f"session{n}") for n in (52, 53, 54))
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 
 ten = {
@@ -98,8 +100,8 @@ old = {
 
 # The rosette near phi (the default since session 53).
 phi = {
-    "nbv": load(files(S52, "nbv_s{seed}_scans10_golden.json", (7000, 7015))),
-    "random": load(files(S53, "random_s{seed}_scans10.json", (7000, 7015, 7023, 7027))),
+    "nbv": load(files(S52, "nbv_s{seed}_scans10_golden.json", (7000, 7015)) + files(S54, "nbv_s{seed}_scans10.json", (8000, 8010, 8015, 8020, 8025))),
+    "random": load(files(S53, "random_s{seed}_scans10.json", (7000, 7015, 7023, 7027)) + files(S54, "random_s{seed}_scans10.json", (8000, 8005, 8010, 8015, 8020, 8025))),
     "nbv1": load([os.path.join(S52, "nbv_s7000_scans1_golden.json")]),
 }
 for planner in ("random", "sweep"):
