@@ -4,7 +4,7 @@
 # and at 0.15 (lower: more fits trusted):
 #   nbv_s8000_scans10.json, nbv_s8000_scans10_min_visible15.json
 # Then the rest of seeds 8000-8029 for NBV and random, in chunks of five scenes so that a cut
-# run leaves paired sets. Compare with docs/trials/session54/pairs.py.
+# run leaves paired sets. Summarised by docs/trials/session54/summary.py.
 set -euo pipefail
 BIN=${BIN:-target/release/ff3d}
 OUT=docs/trials/session54
