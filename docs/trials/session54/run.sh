@@ -15,6 +15,10 @@ if [ "${1:-}" = first ]; then
   wait
   exit
 fi
+if [ "${1:-}" = more ]; then   # run beside CI, one lane, after the rest
+  for s in 8010 8015; do ten nbv $s "-p refine.min_visible:=0.15" 5 _min_visible15; done
+  exit
+fi
 ( for s in 8000 8005; do ten random $s; done; ten nbv 8010; ten random 8010; ten nbv 8020 ) &
 ( ten nbv 8015; ten random 8015; ten nbv 8025; ten random 8025; ten random 8020 ) &
 wait
