@@ -10,7 +10,7 @@ import glob, json, os, sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)
 sys.path.insert(0, TRIALS)
-from trialtable import load, paired, row  # noqa: E402
+from trialtable import fates, load, paired, row  # noqa: E402
 
 RUNS = {
     "nbv": sorted(glob.glob(os.path.join(TRIALS, "session52", "nbv_s70*_scans10_golden.json"))) + sorted(glob.glob(os.path.join(HERE, "nbv_s80[0-9][0-9]_scans10.json"))),
@@ -40,14 +40,12 @@ def mean(xs):
 print()
 for planner, paths in RUNS.items():
     apples = outcomes(paths)
-    fate = {}
-    for a in apples.values():
-        fate[a["fate"]] = fate.get(a["fate"], 0) + 1
+    fate = fates(paths, {seed for seed, _ in apples})
     found = [a for a in apples.values() if a["fate"] == "found"]
     fitted = [a for a in found if a["estimate"]["sphere_fit"]]
     boxed = [a for a in found if not a["estimate"]["sphere_fit"]]
     e = lambda xs, k: mean([a["estimate"][k] for a in xs])
-    print(f"{planner}: {len(apples)} apples, fates {dict(sorted(fate.items()))}; found {len(found)}: "
+    print(f"{planner}: {len(apples)} apples, fates {fate}; found {len(found)}: "
           f"{len(fitted)} fitted ({e(fitted, 'centre_error_mm'):.2f} / {e(fitted, 'diameter_error_mm'):.2f} mm), "
           f"{len(boxed)} boxes ({e(boxed, 'centre_error_mm'):.2f} / {e(boxed, 'diameter_error_mm'):.2f} mm; "
           f"{sum(a['estimate']['diameter_error_mm'] for a in boxed) / max(len(found), 1):.2f} mm of the apple-mean diameter error "
