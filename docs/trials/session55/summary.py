@@ -1,0 +1,66 @@
+#!/usr/bin/env python3
+"""Session 55: `refine.min_visible` 0.15 against the default 0.3 on Table 2's ten-scan rows
+(new scan pattern, threshold 5), NBV and the random view, on the scenes run with both
+(7000-7029 and 8000-8029 when complete); the paired differences; the apples' fates and the
+fitted / box split of the found apples.
+
+    python3 docs/trials/session55/summary.py"""
+import glob, json, os, sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+TRIALS = os.path.dirname(HERE)
+sys.path.insert(0, TRIALS)
+from trialtable import fates, load, paired, row  # noqa: E402
+
+def runs(*patterns):
+    # A run still going has written nothing yet (the JSON comes at the end): left out.
+    return sorted(p for pattern in patterns for p in glob.glob(os.path.join(TRIALS, pattern)) if os.path.getsize(p) > 0)
+
+DEFAULT = {
+    "nbv": runs("session52/nbv_s70*_scans10_golden.json", "session54/nbv_s80[0-9][0-9]_scans10.json"),
+    "random": runs("session53/random_s70*_scans10.json", "session54/random_s80[0-9][0-9]_scans10.json"),
+}
+MV15 = {
+    "nbv": runs("session54/nbv_s*_scans10_min_visible15.json", "session55/nbv_s*_scans10_min_visible15.json"),
+    "random": runs("session55/random_s*_scans10_min_visible15.json"),
+}
+default = {p: load(paths) for p, paths in DEFAULT.items()}
+mv15 = {p: load(paths) for p, paths in MV15.items()}
+# Only scenes both planners ran at both settings, so every row is over the same scenes.
+common = set.intersection(*(set(d) for d in list(default.values()) + list(mv15.values())))
+pick = lambda d: {s: v for s, v in d.items() if s in common}
+blocks = sorted({s // 1000 * 1000 for s in common})
+
+print(f"{len(common)} scenes ({', '.join(f'{b}s: {sum(1 for s in common if s // 1000 * 1000 == b)}' for b in blocks)})")
+print("| planner | min_visible | scenes | centre error | diameter error | apples found | false positives per trial |")
+print("| --- | --- | --- | --- | --- | --- | --- |")
+for p, name in (("nbv", "NBV"), ("random", "random view")):
+    row(name, "0.3 (default)", pick(default[p]))
+    row("", "0.15", pick(mv15[p]))
+    paired("", "0.15 − 0.3, paired", pick(mv15[p]), pick(default[p]))
+paired("NBV − random", "0.15", pick(mv15["nbv"]), pick(mv15["random"]))
+paired("NBV − random", "0.3", pick(default["nbv"]), pick(default["random"]))
+
+def outcomes(paths):
+    out = {}
+    for path in paths:
+        for r in json.load(open(path))["results"]:
+            if r["seed"] in common:
+                for a in r["apple_outcomes"]:
+                    out[(r["seed"], a["id"])] = a
+    return out
+
+def mean(xs):
+    return sum(xs) / len(xs) if xs else float("nan")
+
+print()
+for label, setting in (("0.3", DEFAULT), ("0.15", MV15)):
+    for p, paths in setting.items():
+        apples = outcomes(paths)
+        found = [a for a in apples.values() if a["fate"] == "found"]
+        fitted = [a for a in found if a["estimate"]["sphere_fit"]]
+        boxed = [a for a in found if not a["estimate"]["sphere_fit"]]
+        e = lambda xs, k: mean([a["estimate"][k] for a in xs])
+        print(f"{p} {label}: {len(apples)} apples, fates {fates(paths, common)}; found {len(found)}: "
+              f"{len(fitted)} fitted ({e(fitted, 'centre_error_mm'):.2f} / {e(fitted, 'diameter_error_mm'):.2f} mm), "
+              f"{len(boxed)} boxes ({e(boxed, 'centre_error_mm'):.2f} / {e(boxed, 'diameter_error_mm'):.2f} mm)")
