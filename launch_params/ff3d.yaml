@@ -60,7 +60,7 @@ ff3d:
       uncoloured_fruit_prior: 0.25          # chance that a return the camera did not see, on a ray the fitted sphere covers, is the fruit's rather than something in front (at 0.5 fits grew onto leaves the fruit hides from the camera)
       leaf_gap_sigmas: 2.0                  # how far behind the fitted sphere's surface (range-noise sigmas) a return of another colour may lie and still count as in front of it (a leaf pressed against the fruit); shrinks towards the rim with the incidence's cosine
       fill_radius_mrad: 4.0                 # an uncoloured return takes the colour 80 % of the coloured returns within this angle of its ray agree on (mrad); 0: off
-      min_visible: 0.3                      # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
+      min_visible: 0.15                     # a fit is trusted when in some view at least this share of the rays the sphere covers see fruit-coloured returns on its surface
       max_diameter_change_m: 0.025          # a fit whose diameter differs from the detections' by more is not trusted (a sphere shrunk onto a patch of the fruit's surface), m
       min_points: 15                        # returns the fitted sphere must explain; with fewer the detection stays as the network gave it
     map:

@@ -5,8 +5,8 @@ use ff3d::trial::{run_trial, true_view, Detector, Fate, Planner};
 
 #[test]
 fn each_apple_of_the_scene_has_one_outcome_that_agrees_with_the_scores() {
-    // Seed 7105's map has false positives near its apples (checked below).
-    for seed in [7100, 7105] {
+    // Seed 7108's map has a false positive near an apple (checked below).
+    for seed in [7100, 7108] {
         check_outcomes(seed);
     }
 }
@@ -59,8 +59,8 @@ fn check_outcomes(seed: u64) {
     }
     let near = r.false_positive_fruits.iter().filter(|f| scene.apples.iter().any(|a| (nalgebra::Vector3::from(f.centre) - a.centre.coords).norm() < 2.0 * a.radius));
     assert_eq!(near.count(), r.score.false_positives_near_apples);
-    if seed == 7105 {
-        assert!(r.score.false_positives_near_apples > 0, "seed 7105 keeps its false positives");
+    if seed == 7108 {
+        assert!(r.score.false_positives_near_apples > 0, "seed 7108 keeps its false positive");
     }
 }
 

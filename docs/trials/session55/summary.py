@@ -41,11 +41,11 @@ for p, name in (("nbv", "NBV"), ("random", "random view")):
 paired("NBV − random", "0.15", pick(mv15["nbv"]), pick(mv15["random"]))
 paired("NBV − random", "0.3", pick(default["nbv"]), pick(default["random"]))
 
-def outcomes(paths):
+def outcomes(paths, seeds=None):
     out = {}
     for path in paths:
         for r in json.load(open(path))["results"]:
-            if r["seed"] in common:
+            if r["seed"] in (common if seeds is None else seeds):
                 for a in r["apple_outcomes"]:
                     out[(r["seed"], a["id"])] = a
     return out
@@ -64,3 +64,21 @@ for label, setting in (("0.3", DEFAULT), ("0.15", MV15)):
         print(f"{p} {label}: {len(apples)} apples, fates {fates(paths, common)}; found {len(found)}: "
               f"{len(fitted)} fitted ({e(fitted, 'centre_error_mm'):.2f} / {e(fitted, 'diameter_error_mm'):.2f} mm), "
               f"{len(boxed)} boxes ({e(boxed, 'centre_error_mm'):.2f} / {e(boxed, 'diameter_error_mm'):.2f} mm)")
+
+# The random view's poses do not depend on the map, so its scenes are seen from the same views
+# at both settings: what changes is only which fits are trusted (and what the map fuses).
+seeds = set(default["random"]) & set(mv15["random"])
+a, b = outcomes(DEFAULT["random"], seeds), outcomes(MV15["random"], seeds)
+same = [k for k in a if k in b]
+moved = sum(1 for k in same if a[k]["fate"] != b[k]["fate"])
+views = sum(1 for k in same if a[k]["max_lidar_points"] != b[k]["max_lidar_points"])
+print(f"\nrandom view, {len(same)} apples at both settings: {moved} changed fate, {views} were seen with other return counts")
+changed = [k for k in same if a[k]["fate"] == "found" == b[k]["fate"] and a[k]["estimate"]["sphere_fit"] != b[k]["estimate"]["sphere_fit"]]
+for label, key in (("centre", "centre_error_mm"), ("diameter", "diameter_error_mm")):
+    d = [b[k]["estimate"][key] - a[k]["estimate"][key] for k in changed]
+    before, after = mean([a[k]["estimate"][key] for k in changed]), mean([b[k]["estimate"][key] for k in changed])
+    print(f"  {len(changed)} found apples changed between box and fit ({sum(1 for k in changed if b[k]['estimate']['sphere_fit'])} to a fit): {label} {before:.2f} -> {after:.2f} mm, "
+          f"better in {sum(1 for x in d if x < 0)}, worse by more than 2 mm in {sum(1 for x in d if x > 2)}")
+rest = [k for k in same if a[k]["fate"] == "found" == b[k]["fate"] and k not in changed]
+print(f"  the other {len(rest)} found apples: centre {mean([b[k]['estimate']['centre_error_mm'] - a[k]['estimate']['centre_error_mm'] for k in rest]):+.3f} mm, "
+      f"diameter {mean([b[k]['estimate']['diameter_error_mm'] - a[k]['estimate']['diameter_error_mm'] for k in rest]):+.3f} mm on average")
