@@ -54,3 +54,16 @@ def fates(paths, seeds):
             if r["seed"] in seeds:
                 c.update(x["fate"] for x in r["apple_outcomes"])
     return dict(sorted(c.items()))
+
+def outcomes(paths, seeds=None):
+    """Per (scene seed, apple id): the apple's outcome in the runs, of the given scenes or all."""
+    out = {}
+    for path in paths:
+        for r in json.load(open(path))["results"]:
+            if seeds is None or r["seed"] in seeds:
+                for a in r["apple_outcomes"]:
+                    out[(r["seed"], a["id"])] = a
+    return out
+
+def mean(xs):
+    return sum(xs) / len(xs) if xs else float("nan")

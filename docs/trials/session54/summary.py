@@ -10,7 +10,7 @@ import glob, json, os, sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)
 sys.path.insert(0, TRIALS)
-from trialtable import fates, load, paired, row  # noqa: E402
+from trialtable import fates, load, mean, outcomes, paired, row  # noqa: E402
 
 RUNS = {
     "nbv": sorted(glob.glob(os.path.join(TRIALS, "session52", "nbv_s70*_scans10_golden.json"))) + sorted(glob.glob(os.path.join(HERE, "nbv_s80[0-9][0-9]_scans10.json"))),
@@ -25,17 +25,6 @@ for label, lo in (("7000–7029", 7000), ("8000–8029", 8000), ("both", None)):
     row(label, "NBV", pick["nbv"])
     row("", "random view", pick["random"])
     paired("", "NBV − random, paired", pick["nbv"], pick["random"])
-
-def outcomes(paths):
-    out = {}
-    for p in paths:
-        for r in json.load(open(p))["results"]:
-            for a in r["apple_outcomes"]:
-                out[(r["seed"], a["id"])] = a
-    return out
-
-def mean(xs):
-    return sum(xs) / len(xs) if xs else float("nan")
 
 print()
 for planner, paths in RUNS.items():

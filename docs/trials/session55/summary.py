@@ -10,7 +10,7 @@ import glob, json, os, sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)
 sys.path.insert(0, TRIALS)
-from trialtable import fates, load, paired, row  # noqa: E402
+from trialtable import fates, load, mean, outcomes, paired, row  # noqa: E402
 
 def runs(*patterns):
     # A run still going has written nothing yet (the JSON comes at the end): left out.
@@ -41,22 +41,10 @@ for p, name in (("nbv", "NBV"), ("random", "random view")):
 paired("NBV − random", "0.15", pick(mv15["nbv"]), pick(mv15["random"]))
 paired("NBV − random", "0.3", pick(default["nbv"]), pick(default["random"]))
 
-def outcomes(paths, seeds=None):
-    out = {}
-    for path in paths:
-        for r in json.load(open(path))["results"]:
-            if r["seed"] in (common if seeds is None else seeds):
-                for a in r["apple_outcomes"]:
-                    out[(r["seed"], a["id"])] = a
-    return out
-
-def mean(xs):
-    return sum(xs) / len(xs) if xs else float("nan")
-
 print()
 for label, setting in (("0.3", DEFAULT), ("0.15", MV15)):
     for p, paths in setting.items():
-        apples = outcomes(paths)
+        apples = outcomes(paths, common)
         found = [a for a in apples.values() if a["fate"] == "found"]
         fitted = [a for a in found if a["estimate"]["sphere_fit"]]
         boxed = [a for a in found if not a["estimate"]["sphere_fit"]]
