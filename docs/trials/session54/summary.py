@@ -5,7 +5,7 @@ rows, the apples' fates and how the found apples' errors split between those wit
 sphere fit and those without.
 
     python3 docs/trials/session54/summary.py"""
-import glob, json, os, sys
+import glob, os, sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)

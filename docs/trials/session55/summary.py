@@ -5,7 +5,7 @@
 fitted / box split of the found apples.
 
     python3 docs/trials/session55/summary.py"""
-import glob, json, os, sys
+import glob, os, sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)
