@@ -1466,6 +1466,7 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
     let m50 = ff3d::eval::evaluate(&results, 0.5);
     latencies.sort_by(f64::total_cmp);
     let latency = latencies[latencies.len() / 2];
+    let class_name = |c: usize| w.config.classes.get(c).cloned().unwrap_or_else(|| format!("class {c}"));
     let png = match png {
         Some(p) => p.to_path_buf(),
         None => {
@@ -1485,12 +1486,20 @@ fn eval_cmd(weights: &Path, data: &Path, png: Option<&Path>, all_params: &Params
         Some(png.display().to_string())
     };
     if json {
-        let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm, "best_f1": { "score_threshold": m.best_f1[0], "precision": m.best_f1[1], "recall": m.best_f1[2], "f1": m.best_f1[3] } });
+        let per_class = |m: &ff3d::eval::Metrics| m.per_class.iter().map(|c| serde_json::json!({ "class": class_name(c.class), "ap": c.ap, "ar": c.ar, "tp": c.true_positives, "gt": c.ground_truth, "detections": c.detections })).collect::<Vec<_>>();
+        let strip = |m: &ff3d::eval::Metrics| serde_json::json!({ "ap": m.ap, "ar": m.ar, "tp": m.true_positives, "gt": m.ground_truth, "centre_error_mm": m.centre_error_mm, "diameter_error_mm": m.diameter_error_mm, "centre_bias_mm": m.centre_bias_mm, "best_f1": { "score_threshold": m.best_f1[0], "precision": m.best_f1[1], "recall": m.best_f1[2], "f1": m.best_f1[3] }, "classes": per_class(m) });
         println!("{}", serde_json::json!({ "weights": weights.display().to_string(), "data": data.display().to_string(), "scans": scans.len(),
             "iou_0.25": strip(&m25), "iou_0.5": strip(&m50), "latency_ms_median": latency, "pr_png": chart }));
     } else {
-        println!("{} on {} ({} scans, {} apples)", weights.display(), data.display(), scans.len(), m25.ground_truth);
+        let fruits = if w.config.classes.len() == 1 { format!("{}s", w.config.classes[0]) } else { format!("fruits of {} classes", w.config.classes.len()) };
+        println!("{} on {} ({} scans, {} {fruits})", weights.display(), data.display(), scans.len(), m25.ground_truth);
         println!("  AP@0.25 {:.3}  AR@0.25 {:.3}   AP@0.5 {:.3}  AR@0.5 {:.3}", m25.ap, m25.ar, m50.ap, m50.ar);
+        // With several classes AP is their mean (a detection counts only on its own class).
+        if w.config.classes.len() > 1 {
+            for (c25, c50) in m25.per_class.iter().zip(&m50.per_class) {
+                println!("    {:<12} AP@0.25 {:.3}  AR@0.25 {:.3}   AP@0.5 {:.3}  ({} labelled, {} detections)", class_name(c25.class), c25.ap, c25.ar, c50.ap, c25.ground_truth, c25.detections);
+            }
+        }
         println!("  matched at IoU 0.25: centre error {:.1} mm, diameter error {:.1} mm", m25.centre_error_mm, m25.diameter_error_mm);
         let b = m25.centre_bias_mm;
         println!("  mean centre offset (detection - truth, frame of the scan) x {:+.1}  y {:+.1}  z {:+.1} mm", b[0], b[1], b[2]);

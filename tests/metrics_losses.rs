@@ -1,7 +1,7 @@
 //! Metrics and losses against hand-worked values; loss gradients against finite differences.
 
 use candle_core::{Device, Tensor, Var};
-use ff3d::eval::{average_precision, evaluate, ScanResult};
+use ff3d::eval::{average_precision, evaluate, ScanResult, Scored, Truth};
 use ff3d::geometry::boxes::{diou, iou, nms, Box3};
 use ff3d::infer::decode::{candidate, detect_shifted, fuse_passes, grid_shift_offsets, DetectParams, Detection};
 use ff3d::train::data::GtBox;
@@ -9,6 +9,14 @@ use ff3d::train::loss::{bce_with_logits, diou_loss, focal_loss, quality_target, 
 
 fn unit_box(x: f64) -> Box3 {
     Box3 { min: [x, 0.0, 0.0], max: [x + 1.0, 1.0, 1.0] }
+}
+
+/// A class-0 detection and truth box, as most tests take them.
+fn scored(bbox: Box3, score: f64, diameter: f64) -> Scored {
+    Scored { bbox, score, diameter, class: 0 }
+}
+fn truth_box(bbox: Box3, diameter: f64, ignore: bool) -> Truth {
+    Truth { bbox, diameter, ignore, class: 0 }
 }
 
 #[test]
@@ -25,8 +33,8 @@ fn iou_diou_nms_by_hand() {
 fn average_precision_and_recall_by_hand() {
     // Two fruits; detections in score order: hit, miss, hit.
     let r = ScanResult {
-        detections: vec![(unit_box(0.0), 0.9, 1.0), (unit_box(5.0), 0.8, 1.0), (unit_box(10.05), 0.7, 1.1)],
-        truth: vec![(unit_box(0.0), 1.0, false), (unit_box(10.0), 1.0, false)],
+        detections: vec![scored(unit_box(0.0), 0.9, 1.0), scored(unit_box(5.0), 0.8, 1.0), scored(unit_box(10.05), 0.7, 1.1)],
+        truth: vec![truth_box(unit_box(0.0), 1.0, false), truth_box(unit_box(10.0), 1.0, false)],
     };
     let m = evaluate(std::slice::from_ref(&r), 0.5);
     // Envelope: precision 1 up to recall 0.5, 2/3 up to recall 1.
@@ -36,8 +44,8 @@ fn average_precision_and_recall_by_hand() {
     assert!((m.diameter_error_mm - 50.0).abs() < 1e-9);
     // A duplicate of a matched fruit is a false positive; an ignored fruit is neither.
     let mut r2 = r.clone();
-    r2.detections.push((unit_box(0.0), 0.95, 1.0));
-    r2.truth[1].2 = true;
+    r2.detections.push(scored(unit_box(0.0), 0.95, 1.0));
+    r2.truth[1].ignore = true;
     let m2 = evaluate(&[r2], 0.5);
     assert_eq!((m2.ground_truth, m2.true_positives), (1, 1));
     // Scores 0.95 (hit), 0.9 (duplicate: FP), 0.8 (FP); the 0.7 one matches the ignored fruit.
@@ -53,18 +61,52 @@ fn a_duplicate_is_a_false_positive_even_beside_another_fruit_and_a_difficult_fru
     // duplicate of A (false positive), not a hit on B. Fruit C is difficult: both of its
     // detections are ignored, the second as much as the first.
     let r = ScanResult {
-        detections: vec![(unit_box(0.0), 0.9, 1.0), (unit_box(0.1), 0.8, 1.0), (unit_box(20.0), 0.7, 1.0), (unit_box(20.05), 0.6, 1.0)],
-        truth: vec![(unit_box(0.0), 1.0, false), (unit_box(0.6), 1.0, false), (unit_box(20.0), 1.0, true)],
+        detections: vec![scored(unit_box(0.0), 0.9, 1.0), scored(unit_box(0.1), 0.8, 1.0), scored(unit_box(20.0), 0.7, 1.0), scored(unit_box(20.05), 0.6, 1.0)],
+        truth: vec![truth_box(unit_box(0.0), 1.0, false), truth_box(unit_box(0.6), 1.0, false), truth_box(unit_box(20.0), 1.0, true)],
     };
     let m = evaluate(std::slice::from_ref(&r), 0.25);
     assert_eq!((m.ground_truth, m.true_positives), (2, 1));
     assert_eq!(m.curve, vec![(0.5, 1.0), (0.5, 0.5)]);
     assert!((m.ap - 0.5).abs() < 1e-12, "{}", m.ap);
     // An overlap exactly at the threshold does not match (VOC's `>`).
-    let at = ScanResult { detections: vec![(unit_box(0.6), 0.9, 1.0)], truth: vec![(unit_box(0.0), 1.0, false)] };
+    let at = ScanResult { detections: vec![scored(unit_box(0.6), 0.9, 1.0)], truth: vec![truth_box(unit_box(0.0), 1.0, false)] };
     let overlap = iou(&unit_box(0.6), &unit_box(0.0));
     assert_eq!(evaluate(std::slice::from_ref(&at), overlap).true_positives, 0);
     assert_eq!(evaluate(&[at], overlap - 1e-9).true_positives, 1);
+}
+
+#[test]
+fn a_detection_counts_only_on_a_fruit_of_its_own_class_and_ap_is_the_mean_over_the_classes() {
+    let (apple, pear, plum) = (0, 1, 2);
+    let d = |x: f64, score: f64, class: usize| Scored { bbox: unit_box(x), score, diameter: 1.0, class };
+    let t = |x: f64, class: usize| Truth { bbox: unit_box(x), diameter: 1.0, ignore: false, class };
+    // A pear detection on an apple is no hit: the apple stays a miss, the detection a false
+    // positive (a class-blind evaluation would count a true positive).
+    let wrong = ScanResult { detections: vec![d(0.0, 0.9, pear)], truth: vec![t(0.0, apple)] };
+    let m = evaluate(std::slice::from_ref(&wrong), 0.5);
+    assert_eq!((m.true_positives, m.ground_truth, m.ap), (0, 1, 0.0), "{m:?}");
+    assert_eq!(m.per_class.iter().map(|c| (c.class, c.true_positives, c.ground_truth, c.detections)).collect::<Vec<_>>(), vec![(apple, 0, 1, 0), (pear, 0, 0, 1)]);
+    assert!(m.per_class[1].ap.is_nan(), "a class with no truth has no AP");
+    // Apple: one hit (AP 1). Pear: a false positive on the apple at 0.8, then a hit at 0.7
+    // (precision 1/2 at recall 1: AP 0.5). Plum: detected, never labelled, out of the mean.
+    let two = ScanResult { detections: vec![d(0.0, 0.9, apple), d(0.0, 0.8, pear), d(10.0, 0.7, pear), d(20.0, 0.95, plum)], truth: vec![t(0.0, apple), t(10.0, pear)] };
+    let m = evaluate(std::slice::from_ref(&two), 0.5);
+    assert_eq!(m.per_class.iter().map(|c| c.ap).take(2).collect::<Vec<_>>(), vec![1.0, 0.5]);
+    assert!((m.ap - 0.75).abs() < 1e-12, "{}", m.ap);
+    assert_eq!((m.true_positives, m.ground_truth, m.ar), (2, 2, 1.0));
+    // Pooled over the classes, in score order: plum FP, apple hit, pear FP, pear hit.
+    assert_eq!(m.curve, vec![(0.0, 0.0), (0.5, 0.5), (0.5, 1.0 / 3.0), (1.0, 0.5)]);
+    // Each class's figures are those of its detections and fruits evaluated alone.
+    for class in [apple, pear] {
+        let alone = ScanResult {
+            detections: two.detections.iter().filter(|x| x.class == class).map(|x| Scored { class: 0, ..x.clone() }).collect(),
+            truth: two.truth.iter().filter(|x| x.class == class).map(|x| Truth { class: 0, ..x.clone() }).collect(),
+        };
+        let a = evaluate(&[alone], 0.5);
+        let c = &m.per_class[class];
+        assert_eq!((a.ap, a.ar, a.true_positives, a.ground_truth), (c.ap, c.ar, c.true_positives, c.ground_truth), "class {class}");
+        assert_eq!(a.per_class.len(), 1);
+    }
 }
 
 #[test]

@@ -10,7 +10,7 @@ use super::assign::{assign, AssignParams};
 use super::data::{augment, Augment, Scan};
 use super::loss::{scan_loss, LossTerms, QualityTarget};
 use super::optim::{state_path, AdamW, AdamWState};
-use crate::eval::{evaluate, ScanResult};
+use crate::eval::{evaluate, ScanResult, Scored, Truth};
 use crate::geometry::boxes::Box3;
 use crate::infer::cpu::{BnStats, CpuModel};
 use crate::infer::decode::location;
@@ -153,11 +153,11 @@ pub fn evaluate_model(model: &CpuModel, scans: &[Scan], params: &DetectParams) -
         .map(|s| {
             let dets = model.detect(&s.xyz, &s.rgb, params)?;
             Ok(ScanResult {
-                detections: dets.iter().map(|d| (d.bbox(), d.score, d.diameter)).collect(),
+                detections: dets.iter().map(|d| Scored { bbox: d.bbox(), score: d.score, diameter: d.diameter, class: d.class }).collect(),
                 truth: s
                     .boxes
                     .iter()
-                    .map(|b| (Box3::from_center_size(b.center, b.size), (b.size[0] + b.size[1] + b.size[2]) / 3.0, b.num_points < MIN_EVAL_POINTS))
+                    .map(|b| Truth { bbox: Box3::from_center_size(b.center, b.size), diameter: (b.size[0] + b.size[1] + b.size[2]) / 3.0, ignore: b.num_points < MIN_EVAL_POINTS, class: b.class })
                     .collect(),
             })
         })
