@@ -160,6 +160,11 @@ enum Command {
         /// can then find fruit from their shape where a leaf hides them from the camera.
         #[arg(long)]
         hidden_points: bool,
+        /// The classes the model detects, comma-separated, as the labels' `class` names them
+        /// (default: the config's, `apple`). With --init-from a new list trains a new
+        /// classification layer; the rest is copied.
+        #[arg(long, value_delimiter = ',')]
+        classes: Option<Vec<String>>,
         /// Start from this trained file (same config but for the decoder options above) instead of random
         /// weights: every tensor found there with the same shape is copied (new decoder blocks
         /// start as the identity); its commands and history are kept in the new file. Epochs
@@ -513,7 +518,7 @@ fn run() -> Result<()> {
         Command::Sim { seed, views, out, scene, png, json } => sim_cmd(seed, views, &out, scene.as_deref(), png.as_deref(), &params, json),
         Command::Dataset { seeds, views, apple_views, out, scene } => dataset_cmd(&seeds, views, apple_views, &out, scene.as_deref(), &params),
         Command::ColorizeEval { seed, views, scene, json } => colorize_eval(seed, views, scene.as_deref(), &params, json),
-        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, decoder_from, generate_keep, assign_every_level, hidden_points, init_from, centerness_target, json } => {
+        Command::Train { config, data, val, out, epochs, lr, batch, seed, no_occlusion, resume, decoder_blocks, decoder_from, generate_keep, assign_every_level, hidden_points, classes, init_from, centerness_target, json } => {
             // Training runs the scans of a batch on parallel threads (the CPU executor's sparse
             // ops are single-threaded). candle's own pool for element-wise ops takes one global
             // lock per op, so two scans calling it at once wait on each other: give training a
@@ -527,7 +532,7 @@ fn run() -> Result<()> {
                 (false, Some(p)) => TrainStart::InitFrom(p),
                 (false, None) => TrainStart::Fresh,
             };
-            train_cmd(&config, ConfigOverrides { decoder_blocks, decoder_from, generate_keep, hidden_points }, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, centerness_target, assign_every_level, start, json)
+            train_cmd(&config, ConfigOverrides { decoder_blocks, decoder_from, generate_keep, hidden_points, classes }, &data, val.as_deref(), &out, epochs, lr, batch, seed, no_occlusion, centerness_target, assign_every_level, start, json)
         }
         Command::Eval { weights, data, png, json } => eval_cmd(&weights, &data, png.as_deref(), &params, json),
         Command::Weights { weights, png, json } => weights_cmd(&weights, png.as_deref(), json),
@@ -1212,6 +1217,7 @@ struct ConfigOverrides {
     decoder_from: Option<usize>,
     generate_keep: Option<usize>,
     hidden_points: bool,
+    classes: Option<Vec<String>>,
 }
 
 impl ConfigOverrides {
@@ -1220,6 +1226,7 @@ impl ConfigOverrides {
         config.decoder_from = self.decoder_from.unwrap_or(base.decoder_from);
         config.generate_keep = self.generate_keep.unwrap_or(base.generate_keep);
         config.hidden_points_rgb = if self.hidden_points { Some(ff3d::model::config::HIDDEN_POINT_RGB) } else { base.hidden_points_rgb };
+        config.classes = self.classes.clone().unwrap_or_else(|| base.classes.clone());
     }
 }
 
@@ -1289,9 +1296,12 @@ fn train_cmd(config: &str, overrides: ConfigOverrides, data: &Path, val: Option<
         if !overrides.hidden_points {
             model_config.hidden_points_rgb = w.config.hidden_points_rgb;
         }
-        let grown = ModelConfig { decoder_blocks: model_config.decoder_blocks, decoder_from: model_config.decoder_from, generate_keep: model_config.generate_keep, hidden_points_rgb: model_config.hidden_points_rgb, ..w.config.clone() };
+        if overrides.classes.is_none() {
+            model_config.classes = w.config.classes.clone();
+        }
+        let grown = ModelConfig { decoder_blocks: model_config.decoder_blocks, decoder_from: model_config.decoder_from, generate_keep: model_config.generate_keep, hidden_points_rgb: model_config.hidden_points_rgb, classes: model_config.classes.clone(), ..w.config.clone() };
         if grown != model_config || model_config.decoder_from > w.config.decoder_from {
-            bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks, generate_keep, the hidden points and a finer decoder_from may differ)", path.display(), w.config.name);
+            bail!("--init-from {}: a '{}' model with other settings than '{config}' (only decoder_blocks, generate_keep, the hidden points, the classes and a finer decoder_from may differ)", path.display(), w.config.name);
         }
         let fresh = CpuModel::new(&model_config, seed).map_err(anyhow::Error::msg)?.to_weights(Default::default())?;
         let (init, copied, new) = ff3d::model::weights::init_from(fresh, &w);

@@ -357,3 +357,57 @@ fn your_own_labels_are_read_as_the_readme_says_and_resume_keeps_its_recipe() {
     std::fs::write(dir.join("index.json"), index.to_string()).unwrap();
     assert!(list_scans(&dir).unwrap_err().contains("listed twice"));
 }
+
+#[test]
+fn a_model_of_two_classes_trains_from_labels_that_name_them_and_is_scored_class_by_class() {
+    use ff3d::train::data::list_scans;
+    let dir = common::scratch_dir("cli-two-classes");
+    let d = dir.to_str().unwrap();
+    let out = ff3d().args(["dataset", "--seeds", "6..7", "--views", "1", "--out", d]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Every second fruit relabelled a pear, as a user's own labels would name it.
+    let (mut apples, mut pears) = (0u64, 0u64);
+    for name in list_scans(&dir).unwrap() {
+        let path = dir.join("scans").join(format!("{name}.json"));
+        let mut label: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        for (i, b) in label["boxes"].as_array_mut().unwrap().iter_mut().enumerate() {
+            let seen = u64::from(b["num_points"].as_u64().unwrap() >= 10);
+            if i % 2 == 1 {
+                b["class"] = "pear".into();
+                pears += seen;
+            } else {
+                apples += seen;
+            }
+        }
+        std::fs::write(&path, label.to_string()).unwrap();
+    }
+    assert!(apples > 0 && pears > 0);
+    let w = dir.join("w.safetensors");
+    let ws = w.to_str().unwrap();
+    // The default model knows apples only: the label's class is named.
+    let out = ff3d().args(["train", "--data", d, "--out", ws, "--epochs", "1", "--batch", "1"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("unknown class 'pear'"), "{err}");
+    let out = ff3d().args(["train", "--data", d, "--out", ws, "--epochs", "1", "--batch", "1", "--classes", "apple,apple"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("named twice"), "{err}");
+    let out = ff3d().args(["train", "--data", d, "--out", ws, "--epochs", "1", "--batch", "1", "--classes", "apple,pear"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let weights = ff3d::model::weights::Weights::load(&w).unwrap();
+    assert_eq!(weights.config.classes, ["apple", "pear"]);
+    // A resume keeps the checkpoint's classes; another list is refused.
+    let out = ff3d().args(["train", "--data", d, "--out", ws, "--epochs", "2", "--batch", "1", "--classes", "pear,apple", "--resume"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("not the 'compact' model asked for"), "{err}");
+    // Scored class by class: each class's fruits are its own, and they add up to the whole.
+    let eval = run_json(&["eval", "--weights", ws, "--data", d, "--png", dir.join("pr.png").to_str().unwrap(), "--json"]);
+    for iou in ["iou_0.25", "iou_0.5"] {
+        let classes = eval[iou]["classes"].as_array().unwrap();
+        let named: Vec<(&str, u64)> = classes.iter().map(|c| (c["class"].as_str().unwrap(), c["gt"].as_u64().unwrap())).collect();
+        assert_eq!(named, [("apple", apples), ("pear", pears)], "{eval}");
+        let tp: u64 = classes.iter().map(|c| c["tp"].as_u64().unwrap()).sum();
+        assert_eq!((eval[iou]["gt"].as_u64(), eval[iou]["tp"].as_u64()), (Some(apples + pears), Some(tp)), "{eval}");
+        let mean = classes.iter().map(|c| c["ap"].as_f64().unwrap()).sum::<f64>() / 2.0;
+        assert!((eval[iou]["ap"].as_f64().unwrap() - mean).abs() < 1e-12, "{eval}");
+    }
+}

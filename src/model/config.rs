@@ -161,6 +161,11 @@ impl ModelConfig {
         if !(self.voxel_size > 0.0 && self.voxel_size <= 1.0) || self.classes.is_empty() {
             return Err(format!("voxel_size {} must lie in (0, 1] m and classes be non-empty", self.voxel_size));
         }
+        // Labels name their class; two classes of one name, or one without a name, could not
+        // be told apart there.
+        if let Some(c) = self.classes.iter().enumerate().find(|(i, c)| c.trim().is_empty() || self.classes[..*i].contains(c)) {
+            return Err(format!("classes {:?}: class {} is empty or named twice", self.classes, c.0));
+        }
         if let Some(c) = self.hidden_points_rgb {
             if !c.iter().all(|v| (0.0..=1.0).contains(v)) {
                 return Err(format!("hidden_points_rgb {c:?} must lie in 0..1"));
