@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Session 55: `refine.min_visible` 0.15 against the default 0.3 on Table 2's ten-scan rows
 (new scan pattern, threshold 5), NBV and the random view, on the scenes run with both
-(7000-7029 and 8000-8029 when complete); the paired differences; the apples' fates and the
+(7000-7029 and 8000-8029; session 56 ran 7020-7029 at 0.15); the paired differences; the apples' fates and the
 fitted / box split of the found apples.
 
     python3 docs/trials/session55/summary.py"""
@@ -21,8 +21,9 @@ DEFAULT = {
     "random": runs("session53/random_s70*_scans10.json", "session54/random_s80[0-9][0-9]_scans10.json"),
 }
 MV15 = {
-    "nbv": runs("session54/nbv_s*_scans10_min_visible15.json", "session55/nbv_s*_scans10_min_visible15.json"),
-    "random": runs("session55/random_s*_scans10_min_visible15.json"),
+    "nbv": runs("session54/nbv_s*_scans10_min_visible15.json", "session55/nbv_s*_scans10_min_visible15.json",
+                "session56/nbv_s*_scans10_min_visible15.json"),
+    "random": runs("session55/random_s*_scans10_min_visible15.json", "session56/random_s*_scans10_min_visible15.json"),
 }
 default = {p: load(paths) for p, paths in DEFAULT.items()}
 mv15 = {p: load(paths) for p, paths in MV15.items()}
