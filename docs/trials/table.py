@@ -56,7 +56,10 @@ and ran NBV and the random view with ten scans at 0.15 (`-p refine.min_visible:=
 build of 3b3f73d, the code of the new default) on 7000-7019 and 8000-8029
 (`docs/trials/session55/run.sh`; NBV on 8000-8019 is session 54's run of it): the first block,
 paired with the block after it, the same simulator at 0.3, whose one-scan rows are the paper's
-protocol at 0.3. Every row after those is the rosette before (near 8/5).
+protocol at 0.3. Session 56 (the same kind of VM, the build of 783a4ff; product code as
+2956c8f) ran the ten-scan rows' last scenes at 0.15, NBV and random on 7020-7029, so they are
+60 scenes, and the one-scan rows (the paper's protocol) at every default, 7000-7029
+(`docs/trials/session56/run.sh`). Every row after those is the rosette before (near 8/5).
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -66,7 +69,7 @@ from trialtable import files, load, paired, row  # noqa: E402
 
 TRIALS = os.path.dirname(os.path.abspath(__file__))
 S33, S34, S35, S36, S37, S38, S39, S40, S41, S42, S43 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 44))
-S52, S53, S54, S55 = (os.path.join(TRIALS, f"session{n}") for n in (52, 53, 54, 55))
+S52, S53, S54, S55, S56 = (os.path.join(TRIALS, f"session{n}") for n in (52, 53, 54, 55, 56))
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 
 ten = {
@@ -112,12 +115,16 @@ phi = {
 for planner in ("random", "sweep"):
     phi[planner + "1"] = load([os.path.join(S53, "random_sweep_s7000_scans1.json")], planner)
 # `refine.min_visible` 0.15 (the default since session 55): NBV on 8000-8019 from session 54,
-# the rest from session 55.
+# 7020-7029 from session 56, the rest from session 55; the one-scan rows session 56's.
 MV15_SEEDS = (7000, 7005, 7010, 7015, 8000, 8005, 8010, 8015, 8020, 8025)
 mv15 = {
-    "nbv": load(files(S54, "nbv_s{seed}_scans10_min_visible15.json", (8000, 8010, 8015)) + files(S55, "nbv_s{seed}_scans10_min_visible15.json", (7000, 7005, 7010, 7015, 8020, 8025))),
-    "random": load(files(S55, "random_s{seed}_scans10_min_visible15.json", MV15_SEEDS)),
+    "nbv": load(files(S54, "nbv_s{seed}_scans10_min_visible15.json", (8000, 8010, 8015)) + files(S55, "nbv_s{seed}_scans10_min_visible15.json", (7000, 7005, 7010, 7015, 8020, 8025))
+                + files(S56, "nbv_s{seed}_scans10_min_visible15.json", (7020, 7025))),
+    "random": load(files(S55, "random_s{seed}_scans10_min_visible15.json", MV15_SEEDS) + files(S56, "random_s{seed}_scans10_min_visible15.json", (7020, 7025))),
+    "nbv1": load([os.path.join(S56, "nbv_s7000_scans1.json")]),
 }
+for planner in ("random", "sweep"):
+    mv15[planner + "1"] = load([os.path.join(S56, "random_sweep_s7000_scans1.json")], planner)
 
 HEAD = ("| scans a pose, `map.min_observations` | planner | scenes | centre error | diameter error | apples found | false positives per trial |\n"
         "| --- | --- | --- | --- | --- | --- | --- |")
@@ -135,13 +142,17 @@ row("", "random view (the planner's limits)", mv15["random"])
 paired("", "NBV − random, paired", mv15["nbv"], mv15["random"])
 paired("", "NBV, against `refine.min_visible` 0.3, paired", mv15["nbv"], phi["nbv"])
 paired("", "random view, against 0.3, paired", mv15["random"], phi["random"])
+one_scan_block("1, 1 (the paper's protocol, every default)", "**NBV**", mv15["nbv1"], mv15["random1"], mv15["sweep1"])
+paired("", "NBV, against 0.3, paired", mv15["nbv1"], phi["nbv1"])
+paired("", "random view, against 0.3, paired", mv15["random1"], phi["random1"])
+paired("", "fixed sweep, against 0.3, paired", mv15["sweep1"], phi["sweep1"])
 print("| **`refine.min_visible` 0.3 (the default through session 54)** | | | | | | |")
 row("10, 5", "**NBV**", phi["nbv"])
 row("", "random view (the planner's limits)", phi["random"])
 paired("", "NBV − random, paired", phi["nbv"], phi["random"])
 paired("", "NBV, against the rosette before (near 8/5), paired", phi["nbv"], ten["nbv"])
 paired("", "random view, against the rosette before, paired", phi["random"], ten["random_limits"])
-one_scan_block("1, 1 (the paper's protocol, every default of session 54)", "**NBV**", phi["nbv1"], phi["random1"], phi["sweep1"])
+one_scan_block("1, 1 (the paper's protocol, every default of session 54)", "NBV", phi["nbv1"], phi["random1"], phi["sweep1"])
 paired("", "NBV, against the rosette before, paired", phi["nbv1"], one["nbv"])
 print("| **the rosette before session 53 (prism rates near 8/5)** | | | | | | |")
 row("10, 5", "**NBV**", ten["nbv"])
