@@ -1181,13 +1181,20 @@ fn resumed_optimizer_state(checkpoint: &Path, w: &ff3d::model::weights::Weights)
     use ff3d::train::optim::{pending_path, state_path, AdamWState};
     let path = state_path(checkpoint);
     let fingerprint = w.fingerprint();
+    let taken = |state: AdamWState, from: &Path| {
+        eprintln!("--resume: AdamW's moments and step count ({}) from {}", state.step, from.display());
+        Some(state)
+    };
+    let main = match AdamWState::load(&path) {
+        Ok(state) if state.weights_crc32 == fingerprint => return taken(state, &path),
+        other => other,
+    };
     // A run stopped after a checkpoint was renamed and before its state was leaves the state
-    // pending.
-    let main = AdamWState::load(&path);
-    for (candidate, state) in [(&path, main.as_ref().ok().cloned()), (&pending_path(&path), AdamWState::load(&pending_path(&path)).ok())] {
-        if let Some(state) = state.filter(|s| s.weights_crc32 == fingerprint) {
-            eprintln!("--resume: AdamW's moments and step count ({}) from {}", state.step, candidate.display());
-            return Some(state);
+    // pending: read only when the main file is not the checkpoint's.
+    let pending = pending_path(&path);
+    if let Ok(state) = AdamWState::load(&pending) {
+        if state.weights_crc32 == fingerprint {
+            return taken(state, &pending);
         }
     }
     let why = match main {
