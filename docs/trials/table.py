@@ -58,8 +58,8 @@ build of 3b3f73d, the code of the new default) on 7000-7019 and 8000-8029
 paired with the block after it, the same simulator at 0.3, whose one-scan rows are the paper's
 protocol at 0.3. Session 56 (the same kind of VM, the build of 783a4ff; product code as
 2956c8f) ran the ten-scan rows' last scenes at 0.15, NBV and random on 7020-7029, so they are
-60 scenes, and the one-scan rows (the paper's protocol) at every default, 7000-7029
-(`docs/trials/session56/run.sh`). Every row after those is the rosette before (near 8/5).
+60 scenes, the one-scan rows (the paper's protocol) at every default, 7000-7029, and NBV and
+random on fresh scenes from 9000 (`docs/trials/session56/run.sh`, as far as the session got). Every row after those is the rosette before (near 8/5).
 
 The second table holds the older builds' rows the README's bullets still cite."""
 import os, sys
@@ -125,6 +125,10 @@ mv15 = {
 }
 for planner in ("random", "sweep"):
     mv15[planner + "1"] = load([os.path.join(S56, "random_sweep_s7000_scans1.json")], planner)
+# Fresh scenes (never run on the new scan pattern; 0.15 was chosen on 8000-8019), session 56.
+FRESH = (9000, 9005)
+for planner in ("nbv", "random"):
+    mv15[planner + "_fresh"] = load(files(S56, planner + "_s{seed}_scans10_min_visible15.json", FRESH))
 
 HEAD = ("| scans a pose, `map.min_observations` | planner | scenes | centre error | diameter error | apples found | false positives per trial |\n"
         "| --- | --- | --- | --- | --- | --- | --- |")
@@ -142,6 +146,9 @@ row("", "random view (the planner's limits)", mv15["random"])
 paired("", "NBV − random, paired", mv15["nbv"], mv15["random"])
 paired("", "NBV, against `refine.min_visible` 0.3, paired", mv15["nbv"], phi["nbv"])
 paired("", "random view, against 0.3, paired", mv15["random"], phi["random"])
+row("10, 5, fresh scenes (9000–)", "NBV", mv15["nbv_fresh"])
+row("", "random view (the planner's limits)", mv15["random_fresh"])
+paired("", "NBV − random, paired", mv15["nbv_fresh"], mv15["random_fresh"])
 one_scan_block("1, 1 (the paper's protocol, every default)", "**NBV**", mv15["nbv1"], mv15["random1"], mv15["sweep1"])
 paired("", "NBV, against 0.3, paired", mv15["nbv1"], phi["nbv1"])
 paired("", "random view, against 0.3, paired", mv15["random1"], phi["random1"])
