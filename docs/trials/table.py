@@ -126,7 +126,7 @@ mv15 = {
 for planner in ("random", "sweep"):
     mv15[planner + "1"] = load([os.path.join(S56, "random_sweep_s7000_scans1.json")], planner)
 # Fresh scenes (never run on the new scan pattern; 0.15 was chosen on 8000-8019), session 56.
-FRESH = (9000, 9005)
+FRESH = (9000, 9005, 9010, 9015)
 for planner in ("nbv", "random"):
     mv15[planner + "_fresh"] = load(files(S56, planner + "_s{seed}_scans10_min_visible15.json", FRESH))
 
