@@ -1,6 +1,6 @@
 """What the sessions' table.py scripts share: loading trial JSONs by scene and printing the
 README's table rows (mean ± standard error over the scenes, and paired differences)."""
-import collections, json, math, os
+import collections, glob, json, math, os
 
 FIGURES = ("centre_error_mm", "diameter_error_mm", "found_fraction", "false_positives")
 
@@ -67,3 +67,9 @@ def outcomes(paths, seeds=None):
 
 def mean(xs):
     return sum(xs) / len(xs) if xs else float("nan")
+
+def finished_runs(*patterns):
+    """The trial JSONs under docs/trials matching the patterns, sorted. A run still going has
+    written nothing yet (the JSON comes at the end): left out."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    return sorted(p for pattern in patterns for p in glob.glob(os.path.join(here, pattern)) if os.path.getsize(p) > 0)

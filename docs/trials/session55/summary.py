@@ -5,16 +5,12 @@
 fitted / box split of the found apples.
 
     python3 docs/trials/session55/summary.py"""
-import glob, os, sys
+import os, sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)
 sys.path.insert(0, TRIALS)
-from trialtable import fates, load, mean, outcomes, paired, row  # noqa: E402
-
-def runs(*patterns):
-    # A run still going has written nothing yet (the JSON comes at the end): left out.
-    return sorted(p for pattern in patterns for p in glob.glob(os.path.join(TRIALS, pattern)) if os.path.getsize(p) > 0)
+from trialtable import finished_runs as runs, fates, load, mean, outcomes, paired, row  # noqa: E402
 
 DEFAULT = {
     "nbv": runs("session52/nbv_s70*_scans10_golden.json", "session54/nbv_s80[0-9][0-9]_scans10.json"),

@@ -5,16 +5,12 @@ view, alone and pooled with the 60 scenes of 7000-7029 and 8000-8029; the apples
 Scenes whose chunk has not finished for both planners are left out.
 
     python3 docs/trials/session56/summary.py"""
-import glob, os, sys
+import os, sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TRIALS = os.path.dirname(HERE)
 sys.path.insert(0, TRIALS)
-from trialtable import fates, load, outcomes, paired, row  # noqa: E402
-
-def runs(*patterns):
-    # A run still going has written nothing yet (the JSON comes at the end): left out.
-    return sorted(p for pattern in patterns for p in glob.glob(os.path.join(TRIALS, pattern)) if os.path.getsize(p) > 0)
+from trialtable import finished_runs as runs, fates, load, outcomes, paired, row  # noqa: E402
 
 NBV = runs("session54/nbv_s*_scans10_min_visible15.json", "session55/nbv_s*_scans10_min_visible15.json", "session56/nbv_s*_scans10_min_visible15.json")
 RANDOM = runs("session55/random_s*_scans10_min_visible15.json", "session56/random_s*_scans10_min_visible15.json")
