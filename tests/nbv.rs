@@ -249,6 +249,7 @@ fn the_planner_finds_the_narrow_feasible_cap_when_the_targets_are_near_the_end_o
     // The case at hand: neither the current camera nor any of the usual starts is feasible.
     let p0 = camera.translation.vector;
     assert!(cons.violation(&p0).is_some());
+    assert!(cons.violation(&Vector3::new(f64::NAN, 0.0, 0.5)).unwrap().contains("not finite"), "a NaN position breaks every constraint");
     let sparse = ff3d::nbv::planner::sphere_directions(params.starts as usize * 4);
     assert!(sparse.iter().all(|d| cons.violation(&(centroid + d * params.view_distance_m)).is_some()));
     let r = plan(&field, &fruits, &camera, &joints, &robot, &params);
@@ -534,6 +535,37 @@ fn a_fruit_is_reported_once_min_observations_scans_detected_it() {
     map.update(&[det([1.002, 0.0, 0.3], 0.07, 0.8)], 1);
     let confirmed: Vec<u32> = map.confirmed().map(|f| f.id).collect();
     assert_eq!((map.len(), confirmed), (2, vec![1]), "the fruit seen twice is reported, the other stays a candidate");
+}
+
+#[test]
+fn a_reported_fruit_keeps_its_id_when_it_merges_into_an_older_candidate() {
+    let mut map = FruitMap::new(MapParams { min_observations: 2, ..MapParams::default() });
+    // A small box first (a candidate, id 1), then the apple's full box twice: too little
+    // overlap to match the small one (IoU 0.08), so a second entry, id 2, reported.
+    map.update(&[det([1.005, 0.0, 0.3], 0.03, 0.5)], 0);
+    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], 1);
+    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], 2);
+    assert_eq!(map.confirmed().map(|f| f.id).collect::<Vec<_>>(), [2]);
+    // The two entries are one fruit: merged, it is still fruit 2 (the id the node published),
+    // with the three scans' observations.
+    assert_eq!(map.merge_overlapping(), [(2, 1)]);
+    assert_eq!((map.len(), map.fruits[0].id, map.fruits[0].observations), (1, 2, 3));
+    // Two candidates, or two reported fruits, keep the older id, as before.
+    let mut map = FruitMap::new(MapParams { min_observations: 1, ..MapParams::default() });
+    map.update(&[det([1.005, 0.0, 0.3], 0.03, 0.5)], 0);
+    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.8)], 1);
+    assert_eq!(map.merge_overlapping(), [(1, 2)]);
+}
+
+#[test]
+fn detections_scored_zero_fuse_to_a_finite_estimate() {
+    // The detector keeps scores above its threshold, but the map takes any finite one.
+    let mut map = FruitMap::new(MapParams { merge: MergeMode::Fusion, min_observations: 1, ..MapParams::default() });
+    map.update(&[det([1.0, 0.0, 0.3], 0.07, 0.0)], 0);
+    map.update(&[det([1.01, 0.0, 0.3], 0.07, 0.0)], 1);
+    let f = &map.fruits[0];
+    assert!(map.len() == 1 && f.center.iter().chain(&f.detected_center).all(|v| v.is_finite()), "{f:?}");
+    assert!((f.detected_center[0] - 1.005).abs() < 1e-12, "equal weights: the midpoint, {:?}", f.detected_center);
 }
 
 #[test]

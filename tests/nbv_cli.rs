@@ -89,13 +89,26 @@ fn nbv_counts_the_targets_outside_the_image_when_given_the_intrinsics() {
     // No fruit at all: nothing to observe (not "no start was reachable").
     let (ok, out, err) = nbv(r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#);
     assert!(ok, "{err}");
-    assert_eq!(serde_json::from_str::<serde_json::Value>(&out).unwrap()["status"], "NothingToObserve", "{out}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["status"], "NothingToObserve", "{out}");
+    assert_eq!(v["best_view"]["reachable"], true, "the IK's own joints hold the camera: {out}");
+    // A hand-rounded quaternion tf2 takes (|q|² − 1 below 0.01) is taken and normalised.
+    let (ok, out, err) = nbv(r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}, "joints": [0, -1.9, 1.9, -1.57, -1.57, 0]}"#.replace("[-0.5, 0.5, -0.5, 0.5]", "[-0.502, 0.502, -0.502, 0.502]").as_str());
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let q: Vec<f64> = v["best_view"]["orientation"].as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect();
+    assert!((q.iter().map(|c| c * c).sum::<f64>() - 1.0).abs() < 1e-12, "normalised: {out}");
+    // Nothing to observe, with joints that do not hold that camera: not reachable either.
+    assert_eq!(v["status"], "NothingToObserve", "{out}");
+    assert_eq!(v["best_view"]["reachable"], false, "joints given that do not hold the camera: {out}");
 }
 
 #[test]
 fn nbv_rejects_bad_scenes_naming_the_field() {
     let cases = [
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [0, 0, 0, 2]}}"#, "camera.orientation"),
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [0, 0, 0, 1.006]}}"#, "camera.orientation"),
+        (r#"{"fruits": [{"center": [1, 0, 0.4], "radius": 0.04, "seen_occlusion": -5}], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "fruits[0].seen_occlusion"),
         (r#"{"gaussians": [{"mean": [1, 0, 0], "cov": [[1, 0, 0], [0, -1, 0], [0, 0, 1]]}], "fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "gaussians[0]"),
         (r#"{"gaussians": [{"mean": [1, 0, 0]}], "fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "gaussians[0]"),
         (r#"{"fruits": [{"center": [1, 0, 0], "radius": -1}], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5]}}"#, "fruits[0]"),

@@ -392,6 +392,21 @@ fn new_parameters_apply_from_the_next_scan_and_keep_the_map() {
     assert!(perception.world.map.fruits.iter().any(|f| f.sphere_fit), "no fruit fitted with refine.enabled");
     perception.set_params(&params).unwrap();
     assert!(perception.world.map.fruits.iter().all(|f| !f.sphere_fit && f.center == f.detected_center && f.diameter == f.detected_diameter));
+
+    // A crop box set while running takes out of the map what it would have kept out of it:
+    // the fruits mapped before outside it go, the planner's with them; the rest stay.
+    let centres: Vec<(u32, [f64; 3])> = perception.world.map.fruits.iter().map(|f| (f.id, f.center)).collect();
+    let (lo, hi) = centres.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, c)| (lo.min(c[1]), hi.max(c[1])));
+    let cut = (lo + hi) / 2.0;
+    let mut cropped = params.clone();
+    cropped.apply_overrides(&[format!("map.crop_box_m:=[-10, -10, -10, 10, {cut}, 10]").as_str()]).unwrap();
+    let applied = perception.set_params(&cropped).unwrap();
+    let outside: Vec<u32> = centres.iter().filter(|(_, c)| c[1] > cut).map(|(id, _)| *id).collect();
+    assert!(!outside.is_empty() && outside.len() < centres.len(), "{centres:?}");
+    assert_eq!(applied.fruits_outside_crop_box, outside);
+    assert_eq!(perception.world.map.len(), centres.len() - outside.len());
+    assert!(perception.world.planner_fruits().iter().all(|f| !outside.contains(&f.id)));
+    assert!(perception.set_params(&cropped).unwrap().fruits_outside_crop_box.is_empty(), "the same box again removes nothing");
 }
 
 /// The demo bag with its images as image_transport's compressed plugin sends PNG (lossless),
@@ -541,4 +556,27 @@ fn relative_topic_names_are_read_under_the_namespace_as_the_node_subscribes_them
     assert_eq!(colorized["missing_inputs"], unset["missing_inputs"]);
     let o = Command::new(env!("CARGO_BIN_EXE_ff3d")).current_dir(env!("CARGO_MANIFEST_DIR")).args(["bench", "node", clean.to_str().unwrap(), "--passes", "1"]).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(missing[0]), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// The node's `/diagnostics` status judges each period: WARN, naming what grew, for a period
+/// in which something was rejected or failed; OK again once a period passes clean (one scan
+/// skipped at start-up, before CameraInfo, must not leave the node WARN for good).
+#[test]
+fn the_nodes_diagnostics_warn_for_the_period_that_had_a_problem_only() {
+    use ff3d::node::ros::WarnCounts;
+    let start = WarnCounts::default();
+    let (level, message) = start.status_since(&start);
+    assert_eq!((level, message.as_str()), (DiagnosticStatus::OK, "running"));
+    let skipped = WarnCounts { malformed: 1, ..start };
+    let (level, message) = skipped.status_since(&start);
+    assert_eq!(level, DiagnosticStatus::WARN);
+    assert!(message.contains("1 input message(s) rejected") && !message.contains("failed"), "{message}");
+    assert_eq!(skipped.status_since(&skipped).0, DiagnosticStatus::OK, "a clean period after it");
+    let worse = WarnCounts { malformed: 4, scans_failed: 2, points_outside_detector_grid: 7, ..skipped };
+    let (level, message) = worse.status_since(&skipped);
+    assert_eq!(level, DiagnosticStatus::WARN);
+    assert!(message.contains("3 input message(s) rejected") && message.contains("2 scan(s) failed") && message.contains("7 point(s) beyond"), "{message}");
+    for one in [WarnCounts { parameter_requests_failed: 1, ..start }, WarnCounts { detections_non_finite: 1, ..start }] {
+        assert_eq!(one.status_since(&start).0, DiagnosticStatus::WARN, "{one:?}");
+    }
 }

@@ -285,8 +285,8 @@ fn tf_static_refuses_self_transforms_empty_frames_and_loops_and_a_fallback_says_
     use ff3d::node::core::Input;
     let params = ff3d::params::Params::default();
     let (setup, scans) = demo_inputs();
-    let feed = |setup: Vec<Input>, scans: Vec<[Input; 3]>| {
-        let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+    let feed_with = |params: &ff3d::params::Params, setup: Vec<Input>, scans: Vec<[Input; 3]>| {
+        let mut stage = ff3d::node::core::InputStage::new(params).unwrap();
         for m in setup {
             assert!(stage.push(m).is_empty());
         }
@@ -298,6 +298,7 @@ fn tf_static_refuses_self_transforms_empty_frames_and_loops_and_a_fallback_says_
         }
         (stage, out)
     };
+    let feed = |setup: Vec<Input>, scans: Vec<[Input; 3]>| feed_with(&params, setup, scans);
     let with_bad: Vec<Input> = setup
         .iter()
         .cloned()
@@ -324,7 +325,9 @@ fn tf_static_refuses_self_transforms_empty_frames_and_loops_and_a_fallback_says_
     assert!(rejected.iter().all(|k| k.starts_with("/tf_static: transform ") && k.contains("refused")), "{rejected:?}");
     assert!(rejected.iter().any(|k| k.contains("its own parent")) && rejected.iter().any(|k| k.contains("empty")) && rejected.iter().any(|k| k.contains("loop")), "{rejected:?}");
 
-    // No transform reaches the cloud's frame: the parameters colour it, and the counters say why.
+    // No transform reaches the cloud's frame: the parameters colour it, and the counters say
+    // why; with the parameters at their identity default (nobody set them) the scans are
+    // skipped and counted instead, not coloured and mapped with a made-up extrinsic.
     let unrelated: Vec<Input> = setup
         .into_iter()
         .map(|m| match m {
@@ -336,7 +339,13 @@ fn tf_static_refuses_self_transforms_empty_frames_and_loops_and_a_fallback_says_
             other => other,
         })
         .collect();
-    let (stage, out) = feed(unrelated, scans);
+    let (stage, out) = feed(unrelated.clone(), scans.clone());
+    assert!(out.is_empty(), "{} scans coloured with the identity nobody set", out.len());
+    assert_eq!(stage.counters.rejected.get(&format!("/livox/lidar: {}", ff3d::node::core::EXTRINSIC_NOT_YET)), Some(&3), "{:?}", stage.counters.rejected);
+    assert_eq!(stage.counters.extrinsic_from_params, 0);
+    let mut calibrated = params.clone();
+    calibrated.apply_overrides(&["extrinsic.translation:=[0.0, -0.05, 0.02]"]).unwrap();
+    let (stage, out) = feed_with(&calibrated, unrelated, scans);
     assert!(out.len() == 3 && out.iter().all(|s| s.extrinsic_from_params));
     assert_eq!(stage.counters.extrinsic_from_params, 3);
     let why = stage.counters.extrinsic_from_params_reason.clone().unwrap();

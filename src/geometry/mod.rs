@@ -20,20 +20,26 @@ pub enum PoseError {
     NotUnit { x: f64, y: f64, z: f64, w: f64, norm: f64 },
 }
 
-/// Quaternions whose norm is within this of 1 are normalised silently; others are rejected
-/// (a zero or garbage quaternion is a bug upstream, not a rotation).
-pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+/// Quaternions whose squared norm is within this of 1 are normalised silently; others are
+/// rejected (a zero or garbage quaternion is a bug upstream, not a rotation). tf2's own bound
+/// (`QUATERNION_NORMALIZATION_TOLERANCE` in its BufferCore), so a hand-rounded `/tf_static`
+/// that tf2 and RViz take, `[0.71, 0, 0, 0.71]` say, is taken here too.
+pub const QUATERNION_NORM_SQUARED_TOLERANCE: f64 = 0.01;
 
 pub fn quaternion_to_nalgebra(q: &Quaternion) -> Result<UnitQuaternion<f64>, PoseError> {
-    let v = [q.x, q.y, q.z, q.w];
+    unit_quaternion([q.x, q.y, q.z, q.w])
+}
+
+/// `[x, y, z, w]` as a rotation, normalised, if it is one within tf2's tolerance.
+pub fn unit_quaternion(v: [f64; 4]) -> Result<UnitQuaternion<f64>, PoseError> {
     if !v.iter().all(|c| c.is_finite()) {
         return Err(PoseError::NonFinite);
     }
-    let norm = v.iter().map(|c| c * c).sum::<f64>().sqrt();
-    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-        return Err(PoseError::NotUnit { x: q.x, y: q.y, z: q.z, w: q.w, norm });
+    let norm_squared = v.iter().map(|c| c * c).sum::<f64>();
+    if (norm_squared - 1.0).abs() >= QUATERNION_NORM_SQUARED_TOLERANCE {
+        return Err(PoseError::NotUnit { x: v[0], y: v[1], z: v[2], w: v[3], norm: norm_squared.sqrt() });
     }
-    Ok(UnitQuaternion::from_quaternion(NQuat::new(q.w, q.x, q.y, q.z)))
+    Ok(UnitQuaternion::from_quaternion(NQuat::new(v[3], v[0], v[1], v[2])))
 }
 
 pub fn quaternion_from_nalgebra(q: &UnitQuaternion<f64>) -> Quaternion {

@@ -152,6 +152,20 @@ impl FruitMap {
     /// Every fruit back to its detections' estimate: the sphere fits are no longer kept up to
     /// date (`refine.enabled` turned off while running), and a fit is held only until the next
     /// refit.
+    /// Removes the fruits whose centre lies outside `crop_box` (a box set while the map ran:
+    /// what it keeps out of the map from then on, it keeps out of what was mapped before);
+    /// returns their ids.
+    pub fn remove_outside_crop_box(&mut self) -> Vec<u32> {
+        let Some((lo, hi)) = self.params.crop_box else { return Vec::new() };
+        let outside = |f: &MapFruit| (0..3).any(|k| f.center[k] < lo[k] || f.center[k] > hi[k]);
+        let removed: Vec<u32> = self.fruits.iter().filter(|f| outside(f)).map(|f| f.id).collect();
+        self.fruits.retain(|f| !outside(f));
+        for id in &removed {
+            self.returns.remove(id);
+        }
+        removed
+    }
+
     pub fn drop_sphere_fits(&mut self) {
         for f in &mut self.fruits {
             f.center = f.detected_center;
@@ -188,7 +202,8 @@ impl FruitMap {
                 .map(|j| (j, iou(&cube, &self.fruits[j].cube()).max(iou(&cube, &self.fruits[j].detected_cube()))))
                 .filter(|(_, v)| *v > self.params.merge_iou)
                 .max_by(|a, b| a.1.total_cmp(&b.1));
-            let w = d.score * (1.0 - d.occlusion.clamp(0.0, 1.0)).max(1e-3) * if d.refined { self.params.refined_weight } else { 1.0 };
+            // Floored above zero: two detections scored 0 would otherwise fuse to 0/0.
+            let w = (d.score.max(0.0) * (1.0 - d.occlusion.clamp(0.0, 1.0)).max(1e-3) * if d.refined { self.params.refined_weight } else { 1.0 }).max(f64::MIN_POSITIVE);
             match best {
                 Some((j, _)) => {
                     taken[j] = true;
@@ -321,9 +336,11 @@ impl FruitMap {
     /// Merges map fruits that overlap more than two real fruits can: same class, centres
     /// closer than [`DUPLICATE_OVERLAP`] × the sum of their radii. Such pairs come from two
     /// boxes one scan gave one fruit, or from a fit that moved a fruit onto another entry of
-    /// it. The older fruit (lower id) takes the other's observations, returns and weight;
-    /// their detections' estimates are fused by weight; a sphere fit of either holds until the
-    /// next refit. Returns the pairs (kept id, merged-away id).
+    /// it. The older entry takes the other's observations, returns and weight; their
+    /// detections' estimates are fused by weight; a sphere fit of either holds until the next
+    /// refit. The merged fruit keeps the older id, unless only the younger entry was reported
+    /// (confirmed): then it keeps that one, so an id the node has published does not vanish
+    /// into a candidate's. Returns the pairs (kept id, merged-away id).
     pub fn merge_overlapping(&mut self) -> Vec<(u32, u32)> {
         let mut merged = Vec::new();
         'again: loop {
@@ -334,16 +351,21 @@ impl FruitMap {
                     if a.class == b.class && gap < DUPLICATE_OVERLAP * (a.diameter + b.diameter) / 2.0 {
                         let other = self.fruits.remove(j);
                         let views = self.returns.remove(&other.id).unwrap_or_default();
+                        let min = self.params.min_observations;
                         let keep = &mut self.fruits[i];
+                        let old_id = keep.id;
+                        let id = if other.observations >= min && keep.observations < min { other.id } else { old_id };
                         absorb(keep, &other, self.params.merge);
+                        keep.id = id;
                         // A pose both saw is kept once (its rays would count twice).
-                        let kept = self.returns.entry(keep.id).or_default();
+                        let mut kept = self.returns.remove(&old_id).unwrap_or_default();
                         let fresh: Vec<ViewRays> = views.into_iter().filter(|v| !kept.iter().any(|k| k.same_pose(v))).collect();
                         kept.extend(fresh);
                         if kept.len() > SPHERE_FIT_VIEWS {
                             kept.drain(..kept.len() - SPHERE_FIT_VIEWS);
                         }
-                        merged.push((keep.id, other.id));
+                        self.returns.insert(id, kept);
+                        merged.push((id, if id == old_id { other.id } else { old_id }));
                         continue 'again;
                     }
                 }
@@ -390,7 +412,7 @@ fn note_stamp(stamps: &mut Vec<u64>, stamp: u64) {
     }
 }
 
-/// `keep` takes `other`'s evidence (ids lower first, so `keep` is the older entry); their
+/// `keep` takes `other`'s evidence (`keep` is the older entry); their
 /// detections' estimates combine as `merge` combines a fruit's detections.
 fn absorb(keep: &mut MapFruit, other: &MapFruit, merge: MergeMode) {
     let total = keep.weight + other.weight;

@@ -77,6 +77,17 @@ impl World {
         (fruits, gaussians)
     }
 
+    /// The map fruits outside the map's crop box removed, with what the planner kept of them;
+    /// returns their ids.
+    pub fn remove_outside_crop_box(&mut self) -> Vec<u32> {
+        let removed = self.map.remove_outside_crop_box();
+        for id in &removed {
+            self.seen_occlusion.remove(id);
+            self.seen_from.remove(id);
+        }
+        removed
+    }
+
     /// Gaussians farther than this many standard deviations from a ray are skipped from the
     /// next scan on (`nbv.cull_sigma` changed while running).
     pub fn set_cull_sigma(&mut self, cull_sigma: f64) {

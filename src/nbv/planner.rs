@@ -216,6 +216,10 @@ pub fn shoulder() -> Vector3<f64> {
 impl Constraints<'_> {
     pub fn violation(&self, p: &Vector3<f64>) -> Option<String> {
         let q = self.params;
+        // Every comparison below is false for a NaN: say so rather than pass it.
+        if !p.iter().all(|v| v.is_finite()) {
+            return Some(format!("position ({}, {}, {}) is not finite", p.x, p.y, p.z));
+        }
         let r = (p - shoulder()).norm();
         if r > q.reach_max_m + 1e-7 {
             return Some(format!("{r:.3} m from the shoulder, above reach_max_m {}", q.reach_max_m));

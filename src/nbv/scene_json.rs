@@ -8,7 +8,7 @@ use super::planner::{plan, NbvResult, PlannerFruit, Robot};
 use super::ur5::{self, JointLimits};
 use crate::params::{ParamValue, Params};
 use crate::sensor::camera::CameraModel;
-use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use serde_json::{json, Value};
 
@@ -89,11 +89,7 @@ struct SceneIn {
 }
 
 fn unit_quaternion(q: [f64; 4], what: &str) -> Result<UnitQuaternion<f64>, String> {
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    if !n.is_finite() || (n - 1.0).abs() > 1e-3 {
-        return Err(format!("{what}: quaternion [x, y, z, w] must have unit norm, got norm {n}"));
-    }
-    Ok(UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])))
+    crate::geometry::unit_quaternion(q).map_err(|e| format!("{what}: quaternion [x, y, z, w] must have unit norm (within tf2's tolerance): {e}"))
 }
 
 fn to_param(v: &Value) -> Option<ParamValue> {
@@ -138,6 +134,9 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
         if !(f.radius > 0.0 && f.radius.is_finite()) || !f.center.iter().all(|v| v.is_finite()) {
             return Err(format!("fruits[{i}]: centre must be finite and radius > 0"));
         }
+        if let Some(o) = f.seen_occlusion.filter(|o| !(o.is_finite() && *o >= 0.0)) {
+            return Err(format!("fruits[{i}].seen_occlusion must be a finite Σ∫g ≥ 0 (leave it out for a fruit no view has seen), got {o}"));
+        }
         if let Some(k) = f.seen_from.iter().position(|c| !c.iter().all(|v| v.is_finite())) {
             return Err(format!("fruits[{i}].seen_from[{k}] must be finite"));
         }
@@ -176,9 +175,10 @@ pub fn run(input: &str, base: &Params) -> Result<Value, String> {
     let occlusion: Vec<f64> = fruits.iter().map(|f| nbv.model.occlusion(field.raw_occlusion(&camera.translation.vector, &f.target), n)).collect();
     let raw: Vec<f64> = fruits.iter().map(|f| field.raw_occlusion(&camera.translation.vector, &f.target)).collect();
     let mut r = plan(&field, &fruits, &camera, &joints, &robot, &nbv);
-    // A fallback returns the current camera and the given joints: reachable only if those
-    // joints hold that camera (`joints` given to plan from an arm that does not hold it).
-    if r.status == crate::nbv::planner::NbvStatus::FallbackCurrent {
+    // A fallback, or nothing to observe, returns the current camera and the given joints:
+    // reachable only if those joints hold that camera (`joints` given to plan from an arm that
+    // does not hold it).
+    if r.status != crate::nbv::planner::NbvStatus::Optimised {
         let held = ur5::forward(&r.joints) * robot.t_tool0_camera;
         let (dp, da) = ((held.translation.vector - r.camera_pose.translation.vector).norm(), held.rotation.angle_to(&r.camera_pose.rotation));
         if !(dp < 1e-6 && da < 1e-6) {

@@ -346,6 +346,14 @@ impl InputStage {
             let (extrinsic, from_params) = match self.params.extrinsic.source.as_str() {
                 "tf_static" => match self.tf.lookup(&camera_frame, &lidar_frame) {
                     Ok(t) => (t, false),
+                    // The launch race (the drivers before robot_state_publisher): colouring by
+                    // an extrinsic nobody set would put this scan's fruits and obstacles in
+                    // the map at the wrong place for good. Skip it, counted, as a tf2 message
+                    // filter would, until /tf_static connects the frames.
+                    Err(_) if self.fallback_extrinsic == Iso::identity() => {
+                        self.counters.reject(&self.topics.lidar, EXTRINSIC_NOT_YET);
+                        continue;
+                    }
                     Err(e) => {
                         self.counters.extrinsic_from_params += 1;
                         self.counters.extrinsic_from_params_reason = Some(e.to_string());
@@ -359,6 +367,17 @@ impl InputStage {
         out
     }
 }
+
+/// What a parameter change did to the state kept across scans.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ParamsApplied {
+    /// Map fruits removed because a new `map.crop_box_m` leaves them out (their ids).
+    pub fruits_outside_crop_box: Vec<u32>,
+}
+
+/// Why a scan is skipped with `extrinsic.source: tf_static` before /tf_static connects its
+/// frames and the `extrinsic.*` fallback is still the identity default.
+pub const EXTRINSIC_NOT_YET: &str = "no camera-Lidar transform on /tf_static (yet) and extrinsic.* left at the identity: scan skipped (set extrinsic.* to the calibration to colour with it, or extrinsic.source:=param to use the identity)";
 
 /// When a bag has no message on the camera image topic of `topics.image_transport` but has
 /// the other transport's: what to set (a bag recorded with the compressed images only, say).
@@ -613,7 +632,7 @@ impl Perception {
     /// Only the parameters
     /// [`crate::params::applies_while_running`] names may differ from the current ones: the
     /// error names the first that differs otherwise, or what is invalid, and nothing changes.
-    pub fn set_params(&mut self, params: &Params) -> Result<(), crate::params::ParamError> {
+    pub fn set_params(&mut self, params: &Params) -> Result<ParamsApplied, crate::params::ParamError> {
         params.validate()?;
         for (now, next) in self.params.entries().into_iter().zip(params.entries()) {
             if now.value != next.value && !crate::params::applies_while_running(&next.name) {
@@ -626,6 +645,10 @@ impl Perception {
         self.detect = params.detect.to_detect();
         self.refine = params.refine.to_refine();
         self.world.map.params = map;
+        let mut applied = ParamsApplied::default();
+        if params.map.crop_box_m != self.params.map.crop_box_m {
+            applied.fruits_outside_crop_box = self.world.remove_outside_crop_box();
+        }
         if self.params.refine.enabled && !params.refine.enabled {
             self.world.map.drop_sphere_fits();
         }
@@ -635,7 +658,7 @@ impl Perception {
         self.nbv = nbv;
         self.robot.t_tool0_camera = t_tool0_camera;
         self.params = params.clone();
-        Ok(())
+        Ok(applied)
     }
 
     /// One scan through every stage. An error names what was wrong with the scan's messages;

@@ -275,11 +275,47 @@ impl RateLog {
     }
 }
 
-/// Resident memory of this process (kB), from /proc.
+/// The lifetime counts that make the node's `/diagnostics` WARN (the values carry them all).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WarnCounts {
+    pub malformed: u64,
+    pub parameter_requests_failed: u64,
+    pub scans_failed: u64,
+    pub detections_non_finite: u64,
+    pub points_outside_detector_grid: u64,
+}
+
+impl WarnCounts {
+    /// The status for what went wrong since the `before` report: WARN, naming it, when any of
+    /// these grew, else OK. Judged by the period, not the node's whole life, so one scan
+    /// skipped at start-up (no CameraInfo yet, say) does not leave the node WARN for good, as
+    /// replay judges each scan by itself; the lifetime totals stay in the values.
+    pub fn status_since(&self, before: &WarnCounts) -> (u8, String) {
+        let grew = |now: u64, then: u64, what: &str| (now > then).then(|| format!("{} {what}", now - then));
+        let problems: Vec<String> = [
+            grew(self.malformed, before.malformed, "input message(s) rejected"),
+            grew(self.parameter_requests_failed, before.parameter_requests_failed, "parameter request(s) failed"),
+            grew(self.scans_failed, before.scans_failed, "scan(s) failed"),
+            grew(self.detections_non_finite, before.detections_non_finite, "detection(s) with a non-finite centre, size or score"),
+            grew(self.points_outside_detector_grid, before.points_outside_detector_grid, "point(s) beyond the detector grid's reach"),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        if problems.is_empty() {
+            (msgs::DiagnosticStatus::OK, "running".into())
+        } else {
+            (msgs::DiagnosticStatus::WARN, format!("running; since the last report: {} (totals in the values)", problems.join(", ")))
+        }
+    }
+}
+
+/// Resident memory of this process (kB), from /proc: status's VmRSS is in kB whatever the
+/// kernel's page size (statm counts pages, 16 or 64 KiB on some aarch64 kernels).
 pub fn resident_kb() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/self/statm").ok()?;
-    let pages: u64 = s.split_whitespace().nth(1)?.parse().ok()?;
-    Some(pages * 4)
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// Runs the node's spinner (discovery, graph, /clock, rosout; ros2-client's parameter services
@@ -502,8 +538,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 let set: Vec<String> = names.iter().map(|n| format!("{n} = {}", value(n))).collect();
                 let had_warning = perception.colouring_warning.is_some();
                 match perception.set_params(&next) {
-                    Ok(()) => {
+                    Ok(applied) => {
                         console.info(&format!("parameters set, applied from the next scan: {}", set.join(", ")));
+                        let gone = &applied.fruits_outside_crop_box;
+                        if !gone.is_empty() {
+                            console.info(&format!("map.crop_box_m: {} map fruit(s) outside the new box removed (ids {gone:?})", gone.len()));
+                        }
                         if let (false, Some(w)) = (had_warning, &perception.colouring_warning) {
                             console.warn(&format!("{}: {w}", next.detect.weights));
                         }
@@ -546,6 +586,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     // Reader loop: take every message, sync, hand complete scans to the worker.
     let diag_period = Duration::from_secs_f64(params.node.diagnostics_period_s);
     let mut next_diag = Instant::now() + diag_period;
+    let mut warned_before = WarnCounts::default();
     let mut rejected_seen = 0u64;
     let mut extrinsic_fallbacks_seen = 0u64;
     let mut frame_mismatches_seen = 0u64;
@@ -658,11 +699,12 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("latency_ms.total_max".into(), format!("{:.2}", f.max_total_ms)),
                 ("resident_kb".into(), resident_kb().map_or("unknown".into(), |k| k.to_string())),
             ];
-            let level = if malformed > 0 || parameter_requests_failed > 0 || failed > 0 || f.non_finite_detections > 0 || f.outside_detector_grid > 0 { msgs::DiagnosticStatus::WARN } else { msgs::DiagnosticStatus::OK };
-            let message = if level == msgs::DiagnosticStatus::OK { "running" } else { "running; some input was rejected (see values)" };
+            let counts = WarnCounts { malformed, parameter_requests_failed, scans_failed: failed, detections_non_finite: f.non_finite_detections, points_outside_detector_grid: f.outside_detector_grid };
+            let (level, message) = counts.status_since(&warned_before);
+            warned_before = counts;
             // The node's clock: /clock's time with use_sim_time (0 until the first), else the system's.
             let now = msgs::Time::from_nanos(node.time_now().to_nanos().max(0) as u64);
-            let _ = pub_diag.publish(diagnostics_msg(now, &params.node.name, level, message, &values));
+            let _ = pub_diag.publish(diagnostics_msg(now, &params.node.name, level, &message, &values));
         }
         if !got {
             std::thread::sleep(Duration::from_millis(1));
