@@ -69,7 +69,7 @@ from trialtable import files, load, paired, row  # noqa: E402
 
 TRIALS = os.path.dirname(os.path.abspath(__file__))
 S33, S34, S35, S36, S37, S38, S39, S40, S41, S42, S43 = (os.path.join(TRIALS, f"session{n}") for n in range(33, 44))
-S52, S53, S54, S55, S56 = (os.path.join(TRIALS, f"session{n}") for n in (52, 53, 54, 55, 56))
+S52, S53, S54, S55, S56, S57 = (os.path.join(TRIALS, f"session{n}") for n in (52, 53, 54, 55, 56, 57))
 ALL, TWO = (7000, 8000, 9000), (7000, 8000)
 
 ten = {
@@ -125,10 +125,11 @@ mv15 = {
 }
 for planner in ("random", "sweep"):
     mv15[planner + "1"] = load([os.path.join(S56, "random_sweep_s7000_scans1.json")], planner)
-# Fresh scenes (never run on the new scan pattern; 0.15 was chosen on 8000-8019), session 56.
-FRESH = (9000, 9005, 9010, 9015)
+# Fresh scenes (never run on the new scan pattern; 0.15 was chosen on 8000-8019): 9000-9019 from
+# session 56, 9020-9029 from session 57.
 for planner in ("nbv", "random"):
-    mv15[planner + "_fresh"] = load(files(S56, planner + "_s{seed}_scans10_min_visible15.json", FRESH))
+    mv15[planner + "_fresh"] = load(files(S56, planner + "_s{seed}_scans10_min_visible15.json", (9000, 9005, 9010, 9015))
+                                    + files(S57, planner + "_s{seed}_scans10_min_visible15.json", (9020, 9025)))
 
 HEAD = ("| scans a pose, `map.min_observations` | planner | scenes | centre error | diameter error | apples found | false positives per trial |\n"
         "| --- | --- | --- | --- | --- | --- | --- |")

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Session 56: fresh scenes 9000-9029 on the new scan pattern at every default of the trials'
+"""Sessions 56 and 57: fresh scenes 9000-9029 on the new scan pattern at every default of the trials'
 headline (ten scans a view, threshold 5, `refine.min_visible` 0.15), NBV against the random
 view, alone and pooled with the 60 scenes of 7000-7029 and 8000-8029; the apples' fates.
 Scenes whose chunk has not finished for both planners are left out.
@@ -12,8 +12,8 @@ TRIALS = os.path.dirname(HERE)
 sys.path.insert(0, TRIALS)
 from trialtable import finished_runs as runs, fates, load, outcomes, paired, row  # noqa: E402
 
-NBV = runs("session54/nbv_s*_scans10_min_visible15.json", "session55/nbv_s*_scans10_min_visible15.json", "session56/nbv_s*_scans10_min_visible15.json")
-RANDOM = runs("session55/random_s*_scans10_min_visible15.json", "session56/random_s*_scans10_min_visible15.json")
+NBV = runs("session54/nbv_s*_scans10_min_visible15.json", "session55/nbv_s*_scans10_min_visible15.json", "session56/nbv_s*_scans10_min_visible15.json", "session57/nbv_s*_scans10_min_visible15.json")
+RANDOM = runs("session55/random_s*_scans10_min_visible15.json", "session56/random_s*_scans10_min_visible15.json", "session57/random_s*_scans10_min_visible15.json")
 nbv, random = load(NBV), load(RANDOM)
 both = set(nbv) & set(random)
 fresh = sorted(s for s in both if s >= 9000)
