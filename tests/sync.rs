@@ -361,7 +361,8 @@ fn rejection_reasons_that_carry_values_stay_bounded_and_every_one_is_counted() {
     let mut stage = ff3d::node::core::InputStage::new(&ff3d::params::Params::default()).unwrap();
     for i in 0..10_000 {
         let pose = Pose { position: Point { x: 0.0, y: 0.0, z: 0.0 }, orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.5 + i as f64 * 1e-4 } };
-        stage.push(Input::Pose(PoseStamped { header: Header::default(), pose }));
+        let stamped = Header::new(ff3d::msgs::Time { sec: 1_800_000_000 + i, nanosec: 0 }, "");
+        stage.push(Input::Pose(PoseStamped { header: stamped, pose }));
     }
     assert_eq!(stage.counters.malformed(), 10_000);
     let keys: Vec<&String> = stage.counters.rejected.keys().collect();
@@ -483,4 +484,47 @@ fn the_camera_frame_is_the_images_and_a_pose_in_another_frame_is_refused() {
     assert_eq!(stage.counters.rejected.values().sum::<u64>(), 3, "{:?}", stage.counters.rejected);
     let reason = stage.counters.rejected.keys().next().unwrap();
     assert!(reason.starts_with("/camera_pose: pose is in frame 'odom', not frames.base 'base_link'"), "{reason}");
+}
+
+/// A cloud, image or pose stamped 0 (a driver before its clock syncs, sim time before /clock)
+/// is skipped and counted; it must not pass for time going back, which would restart the
+/// synchronizer and drop the scans around it.
+#[test]
+fn messages_stamped_zero_are_counted_and_do_not_restart_the_synchronizer() {
+    use ff3d::node::core::{Input, UNSTAMPED};
+    let params = ff3d::params::Params::default();
+    let mut stage = ff3d::node::core::InputStage::new(&params).unwrap();
+    let (setup, scans) = demo_inputs();
+    let mut out = Vec::new();
+    for m in setup {
+        out.extend(stage.push(m));
+    }
+    let unstamped = |m: &Input| -> Input {
+        let mut m = m.clone();
+        match &mut m {
+            Input::Cloud(c) => c.header.stamp = ff3d::msgs::Time { sec: 0, nanosec: 0 },
+            Input::Image(i) => i.header.stamp = ff3d::msgs::Time { sec: 0, nanosec: 0 },
+            Input::Pose(p) => p.header.stamp = ff3d::msgs::Time { sec: 0, nanosec: 0 },
+            _ => unreachable!(),
+        }
+        m
+    };
+    for (k, scan) in scans.into_iter().enumerate() {
+        if k == 1 {
+            // Between the first and second scans, each input once without a time.
+            for m in &scan {
+                out.extend(stage.push(unstamped(m)));
+            }
+        }
+        for m in scan {
+            out.extend(stage.push(m));
+        }
+    }
+    out.extend(stage.flush());
+    assert_eq!(out.len(), 3, "every stamped scan is matched: {:?}", stage.counters);
+    assert!(out.iter().all(|s| s.pose.is_some()));
+    assert_eq!(stage.counters.time_resets, 0);
+    for topic in ["/livox/lidar", "/camera/color/image_raw", "/camera_pose"] {
+        assert_eq!(stage.counters.rejected.get(&format!("{topic}: {UNSTAMPED}")), Some(&1), "{topic}: {:?}", stage.counters.rejected);
+    }
 }

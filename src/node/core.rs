@@ -217,6 +217,11 @@ impl InputStage {
         self.sync.pending()
     }
 
+    fn reject_unstamped(&mut self, topic: &str) -> Vec<SyncEvent<Cloud, Arc<CameraFrame>, Iso>> {
+        self.counters.reject(topic, UNSTAMPED);
+        Vec::new()
+    }
+
     /// Feeds one message; returns the scans it completed.
     pub fn push(&mut self, input: Input) -> Vec<ScanInput> {
         self.counters.messages += 1;
@@ -240,6 +245,13 @@ impl InputStage {
                 }
                 Vec::new()
             }
+            // Stamped 0: no time at all (a driver before its clock syncs, sim time before
+            // /clock). Matched by stamp it would meet nothing, and a cloud would look like
+            // time going back, restarting the synchronizer and dropping what waits.
+            Input::Image(img) if img.header.stamp.to_nanos() == 0 => self.reject_unstamped(&self.topics.image.clone()),
+            Input::CompressedImage(img) if img.header.stamp.to_nanos() == 0 => self.reject_unstamped(&self.topics.image.clone()),
+            Input::Pose(p) if p.header.stamp.to_nanos() == 0 => self.reject_unstamped(&self.topics.camera_pose.clone()),
+            Input::Cloud(c) if c.header.stamp.to_nanos() == 0 => self.reject_unstamped(&self.topics.lidar.clone()),
             Input::Image(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(CameraFrame::Raw(img))),
             Input::CompressedImage(img) => self.sync.push_image(img.header.stamp.to_nanos(), Arc::new(CameraFrame::Compressed(img))),
             Input::Pose(p) => {
@@ -367,6 +379,9 @@ impl InputStage {
         out
     }
 }
+
+/// Why a cloud, image or pose stamped 0 is skipped.
+pub const UNSTAMPED: &str = "header.stamp is 0 (no time: the driver's clock not set yet, or sim time before /clock): skipped, as it matches nothing by time";
 
 /// What a parameter change did to the state kept across scans.
 #[derive(Debug, Clone, Default, PartialEq)]
