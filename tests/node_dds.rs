@@ -728,6 +728,45 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
     assert_eq!(awaiting, 3.0, "three scans waited in the window\n{log}");
     assert!(dets.is_empty(), "detections before the window was full or idle: {dets:?}");
     assert!(log.contains("at shutdown 3 scans of the open window detected"), "{log}");
+
+    // Scans that fail (an image encoding the node cannot read) coming at 20 Hz after the
+    // window's three keep the queue busy; they do not join the window, so it is still
+    // detected once idle for its timeout, not held while they come.
+    let node = spawn_node(&["-p", "detect.accumulate_scans:=10", "-p", "detect.window_timeout_s:=1.0", "-p", "detect.grid_shifts:=1", "-p", "refine.enabled:=false"]);
+    let mut peer = Peer::new("window_fail_peer");
+    let Sensors { cloud: p_cloud, image: p_image, info: p_info, pose: p_pose, tf: p_tf } = Sensors::new(&mut peer);
+    let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
+    discover_then_send_camera(&p_info, &p_tf, &d);
+    let mut dets = Vec::new();
+    let mut send = |t: Time, bad: bool| {
+        let (pose, mut image, cloud) = scan(t);
+        if bad {
+            image.encoding = "yuv422_yuy2_unknown".into();
+        }
+        p_info.publish(d.info.clone()).unwrap();
+        p_pose.publish(pose).unwrap();
+        p_image.publish(image).unwrap();
+        p_cloud.publish(cloud).unwrap();
+    };
+    for t in &stamps {
+        send(*t, false);
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let start = Instant::now();
+    let mut k = 0u32;
+    while start.elapsed() < Duration::from_secs(20) && dets.is_empty() {
+        k += 1;
+        send(Time { sec: stamps[2].sec + (k / 20) as i32, nanosec: (k % 20) * 50_000_000 + 1 }, true);
+        while let Ok(Some((m, _))) = s_det.take() {
+            dets.push(serde_json::to_value(m).unwrap());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let held = start.elapsed();
+    let log = stop(node);
+    assert_eq!(dets.len(), 1, "the window's detections while failing scans came ({k} sent over {held:?})\n{log}");
+    assert_eq!(dets[0], expected, "{log}");
+    assert!(log.contains("scan skipped"), "the failing scans were logged\n{log}");
 }
 
 /// `topics.image_transport: compressed`: the node subscribes to sensor_msgs/CompressedImage on

@@ -562,7 +562,16 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     continue;
                 };
                 let result = super::core::guarded("the scan", || Some(perception.process(&scan))).expect("a result");
+                let failed = result.is_err();
                 handle(result, &perception);
+                // A failed scan leaves the open window as it was: a stream of them (an image
+                // encoding the node cannot read) keeps the queue busy and would hold that
+                // window's detections for good, so its idle timeout is checked here too.
+                if failed {
+                    if let Some(result) = super::core::guarded("the open window's detection", || perception.flush_if_idle()) {
+                        handle(result, &perception);
+                    }
+                }
                 // A lost GPU fails every later scan: leave, so a launch respawn opens it again.
                 if let Some(why) = perception.detector.device_lost() {
                     console.error(&format!("the GPU device is lost ({why}); exiting so a launch respawn can restart the node"));
