@@ -121,10 +121,12 @@ mv15 = {
     "nbv": load(files(S54, "nbv_s{seed}_scans10_min_visible15.json", (8000, 8010, 8015)) + files(S55, "nbv_s{seed}_scans10_min_visible15.json", (7000, 7005, 7010, 7015, 8020, 8025))
                 + files(S56, "nbv_s{seed}_scans10_min_visible15.json", (7020, 7025))),
     "random": load(files(S55, "random_s{seed}_scans10_min_visible15.json", MV15_SEEDS) + files(S56, "random_s{seed}_scans10_min_visible15.json", (7020, 7025))),
-    "nbv1": load([os.path.join(S56, "nbv_s7000_scans1.json")]),
+    "nbv1": load([os.path.join(S56, "nbv_s7000_scans1.json")] + files(S57, "nbv_s{seed}_scans1.json", (8000, 9000))),
 }
+# One scan a pose: 7000-7029 from session 56 (the random view and the sweep in one file),
+# 8000-8029 and 9000-9029 from session 57 (a file a planner).
 for planner in ("random", "sweep"):
-    mv15[planner + "1"] = load([os.path.join(S56, "random_sweep_s7000_scans1.json")], planner)
+    mv15[planner + "1"] = load([os.path.join(S56, "random_sweep_s7000_scans1.json")] + files(S57, planner + "_s{seed}_scans1.json", (8000, 9000)), planner)
 # Fresh scenes (never run on the new scan pattern; 0.15 was chosen on 8000-8019): 9000-9019 from
 # session 56, 9020-9029 from session 57.
 for planner in ("nbv", "random"):
