@@ -118,6 +118,8 @@ fn nbv_rejects_bad_scenes_naming_the_field() {
         (r#"{"fruits": [], "camera": "#, "scene JSON"),
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [0, 0, 640, 0, 910, 360, 0, 0, 1]}}}"#, "camera.image.k"),
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 0, "height": 720, "k": [910, 0, 640, 0, 910, 360, 0, 0, 1]}}}"#, "camera.image"),
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [910, 3, 640, 0, 910, 360, 0, 0, 1]}}}"#, "no skew"),
+        (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [910, 0, 640, 0, 910, 360, 0, 0, 2]}}}"#, "camera.image.k"),
         // A principal point outside the image leaves no field of view on that side.
         (r#"{"fruits": [], "camera": {"position": [0.3, 0, 0.35], "orientation": [-0.5, 0.5, -0.5, 0.5], "image": {"width": 1280, "height": 720, "k": [910, 0, 1300, 0, 910, 360, 0, 0, 1]}}}"#, "principal point"),
         // Standard deviations where the whitened ray overflows (the occlusion came out null).

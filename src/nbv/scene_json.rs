@@ -67,6 +67,12 @@ fn field_of_view(image: &ImageIn) -> Result<FieldOfView, String> {
     if !(fx > 0.0 && fy > 0.0 && fx.is_finite() && fy.is_finite() && cx.is_finite() && cy.is_finite()) {
         return Err(format!("camera.image.k: focal lengths must be finite and positive and the principal point finite, got fx {fx}, fy {fy}, cx {cx}, cy {cy}"));
     }
+    // The field of view is a pinhole's: a skew or a last row other than [0, 0, 1] would be
+    // left out without a word.
+    let [_, skew, _, k10, _, _, k20, k21, k22] = image.k;
+    if [skew, k10, k20, k21] != [0.0; 4] || k22 != 1.0 {
+        return Err(format!("camera.image.k: must be a pinhole's [fx, 0, cx, 0, fy, cy, 0, 0, 1] (no skew), got {:?}", image.k));
+    }
     // Outside the image the frame's half-width on that side is 0: nothing would be in view.
     if !((0.0..image.width as f64).contains(&cx) && (0.0..image.height as f64).contains(&cy)) {
         return Err(format!("camera.image.k: the principal point ({cx}, {cy}) must lie inside the {}x{} image", image.width, image.height));
