@@ -535,6 +535,10 @@ fn a_fruit_is_reported_once_min_observations_scans_detected_it() {
     map.update(&[det([1.002, 0.0, 0.3], 0.07, 0.8)], 1);
     let confirmed: Vec<u32> = map.confirmed().map(|f| f.id).collect();
     assert_eq!((map.len(), confirmed), (2, vec![1]), "the fruit seen twice is reported, the other stays a candidate");
+    // The same scan twice (a message delivered twice) is one observation: the candidate stays one.
+    map.update(&[det([1.1, -0.2, 0.4], 0.07, 0.3)], 0);
+    assert_eq!(map.fruits[1].observations, 1, "{:?}", map.fruits[1]);
+    assert_eq!(map.confirmed().count(), 1);
 }
 
 #[test]

@@ -236,7 +236,11 @@ impl FruitMap {
                     }
                     f.score = f.score.max(d.score);
                     f.weight += w;
-                    f.observations += 1;
+                    // Observations count scans: the same scan twice (a message delivered or
+                    // recorded twice) is one, as `absorb` counts a scan two entries share once.
+                    if !f.recent_stamps.contains(&stamp) {
+                        f.observations += 1;
+                    }
                     note_stamp(&mut f.recent_stamps, stamp);
                     f.last_seen = stamp;
                 }
