@@ -157,7 +157,7 @@ impl FruitMap {
     /// returns their ids.
     pub fn remove_outside_crop_box(&mut self) -> Vec<u32> {
         let Some((lo, hi)) = self.params.crop_box else { return Vec::new() };
-        let outside = |f: &MapFruit| (0..3).any(|k| f.center[k] < lo[k] || f.center[k] > hi[k]);
+        let outside = |f: &MapFruit| outside_box(&f.center, &lo, &hi);
         let removed: Vec<u32> = self.fruits.iter().filter(|f| outside(f)).map(|f| f.id).collect();
         self.fruits.retain(|f| !outside(f));
         for id in &removed {
@@ -191,7 +191,7 @@ impl FruitMap {
                 continue;
             }
             if let Some((lo, hi)) = &self.params.crop_box {
-                if (0..3).any(|k| d.center[k] < lo[k] || d.center[k] > hi[k]) {
+                if outside_box(&[d.center.x, d.center.y, d.center.z], lo, hi) {
                     out.outside_crop_box += 1;
                     continue;
                 }
@@ -453,6 +453,11 @@ fn absorb(keep: &mut MapFruit, other: &MapFruit, merge: MergeMode) {
     keep.recent_stamps = stamps;
     keep.first_seen = keep.first_seen.min(other.first_seen);
     keep.last_seen = keep.last_seen.max(other.last_seen);
+}
+
+/// Whether a point lies outside the box of corners `lo`, `hi` (the map's crop box).
+fn outside_box(p: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> bool {
+    (0..3).any(|k| p[k] < lo[k] || p[k] > hi[k])
 }
 
 /// Whether a base-frame point lies within `margin` of any detected fruit's sphere: such points
