@@ -46,6 +46,10 @@ fn writes_rosbag2_conventions_and_reads_in_log_time_order() {
     let only_b: Vec<_> = reader.messages(&["/b"]).unwrap().map(Result::unwrap).collect();
     assert_eq!(only_b.len(), 50);
     assert!(only_b.iter().all(|m| m.topic() == "/b"));
+    // A topic the bag lacks yields nothing (mcap's indexed reader, given no channel it has,
+    // reads them all).
+    assert_eq!(reader.messages(&["/none"]).unwrap().count(), 0);
+    assert_eq!(reader.messages(&["/b", "/none"]).unwrap().count(), 50);
 }
 
 #[test]

@@ -114,6 +114,8 @@ impl BagReader {
     pub fn messages(&self, topics: &[&str]) -> Result<Box<dyn Iterator<Item = Result<BagMessage, BagError>> + '_>, BagError> {
         let filter: BTreeSet<String> = topics.iter().map(|t| t.to_string()).collect();
         match &self.summary {
+            // mcap's indexed reader reads every channel when none has a topic asked for.
+            Some(summary) if !filter.is_empty() && !summary.channels.values().any(|c| filter.contains(&c.topic)) => Ok(Box::new(std::iter::empty())),
             Some(summary) => {
                 let mut options = IndexedReaderOptions::new().with_record_length_limit(RECORD_LIMIT);
                 if !filter.is_empty() {
