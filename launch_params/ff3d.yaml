@@ -14,7 +14,8 @@ ff3d:
       colored_points: ~/colored_points      # output: coloured cloud (sensor_msgs/PointCloud2, packed float32 rgb); ~/ is the node's name
       detections: ~/detections              # output: this scan's detections (vision_msgs/Detection3DArray, camera optical frame)
       fruits: ~/fruits                      # output: the global fruit map (ff3d_msgs/FruitArray, base frame)
-      markers: ~/markers                    # output: RViz markers (visualization_msgs/MarkerArray): fruits, obstacle Gaussians, NBV arrow
+      markers: ~/markers                    # output: RViz markers (visualization_msgs/MarkerArray): the fruits and the NBV arrow, every map update
+      obstacle_markers: ~/obstacle_markers  # output: the obstacle Gaussians as RViz markers (visualization_msgs/MarkerArray, 2-sigma ellipsoids), see markers below
       nbv_goal: ~/nbv_goal                  # output: next camera pose for the arm (geometry_msgs/PoseStamped, base frame)
       nbv: ~/nbv                            # output: the plan behind the goal (ff3d_msgs/NextBestView, with the UR5 joint solution)
       diagnostics: /diagnostics             # output: per-stage latency, queue depth and drop counters (diagnostic_msgs/DiagnosticArray)
@@ -75,6 +76,9 @@ ff3d:
       min_scale_m: 0.004                    # Gaussian standard deviations floored at this so flat leaf patches stay non-degenerate, m
       fruit_margin_m: 0.01                  # points within a detected fruit's radius plus this belong to the fruit, not the obstacles, m
       max_range_m: 0.0                      # returns farther than this from the Lidar give no obstacle (counted); 0 = every return; on a robot e.g. 3.0, m
+    markers:
+      publish_obstacles: true               # publish the obstacle Gaussians on topics.obstacle_markers (false: one array deleting them, then none)
+      obstacle_period_s: 1.0                # obstacle markers at most once per this much scan time (by the stamps; the node's largest message), at once after a map reset or a stamp jump back; 0 = every map update, s
     nbv:
       model: paper                          # information gain: paper (sum of 1 - I, I normalised by the Gaussian count) or beer_lambert (sum of exp(-k * un-normalised I))
       extinction_per_m: 100.0               # Beer-Lambert k: extinction per metre at a Gaussian's centre, 1/m

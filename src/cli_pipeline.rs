@@ -504,7 +504,7 @@ pub fn bench_node(bag: &Path, passes: u32, params: &Params, json: bool) -> Resul
             let te = Instant::now();
             let msgs = ff3d::node::convert::output_messages(perception, &out);
             let mut bytes = msgs.detections.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len()) + msgs.colored.as_ref().map_or(0, |m| ff3d::msgs::encode(m).len());
-            if let Some(m) = &msgs.markers {
+            for m in msgs.markers.iter().chain(&msgs.obstacle_markers) {
                 bytes += ff3d::msgs::encode(m).len();
             }
             if let Some(m) = &msgs.fruits {

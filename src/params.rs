@@ -205,6 +205,7 @@ pub const CLOSED_RANGES: &[(&str, f64, f64)] = &[
     ("detect.score_threshold", 0.0, 1.0),
     ("detect.iou_threshold", 0.0, 1.0),
     ("detect.accumulate_scans", 1.0, 100.0),
+    ("markers.obstacle_period_s", 0.0, 3600.0),
     // 0 would detect nothing, or thin every cloud to a point, without a word.
     ("detect.pre_nms", 1.0, 100_000.0),
     ("detect.max_points", 1.0, 100_000_000.0),
@@ -250,7 +251,8 @@ params! {
         colored_points: String = s("~/colored_points"), "Output: coloured cloud (sensor_msgs/PointCloud2 with packed rgb); '~/' is the node's name.";
         detections: String = s("~/detections"), "Output: this scan's detections (vision_msgs/Detection3DArray, camera optical frame).";
         fruits: String = s("~/fruits"), "Output: the global fruit map (ff3d_msgs/FruitArray, base frame).";
-        markers: String = s("~/markers"), "Output: RViz markers (visualization_msgs/MarkerArray): fruits, obstacle Gaussians, NBV arrow.";
+        markers: String = s("~/markers"), "Output: RViz markers (visualization_msgs/MarkerArray): the fruits and the NBV arrow, with every map update.";
+        obstacle_markers: String = s("~/obstacle_markers"), "Output: the obstacle Gaussians as RViz markers (visualization_msgs/MarkerArray, one 2-sigma ellipsoid each), at most once per markers.obstacle_period_s.";
         nbv_goal: String = s("~/nbv_goal"), "Output: next camera pose for the arm (geometry_msgs/PoseStamped, base frame).";
         nbv: String = s("~/nbv"), "Output: the plan behind the goal (ff3d_msgs/NextBestView, with the UR5 joint solution).";
         diagnostics: String = s("/diagnostics"), "Output: per-stage latency, queue depth and drop counters (diagnostic_msgs/DiagnosticArray).";
@@ -319,6 +321,10 @@ params! {
         min_scale_m: f64 = 0.004, "Gaussian standard deviations are floored at this, so flat leaf patches stay non-degenerate (m).";
         fruit_margin_m: f64 = 0.01, "Points within a detected fruit's radius plus this belong to the fruit, not the obstacles (m).";
         max_range_m: f64 = 0.0, "Returns farther than this from the Lidar give no obstacle Gaussian (m; counted): bounds the obstacle map, and its cost, to what can stand between the camera and a fruit (the far ground, the next row); 0 takes every return.";
+    }
+    markers => MarkerParams {
+        publish_obstacles: bool = true, "Publish the obstacle Gaussians on topics.obstacle_markers (false: one array that deletes them, then none).";
+        obstacle_period_s: f64 = 1.0, "The obstacle markers go out at most once per this much scan time (s, by the scans' stamps, so a replay publishes as the robot did; thousands of ellipsoids are the node's largest message), and at once after a map reset or a jump back in the stamps; 0: with every map update.";
     }
     nbv => NbvParamsYaml {
         model: String = s("paper"), "Information gain: 'paper' (IG = sum of 1 - I, I normalised by the Gaussian count) or 'beer_lambert' (IG = sum of exp(-k * un-normalised I)).";
@@ -545,7 +551,7 @@ impl ColorizeParamsYaml {
 pub fn applies_while_running(name: &str) -> bool {
     match name.split('.').next() {
         Some("detect") => !matches!(name, "detect.weights" | "detect.executor"),
-        Some("refine" | "map" | "nbv" | "colorize") => true,
+        Some("refine" | "map" | "nbv" | "colorize" | "markers") => true,
         _ => false,
     }
 }

@@ -108,6 +108,7 @@ fn end_to_end_play_node_subscriber_matches_replay() {
     let dets = echo("/ff3d/detections", "vision_msgs/msg/Detection3DArray", 3, 60);
     let fruits = echo("/ff3d/fruits", "ff3d_msgs/msg/FruitArray", 3, 60);
     let markers = echo("/ff3d/markers", "visualization_msgs/msg/MarkerArray", 1, 60);
+    let obstacle_markers = echo("/ff3d/obstacle_markers", "visualization_msgs/msg/MarkerArray", 1, 60);
     let goal = echo("/ff3d/nbv_goal", "geometry_msgs/msg/PoseStamped", 1, 60);
     // The node loads its weights and probes for a GPU before it subscribes; `play` publishes
     // volatile data, so give discovery time (under CI load too: 5 s once left an echo
@@ -115,7 +116,7 @@ fn end_to_end_play_node_subscriber_matches_replay() {
     std::thread::sleep(Duration::from_secs(10));
     let st = ff3d(&["play", DEMO]).stderr(Stdio::null()).status().unwrap();
     assert!(st.success());
-    let (dets, fruits, markers, goal) = (lines(dets), lines(fruits), lines(markers), lines(goal));
+    let (dets, fruits, markers, obstacle_markers, goal) = (lines(dets), lines(fruits), lines(markers), lines(obstacle_markers), lines(goal));
     let log = stop(node);
     assert_eq!(centres(&dets), centres(&expected), "detections over DDS differ from replay's\n{log}");
     assert_eq!(dets.iter().map(|d| d["header"]["stamp"].clone()).collect::<Vec<_>>(), expected.iter().map(|d| d["header"]["stamp"].clone()).collect::<Vec<_>>());
@@ -123,7 +124,10 @@ fn end_to_end_play_node_subscriber_matches_replay() {
     assert_eq!(fruits.last().unwrap()["header"]["frame_id"], "base_link");
     let m = markers[0]["markers"].as_array().unwrap();
     assert_eq!(m[0]["action"], 3, "DELETEALL first");
-    assert!(m.iter().any(|k| k["ns"] == "fruits") && m.iter().any(|k| k["ns"] == "obstacles") && m.iter().any(|k| k["ns"] == "nbv"));
+    assert!(m.iter().any(|k| k["ns"] == "fruits") && m.iter().any(|k| k["ns"] == "nbv"));
+    let o = obstacle_markers[0]["markers"].as_array().unwrap();
+    assert_eq!(o[0]["action"], 3, "DELETEALL first");
+    assert!(o.len() > 100 && o[1..].iter().all(|k| k["ns"] == "obstacles"), "{} obstacle markers", o.len());
     assert_eq!(goal[0]["header"]["frame_id"], "base_link");
     assert!(log.contains("node /ff3d on DDS domain"), "{log}");
 }

@@ -18,6 +18,43 @@ fn replay(bag: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> serde
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
+/// The marker arrays of `topic` in `bag`, each as (stamp, namespaces of its markers).
+fn marker_arrays(bag: &std::path::Path, topic: &str) -> Vec<(Time, Vec<String>)> {
+    let reader = BagReader::open(bag).unwrap();
+    reader.messages(&[topic]).unwrap().map(|m| m.unwrap().decode::<MarkerArray>().unwrap()).map(|a| (a.markers[0].header.stamp, a.markers.iter().map(|k| k.ns.clone()).collect())).collect()
+}
+
+#[test]
+fn the_obstacle_markers_go_out_on_their_own_topic_at_most_once_a_period() {
+    // The demo bag's three scans are about 2 s apart. The fruit markers go with every map
+    // update and hold no obstacle; the obstacle arrays are DELETEALL, then every Gaussian.
+    let dir = common::test_bag_dir();
+    let every = dir.join("obstacle_markers_1s.mcap");
+    let r = replay(DEMO.as_ref(), &every, &[]);
+    let gaussians = r["obstacle_gaussians"].as_u64().unwrap() as usize;
+    assert!(gaussians > 1000, "{r}");
+    let fruits = marker_arrays(&every, "/ff3d/markers");
+    let obstacles = marker_arrays(&every, "/ff3d/obstacle_markers");
+    assert_eq!((fruits.len(), obstacles.len()), (3, 3));
+    assert!(fruits.iter().all(|(_, ns)| ns[0].is_empty() && ns.iter().any(|n| n == "fruits") && !ns.iter().any(|n| n == "obstacles")), "{fruits:?}");
+    let last = &obstacles[2].1;
+    assert_eq!((last[0].as_str(), last.len()), ("", gaussians + 1), "DELETEALL, then each of the {gaussians} Gaussians");
+    assert!(last[1..].iter().all(|n| n == "obstacles"));
+    let first: MarkerArray = BagReader::open(&every).unwrap().messages(&["/ff3d/obstacle_markers"]).unwrap().next().unwrap().unwrap().decode().unwrap();
+    assert_eq!(first.markers[0].action, Marker::DELETEALL);
+
+    // A 3 s period: the first scan's, then the third's (over 3 s after it), not the second's.
+    let slow = dir.join("obstacle_markers_3s.mcap");
+    replay(DEMO.as_ref(), &slow, &["-p", "markers.obstacle_period_s:=3"]);
+    let slow_stamps: Vec<Time> = marker_arrays(&slow, "/ff3d/obstacle_markers").into_iter().map(|(t, _)| t).collect();
+    assert_eq!(slow_stamps, vec![obstacles[0].0, obstacles[2].0]);
+    assert_eq!(marker_arrays(&slow, "/ff3d/markers").len(), 3, "the fruit markers are not throttled");
+    // Off: none at all.
+    let off = dir.join("obstacle_markers_off.mcap");
+    replay(DEMO.as_ref(), &off, &["-p", "markers.publish_obstacles:=false"]);
+    assert!(marker_arrays(&off, "/ff3d/obstacle_markers").is_empty());
+}
+
 #[test]
 fn replay_of_the_demo_bag_writes_every_output_topic_and_scores_the_map() {
     let out = common::test_bag_dir().join("replay_demo.mcap");
@@ -32,7 +69,7 @@ fn replay_of_the_demo_bag_writes_every_output_topic_and_scores_the_map() {
     for m in reader.messages(&[]).unwrap() {
         *counts.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
     }
-    for (topic, n) in [("/ff3d/detections", 3), ("/ff3d/fruits", 3), ("/ff3d/markers", 3), ("/ff3d/nbv_goal", 3), ("/ff3d/nbv", 3), ("/ff3d/colored_points", 3), ("/diagnostics", 3), ("/livox/lidar", 3)] {
+    for (topic, n) in [("/ff3d/detections", 3), ("/ff3d/fruits", 3), ("/ff3d/markers", 3), ("/ff3d/obstacle_markers", 3), ("/ff3d/nbv_goal", 3), ("/ff3d/nbv", 3), ("/ff3d/colored_points", 3), ("/diagnostics", 3), ("/livox/lidar", 3)] {
         assert_eq!(counts.get(topic).copied(), Some(n), "{topic} in {counts:?}");
     }
     // The NBV message carries a joint solution that holds the goal pose.
@@ -312,7 +349,7 @@ fn replaying_a_bag_with_an_earlier_runs_outputs_keeps_them_apart() {
     assert_eq!(r1["recorded_outputs"], 0, "{r1}");
     let out = common::test_bag_dir().join("replay_of_a_replay.mcap");
     let r2 = replay(&first, &out, &[]);
-    let own = ["/ff3d/detections", "/ff3d/colored_points", "/ff3d/fruits", "/ff3d/markers", "/ff3d/nbv_goal", "/ff3d/nbv"];
+    let own = ["/ff3d/detections", "/ff3d/colored_points", "/ff3d/fruits", "/ff3d/markers", "/ff3d/obstacle_markers", "/ff3d/nbv_goal", "/ff3d/nbv"];
     assert_eq!(r2["recorded_outputs"], 3 * own.len() as u64, "{r2}");
     assert_eq!(r2["scans"], 3);
     let reader = BagReader::open(&out).unwrap();

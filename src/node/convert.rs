@@ -16,6 +16,8 @@ pub struct OutputMessages {
     pub colored: Option<PointCloud2>,
     pub fruits: Option<FruitArray>,
     pub markers: Option<MarkerArray>,
+    /// Only when the map update was due to publish them (`markers.*`).
+    pub obstacle_markers: Option<MarkerArray>,
     pub nbv_goal: Option<PoseStamped>,
     pub nbv: Option<NextBestView>,
 }
@@ -79,8 +81,8 @@ fn color(r: f32, g: f32, b: f32, a: f32) -> ColorRGBA {
     ColorRGBA { r, g, b, a }
 }
 
-/// DELETEALL, a green sphere per fruit (diameter-sized), each obstacle Gaussian as a
-/// translucent 2-sigma ellipsoid, and an arrow along the NBV camera's optical axis.
+/// DELETEALL, a green sphere per fruit (diameter-sized) and an arrow along the NBV camera's
+/// optical axis.
 pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) -> MarkerArray {
     let header = Header::new(out.detections_stamp, &p.params.frames.base);
     let base = Marker { header: header.clone(), pose: identity_pose([0.0; 3]), ..Default::default() };
@@ -97,18 +99,6 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
             ..base.clone()
         });
     }
-    for (i, g) in p.world.field.gaussians.iter().enumerate() {
-        markers.push(Marker {
-            ns: "obstacles".into(),
-            id: i as i32,
-            r#type: Marker::SPHERE,
-            action: Marker::ADD,
-            pose: Pose { position: point(g.mean.into()), orientation: quaternion_from_nalgebra(&g.rotation) },
-            scale: Vector3 { x: 4.0 * g.scales.x, y: 4.0 * g.scales.y, z: 4.0 * g.scales.z },
-            color: color(0.55, 0.4, 0.2, 0.25),
-            ..base.clone()
-        });
-    }
     if let Some(r) = nbv {
         let start = r.camera_pose.translation.vector;
         let end = start + r.camera_pose.rotation * nalgebra::Vector3::z() * 0.15;
@@ -120,6 +110,29 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
             points: vec![point(start.into()), point(end.into())],
             scale: Vector3 { x: 0.012, y: 0.025, z: 0.04 },
             color: if r.reachable { color(0.1, 0.4, 1.0, 1.0) } else { color(1.0, 0.2, 0.1, 1.0) },
+            ..base.clone()
+        });
+    }
+    MarkerArray { markers }
+}
+
+/// DELETEALL and each obstacle Gaussian as a translucent 2-sigma ellipsoid (none with
+/// `markers.publish_obstacles` off). On a topic of their own, so the thousands of them can go out less
+/// often than the fruits.
+pub fn obstacle_markers_msg(p: &Perception, out: &ScanOutput) -> MarkerArray {
+    let header = Header::new(out.detections_stamp, &p.params.frames.base);
+    let base = Marker { header, pose: identity_pose([0.0; 3]), ..Default::default() };
+    let mut markers = vec![Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() }];
+    let gaussians = if p.params.markers.publish_obstacles { p.world.field.gaussians.as_slice() } else { &[] };
+    for (i, g) in gaussians.iter().enumerate() {
+        markers.push(Marker {
+            ns: "obstacles".into(),
+            id: i as i32,
+            r#type: Marker::SPHERE,
+            action: Marker::ADD,
+            pose: Pose { position: point(g.mean.into()), orientation: quaternion_from_nalgebra(&g.rotation) },
+            scale: Vector3 { x: 4.0 * g.scales.x, y: 4.0 * g.scales.y, z: 4.0 * g.scales.z },
+            color: color(0.55, 0.4, 0.2, 0.25),
             ..base.clone()
         });
     }
@@ -163,7 +176,8 @@ pub fn output_messages(p: &Perception, out: &ScanOutput) -> OutputMessages {
     } else {
         (None, None, None, None)
     };
-    OutputMessages { detections, colored, fruits, markers, nbv_goal, nbv }
+    let obstacle_markers = (out.map_updated && out.obstacle_markers_due).then(|| obstacle_markers_msg(p, out));
+    OutputMessages { detections, colored, fruits, markers, obstacle_markers, nbv_goal, nbv }
 }
 
 /// `diagnostic_msgs/DiagnosticArray` with one status of key/value figures.

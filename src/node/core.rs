@@ -484,6 +484,8 @@ pub struct ScanOutput {
     pub beyond_detector_range: usize,
     /// The map after this scan, the obstacle Gaussians and the plan (None without a pose).
     pub map_updated: bool,
+    /// This map update also publishes the obstacle markers (`markers.*`).
+    pub obstacle_markers_due: bool,
     pub nbv: Option<NbvResult>,
     /// Lidar points in each map fruit in this scan (by fruit id).
     pub fruit_points: HashMap<u32, u32>,
@@ -532,6 +534,7 @@ impl ScanOutput {
             outside_detector_grid: 0,
             beyond_detector_range: 0,
             map_updated: false,
+            obstacle_markers_due: false,
             nbv: None,
             fruit_points: HashMap::new(),
             times: StageTimes::default(),
@@ -570,6 +573,9 @@ pub struct Perception {
     window: Option<OpenWindow>,
     /// The topics a scan's decode and colouring errors are named by (as [`InputStage::topics`]).
     pub topics: InputTopics,
+    /// The stamp (ns) of the map update that last published the obstacle markers; None: none
+    /// since the start, a map reset or `markers.publish_obstacles` turned off.
+    obstacle_markers_at: Option<u64>,
 }
 
 /// Consecutive scans from one camera pose, detected together.
@@ -638,6 +644,7 @@ impl Perception {
             classes: weights.config.classes.clone(),
             window: None,
             topics: params.input_topics(),
+            obstacle_markers_at: None,
         })
     }
 
@@ -807,6 +814,7 @@ impl Perception {
         let returns = ScanReturns { xyz: &base_xyz, colour, origin: [o.x, o.y, o.z] };
         let seen = self.world.observe(&base, &returns, &t_base_camera.translation.vector, stamp_ns, &self.refine);
         out.map_updated = true;
+        out.obstacle_markers_due = self.obstacle_markers_due(stamp_ns);
         out.refine_map = seen.refine;
         out.merged_fruits = seen.merged;
         out.outside_crop_box = seen.map.outside_crop_box;
@@ -833,6 +841,29 @@ impl Perception {
             r
         });
         out.times.nbv = ms(t);
+    }
+
+    /// Whether the map update stamped `stamp_ns` publishes the obstacle markers: the first
+    /// one, then once `markers.obstacle_period_s` of scan time has passed (or the stamps went
+    /// back: a bag restarted); with `markers.publish_obstacles` off, once more (the array that deletes
+    /// them), then never.
+    fn obstacle_markers_due(&mut self, stamp_ns: u64) -> bool {
+        if !self.params.markers.publish_obstacles {
+            return self.obstacle_markers_at.take().is_some();
+        }
+        let period_ns = (self.params.markers.obstacle_period_s * 1e9).round() as u64;
+        let due = self.obstacle_markers_at.is_none_or(|at| stamp_ns < at || stamp_ns - at >= period_ns);
+        if due {
+            self.obstacle_markers_at = Some(stamp_ns);
+        }
+        due
+    }
+
+    /// Forgets the fruit map and the obstacle Gaussians (`~/reset_map`); the next map update
+    /// publishes the obstacle markers. Returns the fruit entries and Gaussians that went.
+    pub fn reset_map(&mut self) -> (usize, usize) {
+        self.obstacle_markers_at = None;
+        self.world.clear()
     }
 
     /// Ids of the map fruits, in map order (the planner's result indexes these).

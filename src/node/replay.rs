@@ -132,7 +132,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     let mut last_log_ns = 0u64;
     // The topics replay writes itself but /diagnostics, which many nodes share.
     let ground_truth_topic = resolve(&topics.ground_truth);
-    let own_topics: Vec<String> = [&topics.detections, &topics.colored_points, &topics.fruits, &topics.markers, &topics.nbv_goal, &topics.nbv].iter().map(|t| resolve(t)).collect();
+    let own_topics: Vec<String> = [&topics.detections, &topics.colored_points, &topics.fruits, &topics.markers, &topics.obstacle_markers, &topics.nbv_goal, &topics.nbv].iter().map(|t| resolve(t)).collect();
 
     // One output of the pipeline: a scan's, or the last window's (`Perception::flush`).
     let emit = |result: Result<super::core::ScanOutput, String>, log_ns: u64, perception: &Perception, writer: &mut BagWriter, report: &mut ReplayReport, times: &mut Vec<StageTimes>| -> anyhow::Result<()> {
@@ -173,6 +173,9 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
                 }
                 if let Some(m) = &msgs.markers {
                     writer.write(&resolve(&topics.markers), QosKind::Reliable, t, m)?;
+                }
+                if let Some(m) = &msgs.obstacle_markers {
+                    writer.write(&resolve(&topics.obstacle_markers), QosKind::Reliable, t, m)?;
                 }
                 if let (Some(g), Some(n)) = (&msgs.nbv_goal, &msgs.nbv) {
                     report.nbv_plans += 1;

@@ -430,6 +430,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let pub_det = publisher::<msgs::Detection3DArray>(&mut node, &topic(&t.detections), out_qos.clone())?;
     let pub_fruits = publisher::<msgs::FruitArray>(&mut node, &topic(&t.fruits), out_qos.clone())?;
     let pub_markers = publisher::<msgs::MarkerArray>(&mut node, &topic(&t.markers), out_qos.clone())?;
+    let pub_obstacle_markers = publisher::<msgs::MarkerArray>(&mut node, &topic(&t.obstacle_markers), out_qos.clone())?;
     let pub_goal = publisher::<msgs::PoseStamped>(&mut node, &topic(&t.nbv_goal), out_qos.clone())?;
     let pub_nbv = publisher::<msgs::NextBestView>(&mut node, &topic(&t.nbv), out_qos.clone())?;
     let pub_cloud = publisher::<msgs::PointCloud2>(&mut node, &topic(&t.colored_points), reliable_qos(2))?;
@@ -501,6 +502,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     if let Some(mk) = m.markers {
                         errs.push(pub_markers.publish(mk).err().map(|e| format!("markers: {e:?}")));
                     }
+                    if let Some(mk) = m.obstacle_markers {
+                        errs.push(pub_obstacle_markers.publish(mk).err().map(|e| format!("obstacle_markers: {e:?}")));
+                    }
                     if let (Some(g), Some(n)) = (m.nbv_goal, m.nbv) {
                         errs.push(pub_goal.publish(g).err().map(|e| format!("nbv_goal: {e:?}")));
                         errs.push(pub_nbv.publish(n).err().map(|e| format!("nbv: {e:?}")));
@@ -528,7 +532,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             // set that came during it is not one scan late).
             let take_params = |perception: &mut Perception| {
                 if reset_requested.swap(false, Ordering::Relaxed) {
-                    let (fruits, gaussians) = perception.world.clear();
+                    let (fruits, gaussians) = perception.reset_map();
                     figures.lock().expect("figures lock").map_resets += 1;
                     console.info(&format!("map reset (~/reset_map): {fruits} fruit entries and {gaussians} obstacle Gaussians forgotten"));
                 }

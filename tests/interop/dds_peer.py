@@ -548,13 +548,14 @@ def main() -> int:  # noqa: C901 (one linear script)
         latched = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
         det_reader = DataReader(dp, Topic(dp, "rt/ff3d/detections", Detection3DArray), qos=reliable)
         marker_reader = DataReader(dp, Topic(dp, "rt/ff3d/markers", MarkerArray), qos=reliable)
+        obstacle_reader = DataReader(dp, Topic(dp, "rt/ff3d/obstacle_markers", MarkerArray), qos=reliable)
         writers = {t: DataWriter(dp, Topic(dp, "rt" + t, ty), qos=latched if t == "/tf_static" else reliable) for t, ty in TYPES.items()}
         messages = [(m.channel.topic, m.log_time_ns, convert(m.channel.topic, m.ros_msg)) for m in read_ros2_messages(args.bag, topics=list(TYPES))]
         # Wait until the node (it loads its weights and probes for a GPU first) has matched
-        # every input writer and both output readers: volatile data sent before is lost.
+        # every input writer and the output readers: volatile data sent before is lost.
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline:
-            if all(w.get_matched_subscriptions() for w in writers.values()) and det_reader.get_matched_publications() and marker_reader.get_matched_publications():
+            if all(w.get_matched_subscriptions() for w in writers.values()) and det_reader.get_matched_publications() and marker_reader.get_matched_publications() and obstacle_reader.get_matched_publications():
                 break
             time.sleep(0.1)
         else:
@@ -568,10 +569,12 @@ def main() -> int:  # noqa: C901 (one linear script)
             writers[topic].write(msg)
         dets: list = []
         markers: list = []
+        obstacles: list = []
         deadline = time.monotonic() + args.timeout
-        while (len(dets) < len(expected) or not markers) and time.monotonic() < deadline:
+        while (len(dets) < len(expected) or not markers or not obstacles) and time.monotonic() < deadline:
             dets.extend(det_reader.take(N=10))
             markers.extend(marker_reader.take(N=10))
+            obstacles.extend(obstacle_reader.take(N=10))
             time.sleep(0.05)
         if len(dets) != len(expected):
             problems.append(f"received {len(dets)} Detection3DArray, expected {len(expected)}")
@@ -591,11 +594,18 @@ def main() -> int:  # noqa: C901 (one linear script)
             mk = markers[-1].markers
             if mk[0].action != 3:
                 problems.append("the first marker is not DELETEALL")
-            if not {"fruits", "obstacles", "nbv"} <= {m.ns for m in mk}:
+            if not {"fruits", "nbv"} <= {m.ns for m in mk}:
                 problems.append(f"marker namespaces {sorted({m.ns for m in mk})}")
+        if not obstacles:
+            problems.append("no obstacle MarkerArray received")
+        else:
+            ob = obstacles[-1].markers
+            if ob[0].action != 3 or len(ob) < 2 or {m.ns for m in ob[1:]} != {"obstacles"}:
+                problems.append(f"obstacle markers: first action {ob[0].action}, {len(ob)} markers, namespaces {sorted({m.ns for m in ob})}")
         parameters = check_parameter_services(dp, args.ff3d, problems)
         summary = {"detection_arrays": len(dets), "detections": sum(len(a.detections) for a in dets), "marker_arrays": len(markers),
-                   "markers_last": len(markers[-1].markers) if markers else 0, "parameter_services": parameters}
+                   "markers_last": len(markers[-1].markers) if markers else 0,
+                   "obstacle_marker_arrays": len(obstacles), "obstacle_markers_last": len(obstacles[-1].markers) if obstacles else 0, "parameter_services": parameters}
     finally:
         node.send_signal(signal.SIGINT)
         try:
