@@ -277,6 +277,27 @@ fn an_image_or_pose_stamped_far_ahead_does_not_release_clouds_before_their_own()
 }
 
 #[test]
+fn a_cloud_stamped_far_ahead_does_not_release_the_clouds_before_it_without_their_poses() {
+    // A pose is optional (the default), so the next cloud releases a cloud still waiting for
+    // its pose; a cloud with a broken stamp (years ahead) is not the next one of any.
+    let mut s: Sync = ApproxSync::new(0.05, false, 8);
+    s.push_pose(0, "p0");
+    assert!(show(s.push_cloud(4_000_000_000 * 1_000_000_000, "c_bad")).is_empty());
+    let mut matched = Vec::new();
+    for (k, (c, i, p)) in [("c1", "i1", "p1"), ("c2", "i2", "p2"), ("c3", "i3", "p3")].into_iter().enumerate() {
+        let t = (k as u64 + 1) * 100 * MS;
+        matched.extend(show(s.push_cloud(t, c)));
+        matched.extend(show(s.push_image(t, i)));
+        matched.extend(show(s.push_pose(t, p)));
+    }
+    assert_eq!(matched, ["c1+i1+p1", "c2+i2+p2", "c3+i3+p3"]);
+    assert_eq!(s.stats.matched_without_pose, 0);
+    // The broken one waits for an image that never comes; a bag's end drops it, counted.
+    assert_eq!(s.pending(), 1);
+    assert_eq!(show(s.flush()), ["drop:NoImageWithinSlop"]);
+}
+
+#[test]
 fn tf_static_refuses_self_transforms_empty_frames_and_loops_and_a_fallback_says_why() {
     // A frame its own parent, an empty child and an edge back up the chain would each break
     // the camera-Lidar lookup (tf2 refuses the first two): refused and counted under

@@ -15,9 +15,10 @@ pub const CAMERA_ONLY_AFTER: u64 = 3;
 /// Poses kept waiting for clouds at least (2 s of a 500 Hz stream).
 pub const MIN_POSES_KEPT: usize = 1024;
 
-/// An image or pose stamped further than this after a cloud does not tell it that nothing
-/// nearer will come: one bad stamp (a clock glitch, `sec = i32::MAX`) would
-/// otherwise stay the newest for ever and release every later cloud before its own image.
+/// An image, pose or cloud stamped further than this after a cloud does not tell it that
+/// nothing nearer will come: one bad stamp (a clock glitch, `sec = i32::MAX`) would
+/// otherwise stay the newest for ever and release every later cloud before its own image
+/// (or, a cloud's, before its own pose).
 pub const FUTURE_HORIZON_NS: u64 = 10_000_000_000;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -177,9 +178,11 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
             // nearer), not counting one stamped implausibly far ahead of it.
             let horizon = t.saturating_add(FUTURE_HORIZON_NS);
             let image_decided = flush || any_within(&self.images, t, horizon);
+            // The next cloud gives up on this one's pose, unless it too is stamped implausibly far ahead.
+            let next_cloud = self.clouds.get(1).is_some_and(|c| c.stamp_ns <= horizon);
             let pose_decided = flush
                 || any_within(&self.poses, t, horizon)
-                || (!self.require_pose && (self.clouds.len() > 1 || (!self.pose_stream && self.stats.matched_without_pose >= CAMERA_ONLY_AFTER)));
+                || (!self.require_pose && (next_cloud || (!self.pose_stream && self.stats.matched_without_pose >= CAMERA_ONLY_AFTER)));
             if !(image_decided && pose_decided) {
                 break;
             }
