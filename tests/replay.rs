@@ -37,6 +37,16 @@ fn the_obstacle_markers_go_out_on_their_own_topic_at_most_once_a_period() {
     let obstacles = marker_arrays(&every, "/ff3d/obstacle_markers");
     assert_eq!((fruits.len(), obstacles.len()), (3, 3));
     assert!(fruits.iter().all(|(_, ns)| ns[0].is_empty() && ns.iter().any(|n| n == "fruits") && !ns.iter().any(|n| n == "obstacles")), "{fruits:?}");
+    // Each fruit sphere has its id as a text above it.
+    let last_fruits: MarkerArray = BagReader::open(&every).unwrap().messages(&["/ff3d/markers"]).unwrap().last().unwrap().unwrap().decode().unwrap();
+    let spheres: Vec<&Marker> = last_fruits.markers.iter().filter(|m| m.ns == "fruits").collect();
+    let ids: Vec<&Marker> = last_fruits.markers.iter().filter(|m| m.ns == "fruit_ids").collect();
+    assert_eq!(spheres.len(), r["fruits"].as_u64().unwrap() as usize);
+    assert_eq!(ids.len(), spheres.len());
+    for (s, t) in spheres.iter().zip(&ids) {
+        assert_eq!((t.id, t.r#type, t.text.clone()), (s.id, Marker::TEXT_VIEW_FACING, s.id.to_string()));
+        assert!(t.pose.position.z > s.pose.position.z + 0.5 * s.scale.z);
+    }
     let last = &obstacles[2].1;
     assert_eq!((last[0].as_str(), last.len()), ("", gaussians + 1), "DELETEALL, then each of the {gaussians} Gaussians");
     assert!(last[1..].iter().all(|n| n == "obstacles"));

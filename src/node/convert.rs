@@ -81,8 +81,8 @@ fn color(r: f32, g: f32, b: f32, a: f32) -> ColorRGBA {
     ColorRGBA { r, g, b, a }
 }
 
-/// DELETEALL, a green sphere per fruit (diameter-sized) and an arrow along the NBV camera's
-/// optical axis.
+/// DELETEALL, a green sphere per fruit (diameter-sized) with its id above it, and an arrow
+/// along the NBV camera's optical axis.
 pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) -> MarkerArray {
     let header = Header::new(out.detections_stamp, &p.params.frames.base);
     let base = Marker { header: header.clone(), pose: identity_pose([0.0; 3]), ..Default::default() };
@@ -96,6 +96,18 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
             pose: identity_pose(f.center),
             scale: Vector3 { x: f.diameter, y: f.diameter, z: f.diameter },
             color: color(0.1, 0.85, 0.2, 0.9),
+            ..base.clone()
+        });
+        // Its id above it, as `~/fruits` and the detections name it.
+        markers.push(Marker {
+            ns: "fruit_ids".into(),
+            id: f.id as i32,
+            r#type: Marker::TEXT_VIEW_FACING,
+            action: Marker::ADD,
+            pose: identity_pose([f.center[0], f.center[1], f.center[2] + 0.5 * f.diameter + 0.02]),
+            scale: Vector3 { x: 0.0, y: 0.0, z: 0.03 },
+            color: color(1.0, 1.0, 1.0, 0.9),
+            text: f.id.to_string(),
             ..base.clone()
         });
     }
