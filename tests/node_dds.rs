@@ -921,6 +921,17 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
     let sensors = Sensors::new(&mut peer);
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     let s_fruits = peer.subscription::<FruitArray>("/ff3d/fruits");
+    let s_diag = peer.subscription::<DiagnosticArray>("/diagnostics");
+    // The map's size in the first diagnostics after `scans` scans were processed.
+    let map_size = |scans: f64| -> [f64; 3] {
+        let until = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < until {
+            if let Some(d) = next(&s_diag, Duration::from_secs(2)).filter(|d| diag_value(d, "scans_processed") == Some(scans)) {
+                return ["map_fruits", "map_candidates", "obstacle_gaussians"].map(|k| diag_value(&d, k).unwrap_or_else(|| panic!("no {k} in {d:?}")));
+            }
+        }
+        panic!("no diagnostics after {scans} scans")
+    };
     let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let reset = peer
         .node
@@ -945,12 +956,16 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
     }
     assert!(before.fruits.iter().any(|f| f.observations >= 2), "three views see some apple twice: {:?}", before.fruits);
     let last_id = before.fruits.iter().map(|f| f.id).max().unwrap();
+    let [fruits, _, gaussians] = map_size(3.0);
+    assert!(fruits == before.fruits.len() as f64 && gaussians > 1000.0, "diagnostics: {fruits} fruits, {gaussians} Gaussians");
 
     let answer = call_service(&reset, TriggerRequest::default(), "/ff3d/reset_map");
     assert!(answer.success && answer.message.contains("cleared"), "{answer:?}");
     let after = scan(0);
     assert!(!after.fruits.is_empty());
     assert!(after.fruits.iter().all(|f| f.observations == 1 && f.id > last_id), "a fresh map of one scan, new ids: {:?}", after.fruits);
+    let [fruits_after, _, gaussians_after] = map_size(4.0);
+    assert!(fruits_after == after.fruits.len() as f64 && gaussians_after < gaussians, "after the reset and a scan: {fruits_after} fruits, {gaussians_after} Gaussians");
     let log = stop(node);
     assert!(log.contains("map reset (~/reset_map)"), "{log}");
 }

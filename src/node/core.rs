@@ -866,6 +866,12 @@ impl Perception {
         self.world.clear()
     }
 
+    /// The map's size now: reported fruits, unconfirmed candidates, obstacle Gaussians.
+    pub fn map_size(&self) -> (usize, usize, usize) {
+        let fruits = self.world.map.confirmed().count();
+        (fruits, self.world.map.len() - fruits, self.world.obstacles.len())
+    }
+
     /// Ids of the map fruits, in map order (the planner's result indexes these).
     pub fn fruit_ids(&self) -> Vec<u32> {
         self.world.map.fruits.iter().map(|f| f.id).collect()

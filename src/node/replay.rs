@@ -281,9 +281,7 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
         emit(result, last_log_ns, &perception, &mut writer, &mut report, &mut times)?;
     }
     report.inputs = inputs.counters_now();
-    report.fruits = perception.world.map.confirmed().count();
-    report.candidate_fruits = perception.world.map.len() - report.fruits;
-    report.obstacle_gaussians = perception.world.obstacles.len();
+    (report.fruits, report.candidate_fruits, report.obstacle_gaussians) = perception.map_size();
     report.median_ms = median_times(&times);
     report.accuracy = truth.map(|t| {
         let truth: Vec<([f64; 3], f64)> = t.fruits.iter().map(|f| ([f.center.x, f.center.y, f.center.z], f.diameter)).collect();

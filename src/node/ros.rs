@@ -360,6 +360,8 @@ struct Figures {
     non_finite_detections: u64,
     /// Scans in the open window, not yet detected (`detect.accumulate_scans`).
     awaiting_detection: usize,
+    /// The map's reported fruits, candidates and obstacle Gaussians after the last scan or reset.
+    map_size: (usize, usize, usize),
     last: StageTimes,
     max_total_ms: f64,
 }
@@ -523,6 +525,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     f.beyond_obstacle_range += out.beyond_obstacle_range as u64;
                     f.non_finite_detections += out.non_finite_detections as u64;
                     f.awaiting_detection = perception.scans_awaiting_detection();
+                    f.map_size = perception.map_size();
                     f.last = out.times;
                     f.max_total_ms = f.max_total_ms.max(out.times.total);
                 }
@@ -533,7 +536,10 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             let take_params = |perception: &mut Perception| {
                 if reset_requested.swap(false, Ordering::Relaxed) {
                     let (fruits, gaussians) = perception.reset_map();
-                    figures.lock().expect("figures lock").map_resets += 1;
+                    let mut f = figures.lock().expect("figures lock");
+                    f.map_resets += 1;
+                    f.map_size = perception.map_size();
+                    drop(f);
                     console.info(&format!("map reset (~/reset_map): {fruits} fruit entries and {gaussians} obstacle Gaussians forgotten"));
                 }
                 let Some((next, names)) = settable.take_changes() else { return };
@@ -700,6 +706,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 ("points_beyond_obstacle_range".into(), f.beyond_obstacle_range.to_string()),
                 ("detections_non_finite".into(), f.non_finite_detections.to_string()),
                 ("scans_awaiting_detection".into(), f.awaiting_detection.to_string()),
+                ("map_fruits".into(), f.map_size.0.to_string()),
+                ("map_candidates".into(), f.map_size.1.to_string()),
+                ("obstacle_gaussians".into(), f.map_size.2.to_string()),
                 ("latency_ms.decode".into(), format!("{:.2}", f.last.decode)),
                 ("latency_ms.colorize".into(), format!("{:.2}", f.last.colorize)),
                 ("latency_ms.detect".into(), format!("{:.2}", f.last.detect)),
