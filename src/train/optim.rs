@@ -63,7 +63,11 @@ impl AdamW {
         let scale_m = 1.0 / (1.0 - beta1.powi(self.step as i32));
         let scale_v = 1.0 / (1.0 - beta2.powi(self.step as i32));
         for slot in &mut self.slots {
-            let Some(g) = grads.get(slot.var.as_tensor()) else { continue };
+            // candle's gradient of a variable still records the ops that made it, down to the
+            // step's forward pass: kept in the moments, every step's graph would stay alive
+            // (1 GB a step of the compact model on a 90 000-point scan).
+            let Some(g) = grads.get(slot.var.as_tensor()).map(Tensor::detach) else { continue };
+            let g = &g;
             let m = ((&slot.m * beta1)? + (g * (1.0 - beta1))?)?;
             let v = ((&slot.v * beta2)? + (g.sqr()? * (1.0 - beta2))?)?;
             let decayed = (slot.var.as_tensor() * (1.0 - lr * self.weight_decay))?;
@@ -215,6 +219,11 @@ mod tests {
                 let r: Vec<Var> = resumed_vars.iter().map(|(_, v)| v.clone()).collect();
                 resumed.step(&grads_of(&r)).unwrap();
             }
+        }
+        // The moments hold values, not the graphs of the steps that made them (which would
+        // keep every step's forward pass in memory).
+        for opt in [&ours, &resumed] {
+            assert!(opt.slots.iter().all(|s| !s.m.track_op() && !s.v.track_op()), "a moment records ops");
         }
         for (((_, o), t), (_, r)) in ours_vars.iter().zip(&theirs_vars).zip(&resumed_vars) {
             let flat = |x: &Var| x.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
