@@ -59,6 +59,12 @@ fn the_obstacle_markers_go_out_on_their_own_topic_at_most_once_a_period() {
     let slow_stamps: Vec<Time> = marker_arrays(&slow, "/ff3d/obstacle_markers").into_iter().map(|(t, _)| t).collect();
     assert_eq!(slow_stamps, vec![obstacles[0].0, obstacles[2].0]);
     assert_eq!(marker_arrays(&slow, "/ff3d/markers").len(), 3, "the fruit markers are not throttled");
+    // A 10 s period: the first scan's, and at the bag's end the last scan's, held back by it.
+    let slower = dir.join("obstacle_markers_10s.mcap");
+    replay(DEMO.as_ref(), &slower, &["-p", "markers.obstacle_period_s:=10"]);
+    let held = marker_arrays(&slower, "/ff3d/obstacle_markers");
+    assert_eq!(held.iter().map(|(t, _)| *t).collect::<Vec<_>>(), vec![obstacles[0].0, obstacles[2].0]);
+    assert_eq!(held[1].1.len(), gaussians + 1, "the map the bag left");
     // Off: none at all.
     let off = dir.join("obstacle_markers_off.mcap");
     replay(DEMO.as_ref(), &off, &["-p", "markers.publish_obstacles:=false"]);

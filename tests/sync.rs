@@ -295,6 +295,15 @@ fn a_cloud_stamped_far_ahead_does_not_release_the_clouds_before_it_without_their
     // The broken one waits for an image that never comes; a bag's end drops it, counted.
     assert_eq!(s.pending(), 1);
     assert_eq!(show(s.flush()), ["drop:NoImageWithinSlop"]);
+
+    // A real gap over 10 s (the Lidar paused) while the poses stopped: the cloud after the gap
+    // does not release the waiting one, the one after that does.
+    let mut s: Sync = ApproxSync::new(0.05, false, 8);
+    s.push_pose(0, "p0");
+    assert!(show(s.push_cloud(100 * MS, "c1")).is_empty() && show(s.push_image(100 * MS, "i1")).is_empty());
+    assert!(show(s.push_cloud(12_100 * MS, "c2")).is_empty());
+    assert!(show(s.push_image(12_100 * MS, "i2")).is_empty());
+    assert_eq!(show(s.push_cloud(12_200 * MS, "c3")), ["c1+i1+-", "c2+i2+-"]);
 }
 
 #[test]

@@ -131,8 +131,8 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
 /// DELETEALL and each obstacle Gaussian as a translucent 2-sigma ellipsoid (none with
 /// `markers.publish_obstacles` off). On a topic of their own, so the thousands of them can go out less
 /// often than the fruits.
-pub fn obstacle_markers_msg(p: &Perception, out: &ScanOutput) -> MarkerArray {
-    let header = Header::new(out.detections_stamp, &p.params.frames.base);
+pub fn obstacle_markers_msg(p: &Perception, stamp: Time) -> MarkerArray {
+    let header = Header::new(stamp, &p.params.frames.base);
     let base = Marker { header, pose: identity_pose([0.0; 3]), ..Default::default() };
     let mut markers = vec![Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() }];
     let gaussians = if p.params.markers.publish_obstacles { p.world.field.gaussians.as_slice() } else { &[] };
@@ -188,7 +188,7 @@ pub fn output_messages(p: &Perception, out: &ScanOutput) -> OutputMessages {
     } else {
         (None, None, None, None)
     };
-    let obstacle_markers = (out.map_updated && out.obstacle_markers_due).then(|| obstacle_markers_msg(p, out));
+    let obstacle_markers = (out.map_updated && out.obstacle_markers_due).then(|| obstacle_markers_msg(p, out.detections_stamp));
     OutputMessages { detections, colored, fruits, markers, obstacle_markers, nbv_goal, nbv }
 }
 

@@ -573,9 +573,8 @@ pub struct Perception {
     window: Option<OpenWindow>,
     /// The topics a scan's decode and colouring errors are named by (as [`InputStage::topics`]).
     pub topics: InputTopics,
-    /// The stamp (ns) of the map update that last published the obstacle markers; None: none
-    /// since the start, a map reset or `markers.publish_obstacles` turned off.
-    obstacle_markers_at: Option<u64>,
+    /// When the obstacle markers go out (`markers.*`).
+    obstacle_markers: super::obstacle_markers::ObstacleMarkerThrottle,
 }
 
 /// Consecutive scans from one camera pose, detected together.
@@ -644,7 +643,7 @@ impl Perception {
             classes: weights.config.classes.clone(),
             window: None,
             topics: params.input_topics(),
-            obstacle_markers_at: None,
+            obstacle_markers: Default::default(),
         })
     }
 
@@ -814,7 +813,6 @@ impl Perception {
         let returns = ScanReturns { xyz: &base_xyz, colour, origin: [o.x, o.y, o.z] };
         let seen = self.world.observe(&base, &returns, &t_base_camera.translation.vector, stamp_ns, &self.refine);
         out.map_updated = true;
-        out.obstacle_markers_due = self.obstacle_markers_due(stamp_ns);
         out.refine_map = seen.refine;
         out.merged_fruits = seen.merged;
         out.outside_crop_box = seen.map.outside_crop_box;
@@ -841,28 +839,27 @@ impl Perception {
             r
         });
         out.times.nbv = ms(t);
+        let m = &self.params.markers;
+        out.obstacle_markers_due = self.obstacle_markers.due(stamp_ns, m.publish_obstacles, m.obstacle_period_s);
     }
 
-    /// Whether the map update stamped `stamp_ns` publishes the obstacle markers: the first
-    /// one, then once `markers.obstacle_period_s` of scan time has passed (or the stamps went
-    /// back: a bag restarted); with `markers.publish_obstacles` off, once more (the array that deletes
-    /// them), then never.
-    fn obstacle_markers_due(&mut self, stamp_ns: u64) -> bool {
-        if !self.params.markers.publish_obstacles {
-            return self.obstacle_markers_at.take().is_some();
-        }
-        let period_ns = (self.params.markers.obstacle_period_s * 1e9).round() as u64;
-        let due = self.obstacle_markers_at.is_none_or(|at| stamp_ns < at || stamp_ns - at >= period_ns);
-        if due {
-            self.obstacle_markers_at = Some(stamp_ns);
-        }
-        due
+    /// The stamp of the newest map update whose obstacle markers were held back by
+    /// `markers.obstacle_period_s`, once no map update has come for that long (wall time): the
+    /// node sends them then, so the display ends on the map the scans left.
+    pub fn idle_obstacle_markers(&mut self) -> Option<crate::msgs::Time> {
+        self.obstacle_markers.idle(self.params.markers.obstacle_period_s).map(crate::msgs::Time::from_nanos)
+    }
+
+    /// The same at once: a bag's end, the node's shutdown.
+    pub fn pending_obstacle_markers(&mut self) -> Option<crate::msgs::Time> {
+        self.obstacle_markers.take_pending().map(crate::msgs::Time::from_nanos)
     }
 
     /// Forgets the fruit map and the obstacle Gaussians (`~/reset_map`); the next map update
-    /// publishes the obstacle markers. Returns the fruit entries and Gaussians that went.
+    /// publishes the obstacle markers (or, without one, the idle node the cleared set).
+    /// Returns the fruit entries and Gaussians that went.
     pub fn reset_map(&mut self) -> (usize, usize) {
-        self.obstacle_markers_at = None;
+        self.obstacle_markers.reset();
         self.world.clear()
     }
 

@@ -3,6 +3,7 @@
 
 pub mod convert;
 pub mod core;
+pub mod obstacle_markers;
 pub mod parameters;
 pub mod replay;
 pub mod ros;

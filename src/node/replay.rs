@@ -280,6 +280,10 @@ pub fn replay(input: &Path, output: &Path, params: &Params, copy_inputs: bool, m
     if let Some(result) = super::core::guarded("the last window's detection", || perception.flush()) {
         emit(result, last_log_ns, &perception, &mut writer, &mut report, &mut times)?;
     }
+    // The obstacle markers the period held back since the last that went out: the map the bag left.
+    if let Some(stamp) = perception.pending_obstacle_markers() {
+        writer.write(&resolve(&topics.obstacle_markers), QosKind::Reliable, last_log_ns + 1, &super::convert::obstacle_markers_msg(&perception, stamp))?;
+    }
     report.inputs = inputs.counters_now();
     (report.fruits, report.candidate_fruits, report.obstacle_gaussians) = perception.map_size();
     report.median_ms = median_times(&times);

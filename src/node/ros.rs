@@ -485,6 +485,11 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 log.lock().expect("log lock").warn(&key, &line);
                 figures.lock().expect("figures lock").scans_failed += 1;
             };
+            let publish_obstacles = |perception: &Perception, stamp: msgs::Time| {
+                if let Err(e) = pub_obstacle_markers.publish(super::convert::obstacle_markers_msg(perception, stamp)) {
+                    log.lock().expect("log lock").warn("publish", &format!("publishing obstacle_markers: {e:?}"));
+                }
+            };
             let handle = |result: Result<ScanOutput, String>, perception: &Perception| match result {
                 Ok(out) => {
                     if let Some(e) = &out.detection_error {
@@ -569,6 +574,10 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                     if let Some(result) = super::core::guarded("the open window's detection", || perception.flush_if_idle()) {
                         handle(result, &perception);
                     }
+                    // The scans stopped: the obstacle markers held back by their period go now.
+                    if let Some(stamp) = perception.idle_obstacle_markers() {
+                        publish_obstacles(&perception, stamp);
+                    }
                     continue;
                 };
                 let result = super::core::guarded("the scan", || Some(perception.process(&scan))).expect("a result");
@@ -598,6 +607,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
                 }
                 None => true,
             };
+            if let Some(stamp) = perception.pending_obstacle_markers() {
+                publish_obstacles(&perception, stamp);
+            }
             (window, detected, queue.len())
         })
     };

@@ -178,8 +178,9 @@ impl<C: Clone, I: Clone, P: Clone> ApproxSync<C, I, P> {
             // nearer), not counting one stamped implausibly far ahead of it.
             let horizon = t.saturating_add(FUTURE_HORIZON_NS);
             let image_decided = flush || any_within(&self.images, t, horizon);
-            // The next cloud gives up on this one's pose, unless it too is stamped implausibly far ahead.
-            let next_cloud = self.clouds.get(1).is_some_and(|c| c.stamp_ns <= horizon);
+            // The next cloud gives up on this one's pose, unless it is stamped implausibly far
+            // ahead (a clock glitch); two clouds after it do either way (a real gap).
+            let next_cloud = self.clouds.get(1).is_some_and(|c| c.stamp_ns <= horizon) || self.clouds.len() > 2;
             let pose_decided = flush
                 || any_within(&self.poses, t, horizon)
                 || (!self.require_pose && (next_cloud || (!self.pose_stream && self.stats.matched_without_pose >= CAMERA_ONLY_AFTER)));
