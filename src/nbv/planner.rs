@@ -121,8 +121,8 @@ pub struct NbvResult {
     pub occlusion_before: Vec<f64>,
     pub occlusion_after: Vec<f64>,
     pub iterations: u32,
-    /// Conic steps rejected: clarabel's status was not Solved/AlmostSolved, or its solution
-    /// broke a constraint beyond the tolerance (each halves the trust region).
+    /// Conic steps rejected: clarabel's status was not Solved/AlmostSolved, or its solution was
+    /// not finite or broke a constraint beyond the tolerance (each halves the trust region).
     pub solver_failures: u32,
     pub starts: u32,
     /// Targets whose centre lies outside the image at the returned pose (None: the field of
