@@ -742,7 +742,7 @@ fn an_open_window_is_detected_when_scans_stop_and_at_shutdown() {
     let s_det = peer.subscription::<Detection3DArray>("/ff3d/detections");
     discover_then_send_camera(&p_info, &p_tf, &d);
     let mut dets = Vec::new();
-    let mut send = |t: Time, bad: bool| {
+    let send = |t: Time, bad: bool| {
         let (pose, mut image, cloud) = scan(t);
         if bad {
             image.encoding = "yuv422_yuy2_unknown".into();
