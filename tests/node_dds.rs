@@ -961,6 +961,9 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
 
     let answer = call_service(&reset, TriggerRequest::default(), "/ff3d/reset_map");
     assert!(answer.success && answer.message.contains("cleared"), "{answer:?}");
+    // The reset shows in the diagnostics before any scan comes.
+    let cleared = (0..10).filter_map(|_| next(&s_diag, Duration::from_secs(2))).find(|d| diag_value(d, "map_fruits") == Some(0.0) && diag_value(d, "obstacle_gaussians") == Some(0.0));
+    assert!(cleared.is_some_and(|d| diag_value(&d, "map_resets") == Some(2.0)), "no diagnostics of the cleared map");
     let after = scan(0);
     assert!(!after.fruits.is_empty());
     assert!(after.fruits.iter().all(|f| f.observations == 1 && f.id > last_id), "a fresh map of one scan, new ids: {:?}", after.fruits);
