@@ -956,6 +956,12 @@ fn reset_map_forgets_the_fruits_and_ids_keep_counting() {
     }
     assert!(before.fruits.iter().any(|f| f.observations >= 2), "three views see some apple twice: {:?}", before.fruits);
     let last_id = before.fruits.iter().map(|f| f.id).max().unwrap();
+    // A display that subscribes now (transient local) gets the obstacle set the scans left.
+    let latched = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
+    let topic = peer.node.create_topic(&Name::parse("/ff3d/obstacle_markers").unwrap(), MessageTypeName::new("visualization_msgs", "MarkerArray"), &latched).unwrap();
+    let late: ros2_client::Subscription<MarkerArray> = peer.node.create_subscription(&topic, Some(latched)).unwrap();
+    let shown = next(&late, Duration::from_secs(10)).expect("a late subscriber gets the last obstacle markers");
+    assert!(shown.markers.len() > 1000 && shown.markers[0].action == Marker::DELETEALL, "{} markers", shown.markers.len());
     let [fruits, _, gaussians] = map_size(3.0);
     assert!(fruits == before.fruits.len() as f64 && gaussians > 1000.0, "diagnostics: {fruits} fruits, {gaussians} Gaussians");
 

@@ -432,7 +432,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let pub_det = publisher::<msgs::Detection3DArray>(&mut node, &topic(&t.detections), out_qos.clone())?;
     let pub_fruits = publisher::<msgs::FruitArray>(&mut node, &topic(&t.fruits), out_qos.clone())?;
     let pub_markers = publisher::<msgs::MarkerArray>(&mut node, &topic(&t.markers), out_qos.clone())?;
-    let pub_obstacle_markers = publisher::<msgs::MarkerArray>(&mut node, &topic(&t.obstacle_markers), out_qos.clone())?;
+    // Latched: sent at most once a period, so a display that joins late gets the current set at once.
+    let latched = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 });
+    let pub_obstacle_markers = publisher::<msgs::MarkerArray>(&mut node, &topic(&t.obstacle_markers), latched)?;
     let pub_goal = publisher::<msgs::PoseStamped>(&mut node, &topic(&t.nbv_goal), out_qos.clone())?;
     let pub_nbv = publisher::<msgs::NextBestView>(&mut node, &topic(&t.nbv), out_qos.clone())?;
     let pub_cloud = publisher::<msgs::PointCloud2>(&mut node, &topic(&t.colored_points), reliable_qos(2))?;
