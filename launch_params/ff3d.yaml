@@ -1,4 +1,4 @@
-# ff3d parameters, in ROS 2 params-file form. Every ff3d subcommand reads this file;
+# ff3d parameters, in ROS 2 params-file form. Every ff3d subcommand but play and echo reads this file;
 # `--param key:=value` overrides a value; unknown keys and wrong types are errors.
 # `ff3d params` lists every parameter with its current value and meaning.
 ff3d:
@@ -43,7 +43,7 @@ ff3d:
     detect:
       weights: models/ff3d_compact.safetensors  # detector weight file (safetensors; model config in its metadata)
       executor: auto                        # auto (a hardware GPU through wgpu when there is one, else the CPU), gpu (any wgpu adapter, software ones included) or cpu
-      score_threshold: 0.2                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) are not reported; 0.2 was the best-F1 threshold (IoU 0.25, two passes) of the earlier models on the validation set; the shipped model's is 0.18 there (F1 0.896, ff3d eval)
+      score_threshold: 0.2                  # detections scoring below this (sigmoid(cls) x sigmoid(centerness)) in a grid-shift pass are not kept; the passes are fused by their mean score, so with grid_shifts 2 a fruit one pass found is reported at half its score (it may be below this); 0.2 was the best-F1 threshold (IoU 0.25, two passes) of the earlier models on the validation set; the shipped model's is 0.18 there (F1 0.896, ff3d eval)
       iou_threshold: 0.25                   # axis-aligned 3D NMS: drop a detection overlapping a better one by more than this IoU
       pre_nms: 1000                         # candidates kept per head level before NMS
       grid_shifts: 2                        # test-time grid shifts: passes over each scan (1, 2, 4 or 8), the points shifted by half the finest head spacing, boxes fused; N passes cost N times the latency

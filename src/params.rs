@@ -1,7 +1,7 @@
 //! Parameters: one table below declares every parameter (name, type, default, meaning).
 //! `launch_params/ff3d.yaml` holds them in ROS 2 form (`ff3d: ros__parameters: ...`, nested
-//! maps giving dotted names); every subcommand reads it, and `--param key:=value` overrides.
-//! Unknown keys and wrong types are errors naming the key.
+//! maps giving dotted names); every subcommand but play and echo reads it, and `--param
+//! key:=value` overrides. Unknown keys and wrong types are errors naming the key.
 
 use std::path::Path;
 

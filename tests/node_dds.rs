@@ -317,11 +317,11 @@ fn malformed_and_extreme_input_is_counted_and_the_next_good_scan_still_processed
     huge.row_step = huge.width * huge.point_step;
     scan(huge, d.images[0].clone(), d.poses[0].clone(), &mut sec);
     std::thread::sleep(Duration::from_secs(3));
-    // Drain what came so far, then one good scan must still come through.
-    while next(&s_det, Duration::from_millis(200)).is_some() {}
+    // Then one good scan must still come through (a slow machine may still be sending the
+    // earlier scans' detections: those are passed over).
     scan(d.clouds[2].clone(), d.images[2].clone(), d.poses[2].clone(), &mut sec);
-    let good = next(&s_det, Duration::from_secs(60)).expect("the good scan after the bad ones gave no detections");
-    assert_eq!(good.header.stamp.sec, sec);
+    let until = Instant::now() + Duration::from_secs(60);
+    let good = std::iter::from_fn(|| next(&s_det, until.saturating_duration_since(Instant::now()))).find(|m| m.header.stamp.sec == sec).expect("the good scan after the bad ones gave no detections");
     assert!(!good.detections.is_empty());
     // Diagnostics count what was wrong.
     std::thread::sleep(Duration::from_secs(1));
@@ -606,27 +606,58 @@ fn use_sim_time_stamps_the_diagnostics_with_clock() {
 }
 
 /// `--log-level` filters the node's console lines (rcl's flag, which a launch file passes as
-/// `ros_arguments`), and they carry its logger's name.
+/// `ros_arguments`), and they carry its logger's name; the same lines go out on `/rosout`
+/// (`tests/interop/dds_peer.py` checks them with a Cyclone DDS reader that joins late).
 #[test]
 fn log_level_filters_the_nodes_lines() {
     if !in_private_netns("log_level_filters_the_nodes_lines") {
         return;
     }
+    let mut peer = Peer::new("log_reader");
+    // rcl's rosout QoS, as rqt_console subscribes.
+    let qos = QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1000 });
+    let topic = peer.node.create_topic(&Name::parse("/rosout").unwrap(), MessageTypeName::new("rcl_interfaces", "Log"), &qos).unwrap();
+    let rosout = peer.node.create_subscription::<Log>(&topic, Some(qos)).unwrap();
     // In a namespace (launch_params/ff3d.yaml names the node `ff3d`, so it keeps its name).
     let rename = ["-r", "__ns:=/left"];
+    // The console and the node's /rosout lines, taken while it runs and until it has exited (a
+    // reader forgets a writer's samples once the writer is gone).
     let run = |levels: &[&str]| {
-        let node = spawn_node(&[&rename[..], levels].concat());
-        std::thread::sleep(Duration::from_secs(4));
-        stop(node)
+        let mut node = spawn_node(&[&rename[..], levels].concat());
+        let mut lines: Vec<Log> = Vec::new();
+        let mut stopping = false;
+        let started = Instant::now();
+        while started.elapsed() < Duration::from_secs(40) {
+            if !stopping && started.elapsed() > Duration::from_secs(4) {
+                let _ = Command::new("kill").args(["-INT", &node.id().to_string()]).status();
+                stopping = true;
+            }
+            match rosout.take() {
+                Ok(Some((l, _))) => lines.push(l),
+                _ if stopping && node.try_wait().unwrap().is_some() => break,
+                _ => std::thread::sleep(Duration::from_millis(5)),
+            }
+        }
+        (stop(node), lines.into_iter().filter(|l| l.name == "left.ff3d").collect::<Vec<_>>())
     };
     // A relative input name resolves under the namespace, a remapped one to its target.
-    let log = run(&["--log-level", "warn", "--log-level", "left.ff3d:=info", "-p", "topics.lidar:=livox/lidar", "-r", "/camera/color/image_raw:=/cam/image"]);
+    let (log, lines) = run(&["--log-level", "warn", "--log-level", "left.ff3d:=info", "-p", "topics.lidar:=livox/lidar", "-r", "/camera/color/image_raw:=/cam/image"]);
     assert!(log.contains("[INFO] [left.ff3d]: node /left/ff3d on DDS domain"), "{log}");
     assert!(log.contains("subscribed to /left/livox/lidar, /cam/image, /camera/color/camera_info, /camera_pose, /tf_static"), "{log}");
     assert!(log.contains("[INFO] [left.ff3d]: stopped after 0 scans"), "{log}");
+    let started = lines.iter().find(|l| l.msg.starts_with("node /left/ff3d on DDS domain")).unwrap_or_else(|| panic!("no start-up line on /rosout: {lines:?}\n{log}"));
+    assert!(started.level == Log::INFO && started.file.ends_with("ros.rs") && started.line > 0, "{started:?}");
+    assert!(lines.iter().any(|l| l.level == Log::INFO && l.msg.starts_with("stopped after 0 scans")), "no shutdown line on /rosout: {lines:?}");
+    for l in &lines {
+        let level = [(Log::INFO, "INFO"), (Log::WARN, "WARN"), (Log::ERROR, "ERROR")].iter().find(|(c, _)| *c == l.level).map(|(_, n)| *n).unwrap_or("?");
+        assert!(log.contains(&format!("[{level}] [left.ff3d]: {}", l.msg)), "/rosout line not on the console: {l:?}\n{log}");
+        // The system clock's time (rcl's logging stamps), not 0.
+        assert!(l.stamp.sec > 1_600_000_000, "{l:?}");
+    }
     // The same run at warn: the node starts and stops as above, without a line of info.
-    let log = run(&["--log-level", "warn"]);
+    let (log, lines) = run(&["--log-level", "warn"]);
     assert!(!log.contains("[INFO]") && !log.contains("error"), "{log}");
+    assert!(lines.iter().all(|l| l.level >= Log::WARN), "info on /rosout at --log-level warn: {lines:?}");
 }
 
 /// With `detect.accumulate_scans` the last view's scans are not held back: three scans from

@@ -35,6 +35,7 @@ pub const MSG_FILES: &[(&str, &str, &str)] = &[
     ("diagnostic_msgs", "KeyValue", include_str!("defs/diagnostic_msgs__KeyValue.msg")),
     ("diagnostic_msgs", "DiagnosticStatus", include_str!("defs/diagnostic_msgs__DiagnosticStatus.msg")),
     ("diagnostic_msgs", "DiagnosticArray", include_str!("defs/diagnostic_msgs__DiagnosticArray.msg")),
+    ("rcl_interfaces", "Log", include_str!("defs/rcl_interfaces__Log.msg")),
     ("ff3d_msgs", "Fruit", include_str!("../../msg/msg/Fruit.msg")),
     ("ff3d_msgs", "FruitArray", include_str!("../../msg/msg/FruitArray.msg")),
     ("ff3d_msgs", "NextBestView", include_str!("../../msg/msg/NextBestView.msg")),

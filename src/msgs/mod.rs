@@ -96,6 +96,7 @@ macro_rules! for_each_message_type {
         $mac!(ObjectHypothesis); $mac!(BoundingBox3D);
         $mac!(Marker); $mac!(MarkerArray); $mac!(UVCoordinate); $mac!(MeshFile);
         $mac!(KeyValue); $mac!(DiagnosticStatus); $mac!(DiagnosticArray);
+        $mac!(Log);
         $mac!(Fruit); $mac!(FruitArray); $mac!(NextBestView);
     };
 }

@@ -374,6 +374,28 @@ pub struct DiagnosticArray {
 }
 ros_message!(DiagnosticArray, "diagnostic_msgs", "DiagnosticArray");
 
+// ---------------------------------------------------------------- rcl_interfaces
+/// A log line on `/rosout`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Log {
+    pub stamp: Time,
+    pub level: u8,
+    pub name: String,
+    pub msg: String,
+    pub file: String,
+    pub function: String,
+    pub line: u32,
+}
+ros_message!(Log, "rcl_interfaces", "Log");
+
+impl Log {
+    pub const DEBUG: u8 = 10;
+    pub const INFO: u8 = 20;
+    pub const WARN: u8 = 30;
+    pub const ERROR: u8 = 40;
+    pub const FATAL: u8 = 50;
+}
+
 // ---------------------------------------------------------------- ff3d_msgs
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Fruit {

@@ -81,12 +81,18 @@ fn color(r: f32, g: f32, b: f32, a: f32) -> ColorRGBA {
     ColorRGBA { r, g, b, a }
 }
 
+/// The marker every marker of an array starts from (the array's header, an identity pose), and
+/// the array's first marker: DELETEALL, so markers of fruits or Gaussians gone since go too.
+fn marker_array_start(stamp: Time, frame: &str) -> (Marker, Vec<Marker>) {
+    let base = Marker { header: Header::new(stamp, frame), pose: identity_pose([0.0; 3]), ..Default::default() };
+    let delete_all = Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() };
+    (base, vec![delete_all])
+}
+
 /// DELETEALL, a green sphere per fruit (diameter-sized) with its id above it, and an arrow
 /// along the NBV camera's optical axis.
 pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) -> MarkerArray {
-    let header = Header::new(out.detections_stamp, &p.params.frames.base);
-    let base = Marker { header: header.clone(), pose: identity_pose([0.0; 3]), ..Default::default() };
-    let mut markers = vec![Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() }];
+    let (base, mut markers) = marker_array_start(out.detections_stamp, &p.params.frames.base);
     for f in p.world.map.confirmed() {
         markers.push(Marker {
             ns: "fruits".into(),
@@ -132,9 +138,7 @@ pub fn markers_msg(p: &Perception, out: &ScanOutput, nbv: Option<&NbvResult>) ->
 /// `markers.publish_obstacles` off). On a topic of their own, so the thousands of them can go out less
 /// often than the fruits.
 pub fn obstacle_markers_msg(p: &Perception, stamp: Time) -> MarkerArray {
-    let header = Header::new(stamp, &p.params.frames.base);
-    let base = Marker { header, pose: identity_pose([0.0; 3]), ..Default::default() };
-    let mut markers = vec![Marker { ns: String::new(), id: 0, action: Marker::DELETEALL, ..base.clone() }];
+    let (base, mut markers) = marker_array_start(stamp, &p.params.frames.base);
     let gaussians = if p.params.markers.publish_obstacles { p.world.field.gaussians.as_slice() } else { &[] };
     for (i, g) in gaussians.iter().enumerate() {
         markers.push(Marker {
@@ -188,7 +192,7 @@ pub fn output_messages(p: &Perception, out: &ScanOutput) -> OutputMessages {
     } else {
         (None, None, None, None)
     };
-    let obstacle_markers = (out.map_updated && out.obstacle_markers_due).then(|| obstacle_markers_msg(p, out.detections_stamp));
+    let obstacle_markers = out.obstacle_markers_due.then(|| obstacle_markers_msg(p, out.detections_stamp));
     OutputMessages { detections, colored, fruits, markers, obstacle_markers, nbv_goal, nbv }
 }
 

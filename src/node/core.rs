@@ -484,7 +484,8 @@ pub struct ScanOutput {
     pub beyond_detector_range: usize,
     /// The map after this scan, the obstacle Gaussians and the plan (None without a pose).
     pub map_updated: bool,
-    /// This map update also publishes the obstacle markers (`markers.*`).
+    /// This map update also publishes the obstacle markers (`markers.*`); only ever set with
+    /// `map_updated`.
     pub obstacle_markers_due: bool,
     pub nbv: Option<NbvResult>,
     /// Lidar points in each map fruit in this scan (by fruit id).

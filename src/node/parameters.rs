@@ -158,9 +158,10 @@ impl SettableParams {
 
 /// Node options declaring every parameter with its value, the start-only ones refusing a
 /// change, the others checked with the rest and handed to `settable`. ros2-client's parameter
-/// services are off: [`ParameterServices`] serves them.
+/// services are off: [`ParameterServices`] serves them; so is its `/rosout` writer, which keeps
+/// one line for a late console (the node writes rcl's, see `ros::rosout_qos`).
 pub fn node_options(params: &Params, settable: &Arc<SettableParams>) -> NodeOptions {
-    let mut options = NodeOptions::new().enable_rosout(true).start_parameter_services(false);
+    let mut options = NodeOptions::new().enable_rosout(false).start_parameter_services(false);
     for e in params.entries() {
         options = options.declare_parameter(&e.name, to_ros_value(&e.value));
     }

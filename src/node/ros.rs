@@ -78,31 +78,58 @@ pub fn logger_name(params: &Params) -> String {
     params.node.namespace.split('/').filter(|s| !s.is_empty()).chain([params.node.name.as_str()]).collect::<Vec<_>>().join(".")
 }
 
-/// The node's stderr log lines, in rcutils' console format, filtered by the level.
-#[derive(Debug, Clone)]
+/// The node's log lines, filtered by the level: on stderr in rcutils' console format and, once
+/// the node exists, on `/rosout` as rcl sends them (the logger's name, the system clock's stamp
+/// even with use_sim_time, the source file and line), so rqt_console, Foxglove's log panel and
+/// `ros2 topic echo /rosout` show them.
+#[derive(Clone)]
 struct Log {
     logger: String,
     level: LogLevel,
+    rosout: Option<Arc<ros2_client::Publisher<msgs::Log>>>,
 }
 
 impl Log {
+    #[track_caller]
     fn info(&self, message: &str) {
-        if self.level <= LogLevel::Info {
-            eprintln!("[INFO] [{}]: {message}", self.logger);
-        }
+        self.write(LogLevel::Info, message, std::panic::Location::caller());
     }
 
+    #[track_caller]
     fn warn(&self, message: &str) {
-        if self.level <= LogLevel::Warn {
-            eprintln!("[WARN] [{}]: {message}", self.logger);
-        }
+        self.write(LogLevel::Warn, message, std::panic::Location::caller());
     }
 
+    #[track_caller]
     fn error(&self, message: &str) {
-        if self.level <= LogLevel::Error {
-            eprintln!("[ERROR] [{}]: {message}", self.logger);
+        self.write(LogLevel::Error, message, std::panic::Location::caller());
+    }
+
+    fn write(&self, level: LogLevel, message: &str, at: &std::panic::Location) {
+        if level < self.level {
+            return;
+        }
+        let (label, code) = match level {
+            LogLevel::Debug => ("DEBUG", msgs::Log::DEBUG),
+            LogLevel::Info => ("INFO", msgs::Log::INFO),
+            LogLevel::Warn => ("WARN", msgs::Log::WARN),
+            LogLevel::Error => ("ERROR", msgs::Log::ERROR),
+            LogLevel::Fatal => ("FATAL", msgs::Log::FATAL),
+        };
+        eprintln!("[{label}] [{}]: {message}", self.logger);
+        if let Some(rosout) = &self.rosout {
+            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+            let line = msgs::Log { stamp: msgs::Time::from_nanos(stamp), level: code, name: self.logger.clone(), msg: message.to_string(), file: at.file().to_string(), function: String::new(), line: at.line() };
+            // The line is on stderr whatever DDS does with it.
+            let _ = rosout.publish(line);
         }
     }
+}
+
+/// `/rosout`: rcl's QoS for it (reliable, transient local, keep last 1000, a 10 s lifespan), so
+/// a console that starts after the node still gets its recent lines.
+fn rosout_qos() -> QosProfile {
+    QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1000 }).lifespan(Some(Duration::from_secs(10)))
 }
 
 /// Parses `--ros-args … [--]` as rcl does: `-p/--param name:=value`, `-r/--remap from:=to`
@@ -262,6 +289,7 @@ struct RateLog {
 }
 
 impl RateLog {
+    #[track_caller]
     fn warn(&mut self, key: &str, message: &str) {
         let now = Instant::now();
         let e = self.last.entry(key.to_string()).or_insert((now - self.interval - Duration::from_millis(1), 0));
@@ -318,7 +346,7 @@ pub fn resident_kb() -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// Runs the node's spinner (discovery, graph, /clock, rosout; ros2-client's parameter services
+/// Runs the node's spinner (discovery, graph, /clock; ros2-client's parameter services
 /// for `play` and `echo`, the node serves its own) on a thread of
 /// its own until `stop`.
 fn spawn_spinner(node: &mut Node, stop: Arc<AtomicBool>) -> Result<std::thread::JoinHandle<()>> {
@@ -373,7 +401,7 @@ const SHUTDOWN_LINGER: Duration = Duration::from_millis(500);
 /// Runs the node until SIGINT/SIGTERM (or `stop`); `log_level`: its logger's level (see
 /// [`RosArgs::log_level`]).
 pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel, stop: Arc<AtomicBool>) -> Result<()> {
-    let console = Log { logger: logger_name(&params), level: log_level };
+    let mut console = Log { logger: logger_name(&params), level: log_level, rosout: None };
     let mut perception = Perception::new(&params)?;
     let mut inputs = InputStage::new(&params)?;
     let remap = |t: String| remaps.iter().find(|(from, _)| *from == t || params.resolve_topic(from) == t).map(|(_, to)| params.resolve_topic(to)).unwrap_or(t);
@@ -388,6 +416,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let options = super::parameters::node_options(&params, &settable);
     let ns = params.node.namespace.clone();
     let mut node = ctx.new_node(NodeName::new(&ns, &params.node.name).map_err(|e| anyhow::anyhow!("node name '{}' in namespace '{ns}': {e:?}", params.node.name))?, options).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
+    console.rosout = Some(Arc::new(publisher::<msgs::Log>(&mut node, "/rosout", rosout_qos())?));
     let rmw = std::env::var("RMW_IMPLEMENTATION").ok().filter(|r| !r.trim().is_empty());
     let mapping = super::parameters::service_mapping(rmw.as_deref());
     let parameter_services = ParameterServices::new(&mut node, &params, settable.clone(), mapping)?;
@@ -461,7 +490,7 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         console.warn(&format!("{}: {w}", params.detect.weights));
     }
 
-    // The spinner (discovery, /clock, rosout) on its own executor thread; the parameter
+    // The spinner (discovery, /clock) on its own executor thread; the parameter
     // services are answered by the reader loop below.
     // The spinner outlives the worker: at shutdown the node stays whole while its last
     // window's outputs go out.
@@ -770,6 +799,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         f.detector_runs,
         inputs.pending()
     ));
+    // So /rosout's reliable readers get that line before the participant goes.
+    std::thread::sleep(SHUTDOWN_LINGER);
     Ok(())
 }
 

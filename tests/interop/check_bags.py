@@ -16,8 +16,12 @@ Directories are globbed (not recursively) for *.mcap.  For every bag:
   message definitions against rosbags' ROS 2 Humble store, byte-exact CDR
   re-serialisation).
 
+First, ff3d's own copies of the standard definitions (src/msgs/defs, those of types no bag
+carries included) are checked against the same store.
+
 Prints one line per bag, up to MAX_PRINTED problem lines per bag, then
-``N passed, M failed`` (bags).  Exits 1 if any bag failed or none was found.
+``N passed, M failed`` (bags; the definition files count as one failure).  Exits 1 if any
+bag or the definitions failed, or no bag was found.
 """
 
 from __future__ import annotations
@@ -418,6 +422,27 @@ def find_bags(args: list[str]) -> tuple[list[Path], int]:
     return bags, missing
 
 
+def check_definition_files() -> bool:
+    """ff3d's own copies of the standard definitions (src/msgs/defs), those of the types no bag
+    carries included (rcl_interfaces/Log, /rosout's), match rosbags' built-in ROS 2 store."""
+    where = REPO_ROOT / "src/msgs/defs"
+    problems = Problems(where)
+    typestore = get_typestore(Stores.EMPTY)
+    files = sorted(where.glob("*__*.msg"))
+    for f in files:
+        pkg, name = f.stem.split("__")
+        try:
+            typestore.register(get_types_from_msg(f.read_text(), f"{pkg}/msg/{name}"))
+        except Exception as err:  # noqa: BLE001
+            problems.add(f.name, f"cannot register: {type(err).__name__}: {err}")
+    check_reference_definitions(typestore, problems)
+    if not files:
+        problems.add("definitions", "no definition files")
+    if problems.count == 0:
+        print(f"PASS {where}: {len(files)} definitions match {REFERENCE_STORE.name}'s where it has them")
+    return problems.count == 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ff3d", default=str(REPO_ROOT / "target/release/ff3d"),
@@ -429,6 +454,8 @@ def main() -> int:
     if not args.bags:
         print("no bag given")
     passed = 0
+    if not check_definition_files():
+        failed += 1
     for bag in bags:
         if check_bag(args.ff3d, bag):
             passed += 1

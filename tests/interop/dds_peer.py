@@ -7,7 +7,8 @@ and type names (rt/..., pkg::msg::dds_::Name_). The detections must equal what `
 writes for the same bag (decoded independently with mcap-ros2-support). The node runs with
 RMW_IMPLEMENTATION=rmw_cyclonedds_cpp, and the peer calls its parameter services as
 rmw_cyclonedds does (rq/.../rr/... topics, a client id and sequence number before the request):
-`ros2 param describe`, `get` and a refused `set` from a Cyclone DDS ROS 2 install.
+`ros2 param describe`, `get` and a refused `set` from a Cyclone DDS ROS 2 install. The node's
+log lines must reach a /rosout reader that joined after it started (rcl_interfaces/Log).
 
 Run it inside a private network namespace (DESIGN.md's network rule), e.g.
   unshare -n sh -c 'ip link set lo up; ip route add 224.0.0.0/4 dev lo; \
@@ -257,6 +258,43 @@ class Marker(IdlStruct, typename=ros("visualization_msgs", "Marker")):
 @dataclass
 class MarkerArray(IdlStruct, typename=ros("visualization_msgs", "MarkerArray")):
     markers: sequence[Marker]
+
+
+@dataclass
+class Log(IdlStruct, typename=ros("rcl_interfaces", "Log")):
+    stamp: Time
+    level: uint8
+    name: str
+    msg: str
+    file: str
+    function: str
+    line: uint32
+
+
+LEVELS = {10: "DEBUG", 20: "INFO", 30: "WARN", 40: "ERROR", 50: "FATAL"}
+
+
+def check_rosout(lines: list, err: str, started_at: float, problems: list) -> int:
+    """The node's /rosout lines, as rcl sends them: each one of its stderr lines (same level,
+    logger and text), stamped with the system clock, naming its source; the first at start-up
+    reached this reader although it joined after it (transient local)."""
+    # (The reader also takes the invalid sample that says the node's writer is gone.)
+    mine = [m for m in lines if isinstance(m, Log) and m.name == "ff3d"]
+    if not any(m.level == 20 and m.msg.startswith("node /ff3d on DDS domain") for m in mine):
+        problems.append(f"/rosout lacks the start-up line; got {[m.msg[:60] for m in mine][:5]}")
+    if not any(m.level == 20 and m.msg.startswith("stopped after") for m in mine):
+        problems.append("/rosout lacks the shutdown line")
+    if not any(m.level == 30 and m.msg.startswith("parameter request failed (1 so far)") for m in mine):
+        problems.append("/rosout lacks the warning of the truncated request")
+    for m in mine:
+        if f"[{LEVELS.get(m.level, m.level)}] [ff3d]: {m.msg}" not in err:
+            problems.append(f"/rosout line not on stderr at that level: {m.level} {m.msg[:80]!r}")
+        stamp = m.stamp.sec + m.stamp.nanosec * 1e-9
+        if not started_at - 5 <= stamp <= time.time() + 5:
+            problems.append(f"/rosout stamp {stamp} outside this run ({started_at} to now)")
+        if not m.file.endswith(".rs") or m.line == 0:
+            problems.append(f"/rosout source {m.file}:{m.line}")
+    return len(mine)
 
 
 # --------------------------------------------------------------------- parameter services
@@ -541,7 +579,10 @@ def main() -> int:  # noqa: C901 (one linear script)
     subprocess.run([args.ff3d, "replay", args.bag, "--out", out, "--outputs-only", "--json"], check=True, stdout=subprocess.DEVNULL)
     expected = [m.ros_msg for m in read_ros2_messages(out, topics=["/ff3d/detections"])]
 
+    started_at = time.time()
     node = subprocess.Popen([args.ff3d, "node"], stderr=subprocess.PIPE, text=True, env=dict(os.environ, RMW_IMPLEMENTATION="rmw_cyclonedds_cpp"))
+    rosout: list = []
+    rosout_reader = None
     try:
         dp = DomainParticipant(0)
         reliable = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.History.KeepLast(10))
@@ -549,6 +590,8 @@ def main() -> int:  # noqa: C901 (one linear script)
         det_reader = DataReader(dp, Topic(dp, "rt/ff3d/detections", Detection3DArray), qos=reliable)
         marker_reader = DataReader(dp, Topic(dp, "rt/ff3d/markers", MarkerArray), qos=reliable)
         obstacle_reader = DataReader(dp, Topic(dp, "rt/ff3d/obstacle_markers", MarkerArray), qos=reliable)
+        # As rqt_console subscribes (rcl's rosout QoS), after the node has started.
+        rosout_reader = DataReader(dp, Topic(dp, "rt/rosout", Log), qos=Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal, Policy.History.KeepLast(1000)))
         writers = {t: DataWriter(dp, Topic(dp, "rt" + t, ty), qos=latched if t == "/tf_static" else reliable) for t, ty in TYPES.items()}
         messages = [(m.channel.topic, m.log_time_ns, convert(m.channel.topic, m.ros_msg)) for m in read_ros2_messages(args.bag, topics=list(TYPES))]
         # Wait until the node (it loads its weights and probes for a GPU first) has matched
@@ -575,6 +618,7 @@ def main() -> int:  # noqa: C901 (one linear script)
             dets.extend(det_reader.take(N=10))
             markers.extend(marker_reader.take(N=10))
             obstacles.extend(obstacle_reader.take(N=10))
+            rosout.extend(rosout_reader.take(N=100))
             time.sleep(0.05)
         if len(dets) != len(expected):
             problems.append(f"received {len(dets)} Detection3DArray, expected {len(expected)}")
@@ -613,8 +657,11 @@ def main() -> int:  # noqa: C901 (one linear script)
         except subprocess.TimeoutExpired:
             node.kill()
             _, err = node.communicate()
+        if rosout_reader is not None:
+            rosout.extend(rosout_reader.take(N=1000))
     if "parameter request failed (1 so far): describe_parameters: unreadable request" not in err:
         problems.append("the node did not report the truncated describe_parameters request")
+    summary["rosout_lines"] = check_rosout(rosout, err, started_at, problems)
     summary["problems"] = problems
     print(json.dumps(summary))
     if problems:
