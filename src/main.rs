@@ -236,6 +236,11 @@ enum Command {
         /// Subscribe best effort instead of reliable.
         #[arg(long)]
         best_effort: bool,
+        /// Subscribe transient local, keep last 1000 (as rqt_console subscribes /rosout): also
+        /// get what the publisher keeps of its earlier messages (/rosout, /tf_static,
+        /// ~/obstacle_markers); matches transient-local publishers only.
+        #[arg(long, conflicts_with = "best_effort")]
+        transient_local: bool,
     },
     /// Run the node's whole pipeline on a bag and write every output topic to an MCAP.
     Replay {
@@ -449,9 +454,9 @@ fn node_cmd(global: &GlobalArgs, ros_args: &[String]) -> Result<()> {
         params.node.namespace = if ns.starts_with('/') { ns } else { format!("/{ns}") };
     }
     params.validate()?;
-    let log_level = ros.log_level(&ff3d::node::ros::logger_name(&params));
+    let logging = ros.logging(&ff3d::node::ros::logger_name(&params));
     let stop = stop_on_signal()?;
-    ff3d::node::ros::run_node(params, &ros.remaps, log_level, stop)
+    ff3d::node::ros::run_node(params, &ros.remaps, logging, stop)
 }
 
 fn main() {
@@ -493,9 +498,9 @@ fn run() -> Result<()> {
             }
             return Ok(());
         }
-        Command::Echo { topic, type_name, count, timeout, best_effort } => {
+        Command::Echo { topic, type_name, count, timeout, best_effort, transient_local } => {
             let wait = std::time::Duration::try_from_secs_f64(*timeout).map_err(|_| anyhow::anyhow!("--timeout must be a finite number of seconds >= 0, got {timeout}"))?;
-            let r = ff3d::node::ros::echo(topic, type_name, *count, wait, !best_effort)?;
+            let r = ff3d::node::ros::echo(topic, type_name, *count, wait, !best_effort, *transient_local)?;
             let undecodable = match &r.first_error {
                 Some(e) => format!("; {} did not decode as {type_name} (the first: {e})", r.undecodable),
                 None => String::new(),

@@ -1,9 +1,22 @@
 //! The ROS 2 command-line arguments a launch file passes to `ff3d node`.
 
-use ff3d::node::ros::{logger_name, parse_ros_args, LogLevel};
+use ff3d::node::ros::{logger_name, parse_ros_args, LogLevel, Logging};
 
 fn args(s: &str) -> Vec<String> {
     s.split_whitespace().map(String::from).collect()
+}
+
+/// rcl's switches of the log outputs: /rosout and the console on by default, the last of a pair
+/// wins; the log file's switch (ff3d writes none) is accepted.
+#[test]
+fn log_outputs_are_switched_as_rcl_does() {
+    let on = Logging { level: LogLevel::Info, rosout: true, console: true };
+    assert_eq!(parse_ros_args(&[]).unwrap().logging("ff3d"), on);
+    let r = parse_ros_args(&args("--ros-args --disable-rosout-logs --disable-stdout-logs --disable-external-lib-logs --log-level warn")).unwrap();
+    assert_eq!(r.logging("ff3d"), Logging { level: LogLevel::Warn, rosout: false, console: false });
+    let r = parse_ros_args(&args("--ros-args --disable-rosout-logs --enable-rosout-logs --disable-stdout-logs --enable-stdout-logs --enable-external-lib-logs")).unwrap();
+    assert_eq!(r.logging("ff3d"), on);
+    assert!(parse_ros_args(&args("--disable-rosout-logs")).is_err(), "accepted before --ros-args");
 }
 
 #[test]

@@ -54,7 +54,9 @@ fn spawn_node(extra: &[&str]) -> Child {
 
 /// SIGINT, as a launch file stops a node; returns its stderr.
 fn stop(mut child: Child) -> String {
-    let _ = Command::new("kill").args(["-INT", &child.id().to_string()]).status();
+    if child.try_wait().unwrap().is_none() {
+        let _ = Command::new("kill").args(["-INT", &child.id().to_string()]).status();
+    }
     // A node may detect its open window before it stops (detect.accumulate_scans).
     let deadline = Instant::now() + Duration::from_secs(30);
     while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
@@ -620,28 +622,33 @@ fn log_level_filters_the_nodes_lines() {
     let rosout = peer.node.create_subscription::<Log>(&topic, Some(qos)).unwrap();
     // In a namespace (launch_params/ff3d.yaml names the node `ff3d`, so it keeps its name).
     let rename = ["-r", "__ns:=/left"];
-    // The console and the node's /rosout lines, taken while it runs and until it has exited (a
-    // reader forgets a writer's samples once the writer is gone).
-    let run = |levels: &[&str]| {
-        let mut node = spawn_node(&[&rename[..], levels].concat());
-        let mut lines: Vec<Log> = Vec::new();
-        let mut stopping = false;
-        let started = Instant::now();
-        while started.elapsed() < Duration::from_secs(40) {
-            if !stopping && started.elapsed() > Duration::from_secs(4) {
-                let _ = Command::new("kill").args(["-INT", &node.id().to_string()]).status();
-                stopping = true;
-            }
+    let start = |extra: &[&str], rmw: &str| ff3d(&[&["node", "--ros-args"][..], &rename, extra].concat()).env("RMW_IMPLEMENTATION", rmw).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("ff3d node");
+    // The node's /rosout lines until `done` (taken while it runs: a reader forgets a writer's
+    // samples once the writer is gone).
+    let take_until = |lines: &mut Vec<Log>, done: &mut dyn FnMut(&[Log]) -> bool| {
+        let until = Instant::now() + Duration::from_secs(40);
+        while !done(lines) && Instant::now() < until {
             match rosout.take() {
-                Ok(Some((l, _))) => lines.push(l),
-                _ if stopping && node.try_wait().unwrap().is_some() => break,
+                Ok(Some((l, _))) if l.name == "left.ff3d" => lines.push(l),
+                Ok(Some(_)) => {}
                 _ => std::thread::sleep(Duration::from_millis(5)),
             }
         }
-        (stop(node), lines.into_iter().filter(|l| l.name == "left.ff3d").collect::<Vec<_>>())
     };
+    let interrupt = |node: &Child| {
+        let _ = Command::new("kill").args(["-INT", &node.id().to_string()]).status();
+    };
+
     // A relative input name resolves under the namespace, a remapped one to its target.
-    let (log, lines) = run(&["--log-level", "warn", "--log-level", "left.ff3d:=info", "-p", "topics.lidar:=livox/lidar", "-r", "/camera/color/image_raw:=/cam/image"]);
+    let mut node = start(&["--log-level", "warn", "--log-level", "left.ff3d:=info", "-p", "topics.lidar:=livox/lidar", "-r", "/camera/color/image_raw:=/cam/image"], "");
+    let mut lines = Vec::new();
+    take_until(&mut lines, &mut |l| l.iter().any(|l| l.msg.starts_with("node /left/ff3d on DDS domain")));
+    // A console that joins now still gets the start-up line (transient local, as rcl keeps it).
+    let late = ff3d(&["echo", "/rosout", "--type", "rcl_interfaces/msg/Log", "--transient-local", "--count", "1", "--timeout", "20"]).output().unwrap();
+    let late = String::from_utf8_lossy(&late.stdout).into_owned();
+    interrupt(&node);
+    take_until(&mut lines, &mut |_| node.try_wait().unwrap().is_some());
+    let log = stop(node);
     assert!(log.contains("[INFO] [left.ff3d]: node /left/ff3d on DDS domain"), "{log}");
     assert!(log.contains("subscribed to /left/livox/lidar, /cam/image, /camera/color/camera_info, /camera_pose, /tf_static"), "{log}");
     assert!(log.contains("[INFO] [left.ff3d]: stopped after 0 scans"), "{log}");
@@ -654,10 +661,28 @@ fn log_level_filters_the_nodes_lines() {
         // The system clock's time (rcl's logging stamps), not 0.
         assert!(l.stamp.sec > 1_600_000_000, "{l:?}");
     }
-    // The same run at warn: the node starts and stops as above, without a line of info.
-    let (log, lines) = run(&["--log-level", "warn"]);
-    assert!(!log.contains("[INFO]") && !log.contains("error"), "{log}");
+    assert!(late.contains("node /left/ff3d on DDS domain") && late.contains("\"level\":20"), "a late transient-local echo of /rosout got {late:?}");
+
+    // At warn (with a warning to give: an RMW that is not DDS): no info, on neither output.
+    let mut node = start(&["--log-level", "warn"], "rmw_zenoh_cpp");
+    let mut lines = Vec::new();
+    take_until(&mut lines, &mut |l| l.iter().any(|l| l.level == Log::WARN));
+    interrupt(&node);
+    take_until(&mut lines, &mut |_| node.try_wait().unwrap().is_some());
+    let log = stop(node);
+    assert!(!log.contains("[INFO]") && !log.contains("error") && log.contains("[WARN] [left.ff3d]: RMW_IMPLEMENTATION=rmw_zenoh_cpp"), "{log}");
+    assert!(lines.iter().any(|l| l.level == Log::WARN && l.msg.starts_with("RMW_IMPLEMENTATION=rmw_zenoh_cpp")), "no warning on /rosout: {lines:?}");
     assert!(lines.iter().all(|l| l.level >= Log::WARN), "info on /rosout at --log-level warn: {lines:?}");
+
+    // `--disable-rosout-logs` (rcl's flag): the console only.
+    let mut node = start(&["--disable-rosout-logs"], "");
+    let mut lines = Vec::new();
+    let up = Instant::now() + Duration::from_secs(5);
+    take_until(&mut lines, &mut |_| Instant::now() > up);
+    interrupt(&node);
+    take_until(&mut lines, &mut |_| node.try_wait().unwrap().is_some());
+    let log = stop(node);
+    assert!(log.contains("[INFO] [left.ff3d]: stopped after 0 scans") && lines.is_empty(), "{lines:?}\n{log}");
 }
 
 /// With `detect.accumulate_scans` the last view's scans are not held back: three scans from

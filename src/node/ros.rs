@@ -33,9 +33,27 @@ pub struct RosArgs {
     pub namespace: Option<String>,
     /// `--log-level [logger:=]LEVEL`, in order (a later one for the same logger wins).
     pub log_levels: Vec<(Option<String>, LogLevel)>,
+    /// `--disable-rosout-logs`, `--disable-stdout-logs` (rcl's; the last of each pair given wins).
+    pub disable_rosout_logs: bool,
+    pub disable_stdout_logs: bool,
+}
+
+/// Where and from which level the node logs, as rcl's arguments set it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Logging {
+    pub level: LogLevel,
+    /// On `/rosout`.
+    pub rosout: bool,
+    /// On the console (stderr, as rcutils writes it).
+    pub console: bool,
 }
 
 impl RosArgs {
+    /// The node's logging: [`RosArgs::log_level`] for its logger, and the outputs not disabled.
+    pub fn logging(&self, logger: &str) -> Logging {
+        Logging { level: self.log_level(logger), rosout: !self.disable_rosout_logs, console: !self.disable_stdout_logs }
+    }
+
     /// The level for the node's logger `logger` (`[namespace.]name`, as rcl names it): the
     /// last `--log-level` naming it, else the last without a name, else info.
     pub fn log_level(&self, logger: &str) -> LogLevel {
@@ -86,6 +104,7 @@ pub fn logger_name(params: &Params) -> String {
 struct Log {
     logger: String,
     level: LogLevel,
+    console: bool,
     rosout: Option<Arc<ros2_client::Publisher<msgs::Log>>>,
 }
 
@@ -116,20 +135,28 @@ impl Log {
             LogLevel::Error => ("ERROR", msgs::Log::ERROR),
             LogLevel::Fatal => ("FATAL", msgs::Log::FATAL),
         };
-        eprintln!("[{label}] [{}]: {message}", self.logger);
+        if self.console {
+            eprintln!("[{label}] [{}]: {message}", self.logger);
+        }
         if let Some(rosout) = &self.rosout {
             let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
             let line = msgs::Log { stamp: msgs::Time::from_nanos(stamp), level: code, name: self.logger.clone(), msg: message.to_string(), file: at.file().to_string(), function: String::new(), line: at.line() };
-            // The line is on stderr whatever DDS does with it.
+            // Not sent when a reader has not acknowledged a full send window (one that cannot
+            // be reached): logging must never hold up the node.
             let _ = rosout.publish(line);
         }
     }
 }
 
 /// `/rosout`: rcl's QoS for it (reliable, transient local, keep last 1000, a 10 s lifespan), so
-/// a console that starts after the node still gets its recent lines.
+/// a console that starts after the node still gets its recent lines; a write that finds the send
+/// window full fails at once instead of waiting.
 fn rosout_qos() -> QosProfile {
-    QosProfile::publisher_default().durability(Durability::TransientLocal).history(History::KeepLast { depth: 1000 }).lifespan(Some(Duration::from_secs(10)))
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Fail)
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1000 })
+        .lifespan(Some(Duration::from_secs(10)))
 }
 
 /// Parses `--ros-args … [--]` as rcl does: `-p/--param name:=value`, `-r/--remap from:=to`
@@ -172,6 +199,12 @@ pub fn parse_ros_args(args: &[String]) -> Result<RosArgs> {
             "--enclave" if in_ros => {
                 value(a)?;
             }
+            "--enable-rosout-logs" if in_ros => out.disable_rosout_logs = false,
+            "--disable-rosout-logs" if in_ros => out.disable_rosout_logs = true,
+            "--enable-stdout-logs" if in_ros => out.disable_stdout_logs = false,
+            "--disable-stdout-logs" if in_ros => out.disable_stdout_logs = true,
+            // rcl's log file (spdlog); ff3d writes none.
+            "--enable-external-lib-logs" | "--disable-external-lib-logs" if in_ros => {}
             other => bail!("unexpected argument '{other}' (ROS arguments go after --ros-args)"),
         }
     }
@@ -398,10 +431,10 @@ struct Figures {
 /// reliable writers' send and first repair round on a local network.
 const SHUTDOWN_LINGER: Duration = Duration::from_millis(500);
 
-/// Runs the node until SIGINT/SIGTERM (or `stop`); `log_level`: its logger's level (see
-/// [`RosArgs::log_level`]).
-pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel, stop: Arc<AtomicBool>) -> Result<()> {
-    let mut console = Log { logger: logger_name(&params), level: log_level, rosout: None };
+/// Runs the node until SIGINT/SIGTERM (or `stop`); `logging`: its logger's level and outputs
+/// (see [`RosArgs::logging`]).
+pub fn run_node(params: Params, remaps: &[(String, String)], logging: Logging, stop: Arc<AtomicBool>) -> Result<()> {
+    let mut console = Log { logger: logger_name(&params), level: logging.level, console: logging.console, rosout: None };
     let mut perception = Perception::new(&params)?;
     let mut inputs = InputStage::new(&params)?;
     let remap = |t: String| remaps.iter().find(|(from, _)| *from == t || params.resolve_topic(from) == t).map(|(_, to)| params.resolve_topic(to)).unwrap_or(t);
@@ -416,7 +449,9 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
     let options = super::parameters::node_options(&params, &settable);
     let ns = params.node.namespace.clone();
     let mut node = ctx.new_node(NodeName::new(&ns, &params.node.name).map_err(|e| anyhow::anyhow!("node name '{}' in namespace '{ns}': {e:?}", params.node.name))?, options).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
-    console.rosout = Some(Arc::new(publisher::<msgs::Log>(&mut node, "/rosout", rosout_qos())?));
+    if logging.rosout {
+        console.rosout = Some(Arc::new(publisher::<msgs::Log>(&mut node, "/rosout", rosout_qos())?));
+    }
     let rmw = std::env::var("RMW_IMPLEMENTATION").ok().filter(|r| !r.trim().is_empty());
     let mapping = super::parameters::service_mapping(rmw.as_deref());
     let parameter_services = ParameterServices::new(&mut node, &params, settable.clone(), mapping)?;
@@ -780,6 +815,8 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
             stop.store(true, Ordering::Relaxed);
             spin_stop.store(true, Ordering::Relaxed);
             spin_thread.join().ok();
+            // So /rosout's readers get why, before the participant goes.
+            std::thread::sleep(SHUTDOWN_LINGER);
             bail!("the pipeline's worker thread stopped");
         }
     }
@@ -799,8 +836,10 @@ pub fn run_node(params: Params, remaps: &[(String, String)], log_level: LogLevel
         f.detector_runs,
         inputs.pending()
     ));
-    // So /rosout's reliable readers get that line before the participant goes.
-    std::thread::sleep(SHUTDOWN_LINGER);
+    if console.rosout.is_some() {
+        // So /rosout's reliable readers get that line before the participant goes.
+        std::thread::sleep(SHUTDOWN_LINGER);
+    }
     Ok(())
 }
 
@@ -944,11 +983,16 @@ pub struct EchoReport {
 }
 
 /// Subscribes to `topic` (`type_name` like `vision_msgs/msg/Detection3DArray`) and prints each
-/// message as one JSON line until `count` messages or `timeout`.
-pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliable: bool) -> Result<EchoReport> {
+/// message as one JSON line until `count` messages or `timeout`; `transient_local` (reliable):
+/// also the messages the publisher keeps for late readers.
+pub fn echo(topic: &str, type_name: &str, count: u64, timeout: Duration, reliable: bool, transient_local: bool) -> Result<EchoReport> {
     let ctx = context()?;
     let mut node = ctx.new_node(NodeName::new("/", &format!("ff3d_echo_{}", std::process::id())).expect("valid name"), NodeOptions::new()).map_err(|e| anyhow::anyhow!("creating the node: {e:?}"))?;
-    let qos = if reliable { reliable_qos(50) } else { QosProfile::subscription_default().history(History::KeepLast { depth: 50 }) };
+    let qos = match (reliable, transient_local) {
+        (_, true) => reliable_qos(1000).durability(Durability::TransientLocal),
+        (true, false) => reliable_qos(50),
+        (false, false) => QosProfile::subscription_default().history(History::KeepLast { depth: 50 }),
+    };
     let type_name = msgs::canonical_type_name(type_name);
     type Take = Box<dyn Fn() -> Option<Result<serde_json::Value, String>>>;
     let mut taker: Option<Take> = None;

@@ -439,7 +439,8 @@ def check_definition_files() -> bool:
     if not files:
         problems.add("definitions", "no definition files")
     if problems.count == 0:
-        print(f"PASS {where}: {len(files)} definitions match {REFERENCE_STORE.name}'s where it has them")
+        compared = len(set(typestore.fielddefs) & set(get_typestore(REFERENCE_STORE).fielddefs))
+        print(f"PASS {where}: {len(files)} definitions, the {compared} that {REFERENCE_STORE.name}'s store has match it")
     return problems.count == 0
 
 

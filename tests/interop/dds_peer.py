@@ -276,8 +276,8 @@ LEVELS = {10: "DEBUG", 20: "INFO", 30: "WARN", 40: "ERROR", 50: "FATAL"}
 
 def check_rosout(lines: list, err: str, started_at: float, problems: list) -> int:
     """The node's /rosout lines, as rcl sends them: each one of its stderr lines (same level,
-    logger and text), stamped with the system clock, naming its source; the first at start-up
-    reached this reader although it joined after it (transient local)."""
+    logger and text), stamped with the system clock, naming its source; the start-up line, logged
+    before this reader joined, reached it (transient local)."""
     # (The reader also takes the invalid sample that says the node's writer is gone.)
     mine = [m for m in lines if isinstance(m, Log) and m.name == "ff3d"]
     if not any(m.level == 20 and m.msg.startswith("node /ff3d on DDS domain") for m in mine):
@@ -590,8 +590,6 @@ def main() -> int:  # noqa: C901 (one linear script)
         det_reader = DataReader(dp, Topic(dp, "rt/ff3d/detections", Detection3DArray), qos=reliable)
         marker_reader = DataReader(dp, Topic(dp, "rt/ff3d/markers", MarkerArray), qos=reliable)
         obstacle_reader = DataReader(dp, Topic(dp, "rt/ff3d/obstacle_markers", MarkerArray), qos=reliable)
-        # As rqt_console subscribes (rcl's rosout QoS), after the node has started.
-        rosout_reader = DataReader(dp, Topic(dp, "rt/rosout", Log), qos=Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal, Policy.History.KeepLast(1000)))
         writers = {t: DataWriter(dp, Topic(dp, "rt" + t, ty), qos=latched if t == "/tf_static" else reliable) for t, ty in TYPES.items()}
         messages = [(m.channel.topic, m.log_time_ns, convert(m.channel.topic, m.ros_msg)) for m in read_ros2_messages(args.bag, topics=list(TYPES))]
         # Wait until the node (it loads its weights and probes for a GPU first) has matched
@@ -604,6 +602,9 @@ def main() -> int:  # noqa: C901 (one linear script)
         else:
             problems.append("the node's subscriptions and publications were not discovered within 60 s")
         time.sleep(0.5)
+        # As rqt_console subscribes (rcl's rosout QoS), once the node is up and has logged its
+        # start-up line: a late reader.
+        rosout_reader = DataReader(dp, Topic(dp, "rt/rosout", Log), qos=Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal, Policy.History.KeepLast(1000)))
         t0 = messages[0][1]
         start = time.monotonic()
         for topic, log_ns, msg in messages:
